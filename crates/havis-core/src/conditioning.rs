@@ -1,0 +1,1 @@
+//! Signal conditioning (placeholder, being written).

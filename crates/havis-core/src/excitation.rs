@@ -1,0 +1,79 @@
+//! Base excitation: the exciter's sinusoidal displacement.
+//!
+//! # Design
+//! A sinusoid `x0(t) = A sin(2 pi f t + phi)`. The reference sweep (DESIGN.md section 6) uses
+//! `A = min(1 mm, 0.5 m/s^2 / w^2)`: 1 mm below 3.56 Hz (where 0.5 / w^2 = 1 mm), then a
+//! constant 0.5 m/s^2 acceleration amplitude, which keeps the accelerometers well inside
+//! their +/- 20 m/s^2 range at 50 Hz.
+
+use core::f64::consts::PI;
+
+/// Displacement cap of the reference sweep, m.
+pub const REF_MAX_AMPLITUDE_M: f64 = 1.0e-3;
+/// Acceleration cap of the reference sweep, m/s^2.
+pub const REF_MAX_ACCEL_MPS2: f64 = 0.5;
+
+/// A sinusoidal base (or exciter) displacement.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Excitation {
+    /// Displacement amplitude A, m.
+    pub amplitude_m: f64,
+    /// Frequency f, Hz (0 for none).
+    pub freq_hz: f64,
+    /// Phase at t = 0, rad.
+    pub phase_rad: f64,
+}
+
+impl Excitation {
+    /// No motion.
+    pub const NONE: Self = Self { amplitude_m: 0.0, freq_hz: 0.0, phase_rad: 0.0 };
+
+    /// The reference sweep's amplitude rule `min(1 mm, 0.5 m/s^2 / w^2)` at `freq_hz`.
+    pub fn reference(freq_hz: f64) -> Self {
+        let w = 2.0 * PI * freq_hz;
+        let a = if w > 0.0 { REF_MAX_ACCEL_MPS2 / (w * w) } else { REF_MAX_AMPLITUDE_M };
+        Self { amplitude_m: a.min(REF_MAX_AMPLITUDE_M), freq_hz, phase_rad: 0.0 }
+    }
+
+    /// Angular frequency, rad/s.
+    pub fn omega(&self) -> f64 {
+        2.0 * PI * self.freq_hz
+    }
+
+    /// Displacement, velocity and acceleration at time `t_s`.
+    pub fn at(&self, t_s: f64) -> [f64; 3] {
+        let w = self.omega();
+        let th = w * t_s + self.phase_rad;
+        let (s, c) = (libm::sin(th), libm::cos(th));
+        let a = self.amplitude_m;
+        [a * s, a * w * c, -a * w * w * s]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reference_amplitude_rule() {
+        assert_eq!(Excitation::reference(0.5).amplitude_m, 1.0e-3);
+        let e = Excitation::reference(10.0);
+        let w = 2.0 * PI * 10.0;
+        assert!((e.amplitude_m * w * w - 0.5).abs() < 1e-12);
+        // Crossover at sqrt(0.5 / 1e-3) / 2 pi = 3.559 Hz.
+        assert_eq!(Excitation::reference(3.5).amplitude_m, 1.0e-3);
+        assert!(Excitation::reference(3.6).amplitude_m < 1.0e-3);
+    }
+
+    #[test]
+    fn derivatives_are_consistent() {
+        let e = Excitation { amplitude_m: 2e-3, freq_hz: 3.0, phase_rad: 0.3 };
+        let h = 1e-6;
+        let [x, v, a] = e.at(0.7);
+        let [xp, vp, _] = e.at(0.7 + h);
+        let [xm, vm, _] = e.at(0.7 - h);
+        assert!(((xp - xm) / (2.0 * h) - v).abs() < 1e-8);
+        assert!(((vp - vm) / (2.0 * h) - a).abs() < 1e-6);
+        assert!(x.abs() <= 2e-3);
+    }
+}

@@ -1,0 +1,1 @@
+//! Linear controller (placeholder, being written).

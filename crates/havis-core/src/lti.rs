@@ -1,0 +1,1 @@
+//! Discretisation (placeholder, being written).

@@ -1,0 +1,1 @@
+//! havis-sim (being written).
