@@ -1,1 +1,38 @@
-fn main() {}
+//! `havis`: the command-line front end of the havis isolator tools.
+//!
+//! # Design
+//! One subcommand per module; each module owns its argument struct and its `run`. The
+//! maths lives in `havis-core` and `havis-sim`; this crate only parses, prints and writes.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod analyze;
+
+#[derive(Parser)]
+#[command(name = "havis", version, about = "Hybrid active vibration isolation: analysis, simulation, sweeps")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Closed-loop transmissibility, poles and stability verdict of a gain set.
+    Analyze(analyze::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Analyze(a) => analyze::run(a),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -22,10 +22,13 @@ pub mod conditioning;
 pub mod controller;
 pub mod excitation;
 pub mod gains;
+pub mod hybrid;
 pub mod io;
 pub mod linear_controller;
 pub mod lti;
+pub mod nn;
 pub mod params;
 pub mod plant;
+pub mod sim;
 
 pub use nalgebra::Complex;

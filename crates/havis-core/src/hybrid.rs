@@ -1,0 +1,1 @@
+//! Hybrid controller (placeholder, being written).
