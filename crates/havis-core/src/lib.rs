@@ -13,7 +13,7 @@
 //!
 //! Sign convention (DESIGN.md section 2): `x0` base displacement, `x1` mass displacement,
 //! `y = x1 - x0`, both positive up; a positive actuator voltage pushes the mass up.
-#![no_std]
+#![cfg_attr(not(test), no_std)]
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
 
@@ -29,6 +29,7 @@ pub mod lti;
 pub mod nn;
 pub mod params;
 pub mod plant;
+pub mod rng;
 pub mod sim;
 
 pub use nalgebra::Complex;

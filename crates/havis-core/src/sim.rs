@@ -1,1 +1,227 @@
-//! Closed-loop simulation (placeholder, being written).
+//! Closed-loop simulation: plant + sensors + converters + controller, one sample at a time.
+//!
+//! # Design
+//! [`SilRig`] is everything outside the controller: the plant, the two accelerometers (white
+//! noise, then the ADC's quantisation and rails), and the DAC into the amplifier. Timing of
+//! one period `[t_k, t_k+1)`, the order every caller must keep:
+//! 1. [`SilRig::read_adc`] samples both accelerations at `t_k`;
+//! 2. the controller computes; [`SilRig::write_dac`] stores its code;
+//! 3. [`SilRig::advance`] integrates the plant over the period with the code latched at
+//!    `t_k` (written during the previous period), then latches the new one.
+//!
+//! So a command computed from the samples at `t_k` drives the coil from `t_k+1` on: one full
+//! sample of delay, as with a timer-latched DAC. The same rig is the firmware's
+//! software-in-the-loop HAL, so host and QEMU runs execute identical code.
+//! [`ClosedLoop`] drives a rig and a [`Controller`] and hands every [`Sample`] to a sink.
+
+use crate::controller::{ControlOutput, Controller};
+use crate::excitation::Excitation;
+use crate::io::{AdcCode, ConverterScale, DacCode};
+use crate::params::{non_negative, positive, ParamError};
+use crate::plant::{Plant, PlantOutputs};
+use crate::rng::SplitMix64;
+
+/// Sensors and converters between the plant and the controller.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SensorConfig {
+    /// Accelerometer ADC (both channels).
+    pub accel: ConverterScale,
+    /// Actuator DAC.
+    pub dac: ConverterScale,
+    /// Amplifier gain from DAC volts to coil volts.
+    pub amplifier_gain: f64,
+    /// White accelerometer noise, rms, m/s^2 (before the ADC).
+    pub noise_rms_mps2: f64,
+    /// Noise seed.
+    pub seed: u64,
+}
+
+impl SensorConfig {
+    /// DESIGN.md section 3: 16-bit +/- 20 m/s^2 ADC, 16-bit +/- 10 V DAC, amplifier gain 2;
+    /// noise 1 mm/s^2 rms over the 1 kHz band at 2 kHz (32 ug/sqrt(Hz)), about 1.6 LSB.
+    pub const REFERENCE: Self = Self {
+        accel: ConverterScale::ACCEL_DEFAULT,
+        dac: ConverterScale::DAC_DEFAULT,
+        amplifier_gain: 2.0,
+        noise_rms_mps2: 1.0e-3,
+        seed: 1,
+    };
+
+    /// Check every field (names as in the configuration).
+    pub fn validate(&self) -> Result<(), ParamError> {
+        self.accel.validate("adc_bits", "adc_full_scale_mps2")?;
+        self.dac.validate("dac_bits", "dac_full_scale_v")?;
+        positive("amplifier_gain", self.amplifier_gain)?;
+        non_negative("noise_rms_mps2", self.noise_rms_mps2)?;
+        Ok(())
+    }
+
+    /// Coil volts of a DAC code.
+    pub fn coil_volts(&self, code: DacCode) -> f64 {
+        self.dac.to_units_f64(code.0) * self.amplifier_gain
+    }
+
+    /// DAC code for a commanded coil voltage (rounded, saturated at the DAC's rails).
+    pub fn dac_code(&self, coil_v: f32) -> DacCode {
+        DacCode(self.dac.quantise(coil_v as f64 / self.amplifier_gain))
+    }
+
+    /// Acceleration in m/s^2 of an ADC code, as the controller sees it.
+    pub fn accel_mps2(&self, code: AdcCode) -> f32 {
+        self.accel.to_units_f32(code.0)
+    }
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        Self::REFERENCE
+    }
+}
+
+/// Plant + accelerometers + ADC + DAC + amplifier, with a one-sample command delay.
+#[derive(Clone, Debug)]
+pub struct SilRig<P: Plant> {
+    plant: P,
+    sensors: SensorConfig,
+    rng: SplitMix64,
+    latched: DacCode,
+    pending: DacCode,
+}
+
+impl<P: Plant> SilRig<P> {
+    /// Build around a plant.
+    pub fn new(plant: P, sensors: SensorConfig) -> Result<Self, ParamError> {
+        sensors.validate()?;
+        Ok(Self { plant, rng: SplitMix64::new(sensors.seed), sensors, latched: DacCode(0), pending: DacCode(0) })
+    }
+
+    /// Sample both accelerometers now: `[base, mass]` codes.
+    pub fn read_adc(&mut self) -> [AdcCode; 2] {
+        let o = self.plant.outputs();
+        let s = self.sensors.noise_rms_mps2;
+        let n0 = if s > 0.0 { s * self.rng.normal() } else { 0.0 };
+        let n1 = if s > 0.0 { s * self.rng.normal() } else { 0.0 };
+        [AdcCode(self.sensors.accel.quantise(o.x0_ddot + n0)), AdcCode(self.sensors.accel.quantise(o.x1_ddot + n1))]
+    }
+
+    /// Store the command for the next period.
+    pub fn write_dac(&mut self, code: DacCode) {
+        self.pending = code;
+    }
+
+    /// Integrate one period with the latched command, then latch the pending one.
+    pub fn advance(&mut self) {
+        let v = self.sensors.coil_volts(self.latched);
+        self.plant.step(v);
+        self.latched = self.pending;
+    }
+
+    /// Coil voltage applied during the current period, V.
+    pub fn applied_volts(&self) -> f64 {
+        self.sensors.coil_volts(self.latched)
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &P {
+        &self.plant
+    }
+
+    /// The plant, mutably (to change the excitation).
+    pub fn plant_mut(&mut self) -> &mut P {
+        &mut self.plant
+    }
+
+    /// The sensor configuration.
+    pub fn sensors(&self) -> &SensorConfig {
+        &self.sensors
+    }
+
+    /// Back to rest at t = 0 (plant, noise sequence and converters).
+    pub fn reset(&mut self) {
+        self.plant.reset();
+        self.rng = SplitMix64::new(self.sensors.seed);
+        self.latched = DacCode(0);
+        self.pending = DacCode(0);
+    }
+}
+
+/// Everything about one sample period.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Sample {
+    /// Time of the sample, s.
+    pub t_s: f64,
+    /// True plant motion at `t_s`.
+    pub plant: PlantOutputs,
+    /// Excitation in force.
+    pub excitation_freq_hz: f64,
+    /// Excitation amplitude, m.
+    pub excitation_amplitude_m: f64,
+    /// ADC codes `[base, mass]`.
+    pub adc: [AdcCode; 2],
+    /// What the controller produced.
+    pub control: ControlOutput,
+    /// DAC code written (takes effect at the next sample).
+    pub dac: DacCode,
+    /// Coil voltage applied during this period (the previous command), V.
+    pub v_applied: f64,
+}
+
+/// A rig and a controller stepped together.
+#[derive(Clone, Debug)]
+pub struct ClosedLoop<P: Plant, C: Controller> {
+    /// Plant side.
+    pub rig: SilRig<P>,
+    /// Controller.
+    pub controller: C,
+}
+
+impl<P: Plant, C: Controller> ClosedLoop<P, C> {
+    /// Pair a rig with a controller.
+    pub fn new(rig: SilRig<P>, controller: C) -> Self {
+        Self { rig, controller }
+    }
+
+    /// One sample period, in the order of the module doc.
+    pub fn step(&mut self) -> Sample {
+        let t_s = self.rig.plant.time_s();
+        let plant = self.rig.plant.outputs();
+        let exc: Excitation = self.rig.plant.excitation();
+        let adc = self.rig.read_adc();
+        let s = &self.rig.sensors;
+        let control = self.controller.compute(s.accel_mps2(adc[0]), s.accel_mps2(adc[1]));
+        let dac = s.dac_code(control.v);
+        self.rig.write_dac(dac);
+        self.controller.learn();
+        let v_applied = self.rig.applied_volts();
+        self.rig.advance();
+        Sample {
+            t_s,
+            plant,
+            excitation_freq_hz: exc.freq_hz,
+            excitation_amplitude_m: exc.amplitude_m,
+            adc,
+            control,
+            dac,
+            v_applied,
+        }
+    }
+
+    /// `n` periods, each sample handed to `sink`.
+    pub fn run(&mut self, n: u64, mut sink: impl FnMut(&Sample)) {
+        for _ in 0..n {
+            let s = self.step();
+            sink(&s);
+        }
+    }
+
+    /// Change the excitation from the next sample on (phase-continuous).
+    pub fn set_excitation(&mut self, e: Excitation) {
+        self.rig.plant.set_excitation(e);
+    }
+
+    /// Back to rest at t = 0 with the controller reset.
+    pub fn reset(&mut self) {
+        self.rig.reset();
+        self.controller.reset();
+    }
+}

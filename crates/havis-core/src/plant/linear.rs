@@ -1,0 +1,112 @@
+//! Linear 1-DOF plant with the actuator's electrical state (eqs. 13-17).
+//!
+//! # Design
+//! States `[x1, x1', i_a]`, inputs base `[x0, x0']` and coil voltage `v`:
+//! - `M x1'' = -C0 (x1' - x0') - K (x1 - x0) + KE i_a`  (K = Keq + Ky, eq. 16)
+//! - `L i_a' = v - R i_a`  (eq. 13 without counter-emf)
+//!
+//! which is `(L s + R)(M s^2 + C0 s + K) x1 = (L s + R)(C0 s + K) x0 + KE v`. For simulation the
+//! base comes from a 2-state exosystem appended to the state (see [`crate::lti::ExoDiscrete`]),
+//! so a sinusoidal base and the held voltage are both integrated exactly.
+
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+
+use crate::excitation::Excitation;
+use crate::lti::ExoDiscrete;
+use crate::params::{ParamError, PlantParams};
+use crate::plant::{clamp_voltage, validate_fs, Plant, PlantOutputs};
+
+/// The continuous model as matrices: `x' = A x + B_base [x0, x0'] + b_v v`.
+#[derive(Clone, Copy, Debug)]
+pub struct LinearModel {
+    /// State matrix over `[x1, x1', i_a]`.
+    pub a: Matrix3<f64>,
+    /// Base input matrix over `[x0, x0']`.
+    pub b_base: SMatrix<f64, 3, 2>,
+    /// Voltage input vector.
+    pub b_v: Vector3<f64>,
+}
+
+impl LinearModel {
+    /// Build from validated parameters.
+    pub fn new(p: &PlantParams) -> Result<Self, ParamError> {
+        p.validate()?;
+        let (m, c0, k) = (p.mass_kg, p.damping_n_s_per_m, p.stiffness_n_per_m());
+        let (ke, r, l) = (p.force_constant_n_per_a, p.resistance_ohm, p.inductance_h);
+        #[rustfmt::skip]
+        let a = Matrix3::new(
+            0.0, 1.0, 0.0,
+            -k / m, -c0 / m, ke / m,
+            0.0, 0.0, -r / l,
+        );
+        #[rustfmt::skip]
+        let b_base = SMatrix::<f64, 3, 2>::new(
+            0.0, 0.0,
+            k / m, c0 / m,
+            0.0, 0.0,
+        );
+        Ok(Self { a, b_base, b_v: Vector3::new(0.0, 0.0, 1.0 / l) })
+    }
+}
+
+/// Exactly discretised linear 1-DOF plant with exosystem base.
+#[derive(Clone, Debug)]
+pub struct LinearPlant {
+    exo: ExoDiscrete<5>,
+    voltage_limit_v: f64,
+}
+
+impl LinearPlant {
+    /// Build for parameters `p`, sampling rate `fs_hz` and base excitation.
+    pub fn new(p: &PlantParams, fs_hz: f64, excitation: Excitation) -> Result<Self, ParamError> {
+        let fs = validate_fs(fs_hz)?;
+        let m = LinearModel::new(p)?;
+        let mut a = SMatrix::<f64, 5, 5>::zeros();
+        a.fixed_view_mut::<3, 3>(0, 0).copy_from(&m.a);
+        a.fixed_view_mut::<3, 2>(0, 3).copy_from(&m.b_base);
+        let mut b = SVector::<f64, 5>::zeros();
+        b.fixed_rows_mut::<3>(0).copy_from(&m.b_v);
+        Ok(Self { exo: ExoDiscrete::new(a, b, excitation, 1.0 / fs), voltage_limit_v: p.voltage_limit_v })
+    }
+}
+
+impl Plant for LinearPlant {
+    fn step(&mut self, v_volts: f64) {
+        self.exo.step(clamp_voltage(v_volts, self.voltage_limit_v));
+    }
+
+    fn outputs(&self) -> PlantOutputs {
+        let z = self.exo.state();
+        // Accelerations do not depend on v (it enters through the inductance).
+        let d = self.exo.derivative(0.0);
+        PlantOutputs {
+            x0: z[3],
+            x0_dot: z[4],
+            x0_ddot: d[4],
+            x1: z[0],
+            x1_dot: z[1],
+            x1_ddot: d[1],
+            current_a: z[2],
+        }
+    }
+
+    fn set_excitation(&mut self, excitation: Excitation) {
+        self.exo.set_excitation(excitation)
+    }
+
+    fn excitation(&self) -> Excitation {
+        self.exo.excitation()
+    }
+
+    fn time_s(&self) -> f64 {
+        self.exo.time_s()
+    }
+
+    fn sample_period_s(&self) -> f64 {
+        self.exo.period_s()
+    }
+
+    fn reset(&mut self) {
+        self.exo.reset();
+    }
+}
