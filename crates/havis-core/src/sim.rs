@@ -225,3 +225,100 @@ impl<P: Plant, C: Controller> ClosedLoop<P, C> {
         self.controller.reset();
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::abs;
+    use crate::analysis::continuous::ContinuousLoop;
+    use crate::analysis::digital::{DigitalLoop, LoopPlant};
+    use crate::analysis::lockin::{whole_periods_len, LockIn};
+    use crate::conditioning::ConditionerConfig;
+    use crate::controller::Uncontrolled;
+    use crate::gains::Gains;
+    use crate::linear_controller::LinearLoop;
+    use crate::params::PlantParams;
+    use crate::plant::linear::LinearPlant;
+    use crate::plant::nonlinear::NonlinearPlant;
+
+    /// Converters fine enough (24 bit) and noise-free, so that only the dynamics are compared.
+    const IDEAL: SensorConfig = SensorConfig {
+        accel: ConverterScale { bits: 24, full_scale: 20.0 },
+        dac: ConverterScale { bits: 24, full_scale: 10.0 },
+        amplifier_gain: 2.0,
+        noise_rms_mps2: 0.0,
+        seed: 1,
+    };
+
+    /// Settle for `settle_s`, then lock in on x1 and x0 over >= 2 s of whole periods.
+    fn measure<P: Plant, C: Controller>(cl: &mut ClosedLoop<P, C>, f: f64, fs: f64, settle_s: f64) -> f64 {
+        cl.run((settle_s * fs) as u64, |_| {});
+        let n = whole_periods_len(f, fs, (2.0 * fs) as u64, (20.0 * fs) as u64).unwrap();
+        let (mut l0, mut l1) = (LockIn::new(f, fs), LockIn::new(f, fs));
+        cl.run(n, |s| {
+            l0.push(s.plant.x0);
+            l1.push(s.plant.x1);
+        });
+        abs(l1.amplitude()) / abs(l0.amplitude())
+    }
+
+    #[test]
+    fn discretised_plant_matches_closed_form() {
+        let p = PlantParams::REFERENCE;
+        let a = ContinuousLoop::new(&p, &Gains::ZERO).unwrap();
+        for f in [1.0, 5.5, 20.0] {
+            let plant = LinearPlant::new(&p, 2000.0, Excitation::reference(f)).unwrap();
+            let mut cl = ClosedLoop::new(SilRig::new(plant, IDEAL).unwrap(), Uncontrolled);
+            let t = measure(&mut cl, f, 2000.0, 8.0);
+            let r = t / a.transmissibility(f) - 1.0;
+            // 0.1 % is the bound; the exact discretisation leaves only the decayed
+            // start-up transient (e^{-8 s / 0.22 s}).
+            assert!(r.abs() < 1e-3, "{f} Hz: {t} ({r:e})");
+        }
+    }
+
+    #[test]
+    fn linear_loop_in_time_matches_the_digital_loop_analysis() {
+        // A stable set with every kind of term, through the real conditioning and delay.
+        let g = Gains { kp: 100.0, kv: 300.0, ka: 5.0, kj: 0.01, kpb: 2000.0, kvb: 20.0, kab: -3.0 };
+        let cfg = ConditionerConfig::REFERENCE;
+        let d = DigitalLoop::new(&LoopPlant::OneDof(PlantParams::REFERENCE), &cfg.coefficients().unwrap(), &g).unwrap();
+        assert!(d.stability().stable);
+        for f in [2.0, 5.5, 10.0, 40.0] {
+            let plant = LinearPlant::new(&PlantParams::REFERENCE, 2000.0, Excitation::reference(f)).unwrap();
+            let ctrl = LinearLoop::new(cfg.coefficients().unwrap(), &g, 20.0).unwrap();
+            let mut cl = ClosedLoop::new(SilRig::new(plant, IDEAL).unwrap(), ctrl);
+            let t = measure(&mut cl, f, 2000.0, 40.0);
+            let r = t / d.transmissibility(f) - 1.0;
+            // f32 controller, 24-bit converters, filter transients after 40 s (12 time
+            // constants of the 0.05 Hz corners): within 0.2 %.
+            assert!(r.abs() < 2e-3, "{f} Hz: {t} vs {} ({r:e})", d.transmissibility(f));
+        }
+    }
+
+    #[test]
+    fn nonlinear_spring_agrees_for_small_motion_and_departs_at_large_stroke() {
+        let p = PlantParams::REFERENCE;
+        let fs = 2000.0;
+        let run = |amp: f64, f: f64, nonlinear: bool| {
+            let e = Excitation { amplitude_m: amp, freq_hz: f, phase_rad: 0.0 };
+            if nonlinear {
+                let plant = NonlinearPlant::new(&p, fs, e).unwrap();
+                measure(&mut ClosedLoop::new(SilRig::new(plant, IDEAL).unwrap(), Uncontrolled), f, fs, 8.0)
+            } else {
+                let plant = LinearPlant::new(&p, fs, e).unwrap();
+                measure(&mut ClosedLoop::new(SilRig::new(plant, IDEAL).unwrap(), Uncontrolled), f, fs, 8.0)
+            }
+        };
+        for f in [1.0, 5.5, 20.0] {
+            let (lin, nl) = (run(1e-4, f, false), run(1e-4, f, true));
+            let r = nl / lin - 1.0;
+            assert!(r.abs() < 5e-3, "0.1 mm at {f} Hz: {r:e}");
+        }
+        // At 10 mm near resonance the stroke is a large part of the spring volume.
+        let (lin, nl) = (run(1e-2, 5.5, false), run(1e-2, 5.5, true));
+        let r = nl / lin - 1.0;
+        std::println!("10 mm base motion at 5.5 Hz: nonlinear |T| = {nl:.4}, linear {lin:.4} ({:+.1} %)", r * 100.0);
+        assert!(r.abs() > 0.02, "{r}");
+    }
+}

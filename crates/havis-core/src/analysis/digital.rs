@@ -1,0 +1,336 @@
+//! The digital closed loop as it runs: conditioning, sampling, one-sample delay, ZOH.
+//!
+//! # Design
+//! At the sample instants the loop is exactly linear (quantisation and noise aside):
+//! - the plant's response to the sinusoidal exciter is the continuous steady state
+//!   `Y_e(jw)`, sampled;
+//! - its response to the held coil voltage is the ZOH-discretised `P(z) = C (zI - Phi)^-1 Gamma`;
+//! - the controller is `V = -z^-1 [Cm(z) A1 + Cb(z) A0]` with `Cm = Kp Hx + Kv Hv + Ka + Kj Hj`
+//!   and `Cb = Kpb Hx + Kvb Hv + Kab` built from the conditioning filters' own responses
+//!   (the `f32` coefficients the filters run with) and `z^-1` the command delay of
+//!   [`crate::sim`].
+//!
+//! Solving for `V` gives `X1` and `X0` and `T = |X1 / X0|` at the sample instants, which is
+//! what a lock-in on the sampled true motion measures. Stability: the eigenvalues of the
+//! closed-loop transition matrix over plant, filter and delay states, computed in the delta
+//! domain `(Phi_cl - I)/T` (eigenvalues `(z - 1)/T`) so that the filter poles clustered at
+//! `z = 1 - 1.6e-4` are resolved; stable when the spectral radius is below one.
+//! [`DigitalLoop::learned_limit`] is the transmissibility when a learning controller has
+//! driven `V_L` to zero at the excitation frequency (the feedback-error-learning limit).
+
+use core::f64::consts::PI;
+
+use nalgebra::{SMatrix, SVector};
+
+use super::{abs, Stability};
+use crate::conditioning::{ConditionerCoeffs, Section};
+use crate::gains::Gains;
+use crate::lti::expm_and_integral;
+use crate::params::{BaseParams, ParamError, PlantParams};
+use crate::plant::linear::LinearModel;
+use crate::plant::rig::rig_matrices;
+use crate::Complex;
+
+/// Plant states in the analysis (5: the rig's; the 1-DOF model uses the first 3).
+const NP: usize = 5;
+/// Closed-loop states: 5 plant, 9 filter (4 per integrator chain, 1 differentiator),
+/// 1 delay, 1 unused (kept at z = 0).
+const NQ: usize = 16;
+
+type C64 = Complex<f64>;
+
+/// Which plant the digital loop is closed around.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LoopPlant {
+    /// Linear 1-DOF; the base motion is the excitation.
+    OneDof(PlantParams),
+    /// The 2-DOF rig; the excitation moves the base's springs.
+    Rig(PlantParams, BaseParams),
+}
+
+/// A linear output `c . x + d . [e, e', e'']`.
+#[derive(Clone, Copy, Debug)]
+struct Output {
+    c: SVector<f64, NP>,
+    d: [f64; 3],
+}
+
+/// The sampled-data closed loop of a plant, the conditioning filters and a gain set.
+#[derive(Clone, Debug)]
+pub struct DigitalLoop {
+    gains: Gains,
+    coeffs: ConditionerCoeffs,
+    n_states: usize,
+    a: SMatrix<f64, NP, NP>,
+    be: SMatrix<f64, NP, 2>,
+    phi: SMatrix<f64, NP, NP>,
+    psi: SMatrix<f64, NP, NP>,
+    gamma: SVector<f64, NP>,
+    x0: Output,
+    x1: Output,
+    a0: Output,
+    a1: Output,
+}
+
+impl DigitalLoop {
+    /// Build for a plant, conditioning coefficients (their `fs_hz` is the sampling rate) and
+    /// gains.
+    pub fn new(plant: &LoopPlant, coeffs: &ConditionerCoeffs, gains: &Gains) -> Result<Self, ParamError> {
+        gains.validate()?;
+        let mut a = SMatrix::<f64, NP, NP>::zeros();
+        let mut bv = SVector::<f64, NP>::zeros();
+        let mut be = SMatrix::<f64, NP, 2>::zeros();
+        let e = |i: usize| {
+            let mut v = SVector::<f64, NP>::zeros();
+            v[i] = 1.0;
+            v
+        };
+        let (n_states, x0, a0) = match plant {
+            LoopPlant::OneDof(p) => {
+                let m = LinearModel::new(p)?;
+                a.fixed_view_mut::<3, 3>(0, 0).copy_from(&m.a);
+                bv.fixed_rows_mut::<3>(0).copy_from(&m.b_v);
+                be.fixed_view_mut::<3, 2>(0, 0).copy_from(&m.b_base);
+                let zero = SVector::zeros();
+                (3, Output { c: zero, d: [1.0, 0.0, 0.0] }, Output { c: zero, d: [0.0, 0.0, 1.0] })
+            }
+            LoopPlant::Rig(p, b) => {
+                let (a5, bv5, be5) = rig_matrices(p, b)?;
+                a = a5;
+                bv = bv5;
+                be = be5;
+                let a0 = Output { c: a.row(4).transpose(), d: [be[(4, 0)], be[(4, 1)], 0.0] };
+                (5, Output { c: e(3), d: [0.0; 3] }, a0)
+            }
+        };
+        let x1 = Output { c: e(0), d: [0.0; 3] };
+        let a1 = Output { c: a.row(1).transpose(), d: [be[(1, 0)], be[(1, 1)], 0.0] };
+        let t = 1.0 / coeffs.fs_hz;
+        let (phi, psi) = expm_and_integral(&a, t);
+        let gamma = psi * bv;
+        Ok(Self { gains: *gains, coeffs: *coeffs, n_states, a, be, phi, psi, gamma, x0, x1, a0, a1 })
+    }
+
+    fn period(&self) -> f64 {
+        1.0 / self.coeffs.fs_hz
+    }
+
+    /// Controller polynomials `(Cm, Cb)` at `f_hz` (without the delay).
+    fn controller(&self, f_hz: f64) -> (C64, C64) {
+        let g = &self.gains;
+        let hv = self.coeffs.velocity_response(f_hz);
+        let hx = self.coeffs.displacement_response(f_hz);
+        let hj = self.coeffs.jerk_response(f_hz);
+        let cm = hx * g.kp + hv * g.kv + hj * g.kj + g.ka;
+        let cb = hx * g.kpb + hv * g.kvb + g.kab;
+        (cm, cb)
+    }
+
+    /// Open-loop pieces at `f_hz`: exciter responses and voltage responses of
+    /// `[x0, x1, a0, a1]` at the sample instants.
+    fn pieces(&self, f_hz: f64) -> Option<([C64; 4], [C64; 4])> {
+        let w = 2.0 * PI * f_hz;
+        let jw = C64::new(0.0, w);
+        let cplx = |m: &SMatrix<f64, NP, NP>| m.map(|x| C64::new(x, 0.0));
+        let eye = SMatrix::<C64, NP, NP>::identity();
+        let u = self.be.map(|x| C64::new(x, 0.0)) * nalgebra::Vector2::new(C64::new(1.0, 0.0), jw);
+        let xe = (eye * jw - cplx(&self.a)).lu().solve(&u)?;
+        let z = C64::new(libm::cos(w * self.period()), libm::sin(w * self.period()));
+        let g = self.gamma.map(|x| C64::new(x, 0.0));
+        let xv = (eye * z - cplx(&self.phi)).lu().solve(&g)?;
+        let outs = [&self.x0, &self.x1, &self.a0, &self.a1];
+        let dot = |c: &SVector<f64, NP>, v: &SVector<C64, NP>| {
+            let mut s = C64::new(0.0, 0.0);
+            for i in 0..NP {
+                s += v[i] * c[i];
+            }
+            s
+        };
+        let mut ye = [C64::new(0.0, 0.0); 4];
+        let mut pv = [C64::new(0.0, 0.0); 4];
+        for (k, o) in outs.iter().enumerate() {
+            ye[k] = dot(&o.c, &xe) + C64::new(o.d[0], 0.0) + jw * o.d[1] - C64::new(w * w * o.d[2], 0.0);
+            pv[k] = dot(&o.c, &xv);
+        }
+        Some((ye, pv))
+    }
+
+    /// Complex `X1/X0` at the sample instants for a sinusoidal excitation at `f_hz`
+    /// (below the Nyquist frequency).
+    pub fn response(&self, f_hz: f64) -> C64 {
+        let Some((ye, pv)) = self.pieces(f_hz) else {
+            return C64::new(f64::NAN, f64::NAN);
+        };
+        let (cm, cb) = self.controller(f_hz);
+        let th = 2.0 * PI * f_hz * self.period();
+        let zi = C64::new(libm::cos(th), -libm::sin(th));
+        let one = C64::new(1.0, 0.0);
+        let v = -(zi * (cm * ye[3] + cb * ye[2])) / (one + zi * (cm * pv[3] + cb * pv[2]));
+        (ye[1] + pv[1] * v) / (ye[0] + pv[0] * v)
+    }
+
+    /// `|X1/X0|` at `f_hz`.
+    pub fn transmissibility(&self, f_hz: f64) -> f64 {
+        abs(self.response(f_hz))
+    }
+
+    /// `|X1/X0|` when a learning controller has made `V_L = 0` at `f_hz` (the command is then
+    /// whatever sinusoid achieves it; the linear gains only define which motion is nulled).
+    pub fn learned_limit(&self, f_hz: f64) -> f64 {
+        let Some((ye, pv)) = self.pieces(f_hz) else {
+            return f64::NAN;
+        };
+        let (cm, cb) = self.controller(f_hz);
+        let v = -(cm * ye[3] + cb * ye[2]) / (cm * pv[3] + cb * pv[2]);
+        abs((ye[1] + pv[1] * v) / (ye[0] + pv[0] * v))
+    }
+
+    /// The closed-loop transition matrix in the delta domain, `(Phi_cl - I) / T`.
+    pub fn delta_matrix(&self) -> SMatrix<f64, NQ, NQ> {
+        let t = self.period();
+        let g = &self.gains;
+        let c = &self.coeffs;
+        let unit = |i: usize| {
+            let mut v = SVector::<f64, NQ>::zeros();
+            v[i] = 1.0;
+            v
+        };
+        let over_plant = |o: &Output| {
+            let mut v = SVector::<f64, NQ>::zeros();
+            v.fixed_rows_mut::<NP>(0).copy_from(&o.c);
+            v
+        };
+        // State layout: 0..5 plant, 5..9 base chain, 9..13 mass chain, 13 jerk, 14 delay, 15 unused.
+        let mut rows = SMatrix::<f64, NQ, NQ>::zeros(); // rows of (Phi_cl - I)
+        let section = |sec: &Section, input: SVector<f64, NQ>, si: usize, rows: &mut SMatrix<f64, NQ, NQ>| {
+            let (b0, b1, a1) = (sec.b0 as f64, sec.b1 as f64, sec.a1 as f64);
+            let y = input * b0 + unit(si);
+            let next = input * (b1 - a1 * b0) + unit(si) * (-a1 - 1.0);
+            rows.set_row(si, &next.transpose());
+            y
+        };
+        let a0 = over_plant(&self.a0);
+        let a1 = over_plant(&self.a1);
+        let chain = |a: SVector<f64, NQ>, base: usize, rows: &mut SMatrix<f64, NQ, NQ>| {
+            let y1 = section(&c.high_pass, a, base, rows);
+            let vel = section(&c.integrator, y1, base + 1, rows);
+            let y3 = section(&c.high_pass, vel, base + 2, rows);
+            let pos = section(&c.integrator, y3, base + 3, rows);
+            (pos, vel)
+        };
+        let (pos0, vel0) = chain(a0, 5, &mut rows);
+        let (pos1, vel1) = chain(a1, 9, &mut rows);
+        let jerk = {
+            let sec = &c.differentiator;
+            let (b0, b1, a1c) = (sec.b0 as f64, sec.b1 as f64, sec.a1 as f64);
+            let y = a1 * b0 + unit(13);
+            let next = a1 * (b1 - a1c * b0) + unit(13) * (-a1c - 1.0);
+            rows.set_row(13, &next.transpose());
+            y
+        };
+        let u = -(pos1 * g.kp + vel1 * g.kv + a1 * g.ka + jerk * g.kj + pos0 * g.kpb + vel0 * g.kvb + a0 * g.kab);
+        rows.set_row(14, &(u - unit(14)).transpose());
+        // Plant: x <- Phi x + Gamma d, with Phi - I = A Psi (no cancellation).
+        let phi_m_i = self.a * self.psi;
+        for i in 0..NP {
+            let mut r = SVector::<f64, NQ>::zeros();
+            if i < self.n_states {
+                for j in 0..NP {
+                    r[j] = phi_m_i[(i, j)];
+                }
+                r[14] = self.gamma[i];
+            } else {
+                r[i] = -1.0; // unused plant slot: z = 0
+            }
+            rows.set_row(i, &r.transpose());
+        }
+        rows[(15, 15)] = -1.0;
+        rows / t
+    }
+
+    /// Closed-loop eigenvalues in the z-plane (16, including unused states at z = 0), or
+    /// `None` if the eigen-solver did not converge.
+    pub fn eigenvalues(&self) -> Option<[C64; NQ]> {
+        let m = self.delta_matrix();
+        let schur = nalgebra::linalg::Schur::try_new(m, 1e-15, 10_000)?;
+        let ev = schur.complex_eigenvalues();
+        let t = self.period();
+        let mut out = [C64::new(0.0, 0.0); NQ];
+        for i in 0..NQ {
+            out[i] = C64::new(1.0, 0.0) + ev[i] * t;
+        }
+        Some(out)
+    }
+
+    /// Stable when the spectral radius is below one; `margin` = radius - 1. A solver failure
+    /// is reported as unstable with an infinite margin.
+    pub fn stability(&self) -> Stability {
+        match self.eigenvalues() {
+            Some(ev) => {
+                let r = ev.iter().map(|z| abs(*z)).fold(0.0, f64::max);
+                Stability { stable: r < 1.0, margin: r - 1.0 }
+            }
+            None => Stability { stable: false, margin: f64::INFINITY },
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::analysis::continuous::ContinuousLoop;
+    use crate::conditioning::ConditionerConfig;
+
+    fn one_dof(g: Gains) -> DigitalLoop {
+        let c = ConditionerConfig::REFERENCE.coefficients().unwrap();
+        DigitalLoop::new(&LoopPlant::OneDof(PlantParams::REFERENCE), &c, &g).unwrap()
+    }
+
+    #[test]
+    fn uncontrolled_digital_loop_is_the_analog_plant() {
+        let d = one_dof(Gains::ZERO);
+        let c = ContinuousLoop::new(&PlantParams::REFERENCE, &Gains::ZERO).unwrap();
+        for f in [0.5, 1.0, 5.5, 20.0, 50.0] {
+            let r = abs(d.response(f) - c.response(f)) / abs(c.response(f));
+            assert!(r < 1e-9, "{f} Hz: {r:e}");
+        }
+        assert!(d.stability().stable);
+    }
+
+    #[test]
+    fn rig_transmissibility_ignores_base_dynamics_when_uncontrolled() {
+        // |X1/X0| depends only on the mass equation when no voltage is applied.
+        let c = ConditionerConfig::REFERENCE.coefficients().unwrap();
+        let rig = DigitalLoop::new(&LoopPlant::Rig(PlantParams::REFERENCE, BaseParams::REFERENCE), &c, &Gains::ZERO).unwrap();
+        let d = one_dof(Gains::ZERO);
+        for f in [1.0, 5.5, 30.0] {
+            assert!((rig.transmissibility(f) / d.transmissibility(f) - 1.0).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn slow_sampling_limit_approaches_the_analog_loop() {
+        // A stable mass-velocity set: at 20 kHz with 0.01 Hz integrator corners the digital
+        // loop is within 1 % of eq. (24) over 2-20 Hz (the corners' phase lead, 0.6 deg at
+        // 2 Hz, and the 50 us delay are the only differences).
+        let g = Gains { kv: 500.0, ..Gains::ZERO };
+        let cfg = ConditionerConfig { integrator_corner_hz: 0.01, ..ConditionerConfig::at_rate(20_000.0) };
+        let c = cfg.coefficients().unwrap();
+        let d = DigitalLoop::new(&LoopPlant::OneDof(PlantParams::REFERENCE), &c, &g).unwrap();
+        let a = ContinuousLoop::new(&PlantParams::REFERENCE, &g).unwrap();
+        for f in [2.0, 5.5, 20.0] {
+            let r = d.transmissibility(f) / a.transmissibility(f) - 1.0;
+            assert!(r.abs() < 0.01, "{f} Hz: {r}");
+        }
+        assert!(d.stability().stable);
+    }
+
+    #[test]
+    fn stability_verdicts() {
+        assert!(one_dof(Gains { kv: 500.0, ..Gains::ZERO }).stability().stable);
+        assert!(!one_dof(Gains::PAPER_FIG5).stability().stable);
+        // Positive acceleration feedback beyond M / (KE/R) makes the loop unstable
+        // (it cancels the mass): Ka = -30 V s^2/m.
+        assert!(!one_dof(Gains { ka: -30.0, ..Gains::ZERO }).stability().stable);
+    }
+}

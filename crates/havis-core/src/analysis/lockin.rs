@@ -1,0 +1,109 @@
+//! Single-bin DFT (lock-in) estimate of a sinusoid's complex amplitude.
+//!
+//! # Design
+//! For samples `x[k]` at rate `fs` and a reference frequency `f`, the estimate is
+//! `X = (2/N) sum x[k] e^{-j 2 pi f k / fs}` over `N` samples. When `N f / fs` is an integer
+//! (a whole number of periods), DC and every harmonic of `f` fall exactly on the zeros of the
+//! window's response and are rejected; [`whole_periods_len`] picks such an `N`.
+//! Streaming, no storage: the reference phasor is computed from the sample index with `libm`
+//! at every sample, so no rotation error accumulates over long windows.
+
+use core::f64::consts::PI;
+
+use crate::Complex;
+
+/// The smallest window length `N >= min_len` (samples) holding a whole number of periods of
+/// `f_hz` at `fs_hz`, i.e. `N f / fs` integer within 1e-9, searched up to `max_len`.
+pub fn whole_periods_len(f_hz: f64, fs_hz: f64, min_len: u64, max_len: u64) -> Option<u64> {
+    if !(f_hz > 0.0 && fs_hz > 0.0) {
+        return None;
+    }
+    let ratio = f_hz / fs_hz; // periods per sample
+    let mut periods = libm::ceil(min_len as f64 * ratio - 1e-9);
+    if periods < 1.0 {
+        periods = 1.0;
+    }
+    loop {
+        let n = periods / ratio;
+        let nr = libm::round(n);
+        if nr > max_len as f64 {
+            return None;
+        }
+        if libm::fabs(n - nr) < 1e-9 * n.max(1.0) && nr >= min_len as f64 {
+            return Some(nr as u64);
+        }
+        periods += 1.0;
+    }
+}
+
+/// Streaming single-bin DFT.
+#[derive(Clone, Copy, Debug)]
+pub struct LockIn {
+    w: f64,
+    k: u64,
+    acc: Complex<f64>,
+}
+
+impl LockIn {
+    /// Reference at `f_hz` for samples at `fs_hz`; `k = 0` is the first sample pushed.
+    pub fn new(f_hz: f64, fs_hz: f64) -> Self {
+        Self { w: 2.0 * PI * f_hz / fs_hz, k: 0, acc: Complex::new(0.0, 0.0) }
+    }
+
+    /// Add one sample.
+    pub fn push(&mut self, x: f64) {
+        let th = self.w * self.k as f64;
+        self.acc += Complex::new(libm::cos(th), -libm::sin(th)) * x;
+        self.k += 1;
+    }
+
+    /// Samples so far.
+    pub fn len(&self) -> u64 {
+        self.k
+    }
+
+    /// `true` before the first sample.
+    pub fn is_empty(&self) -> bool {
+        self.k == 0
+    }
+
+    /// Complex amplitude `(2/N) sum x e^{-j w k}` (phase relative to a cosine at k = 0).
+    pub fn amplitude(&self) -> Complex<f64> {
+        if self.k == 0 {
+            Complex::new(0.0, 0.0)
+        } else {
+            self.acc * (2.0 / self.k as f64)
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exact_on_whole_periods_with_dc_and_harmonic() {
+        let (fs, f) = (2000.0, 7.5);
+        let n = whole_periods_len(f, fs, 4000, 100_000).unwrap();
+        assert_eq!(n, 4000); // 15 periods
+        let mut l = LockIn::new(f, fs);
+        for k in 0..n {
+            let t = k as f64 / fs;
+            l.push(0.3 + 1.5 * libm::cos(2.0 * PI * f * t - 0.4) + 0.7 * libm::sin(2.0 * PI * 2.0 * f * t));
+        }
+        let a = l.amplitude();
+        assert!((crate::analysis::abs(a) - 1.5).abs() < 1e-12);
+        assert!((libm::atan2(a.im, a.re) + 0.4).abs() < 1e-12);
+    }
+
+    #[test]
+    fn window_length_search() {
+        // 0.5 Hz at 2 kHz: 4000 samples per period.
+        assert_eq!(whole_periods_len(0.5, 2000.0, 1, 10_000), Some(4000));
+        // 3 Hz at 2 kHz: 2000/3 samples per period, so 3 periods = 2000 samples.
+        assert_eq!(whole_periods_len(3.0, 2000.0, 1000, 10_000), Some(2000));
+        assert_eq!(whole_periods_len(0.0, 2000.0, 1, 10), None);
+        // Irrational ratio: no whole window below the cap.
+        assert_eq!(whole_periods_len(core::f64::consts::PI, 2000.0, 1, 100_000), None);
+    }
+}
