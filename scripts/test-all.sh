@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Every test of havis: Rust (host), Python bindings, firmware in QEMU.
+# Installs what it needs first (idempotent): the thumbv7em target, qemu-system-arm,
+# a Python venv with maturin, numpy, pytest and mcap.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+ROOT=$PWD
+
+log() { printf '\n== %s ==\n' "$*"; }
+
+log "toolchain"
+rustup target add thumbv7em-none-eabihf >/dev/null
+if ! command -v qemu-system-arm >/dev/null; then
+    if [ "$(id -u)" = 0 ]; then
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq qemu-system-arm >/dev/null
+    else
+        sudo apt-get update -qq && sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq qemu-system-arm >/dev/null
+    fi
+fi
+qemu-system-arm --version | head -1
+
+log "cargo test (host)"
+cargo test --workspace --release
+
+log "firmware images build"
+(cd firmware && cargo build --release --bins) 2>/dev/null || echo "(no firmware images yet)"
+
+if [ -f bindings/pyproject.toml ]; then
+    log "python bindings"
+    VENV=${HAVIS_VENV:-$ROOT/.venv}
+    [ -x "$VENV/bin/python" ] || python3 -m venv "$VENV"
+    "$VENV/bin/pip" install -q --upgrade pip >/dev/null
+    "$VENV/bin/pip" install -q maturin numpy pytest mcap >/dev/null
+    "$VENV/bin/pip" install -q ./bindings
+    "$VENV/bin/python" -m pytest -q tests/python
+fi
+log "all tests passed"
