@@ -4,3 +4,4 @@
 //! and MCAP logging, on top of the `no_std` `havis-core`.
 
 pub mod analysis_report;
+pub mod tuning;

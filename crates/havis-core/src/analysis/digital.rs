@@ -169,6 +169,17 @@ impl DigitalLoop {
         (ye[1] + pv[1] * v) / (ye[0] + pv[0] * v)
     }
 
+    /// The command phasor `V*` (per unit exciter amplitude) that makes `X1 = 0` at `f_hz`,
+    /// with the measured acceleration phasors `(A0, A1)` it produces. Used for tuning.
+    pub fn cancelling_command(&self, f_hz: f64) -> Option<(C64, C64, C64)> {
+        let (ye, pv) = self.pieces(f_hz)?;
+        if abs(pv[1]) == 0.0 {
+            return None;
+        }
+        let v = -ye[1] / pv[1];
+        Some((v, ye[2] + pv[2] * v, ye[3] + pv[3] * v))
+    }
+
     /// `|X1/X0|` at `f_hz`.
     pub fn transmissibility(&self, f_hz: f64) -> f64 {
         abs(self.response(f_hz))
@@ -251,7 +262,7 @@ impl DigitalLoop {
     /// Closed-loop eigenvalues in the z-plane (16, including unused states at z = 0), or
     /// `None` if the eigen-solver did not converge.
     pub fn eigenvalues(&self) -> Option<[C64; NQ]> {
-        let m = self.delta_matrix();
+        let m = balance(self.delta_matrix());
         let schur = nalgebra::linalg::Schur::try_new(m, 1e-15, 10_000)?;
         let ev = schur.complex_eigenvalues();
         let t = self.period();
@@ -273,6 +284,52 @@ impl DigitalLoop {
             None => Stability { stable: false, margin: f64::INFINITY },
         }
     }
+}
+
+/// Parlett-Reinsch balancing: a diagonal similarity `D^-1 M D` (powers of two, so exact)
+/// that makes each row and column comparable in norm. Large gains couple states of very
+/// different scales (metres against volts); unbalanced, the QR iteration may not converge.
+fn balance<const N: usize>(mut m: SMatrix<f64, N, N>) -> SMatrix<f64, N, N> {
+    const RADIX: f64 = 2.0;
+    for _ in 0..100 {
+        let mut converged = true;
+        for i in 0..N {
+            let (mut c, mut r) = (0.0, 0.0);
+            for j in 0..N {
+                if j != i {
+                    c += libm::fabs(m[(j, i)]);
+                    r += libm::fabs(m[(i, j)]);
+                }
+            }
+            if c == 0.0 || r == 0.0 {
+                continue;
+            }
+            let s = c + r;
+            let mut f = 1.0;
+            let (mut cc, mut rr) = (c, r);
+            while cc < rr / RADIX {
+                cc *= RADIX;
+                rr /= RADIX;
+                f *= RADIX;
+            }
+            while cc >= rr * RADIX {
+                cc /= RADIX;
+                rr *= RADIX;
+                f /= RADIX;
+            }
+            if (cc + rr) < 0.95 * s {
+                converged = false;
+                for j in 0..N {
+                    m[(i, j)] /= f;
+                    m[(j, i)] *= f;
+                }
+            }
+        }
+        if converged {
+            break;
+        }
+    }
+    m
 }
 
 #[cfg(test)]
@@ -329,6 +386,10 @@ mod tests {
     fn stability_verdicts() {
         assert!(one_dof(Gains { kv: 500.0, ..Gains::ZERO }).stability().stable);
         assert!(!one_dof(Gains::PAPER_FIG5).stability().stable);
+        // Large base gains are feed-forward on the 1-DOF plant: they never destabilise it
+        // (and the eigen-solver must still converge with them).
+        let big = Gains { kv: 500.0, kpb: 1e6, kvb: 1e4, kab: 100.0, ..Gains::ZERO };
+        assert!(one_dof(big).stability().stable);
         // Positive acceleration feedback beyond M / (KE/R) makes the loop unstable
         // (it cancels the mass): Ka = -30 V s^2/m.
         assert!(!one_dof(Gains { ka: -30.0, ..Gains::ZERO }).stability().stable);
