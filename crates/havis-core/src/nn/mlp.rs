@@ -1,0 +1,661 @@
+//! The fixed-size network: `INPUTS` -> `HIDDEN` tanh units -> one linear output (volts).
+//!
+//! # Design
+//! Owns the weights ([`MlpWeights`], a plain `#[repr(C)]` block that can sit in a `static`
+//! and be flashed), copies of its bounds ([`MlpLimits`], validated once) and the cache of
+//! the last forward pass (hidden activations, unclamped output, optionally the input).
+//!
+//! Per sample: [`Mlp::forward`] (about `2 INPUTS HIDDEN` FLOPs and `HIDDEN` `tanhf`), then,
+//! after the command has left, [`Mlp::backward_update`] (about `2 INPUTS HIDDEN` FLOPs).
+//! Units: inputs are normalised (dimensionless, O(1)), the output is volts at the coil.
+//!
+//! ## Learning rule (feedback-error learning, paper section 3)
+//! The linear controller's output `V_L` is the error signal. One step per sample is gradient
+//! descent on `E(w) = 0.5 (t - V_N(w))^2` with the target `t = V_N(w0) + V_L` held fixed at
+//! its value for the current weights `w0`: `dE/dw = -V_L dV_N/dw`, so
+//! `w <- w + lr_eff V_L phi` with `phi = dV_N/dw (w0, x)`. The network output moves towards
+//! `V_N + V_L`, i.e. it takes over what the linear controller still has to supply, and `V_L`
+//! shrinks as the network learns.
+//!
+//! ## Bounded learning (NLMS-like step)
+//! `lr_eff = lr / ||phi||^2`. To first order the output for the same input then changes by
+//! `phi . dw = lr V_L`: `lr` is the dimensionless fraction of the error corrected per step,
+//! whatever the input scale or the size of the network; `0 < lr < 2` is the classical
+//! stable range of NLMS. No epsilon is needed: `phi` contains `dV_N/db2 = 1`, so
+//! `||phi||^2 = 1 + sum h_j^2 + (1 + ||x||^2) sum g_j^2 >= 1`, with
+//! `g_j = w2_j (1 - h_j^2)` = `dV_N/da_j`.
+//! After the step every weight is clamped to `+/- weight_max`; the output is clamped to
+//! `+/- output_max` (the actuator limit). When the output is clamped and the error asks for
+//! more in the same direction, the step is skipped (the clamped output has zero gradient;
+//! this is the anti-windup that keeps the weights from creeping to their bound).
+//!
+//! ## Non-finite guard
+//! [`Mlp::forward`] checks `sum_j a_j + z` (pre-activations plus output; `HIDDEN + 1`
+//! additions). Any NaN/Inf in an input, in `w1`/`b1` (via `a_j`; `0 * Inf` is NaN too) or in
+//! `w2`/`b2`/`h` (via `z`) makes that sum non-finite; the forward then returns `NaN` and
+//! refuses the next update. [`Mlp::backward_update`] checks the step factor `k = lr V_L /
+//! ||phi||^2` (error, learning rate, gradient scale). With finite weights, inputs and `k`
+//! every updated weight is `clamp(w + k g x)` of finite values: an overflow gives +/-Inf,
+//! which the clamp bounds, and NaN would need `Inf - Inf` or `0 * Inf`, which cannot occur.
+//! So the updated weights are finite by construction and no per-weight scan is needed on
+//! the per-sample path; [`MlpWeights::is_finite`] does the full scan off it.
+//!
+//! Arithmetic order is fixed (four-way split dot products, no FMA contraction in Rust), so
+//! results are bit-identical across targets.
+
+use super::rng::SplitMix64;
+use crate::params::ParamError;
+
+/// The weights, in the order in which they are flattened.
+///
+/// Layout (`#[repr(C)]`, all `f32`, no padding): `w1[j][i]` from input `i` to hidden unit
+/// `j` (row-major, `HIDDEN` rows of `INPUTS`), `b1[j]` hidden biases, `w2[j]` from hidden
+/// unit `j` to the output, `b2` output bias. The output is
+/// `V_N = b2 + sum_j w2[j] tanh(b1[j] + sum_i w1[j][i] x[i])`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MlpWeights<const INPUTS: usize, const HIDDEN: usize> {
+    /// Input-to-hidden weights, `[hidden][input]`.
+    pub w1: [[f32; INPUTS]; HIDDEN],
+    /// Hidden biases.
+    pub b1: [f32; HIDDEN],
+    /// Hidden-to-output weights, volts per unit activation.
+    pub w2: [f32; HIDDEN],
+    /// Output bias, volts.
+    pub b2: f32,
+}
+
+impl<const INPUTS: usize, const HIDDEN: usize> MlpWeights<INPUTS, HIDDEN> {
+    /// Number of parameters: `HIDDEN INPUTS + 2 HIDDEN + 1`.
+    pub const PARAMS: usize = HIDDEN * INPUTS + 2 * HIDDEN + 1;
+
+    /// All weights zero (output identically 0).
+    pub const ZERO: Self = Self { w1: [[0.0; INPUTS]; HIDDEN], b1: [0.0; HIDDEN], w2: [0.0; HIDDEN], b2: 0.0 };
+
+    /// Deterministic initialisation from `seed` (SplitMix64, row-major draw order).
+    ///
+    /// - `w1 ~ U(-1, 1) / sqrt(INPUTS)`: for inputs of unit amplitude a pre-activation has a
+    ///   standard deviation of about `sqrt(INPUTS / (3 INPUTS))` = 0.58, in the near-linear part
+    ///   of tanh, whatever the number of taps.
+    /// - `b1 = 0`: the network starts odd in its input, like the linear law it learns from.
+    /// - `w2 = 0, b2 = 0`: `V_N` is exactly 0 when hybrid mode switches on (no bump).
+    pub fn seeded(seed: u64) -> Self {
+        let mut rng = SplitMix64::new(seed);
+        let scale = 1.0 / libm::sqrtf(INPUTS.max(1) as f32);
+        let mut w = Self::ZERO;
+        for v in w.w1.iter_mut().flatten() {
+            *v = rng.next_symmetric() * scale;
+        }
+        w
+    }
+
+    /// Every weight in the flat order `w1` (row-major), `b1`, `w2`, `b2`.
+    pub fn iter(&self) -> impl Iterator<Item = &f32> + '_ {
+        self.w1.iter().flatten().chain(self.b1.iter()).chain(self.w2.iter()).chain(core::iter::once(&self.b2))
+    }
+
+    /// Every weight, mutable, in the flat order of [`MlpWeights::iter`].
+    pub fn iter_mut(&mut self) -> impl Iterator<Item = &mut f32> + '_ {
+        self.w1
+            .iter_mut()
+            .flatten()
+            .chain(self.b1.iter_mut())
+            .chain(self.w2.iter_mut())
+            .chain(core::iter::once(&mut self.b2))
+    }
+
+    /// Full scan: are all weights finite? (`PARAMS` checks; diagnostics, not per sample.)
+    pub fn is_finite(&self) -> bool {
+        self.iter().all(|w| w.is_finite())
+    }
+}
+
+/// Bounds of a network: weight magnitude and output magnitude.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MlpLimits {
+    weight_max: f32,
+    output_max: f32,
+}
+
+impl MlpLimits {
+    /// Largest accepted bound (either field): beyond it a bound protects nothing in `f32`.
+    pub const BOUND_MAX: f32 = 1.0e6;
+
+    /// Validated bounds: each finite and in `(0, 1e6]`. `const`, so a flashed network can be
+    /// built at compile time.
+    pub const fn new(weight_max: f32, output_max: f32) -> Result<Self, ParamError> {
+        if !(weight_max > 0.0 && weight_max <= Self::BOUND_MAX) {
+            return Err(ParamError { field: "weight_max", value: weight_max as f64, allowed: "finite and in (0, 1e6]" });
+        }
+        if !(output_max > 0.0 && output_max <= Self::BOUND_MAX) {
+            return Err(ParamError { field: "output_max", value: output_max as f64, allowed: "finite and in (0, 1e6]" });
+        }
+        Ok(Self { weight_max, output_max })
+    }
+
+    /// Weight bound: every weight stays in `[-weight_max, weight_max]`.
+    pub const fn weight_max(&self) -> f32 {
+        self.weight_max
+    }
+
+    /// Output bound, volts: the output stays in `[-output_max, output_max]`.
+    pub const fn output_max(&self) -> f32 {
+        self.output_max
+    }
+}
+
+/// Why a learning step was refused.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StepError {
+    /// A non-finite error, learning rate or gradient scale (weights are left unchanged).
+    NonFinite,
+    /// No valid forward pass to learn from: none since the last update, the last one was
+    /// non-finite, or it did not cache its input (see [`Mlp::backward_update`]).
+    NoForward,
+}
+
+/// Which forward pass the cache holds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Cache {
+    /// Nothing valid to learn from.
+    Empty,
+    /// Hidden activations valid, input not copied ([`Mlp::forward_borrowed`]).
+    Hidden,
+    /// Hidden activations and input copy valid ([`Mlp::forward`]).
+    HiddenAndInput,
+}
+
+/// One-hidden-layer network with its forward cache. See the module docs for the rule.
+#[derive(Clone, Debug)]
+pub struct Mlp<const INPUTS: usize, const HIDDEN: usize> {
+    weights: MlpWeights<INPUTS, HIDDEN>,
+    limits: MlpLimits,
+    /// Input of the last [`Mlp::forward`].
+    x: [f32; INPUTS],
+    /// Hidden activations `h_j = tanh(a_j)` of the last forward pass.
+    h: [f32; HIDDEN],
+    /// Unclamped output of the last forward pass, volts.
+    z: f32,
+    cache: Cache,
+}
+
+/// `v` limited to `[-m, m]`; NaN passes through (unlike `f32::clamp`, never panics).
+#[inline(always)]
+fn bound(v: f32, m: f32) -> f32 {
+    if v > m {
+        m
+    } else if v < -m {
+        -m
+    } else {
+        v
+    }
+}
+
+/// Dot product in a fixed order: four interleaved partial sums (independent add chains for
+/// the FPU pipeline, 4-wide SIMD on the host), then the tail. Same bits on every target.
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let (ac, at) = a.as_chunks::<4>();
+    let (bc, bt) = b.as_chunks::<4>();
+    let mut s = [0.0f32; 4];
+    for (x, y) in ac.iter().zip(bc) {
+        s[0] += x[0] * y[0];
+        s[1] += x[1] * y[1];
+        s[2] += x[2] * y[2];
+        s[3] += x[3] * y[3];
+    }
+    let mut t = 0.0f32;
+    for (x, y) in at.iter().zip(bt) {
+        t += x * y;
+    }
+    ((s[0] + s[1]) + (s[2] + s[3])) + t
+}
+
+impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
+    /// Number of parameters, `HIDDEN INPUTS + 2 HIDDEN + 1`.
+    pub const PARAMS: usize = MlpWeights::<INPUTS, HIDDEN>::PARAMS;
+
+    /// A network with the given weights (e.g. a trained set from a `static`). `const`.
+    pub const fn from_weights(weights: MlpWeights<INPUTS, HIDDEN>, limits: MlpLimits) -> Self {
+        Self { weights, limits, x: [0.0; INPUTS], h: [0.0; HIDDEN], z: 0.0, cache: Cache::Empty }
+    }
+
+    /// A freshly initialised network ([`MlpWeights::seeded`]): output 0 for every input.
+    pub fn seeded(seed: u64, limits: MlpLimits) -> Self {
+        Self::from_weights(MlpWeights::seeded(seed), limits)
+    }
+
+    /// Re-initialise the weights from `seed` and drop the forward cache.
+    pub fn reseed(&mut self, seed: u64) {
+        self.weights = MlpWeights::seeded(seed);
+        self.cache = Cache::Empty;
+    }
+
+    /// The weights.
+    pub fn weights(&self) -> &MlpWeights<INPUTS, HIDDEN> {
+        &self.weights
+    }
+
+    /// The weights, mutable (loading a trained set, fault injection in tests). A non-finite
+    /// value written here is caught by the next forward pass.
+    pub fn weights_mut(&mut self) -> &mut MlpWeights<INPUTS, HIDDEN> {
+        self.cache = Cache::Empty;
+        &mut self.weights
+    }
+
+    /// The bounds.
+    pub fn limits(&self) -> MlpLimits {
+        self.limits
+    }
+
+    /// Weights in the flat order `w1[0][0..INPUTS], .., w1[HIDDEN-1][..], b1[..], w2[..], b2`
+    /// (`PARAMS` values).
+    pub fn weights_flat(&self) -> impl Iterator<Item = f32> + '_ {
+        self.weights.iter().copied()
+    }
+
+    /// Load weights in the order of [`Mlp::weights_flat`]. Refused (nothing written) unless
+    /// `src.len() == PARAMS` and every value is finite and within `+/- weight_max`.
+    pub fn set_weights_flat(&mut self, src: &[f32]) -> Result<(), ParamError> {
+        if src.len() != Self::PARAMS {
+            return Err(ParamError {
+                field: "weights_flat.len",
+                value: src.len() as f64,
+                allowed: "exactly PARAMS = HIDDEN*INPUTS + 2*HIDDEN + 1",
+            });
+        }
+        let m = self.limits.weight_max;
+        if let Some(bad) = src.iter().find(|v| !(v.is_finite() && v.abs() <= m)) {
+            return Err(ParamError { field: "weights_flat", value: *bad as f64, allowed: "finite and within +/- weight_max" });
+        }
+        for (w, s) in self.weights.iter_mut().zip(src) {
+            *w = *s;
+        }
+        self.cache = Cache::Empty;
+        Ok(())
+    }
+
+    /// Forward pass on `x`, caching the hidden activations and a copy of `x` for
+    /// [`Mlp::backward_update`]. Returns `V_N` clamped to `+/- output_max`, or `NaN` if any
+    /// input or weight is non-finite (then no update is accepted until the next good pass).
+    pub fn forward(&mut self, x: &[f32; INPUTS]) -> f32 {
+        self.x = *x;
+        let y = self.forward_borrowed(x);
+        if self.cache == Cache::Hidden {
+            self.cache = Cache::HiddenAndInput;
+        }
+        y
+    }
+
+    /// Forward pass without copying the input (the caller keeps `x` unchanged and hands it
+    /// to [`Mlp::backward_update_with`], e.g. a delay-line window). Same result and guard as
+    /// [`Mlp::forward`].
+    pub fn forward_borrowed(&mut self, x: &[f32; INPUTS]) -> f32 {
+        let w = &self.weights;
+        let mut a_sum = 0.0f32;
+        for (h, (row, b)) in self.h.iter_mut().zip(w.w1.iter().zip(&w.b1)) {
+            let a = dot(row, x) + *b;
+            a_sum += a;
+            *h = libm::tanhf(a);
+        }
+        let z = dot(&w.w2, &self.h) + w.b2;
+        if !(a_sum + z).is_finite() {
+            self.cache = Cache::Empty;
+            return f32::NAN;
+        }
+        self.z = z;
+        self.cache = Cache::Hidden;
+        bound(z, self.limits.output_max)
+    }
+
+    /// One feedback-error-learning step with the error `v_l` (volts; the linear controller's
+    /// output) and the dimensionless step `lr` (module docs), on the input cached by the
+    /// last [`Mlp::forward`]. At most one update per forward pass.
+    pub fn backward_update(&mut self, v_l: f32, lr: f32) -> Result<(), StepError> {
+        if self.cache != Cache::HiddenAndInput {
+            return Err(StepError::NoForward);
+        }
+        let x = self.x;
+        self.update(&x, v_l, lr)
+    }
+
+    /// As [`Mlp::backward_update`], on the input `x` given again; `x` must be the input of
+    /// the last forward pass ([`Mlp::forward_borrowed`] or [`Mlp::forward`]).
+    pub fn backward_update_with(&mut self, x: &[f32; INPUTS], v_l: f32, lr: f32) -> Result<(), StepError> {
+        if self.cache == Cache::Empty {
+            return Err(StepError::NoForward);
+        }
+        self.update(x, v_l, lr)
+    }
+
+    fn update(&mut self, x: &[f32; INPUTS], v_l: f32, lr: f32) -> Result<(), StepError> {
+        self.cache = Cache::Empty;
+        let out_max = self.limits.output_max;
+        // Anti-windup: the clamped output has zero gradient; do not push further out.
+        if (self.z >= out_max && v_l > 0.0) || (self.z <= -out_max && v_l < 0.0) {
+            return Ok(());
+        }
+        let w = &mut self.weights;
+        // g_j = dV_N/da_j at the current weights (before w2 moves).
+        let mut g = [0.0f32; HIDDEN];
+        let mut h2 = 0.0f32;
+        let mut g2 = 0.0f32;
+        for ((gj, hj), w2j) in g.iter_mut().zip(&self.h).zip(&w.w2) {
+            *gj = *w2j * (1.0 - hj * hj);
+            h2 += hj * hj;
+            g2 += *gj * *gj;
+        }
+        let phi2 = 1.0 + h2 + (1.0 + dot(x, x)) * g2; // ||dV_N/dw||^2 >= 1
+        let k = lr * v_l / phi2;
+        if !k.is_finite() {
+            return Err(StepError::NonFinite);
+        }
+        let m = self.limits.weight_max;
+        for (((row, b1), w2), (gj, hj)) in w.w1.iter_mut().zip(&mut w.b1).zip(&mut w.w2).zip(g.iter().zip(&self.h)) {
+            let kg = k * gj;
+            for (wi, xi) in row.iter_mut().zip(x) {
+                *wi = bound(*wi + kg * xi, m);
+            }
+            *b1 = bound(*b1 + kg, m);
+            *w2 = bound(*w2 + k * hj, m);
+        }
+        w.b2 = bound(w.b2 + k, m);
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use std::vec::Vec;
+
+    const I: usize = 12;
+    const H: usize = 5;
+
+    fn limits(w: f32, o: f32) -> MlpLimits {
+        MlpLimits::new(w, o).unwrap()
+    }
+
+    fn random_weights<const NI: usize, const NH: usize>(seed: u64, scale: f32) -> MlpWeights<NI, NH> {
+        let mut r = SplitMix64::new(seed);
+        let mut w = MlpWeights::<NI, NH>::ZERO;
+        for v in w.iter_mut() {
+            *v = r.next_symmetric() * scale;
+        }
+        w
+    }
+
+    fn random_input<const N: usize>(r: &mut SplitMix64, scale: f32) -> [f32; N] {
+        let mut x = [0.0; N];
+        for v in x.iter_mut() {
+            *v = r.next_symmetric() * scale;
+        }
+        x
+    }
+
+    /// The same network in f64, from the flat weights (order of `weights_flat`).
+    fn vn64(w: &[f64], x: &[f64], ni: usize, nh: usize) -> f64 {
+        let (w1, rest) = w.split_at(ni * nh);
+        let (b1, rest) = rest.split_at(nh);
+        let (w2, b2) = rest.split_at(nh);
+        let mut z = b2[0];
+        for j in 0..nh {
+            let a: f64 = b1[j] + (0..ni).map(|i| w1[j * ni + i] * x[i]).sum::<f64>();
+            z += w2[j] * a.tanh();
+        }
+        z
+    }
+
+    fn check_fd<const NI: usize, const NH: usize>(seed: u64) {
+        let mut r = SplitMix64::new(seed ^ 0xABCD);
+        let mut net = Mlp::<NI, NH>::from_weights(random_weights(seed, 0.8), limits(1e3, 1e3));
+        let x: [f32; NI] = random_input(&mut r, 1.5);
+        let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
+        let w0: Vec<f64> = net.weights_flat().map(|v| v as f64).collect();
+        let e = 1.5f64; // V_L
+        let lr = 4.0f32;
+        let t = vn64(&w0, &x64, NI, NH) + e; // target held fixed
+        let loss = |w: &[f64]| 0.5 * (t - vn64(w, &x64, NI, NH)).powi(2);
+        // Central differences in f64: truncation ~ h^2 |L'''| ~ 1e-10, rounding ~ 1e-16/h.
+        let hstep = 1e-5;
+        let mut grad = Vec::with_capacity(w0.len());
+        for k in 0..w0.len() {
+            let mut wp = w0.clone();
+            let mut wm = w0.clone();
+            wp[k] += hstep;
+            wm[k] -= hstep;
+            grad.push((loss(&wp) - loss(&wm)) / (2.0 * hstep));
+        }
+        // dL/dw = -e dV_N/dw, so ||phi||^2 = sum (dL/dw / e)^2 and the NLMS step is
+        // dw = -lr / ||phi||^2 * dL/dw.
+        let phi2: f64 = grad.iter().map(|g| (g / e).powi(2)).sum();
+        let want: Vec<f64> = grad.iter().map(|g| -(lr as f64) / phi2 * g).collect();
+
+        let y = net.forward(&x);
+        assert!((y as f64 - vn64(&w0, &x64, NI, NH)).abs() < 1e-4);
+        net.backward_update(e as f32, lr).unwrap();
+        let got: Vec<f64> = net.weights_flat().zip(&w0).map(|(w, w0)| w as f64 - w0).collect();
+
+        let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        // Tolerance 2e-4 of the largest step: the f32 pass has ~INPUTS*6e-8 relative error and
+        // storing w0 + dw in f32 rounds by ulp(|w| <= 1)/2 = 6e-8, against a largest step
+        // of ~1e-2 here. A wrong index, sign or missing (1 - h^2) factor is an O(1) error.
+        for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+            assert!((g - w).abs() <= 2e-4 * scale, "seed {seed} weight {k}: bp {g:e} fd {w:e} (scale {scale:e})");
+        }
+        // Every class of weight has a real gradient, so the comparison above bites.
+        let class_max = |lo: usize, hi: usize| want[lo..hi].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let n1 = NI * NH;
+        for (lo, hi) in [(0, n1), (n1, n1 + NH), (n1 + NH, n1 + 2 * NH), (n1 + 2 * NH, n1 + 2 * NH + 1)] {
+            assert!(class_max(lo, hi) > 1e-2 * scale, "seed {seed}: class {lo}..{hi} has no gradient");
+        }
+    }
+
+    #[test]
+    fn backprop_matches_finite_difference_for_every_weight() {
+        for seed in 1..=6 {
+            check_fd::<I, H>(seed);
+        }
+        check_fd::<70, 16>(7);
+        check_fd::<3, 1>(8);
+    }
+
+    #[test]
+    fn same_seed_is_bit_identical_and_other_seed_differs() {
+        fn run(seed: u64) -> (Vec<u32>, Vec<u32>) {
+            let mut net = Mlp::<70, 16>::seeded(seed, limits(8.0, 20.0));
+            let mut r = SplitMix64::new(99);
+            let mut outs = Vec::new();
+            for _ in 0..10_000 {
+                let x: [f32; 70] = random_input(&mut r, 1.0);
+                let y = net.forward(&x);
+                outs.push(y.to_bits());
+                let target = 3.0 * x[0] - 2.0 * x[9] + libm::sinf(x[20]);
+                net.backward_update(target - y, 0.05).unwrap();
+            }
+            (net.weights_flat().map(f32::to_bits).collect(), outs)
+        }
+        let a = run(5);
+        let b = run(5);
+        assert_eq!(a, b);
+        let c = run(6);
+        assert_ne!(a.0, c.0);
+        assert_ne!(a.1, c.1);
+    }
+
+    #[test]
+    fn seeded_network_starts_at_zero_output() {
+        let mut net = Mlp::<70, 16>::seeded(1, limits(8.0, 20.0));
+        let mut r = SplitMix64::new(2);
+        let x: [f32; 70] = random_input(&mut r, 1.0);
+        assert_eq!(net.forward(&x), 0.0);
+        let w = net.weights();
+        let s = 1.0 / libm::sqrtf(70.0);
+        assert!(w.w1.iter().flatten().all(|v| v.abs() <= s));
+        assert!(w.w1.iter().flatten().any(|v| v.abs() > 0.5 * s));
+    }
+
+    #[test]
+    fn training_on_a_linear_map_reduces_the_error() {
+        // Target: a fixed linear map of the input (what a linear controller is), error =
+        // target - V_N (what V_L is once the network supplies part of the command).
+        let mut r = SplitMix64::new(11);
+        let c: [f32; 70] = random_input(&mut r, 0.3);
+        let mut net = Mlp::<70, 16>::seeded(3, limits(8.0, 20.0));
+        let mut mse = Vec::new();
+        let (blocks, per) = (20, 1000);
+        for _ in 0..blocks {
+            let mut acc = 0.0f64;
+            for _ in 0..per {
+                let x: [f32; 70] = random_input(&mut r, 1.0);
+                let y = net.forward(&x);
+                let e = dot(&c, &x) - y;
+                acc += (e as f64).powi(2);
+                net.backward_update(e, 0.1).unwrap();
+            }
+            mse.push(acc / per as f64);
+        }
+        // Variance of the target: 70 * (0.3^2/3) * (1/3) = 0.7. The first block already
+        // contains most of the learning; NLMS with lr = 0.1 then settles on a misadjustment
+        // floor. Require: last block below 2 % of the first, and the second half of the run
+        // below half of block 1 (still falling after the first block, not just a lucky end).
+        assert!(mse[blocks - 1] < 0.02 * mse[0], "{mse:?}");
+        let late = mse[blocks / 2..].iter().sum::<f64>() / (blocks / 2) as f64;
+        assert!(late < 0.5 * mse[1], "{mse:?}");
+    }
+
+    #[test]
+    fn bounds_hold_under_huge_rate_and_large_inputs() {
+        let (wmax, omax) = (4.0, 20.0);
+        let mut net = Mlp::<70, 16>::seeded(4, limits(wmax, omax));
+        let mut r = SplitMix64::new(12);
+        for n in 0..5_000 {
+            let x: [f32; 70] = random_input(&mut r, 10.0); // 10x the normalised range
+            let y = net.forward(&x);
+            assert!(y.is_finite() && y.abs() <= omax, "step {n}: {y}");
+            let e = if n % 3 == 0 { -500.0 } else { 1000.0 * x[1] };
+            net.backward_update(e, 1.0e6).unwrap();
+            assert!(net.weights_flat().all(|w| w.is_finite() && w.abs() <= wmax), "step {n}");
+        }
+    }
+
+    #[test]
+    fn non_finite_inputs_and_weights_are_reported() {
+        let mut r = SplitMix64::new(13);
+        let x: [f32; I] = random_input(&mut r, 1.0);
+        let good = random_weights::<I, H>(1, 0.5);
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+            for k in [0, I * H - 1, I * H + 2, I * H + H + 1, I * H + 2 * H] {
+                let mut net = Mlp::<I, H>::from_weights(good, limits(8.0, 20.0));
+                assert!(net.forward(&x).is_finite());
+                *net.weights_mut().iter_mut().nth(k).unwrap() = bad;
+                assert!(net.forward(&x).is_nan(), "weight {k} = {bad}");
+                assert_eq!(net.backward_update(1.0, 0.1), Err(StepError::NoForward));
+            }
+            for i in [0, I - 1] {
+                let mut net = Mlp::<I, H>::from_weights(good, limits(8.0, 20.0));
+                let mut xb = x;
+                xb[i] = bad;
+                assert!(net.forward(&xb).is_nan(), "input {i} = {bad}");
+            }
+        }
+        // Inf input with every weight from it zero: 0 * Inf = NaN is still caught.
+        let mut w = good;
+        for row in w.w1.iter_mut() {
+            row[3] = 0.0;
+        }
+        let mut net = Mlp::<I, H>::from_weights(w, limits(8.0, 20.0));
+        let mut xb = x;
+        xb[3] = f32::INFINITY;
+        assert!(net.forward(&xb).is_nan());
+        // Non-finite error: refused, weights untouched.
+        let mut net = Mlp::<I, H>::from_weights(good, limits(8.0, 20.0));
+        net.forward(&x);
+        assert_eq!(net.backward_update(f32::NAN, 0.1), Err(StepError::NonFinite));
+        assert_eq!(*net.weights(), good);
+    }
+
+    #[test]
+    fn one_update_per_forward_and_borrowed_path_agrees() {
+        let mut r = SplitMix64::new(14);
+        let x: [f32; I] = random_input(&mut r, 1.0);
+        let w = random_weights::<I, H>(2, 0.5);
+        let mut a = Mlp::<I, H>::from_weights(w, limits(8.0, 20.0));
+        let mut b = a.clone();
+        assert_eq!(a.backward_update(1.0, 0.1), Err(StepError::NoForward));
+        let ya = a.forward(&x);
+        let yb = b.forward_borrowed(&x);
+        assert_eq!(ya.to_bits(), yb.to_bits());
+        assert_eq!(b.backward_update(1.0, 0.1), Err(StepError::NoForward)); // input not cached
+        a.backward_update(1.0, 0.1).unwrap();
+        b.backward_update_with(&x, 1.0, 0.1).unwrap();
+        assert_eq!(a.weights(), b.weights());
+        assert_eq!(a.backward_update(1.0, 0.1), Err(StepError::NoForward));
+    }
+
+    #[test]
+    fn nlms_step_corrects_the_stated_fraction() {
+        // To first order one step moves the output for the same input by lr * error.
+        let mut r = SplitMix64::new(15);
+        let x: [f32; 70] = random_input(&mut r, 1.0);
+        let mut net = Mlp::<70, 16>::from_weights(random_weights(3, 0.1), limits(8.0, 20.0));
+        let y0 = net.forward(&x);
+        net.backward_update(0.01, 0.5).unwrap();
+        let y1 = net.forward(&x);
+        // Second-order terms are O(step^2); 2 % of the 5 mV asked for.
+        assert!(((y1 - y0) - 0.005).abs() < 1e-4, "{}", y1 - y0);
+    }
+
+    #[test]
+    fn clamped_output_does_not_wind_up() {
+        let mut w = MlpWeights::<I, H>::ZERO;
+        w.b2 = 25.0;
+        let mut net = Mlp::<I, H>::from_weights(w, limits(30.0, 20.0));
+        let x = [0.5; I];
+        assert_eq!(net.forward(&x), 20.0);
+        net.backward_update(1.0, 0.5).unwrap();
+        assert_eq!(net.weights().b2, 25.0); // asked for more: skipped
+        net.forward(&x);
+        net.backward_update(-1.0, 0.5).unwrap();
+        assert!(net.weights().b2 < 25.0); // asked for less: learns
+    }
+
+    #[test]
+    fn flat_weights_round_trip_and_bad_loads_are_refused() {
+        let w = random_weights::<I, H>(4, 0.5);
+        let net = Mlp::<I, H>::from_weights(w, limits(8.0, 20.0));
+        let flat: Vec<f32> = net.weights_flat().collect();
+        assert_eq!(flat.len(), Mlp::<I, H>::PARAMS);
+        assert_eq!(Mlp::<70, 16>::PARAMS, 70 * 16 + 2 * 16 + 1);
+        assert_eq!(flat[0], w.w1[0][0]);
+        assert_eq!(flat[I + 1], w.w1[1][1]);
+        assert_eq!(flat[I * H], w.b1[0]);
+        assert_eq!(flat[I * H + H], w.w2[0]);
+        assert_eq!(flat[I * H + 2 * H], w.b2);
+        let mut other = Mlp::<I, H>::seeded(9, limits(8.0, 20.0));
+        other.set_weights_flat(&flat).unwrap();
+        assert_eq!(other.weights(), &w);
+        assert_eq!(other.set_weights_flat(&flat[1..]).unwrap_err().field, "weights_flat.len");
+        let mut bad = flat.clone();
+        bad[7] = f32::NAN;
+        assert_eq!(other.set_weights_flat(&bad).unwrap_err().field, "weights_flat");
+        bad[7] = 9.0;
+        assert!(other.set_weights_flat(&bad).is_err());
+        assert_eq!(other.weights(), &w); // nothing written
+    }
+
+    #[test]
+    fn limits_are_validated_and_const() {
+        const L: MlpLimits = match MlpLimits::new(4.0, 20.0) {
+            Ok(l) => l,
+            Err(_) => panic!(),
+        };
+        static FLASHED: MlpWeights<3, 2> = MlpWeights { w1: [[0.1, 0.2, 0.3], [0.0, -0.1, 0.5]], b1: [0.0; 2], w2: [1.0, -2.0], b2: 0.5 };
+        let mut net = Mlp::from_weights(FLASHED, L);
+        assert!(net.forward(&[1.0, 0.0, 0.0]).is_finite());
+        assert_eq!(MlpLimits::new(0.0, 1.0).unwrap_err().field, "weight_max");
+        assert_eq!(MlpLimits::new(1.0, f32::NAN).unwrap_err().field, "output_max");
+        assert!(MlpLimits::new(f32::INFINITY, 1.0).is_err());
+    }
+}
