@@ -9,7 +9,7 @@
 //!   mirrored ring buffer whose newest-first window is one contiguous slice (no per-sample
 //!   shift, no per-sample copy into the network input).
 //! - [`normalise`]: fixed per-signal input scales derived from the reference excitation.
-//! - [`rng`]: SplitMix64, the seeded generator behind the deterministic initialisation.
+//! - Initialisation draws from [`crate::rng::SplitMix64`] (the crate's one generator).
 //!
 //! Everything is `f32`, allocation-free, panic-free in the per-sample path, and uses only
 //! `libm` for `tanhf`, so the host and the Cortex-M4F give bit-identical results.
@@ -17,9 +17,7 @@
 pub mod delay_line;
 pub mod mlp;
 pub mod normalise;
-pub mod rng;
 
 pub use delay_line::DelayLine;
-pub use mlp::{Mlp, MlpLimits, MlpWeights, StepError};
+pub use mlp::{symmetric_f32, Mlp, MlpLimits, MlpWeights, StepError};
 pub use normalise::Normaliser;
-pub use rng::SplitMix64;

@@ -43,8 +43,8 @@
 //! Arithmetic order is fixed (four-way split dot products, no FMA contraction in Rust), so
 //! results are bit-identical across targets.
 
-use super::rng::SplitMix64;
 use crate::params::ParamError;
+use crate::rng::SplitMix64;
 
 /// The weights, in the order in which they are flattened.
 ///
@@ -84,7 +84,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> MlpWeights<INPUTS, HIDDEN> {
         let scale = 1.0 / libm::sqrtf(INPUTS.max(1) as f32);
         let mut w = Self::ZERO;
         for v in w.w1.iter_mut().flatten() {
-            *v = rng.next_symmetric() * scale;
+            *v = symmetric_f32(&mut rng) * scale;
         }
         w
     }
@@ -152,6 +152,14 @@ pub enum StepError {
     /// No valid forward pass to learn from: none since the last update, the last one was
     /// non-finite, or it did not cache its input (see [`Mlp::backward_update`]).
     NoForward,
+}
+
+/// Uniform in `[-1, 1)` on a grid of 2^-23: the top 24 bits `u` of the next SplitMix64 word
+/// give `u * 2^-23 - 1`, every step of which is exact in `f32` (24-bit significand), so the
+/// draw is the same bits on every target.
+pub fn symmetric_f32(rng: &mut SplitMix64) -> f32 {
+    let u = (rng.next_u64() >> 40) as u32; // 24 bits, exact as f32
+    (u as f32) * (1.0 / 8_388_608.0) - 1.0 // 1/2^23
 }
 
 /// Which forward pass the cache holds.
@@ -381,7 +389,7 @@ mod tests {
         let mut r = SplitMix64::new(seed);
         let mut w = MlpWeights::<NI, NH>::ZERO;
         for v in w.iter_mut() {
-            *v = r.next_symmetric() * scale;
+            *v = symmetric_f32(&mut r) * scale;
         }
         w
     }
@@ -389,7 +397,7 @@ mod tests {
     fn random_input<const N: usize>(r: &mut SplitMix64, scale: f32) -> [f32; N] {
         let mut x = [0.0; N];
         for v in x.iter_mut() {
-            *v = r.next_symmetric() * scale;
+            *v = symmetric_f32(r) * scale;
         }
         x
     }
@@ -482,6 +490,20 @@ mod tests {
         let c = run(6);
         assert_ne!(a.0, c.0);
         assert_ne!(a.1, c.1);
+    }
+
+    #[test]
+    fn symmetric_draw_is_in_range_and_centred() {
+        let mut r = SplitMix64::new(0);
+        let n = 100_000;
+        let mut sum = 0.0f64;
+        for _ in 0..n {
+            let v = symmetric_f32(&mut r);
+            assert!((-1.0..1.0).contains(&v));
+            sum += v as f64;
+        }
+        // The mean of n uniform(-1, 1) has std 1/sqrt(3n) = 1.8e-3; 5 sigma = 9e-3.
+        assert!((sum / n as f64).abs() < 9e-3);
     }
 
     #[test]

@@ -25,10 +25,7 @@
 
 use crate::params::ParamError;
 
-/// Names of the 7 signals, in the conditioner's order.
-pub const SIGNAL_NAMES: [&str; 7] = ["x0", "x0_dot", "x0_ddot", "x1", "x1_dot", "x1_ddot", "x1_dddot"];
-
-/// Reference amplitude of each signal (SI units), module docs:
+/// Reference amplitude of each signal (SI units, the conditioner's signal order), module docs:
 /// `[x0 m, x0' m/s, x0'' m/s^2, x1 m, x1' m/s, x1'' m/s^2, x1''' m/s^3]`.
 pub const REFERENCE_SCALES: [f32; 7] = [1.0e-3, 22.4e-3, 0.5, 1.0e-3, 22.4e-3, 0.5, 157.0];
 
@@ -69,6 +66,7 @@ impl<const SIGNALS: usize> Normaliser<SIGNALS> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::conditioning::SIGNAL_NAMES;
 
     #[test]
     fn reference_amplitudes_map_to_one() {
