@@ -185,6 +185,8 @@ pub struct Mlp<const INPUTS: usize, const HIDDEN: usize> {
     /// Unclamped output of the last forward pass, volts.
     z: f32,
     cache: Cache,
+    /// Whether `b1`, `b2` are trained (see [`Mlp::with_bias_learning`]).
+    learn_biases: bool,
 }
 
 /// `v` limited to `[-m, m]`; NaN passes through (unlike `f32::clamp`, never panics).
@@ -225,7 +227,20 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
 
     /// A network with the given weights (e.g. a trained set from a `static`). `const`.
     pub const fn from_weights(weights: MlpWeights<INPUTS, HIDDEN>, limits: MlpLimits) -> Self {
-        Self { weights, limits, x: [0.0; INPUTS], h: [0.0; HIDDEN], z: 0.0, cache: Cache::Empty }
+        Self { weights, limits, x: [0.0; INPUTS], h: [0.0; HIDDEN], z: 0.0, cache: Cache::Empty, learn_biases: true }
+    }
+
+    /// Train the biases `b1`, `b2` (default) or hold them at their current values.
+    ///
+    /// Held at 0 (the seeded initialisation), the network is odd, `V_N(-x) = -V_N(x)`: for a
+    /// half-wave symmetric input (a sine excitation) its output has no DC part. This matters
+    /// when the inputs come from accelerometers: a DC output (a static push on the mass) is
+    /// invisible to AC-coupled signals, so the error cannot correct it and a trained bias
+    /// drifts. The normalisation `||phi||^2` keeps its bias terms (the `1` then acts as the
+    /// epsilon that keeps it >= 1), so the step is a little smaller than `lr` of the error.
+    pub const fn with_bias_learning(mut self, on: bool) -> Self {
+        self.learn_biases = on;
+        self
     }
 
     /// A freshly initialised network ([`MlpWeights::seeded`]): output 0 for every input.
@@ -364,10 +379,14 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             for (wi, xi) in row.iter_mut().zip(x) {
                 *wi = bound(*wi + kg * xi, m);
             }
-            *b1 = bound(*b1 + kg, m);
+            if self.learn_biases {
+                *b1 = bound(*b1 + kg, m);
+            }
             *w2 = bound(*w2 + k * hj, m);
         }
-        w.b2 = bound(w.b2 + k, m);
+        if self.learn_biases {
+            w.b2 = bound(w.b2 + k, m);
+        }
         Ok(())
     }
 }
@@ -627,6 +646,23 @@ mod tests {
         let y1 = net.forward(&x);
         // Second-order terms are O(step^2); 2 % of the 5 mV asked for.
         assert!(((y1 - y0) - 0.005).abs() < 1e-4, "{}", y1 - y0);
+    }
+
+    #[test]
+    fn held_biases_stay_and_the_network_stays_odd() {
+        let mut net = Mlp::<I, H>::seeded(5, limits(8.0, 20.0)).with_bias_learning(false);
+        let mut r = SplitMix64::new(16);
+        for _ in 0..2000 {
+            let x: [f32; I] = random_input(&mut r, 1.0);
+            let y = net.forward(&x);
+            net.backward_update(1.0 + x[0] - y, 0.1).unwrap(); // a target with a DC part
+        }
+        let w = net.weights();
+        assert!(w.b1.iter().all(|b| *b == 0.0) && w.b2 == 0.0);
+        assert!(w.w2.iter().any(|v| *v != 0.0));
+        let x: [f32; I] = random_input(&mut r, 1.0);
+        let neg = x.map(|v| -v);
+        assert_eq!(net.forward(&x), -net.forward(&neg));
     }
 
     #[test]
