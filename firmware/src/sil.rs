@@ -1,0 +1,96 @@
+//! Software-in-the-loop HAL: the sampling loop drives a simulated plant.
+//!
+//! # Design
+//! [`SilPlant`] is the narrow interface of a simulated rig (plant + sensors + DAC +
+//! one-sample delay), the shape of the core's `havis_core::sim::SilRig`: `read_adc` gives the
+//! codes sampled at `t_k`, `write_dac` hands over the new code, `advance` integrates one
+//! sample period with the previously latched code and then latches the new one.
+//! [`SilHal`] maps the HAL traits onto it: [`SampleClock::wait_next`] is where simulated time
+//! passes (`advance`), except on the first call, when sample 0 is already there.
+//!
+//! The same wrapper measures the control step with a [`TickSource`]: it ends the running step
+//! when `wait_next` is entered and starts the next one when it returns, so the plant's own
+//! integration (which on a real rig is physics, not CPU time) is never counted. A step longer
+//! than the deadline is reported as an overrun, exactly as a hardware clock would.
+
+use crate::hal::{AdcCode, AdcError, AdcPair, Dac, DacCode, SampleClock, Tick};
+use crate::timing::{NoTicks, StepMeter, TickSource};
+
+/// A simulated rig with converter codes at its boundary.
+pub trait SilPlant {
+    /// Codes sampled now, `[base, mass]`.
+    fn read_adc(&mut self) -> [AdcCode; 2];
+    /// The new DAC code (applied from the next `advance` on: one-sample delay).
+    fn write_dac(&mut self, code: DacCode);
+    /// Integrate one sample period, then latch the pending DAC code.
+    fn advance(&mut self);
+}
+
+/// The HAL of a simulated plant, with optional step timing.
+#[derive(Clone, Debug)]
+pub struct SilHal<P, T = NoTicks> {
+    plant: P,
+    timer: T,
+    meter: StepMeter,
+    started: bool,
+}
+
+impl<P: SilPlant> SilHal<P, NoTicks> {
+    /// A SIL HAL without timing (host).
+    pub fn new(plant: P) -> Self {
+        Self::with_timer(plant, NoTicks, u32::MAX)
+    }
+}
+
+impl<P: SilPlant, T: TickSource> SilHal<P, T> {
+    /// A SIL HAL that times every control step with `timer`, late beyond `deadline_ticks`.
+    pub fn with_timer(plant: P, timer: T, deadline_ticks: u32) -> Self {
+        Self { plant, timer, meter: StepMeter::new(deadline_ticks), started: false }
+    }
+
+    /// Step timing so far.
+    pub fn meter(&self) -> &StepMeter {
+        &self.meter
+    }
+
+    /// The plant.
+    pub fn plant(&self) -> &P {
+        &self.plant
+    }
+
+    /// The plant, mutable (scenario changes between samples).
+    pub fn plant_mut(&mut self) -> &mut P {
+        &mut self.plant
+    }
+
+    /// The timer, mutable (calibration outside the loop).
+    pub fn timer_mut(&mut self) -> &mut T {
+        &mut self.timer
+    }
+}
+
+impl<P: SilPlant, T: TickSource> AdcPair for SilHal<P, T> {
+    fn read(&mut self) -> Result<[AdcCode; 2], AdcError> {
+        Ok(self.plant.read_adc())
+    }
+}
+
+impl<P: SilPlant, T: TickSource> Dac for SilHal<P, T> {
+    fn write(&mut self, code: DacCode) {
+        self.plant.write_dac(code);
+    }
+}
+
+impl<P: SilPlant, T: TickSource> SampleClock for SilHal<P, T> {
+    fn wait_next(&mut self) -> Tick {
+        let now = self.timer.ticks();
+        let overrun = self.meter.end(now, T::MASK);
+        if self.started {
+            self.plant.advance();
+        }
+        self.started = true;
+        let now = self.timer.ticks();
+        self.meter.begin(now);
+        Tick { overrun }
+    }
+}
