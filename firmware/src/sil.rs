@@ -8,6 +8,11 @@
 //! [`SilHal`] maps the HAL traits onto it: [`SampleClock::wait_next`] is where simulated time
 //! passes (`advance`), except on the first call, when sample 0 is already there.
 //!
+//! The codes are fetched from the plant there too, right after `advance`, and
+//! [`AdcPair::read`] returns them: on a board the conversion is done by hardware before the
+//! step starts, so the rig's sensor model must not be charged to the step either. The rig
+//! sees the same call order as without the cache: `advance`, `read_adc`, `write_dac`.
+//!
 //! The same wrapper measures the control step with a [`TickSource`]: it ends the running step
 //! when `wait_next` is entered and starts the next one when it returns, so the plant's own
 //! integration (which on a real rig is physics, not CPU time) is never counted. A step longer
@@ -33,6 +38,7 @@ pub struct SilHal<P, T = NoTicks> {
     timer: T,
     meter: StepMeter,
     started: bool,
+    sample: [AdcCode; 2],
 }
 
 impl<P: SilPlant> SilHal<P, NoTicks> {
@@ -45,7 +51,7 @@ impl<P: SilPlant> SilHal<P, NoTicks> {
 impl<P: SilPlant, T: TickSource> SilHal<P, T> {
     /// A SIL HAL that times every control step with `timer`, late beyond `deadline_ticks`.
     pub fn with_timer(plant: P, timer: T, deadline_ticks: u32) -> Self {
-        Self { plant, timer, meter: StepMeter::new(deadline_ticks), started: false }
+        Self { plant, timer, meter: StepMeter::new(deadline_ticks), started: false, sample: [AdcCode(0); 2] }
     }
 
     /// Step timing so far.
@@ -71,7 +77,7 @@ impl<P: SilPlant, T: TickSource> SilHal<P, T> {
 
 impl<P: SilPlant, T: TickSource> AdcPair for SilHal<P, T> {
     fn read(&mut self) -> Result<[AdcCode; 2], AdcError> {
-        Ok(self.plant.read_adc())
+        Ok(self.sample)
     }
 }
 
@@ -89,6 +95,7 @@ impl<P: SilPlant, T: TickSource> SampleClock for SilHal<P, T> {
             self.plant.advance();
         }
         self.started = true;
+        self.sample = self.plant.read_adc();
         let now = self.timer.ticks();
         self.meter.begin(now);
         Tick { overrun }

@@ -1,0 +1,1 @@
+//! STM32F407 board HAL (being written).

@@ -1,0 +1,7 @@
+/* STM32F407VG: 1 MiB flash at 0x0800_0000; 128 KiB SRAM1+SRAM2 at 0x2000_0000
+   (the 64 KiB CCM RAM at 0x1000_0000 is not used: no DMA, and the stack fits in SRAM). */
+MEMORY
+{
+  FLASH : ORIGIN = 0x08000000, LENGTH = 1024K
+  RAM   : ORIGIN = 0x20000000, LENGTH = 128K
+}

@@ -1,0 +1,103 @@
+//! Firmware in QEMU: the `mps2-an386` image must print the same digest as the host.
+//!
+//! # Design
+//! Builds `havis-qemu` for `thumbv7em-none-eabihf` (from `firmware/`, so its
+//! `.cargo/config.toml` applies; in a separate target directory so the outer `cargo test`'s
+//! build lock is never waited on), runs it under the runner command read from that same
+//! config file (one source of truth for the QEMU flags) with a timeout, and compares its
+//! `digest:` line with `havis_firmware::digest::run_reference` run here on the host -- the
+//! function behind `havis digest`. Skips loudly only when `qemu-system-arm` is absent.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use havis_firmware::digest::{run_reference, DigestLine};
+use havis_firmware::timing::NoTicks;
+
+/// Wall-clock limit for the emulated run; it takes about a second here.
+const QEMU_TIMEOUT: Duration = Duration::from_secs(120);
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("workspace root").to_path_buf()
+}
+
+fn qemu_present() -> bool {
+    Command::new("qemu-system-arm")
+        .arg("--version")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .map(|s| s.success())
+        .unwrap_or(false)
+}
+
+/// The `runner = "..."` of `firmware/.cargo/config.toml`, split into words.
+fn runner(root: &Path) -> Vec<String> {
+    let cfg = std::fs::read_to_string(root.join("firmware/.cargo/config.toml")).expect("read firmware/.cargo/config.toml");
+    let line = cfg
+        .lines()
+        .map(str::trim)
+        .find(|l| l.starts_with("runner"))
+        .expect("runner line in firmware/.cargo/config.toml");
+    let q = line.split('"').nth(1).expect("quoted runner");
+    q.split_whitespace().map(String::from).collect()
+}
+
+#[test]
+fn qemu_image_digest_matches_host() {
+    if !qemu_present() {
+        let msg = "SKIPPED firmware_qemu::qemu_image_digest_matches_host: qemu-system-arm not found \
+                   on PATH (apt-get install -y qemu-system-arm); the firmware digest was NOT checked";
+        eprintln!("\n*** {msg} ***\n");
+        println!("{msg}");
+        return;
+    }
+    let root = workspace_root();
+    let target_dir = root.join("target/qemu-it");
+    let status = Command::new(env!("CARGO"))
+        .args(["build", "--release", "--bin", "havis-qemu"])
+        .current_dir(root.join("firmware"))
+        .env("CARGO_TARGET_DIR", &target_dir)
+        .status()
+        .expect("run cargo build for the QEMU image");
+    assert!(status.success(), "building havis-qemu failed");
+    let elf = target_dir.join("thumbv7em-none-eabihf/release/havis-qemu");
+
+    let r = runner(&root);
+    let mut child = Command::new(&r[0])
+        .args(&r[1..])
+        .arg(&elf)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start qemu-system-arm");
+    let t0 = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().expect("wait for qemu") {
+            break s;
+        }
+        if t0.elapsed() > QEMU_TIMEOUT {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("QEMU did not exit within {QEMU_TIMEOUT:?}");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let mut out = String::new();
+    let mut err = String::new();
+    child.stdout.take().expect("stdout").read_to_string(&mut out).expect("read stdout");
+    child.stderr.take().expect("stderr").read_to_string(&mut err).expect("read stderr");
+    println!("--- QEMU stdout ---\n{out}--- QEMU stderr ---\n{err}---");
+
+    assert!(status.success(), "QEMU image exited with {status:?} (non-zero: a fault, see its output)");
+    // QEMU 7.2 sends semihosting output to stderr when no semihosting chardev is given (as in
+    // the runner); look in both streams.
+    let all = format!("{out}{err}");
+    let img = all.lines().find(|l| l.starts_with("digest: ")).expect("a digest line from the image");
+    let host = DigestLine(run_reference(NoTicks, u32::MAX).digest).to_string();
+    assert_eq!(img.trim_end(), host, "firmware in QEMU and host disagree");
+    assert!(all.lines().any(|l| l.starts_with("instructions/step: ")), "a timing line");
+}
