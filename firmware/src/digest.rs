@@ -20,9 +20,16 @@ use core::fmt;
 
 use havis_core::controller::Controller;
 
+use havis_core::conditioning::ConditionerConfig;
+use havis_core::excitation::Excitation;
+use havis_core::gains::Gains;
+use havis_core::linear_controller::LinearLoop;
+use havis_core::params::{ParamError, PlantParams};
+use havis_core::plant::linear::LinearPlant;
+use havis_core::sim::{SensorConfig, SilRig};
+
 use crate::sampling::{LoopConfig, LoopStats, SamplingLoop};
 use crate::sil::{SilHal, SilPlant};
-use crate::standin::{StandinController, StandinPlant};
 use crate::timing::{StepMeter, TickSource};
 
 /// FNV-1a 64 offset basis.
@@ -111,25 +118,47 @@ where
 pub const REFERENCE_STEPS: u32 = 6_000;
 /// Excitation frequency of the reference digest scenario, Hz.
 pub const REFERENCE_FREQ_HZ: f64 = 10.0;
-/// Noise seed of the stand-in plant.
-pub const STANDIN_SEED: u64 = 0x6861_7669_735f_6677; // "havis_fw"
+
+/// The digest scenario's gains: the paper's Figure 5 set without jerk feedback (Kj = 0), the
+/// stable variant of DESIGN.md section 4 (the set with Kj = 50 is unstable on this plant).
+pub const REFERENCE_GAINS: Gains = Gains { kj: 0.0, ..Gains::PAPER_FIG5 };
+
+/// The controller of the digest scenario (interim: linear only, see [`reference_scenario`]).
+pub type ReferenceController = LinearLoop;
+/// The rig of the digest scenario.
+pub type ReferenceRig = SilRig<LinearPlant>;
+
+/// Build the reference digest scenario: the reference plant's exact linear 1-DOF model at
+/// 2 kHz, base moved by [`Excitation::reference`] at 10 Hz, the reference sensors (16-bit
+/// ADC with seeded noise, 16-bit DAC, amplifier gain 2) in the core's `SilRig`, and the
+/// reference conditioning with [`REFERENCE_GAINS`].
+///
+/// Interim: linear controller only. When the core's hybrid controller lands, this becomes
+/// "linear for 1 s, then hybrid", and the network weights enter the digest through
+/// [`DigestState`].
+pub fn reference_scenario() -> Result<(ReferenceRig, ReferenceController, LoopConfig), ParamError> {
+    let cfg = LoopConfig::REFERENCE;
+    let fs = cfg.sample_rate_hz as f64;
+    let p = PlantParams::REFERENCE;
+    let plant = LinearPlant::new(&p, fs, Excitation::reference(REFERENCE_FREQ_HZ))?;
+    let rig = SilRig::new(plant, SensorConfig::REFERENCE)?;
+    let coeffs = ConditionerConfig::at_rate(fs).coefficients()?;
+    let ctrl = LinearLoop::new(coeffs, &REFERENCE_GAINS, p.voltage_limit_v)?;
+    Ok((rig, ctrl, cfg))
+}
+
+/// The linear controller has no learned state: it adds nothing after the commands.
+impl DigestState for LinearLoop {
+    fn digest_state(&self, _h: &mut Fnv1a64) {}
+}
 
 /// The reference digest scenario, timed by `timer` (deadline `deadline_ticks` per step).
-///
-/// For now: the firmware's stand-in plant and controller ([`crate::standin`]); to become the
-/// core's `SilRig` with the hybrid controller once that is on `main`.
+/// A scenario that fails to build (it is made of validated constants) gives digest 0.
 pub fn run_reference<T: TickSource>(timer: T, deadline_ticks: u32) -> DigestRun {
-    let cfg = LoopConfig::REFERENCE;
-    let plant = StandinPlant::new(REFERENCE_FREQ_HZ, cfg.sample_rate_hz as f64, STANDIN_SEED);
-    let ctrl = StandinController::new(cfg.sample_rate_hz);
-    let mut hal = SilHal::with_timer(plant, timer, deadline_ticks);
-    let mut lp = match SamplingLoop::new(ctrl, cfg) {
-        Ok(lp) => lp,
-        // REFERENCE is a constant that validates; a digest of 0 would say otherwise.
-        Err(_) => {
-            return DigestRun { digest: 0, stats: LoopStats::default(), meter: *hal.meter(), controller_faults: 0 }
-        }
-    };
+    let empty = DigestRun { digest: 0, stats: LoopStats::default(), meter: StepMeter::default(), controller_faults: 0 };
+    let Ok((rig, ctrl, cfg)) = reference_scenario() else { return empty };
+    let mut hal = SilHal::with_timer(rig, timer, deadline_ticks);
+    let Ok(mut lp) = SamplingLoop::new(ctrl, cfg) else { return empty };
     let digest = run(&mut hal, &mut lp, REFERENCE_STEPS);
     DigestRun { digest, stats: *lp.stats(), meter: *hal.meter(), controller_faults: lp.stats().controller_faults }
 }
@@ -155,6 +184,36 @@ mod tests {
         extern crate std;
         use std::string::ToString;
         assert_eq!(DigestLine(0xab).to_string(), "digest: 00000000000000ab");
+    }
+
+    #[test]
+    fn standin_pair_digest_is_repeatable() {
+        use crate::standin::{StandinController, StandinPlant};
+        let go = || {
+            let cfg = LoopConfig::REFERENCE;
+            let mut hal = SilHal::new(StandinPlant::new(10.0, 2000.0, 7));
+            let mut lp = SamplingLoop::new(StandinController::new(2000.0), cfg).unwrap();
+            (run(&mut hal, &mut lp, 2000), lp.controller().weight())
+        };
+        let (a, w) = go();
+        assert_eq!(a, go().0);
+        assert!(w != 0.0, "the adaptive weight learned something");
+    }
+
+    #[test]
+    fn sampling_loop_matches_core_closed_loop() {
+        // The firmware loop and the core's ClosedLoop must command the same codes.
+        extern crate std;
+        let (rig, ctrl, cfg) = reference_scenario().unwrap();
+        let mut cl = havis_core::sim::ClosedLoop::new(rig.clone(), ctrl);
+        let mut hal = SilHal::new(rig);
+        let mut lp = SamplingLoop::new(ctrl, cfg).unwrap();
+        for k in 0..4000 {
+            let s = cl.step();
+            let o = lp.step(&mut hal);
+            assert_eq!(o.code, s.dac, "sample {k}");
+            assert_eq!(o.v_cmd.to_bits(), s.control.v.to_bits(), "sample {k}");
+        }
     }
 
     #[test]

@@ -486,6 +486,17 @@ mod tests {
     }
 
     #[test]
+    fn adc_scaling_matches_core_for_every_code() {
+        // The loop multiplies by an f32 LSB built once; the core converts through f64. For the
+        // reference 16-bit +/- 20 m/s^2 ADC (LSB 5 * 2^-13) both are exact: equal for all codes.
+        let adc = LoopConfig::REFERENCE.adc;
+        let lsb = adc.units_per_lsb() as f32;
+        for c in adc.min_code()..=adc.max_code() {
+            assert_eq!((c as f32 * lsb).to_bits(), adc.to_units_f32(c).to_bits(), "code {c}");
+        }
+    }
+
+    #[test]
     fn rail_stuck_sensor_forces_zero_volts_then_clears() {
         let cfg = LoopConfig::REFERENCE;
         let stuck = cfg.rail_stuck_samples as usize;

@@ -101,3 +101,16 @@ impl<P: SilPlant, T: TickSource> SampleClock for SilHal<P, T> {
         Tick { overrun }
     }
 }
+
+/// The core's rig is a SIL plant as it stands: same three calls, same timing contract.
+impl<P: havis_core::plant::Plant> SilPlant for havis_core::sim::SilRig<P> {
+    fn read_adc(&mut self) -> [AdcCode; 2] {
+        havis_core::sim::SilRig::read_adc(self)
+    }
+    fn write_dac(&mut self, code: DacCode) {
+        havis_core::sim::SilRig::write_dac(self, code)
+    }
+    fn advance(&mut self) {
+        havis_core::sim::SilRig::advance(self)
+    }
+}
