@@ -142,9 +142,16 @@ pub fn reference_scenario() -> Result<(ReferenceRig, ReferenceController, LoopCo
     let p = PlantParams::REFERENCE;
     let plant = LinearPlant::new(&p, fs, Excitation::reference(REFERENCE_FREQ_HZ))?;
     let rig = SilRig::new(plant, SensorConfig::REFERENCE)?;
-    let coeffs = ConditionerConfig::at_rate(fs).coefficients()?;
-    let ctrl = LinearLoop::new(coeffs, &REFERENCE_GAINS, p.voltage_limit_v)?;
+    let ctrl = reference_controller(&cfg)?;
     Ok((rig, ctrl, cfg))
+}
+
+/// The digest scenario's controller alone, for the loop configuration `cfg` (the board image
+/// runs it too): reference conditioning at `cfg`'s rate, [`REFERENCE_GAINS`], the reference
+/// plant's voltage limit.
+pub fn reference_controller(cfg: &LoopConfig) -> Result<ReferenceController, ParamError> {
+    let coeffs = ConditionerConfig::at_rate(cfg.sample_rate_hz as f64).coefficients()?;
+    LinearLoop::new(coeffs, &REFERENCE_GAINS, PlantParams::REFERENCE.voltage_limit_v)
 }
 
 /// The linear controller has no learned state: it adds nothing after the commands.
