@@ -5,6 +5,13 @@
 //! `A = min(1 mm, 0.5 m/s^2 / w^2)`: 1 mm below 3.56 Hz (where 0.5 / w^2 = 1 mm), then a
 //! constant 0.5 m/s^2 acceleration amplitude, which keeps the accelerometers well inside
 //! their +/- 20 m/s^2 range at 50 Hz.
+//!
+//! The reference excitation starts at the top of its stroke, `x0 = A cos(w t)`
+//! ([`START_PHASE_RAD`]): the base's velocity is zero at the start, as it is for the
+//! conditioning integrators, which start from rest. A sine start would leave the velocity
+//! estimate offset by `A w` (8 mm/s at 10 Hz; times Kv = 1000 V s/m, 8 V) for the integrators'
+//! 3.2 s time constant. For the same reason a stepped sweep changes frequency at an upper
+//! turning point of the base ([`crate::sim::ClosedLoop::step_excitation`]).
 
 use core::f64::consts::PI;
 
@@ -12,6 +19,9 @@ use core::f64::consts::PI;
 pub const REF_MAX_AMPLITUDE_M: f64 = 1.0e-3;
 /// Acceleration cap of the reference sweep, m/s^2.
 pub const REF_MAX_ACCEL_MPS2: f64 = 0.5;
+
+/// Phase of the reference excitation at t = 0: the top of the stroke, zero velocity.
+pub const START_PHASE_RAD: f64 = core::f64::consts::FRAC_PI_2;
 
 /// A sinusoidal base (or exciter) displacement.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -32,7 +42,7 @@ impl Excitation {
     pub fn reference(freq_hz: f64) -> Self {
         let w = 2.0 * PI * freq_hz;
         let a = if w > 0.0 { REF_MAX_ACCEL_MPS2 / (w * w) } else { REF_MAX_AMPLITUDE_M };
-        Self { amplitude_m: a.min(REF_MAX_AMPLITUDE_M), freq_hz, phase_rad: 0.0 }
+        Self { amplitude_m: a.min(REF_MAX_AMPLITUDE_M), freq_hz, phase_rad: START_PHASE_RAD }
     }
 
     /// Angular frequency, rad/s.

@@ -219,6 +219,33 @@ impl<P: Plant, C: Controller> ClosedLoop<P, C> {
         self.rig.plant.set_excitation(e);
     }
 
+    /// Run until the base reaches an upper turning point (velocity from positive to not
+    /// positive), at most one period of the current excitation plus one sample, then switch
+    /// to `e` there: at that instant the base velocity is zero before and after, so the
+    /// conditioning integrators see no velocity step. Returns the samples run.
+    pub fn step_excitation(&mut self, e: Excitation, mut sink: impl FnMut(&Sample)) -> u64 {
+        let old = self.rig.plant.excitation();
+        let period_samples = if old.freq_hz > 0.0 {
+            libm::ceil(1.0 / (old.freq_hz * self.rig.plant.sample_period_s())) as u64 + 1
+        } else {
+            0
+        };
+        let mut n = 0;
+        let mut prev = self.rig.plant.outputs().x0_dot;
+        while n < period_samples {
+            let s = self.step();
+            sink(&s);
+            n += 1;
+            let v = self.rig.plant.outputs().x0_dot;
+            if prev > 0.0 && v <= 0.0 {
+                break;
+            }
+            prev = v;
+        }
+        self.set_excitation(e);
+        n
+    }
+
     /// Back to rest at t = 0 with the controller reset.
     pub fn reset(&mut self) {
         self.rig.reset();

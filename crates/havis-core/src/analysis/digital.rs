@@ -169,6 +169,21 @@ impl DigitalLoop {
         (ye[1] + pv[1] * v) / (ye[0] + pv[0] * v)
     }
 
+    /// How the linear controller's output answers a command added to it at `f_hz`:
+    /// `dV_L / dV_N = -L / (1 + L)` with the loop gain `L = z^-1 (Cm P_a1 + Cb P_a0)`.
+    /// Feedback-error learning assumes `-1`; a step along its gradient reduces `V_L` while
+    /// the real part of `L / (1 + L)` is positive (the network's phase error below 90 deg).
+    pub fn learning_sensitivity(&self, f_hz: f64) -> C64 {
+        let Some((_, pv)) = self.pieces(f_hz) else {
+            return C64::new(f64::NAN, f64::NAN);
+        };
+        let (cm, cb) = self.controller(f_hz);
+        let th = 2.0 * PI * f_hz * self.period();
+        let zi = C64::new(libm::cos(th), -libm::sin(th));
+        let l = zi * (cm * pv[3] + cb * pv[2]);
+        -(l / (C64::new(1.0, 0.0) + l))
+    }
+
     /// The command phasor `V*` (per unit exciter amplitude) that makes `X1 = 0` at `f_hz`,
     /// with the measured acceleration phasors `(A0, A1)` it produces. Used for tuning.
     pub fn cancelling_command(&self, f_hz: f64) -> Option<(C64, C64, C64)> {
