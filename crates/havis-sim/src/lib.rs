@@ -1,1 +1,17 @@
-//! havis-sim (being written).
+//! # havis-sim
+//!
+//! Host-side (std) tools around the `havis-core` control core: scenarios, transmissibility
+//! estimation, MCAP logging, plots and result files for the reference experiment of
+//! DESIGN.md section 6 (Ahn et al., J. Sound Vib. 192(4), 1996, section 6).
+//!
+//! # Design
+//! - [`config`]: a scenario is TOML, read and validated completely before any work starts.
+//! - [`lockin`]: |X1/X0| by a single-bin DFT over an integer number of periods.
+//! - [`mcap_log`]: per-sample traces and sweep results as JSON messages in MCAP.
+//! - [`plot`]: PNG figures like the paper's Figures 10-12, with an embedded font.
+//! - [`output`]: CSV/JSON result files and the early `--out DIR` check.
+#![forbid(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod config;
+pub mod lockin;

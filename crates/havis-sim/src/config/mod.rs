@@ -1,0 +1,57 @@
+//! Scenarios: what a sweep or a simulation runs, read from TOML.
+//!
+//! # Design
+//! - One plain `serde` struct per TOML table, every one `deny_unknown_fields`, every one
+//!   `default`ed from the reference experiment, so a user file names only what it changes.
+//!   The embedded [`DEFAULT_TOML`] spells out every key and is tested to equal
+//!   [`Scenario::default`], so the two cannot drift apart.
+//! - Reading is split in two steps, both before any work starts: `serde` (syntax, unknown
+//!   keys, types) and [`Scenario::validate`] (ranges, consistency). Both report a
+//!   [`ConfigError`] with the full key path (`plant.mass_kg`), the allowed range, and the file
+//!   and line where the TOML gives a span ([`locate`]).
+//! - Physical parameters reuse `havis-core`'s types and their `validate()`; this module only
+//!   adds the section prefix.
+
+mod error;
+mod locate;
+mod types;
+mod validate;
+
+pub use error::ConfigError;
+pub use locate::{key_path_at, span_of_key};
+pub use types::*;
+
+/// The reference scenario as TOML text, every key with its default and its reason.
+pub const DEFAULT_TOML: &str = include_str!("../default.toml");
+
+impl Scenario {
+    /// Parse and validate a scenario from TOML text. `file` names the source in errors.
+    pub fn from_toml(text: &str, file: Option<&str>) -> Result<Self, ConfigError> {
+        let scenario: Scenario =
+            toml::from_str(text).map_err(|e| ConfigError::from_toml(&e, text, file))?;
+        scenario.validate().map_err(|e| e.located(text, file))?;
+        Ok(scenario)
+    }
+
+    /// Read, parse and validate a scenario file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            file: Some(name.clone()),
+            line: None,
+            column: None,
+            key: None,
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_toml(&text, Some(&name))
+    }
+
+    /// The embedded reference scenario (parsed from [`DEFAULT_TOML`]).
+    pub fn reference() -> Self {
+        // The embedded text is tested to parse and validate (`default_toml_is_the_default`).
+        Self::from_toml(DEFAULT_TOML, Some("<default>")).unwrap_or_default()
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,137 @@
+//! One test per error class, plus the default round trip.
+
+use super::*;
+
+fn err(text: &str) -> ConfigError {
+    Scenario::from_toml(text, Some("s.toml")).unwrap_err()
+}
+
+#[test]
+fn default_toml_is_the_default() {
+    let parsed = Scenario::from_toml(DEFAULT_TOML, Some("<default>")).unwrap();
+    assert_eq!(parsed, Scenario::default());
+    assert_eq!(Scenario::reference(), Scenario::default());
+    assert_eq!(parsed.plant.params(), havis_core::params::PlantParams::REFERENCE);
+    assert_eq!(parsed.plant.base.params(), havis_core::params::BaseParams::REFERENCE);
+    assert_eq!(parsed.sweep.point_count(), 100);
+    let f = parsed.sweep.frequencies_hz();
+    assert_eq!((f[0], f[99]), (0.5, 50.0));
+    assert_eq!(parsed.controller.gains.spec(), GainsSpec::TuneAt(10.0));
+}
+
+#[test]
+fn empty_file_is_the_default_and_partial_files_override() {
+    assert_eq!(Scenario::from_toml("", None).unwrap(), Scenario::default());
+    let s = Scenario::from_toml("[plant]\nmass_kg = 80.0\n[logging]\ndecimation = \"full\"\n", None).unwrap();
+    assert_eq!(s.plant.mass_kg, 80.0);
+    assert_eq!(s.plant.resistance_ohm, 3.0);
+    assert_eq!(s.logging.decimation, Decimation::Full);
+}
+
+#[test]
+fn serialised_scenario_reads_back_equal() {
+    let mut s = Scenario::default();
+    s.controller.gains = GainsSection { tune_at_hz: None, kv: Some(500.0), kpb: Some(10285.0), ..Default::default() };
+    let text = toml::to_string(&s).unwrap();
+    assert_eq!(Scenario::from_toml(&text, None).unwrap(), s);
+}
+
+#[test]
+fn syntax_error_has_file_and_line() {
+    let e = err("[sweep]\nstart_hz = 0.5\nstop_hz = = 3\n");
+    assert_eq!(e.file.as_deref(), Some("s.toml"));
+    assert_eq!(e.line, Some(3));
+}
+
+#[test]
+fn unknown_key_names_its_path_and_line() {
+    let e = err("seed = 3\n[plant]\nmass_kg = 70.0\nmas_kg = 70.0\n");
+    assert_eq!(e.line, Some(4), "{e}");
+    assert_eq!(e.key.as_deref(), Some("plant.mas_kg"), "{e}");
+    assert!(e.message.contains("unknown field"), "{e}");
+    // Unknown table.
+    let e = err("[plants]\nx = 1\n");
+    assert_eq!(e.key.as_deref(), Some("plants"), "{e}");
+    assert_eq!(e.line, Some(1));
+}
+
+#[test]
+fn wrong_type_names_its_path() {
+    let e = err("[sampling]\nrate_hz = \"fast\"\n");
+    assert_eq!(e.key.as_deref(), Some("sampling.rate_hz"), "{e}");
+    assert_eq!(e.line, Some(2));
+    let e = err("[sweep]\nmodes = [\"linear\", \"fuzzy\"]\n");
+    assert_eq!(e.key.as_deref(), Some("sweep.modes[1]"), "{e}");
+    assert!(e.message.contains("hybrid"), "lists the allowed variants: {e}");
+    let e = err("[logging]\ndecimation = \"half\"\n");
+    assert_eq!(e.key.as_deref(), Some("logging.decimation"), "{e}");
+    assert!(e.message.contains("full"), "{e}");
+    let e = err("seed = -1\n");
+    assert_eq!(e.key.as_deref(), Some("seed"), "{e}");
+}
+
+#[test]
+fn out_of_range_names_key_range_and_line() {
+    let e = err("[plant]\nmodel = \"rig\"\nmass_kg = -72.0\n");
+    assert_eq!(e.key.as_deref(), Some("plant.mass_kg"));
+    assert_eq!(e.line, Some(3));
+    assert!(e.message.contains("> 0"), "{e}");
+    let e = err("[sampling]\nrate_hz = 500.0\n");
+    assert_eq!(e.key.as_deref(), Some("sampling.rate_hz"));
+    assert!(e.message.contains("[1000, 20000]"), "{e}");
+    assert_eq!(e.to_string(), "s.toml:2:11: sampling.rate_hz: = 500: must be in [1000, 20000] Hz");
+    let e = err("[sampling]\nrate_hz = 25000.0\n");
+    assert_eq!(e.key.as_deref(), Some("sampling.rate_hz"));
+    let e = err("[plant.base]\ndamping_ratio = -0.1\n");
+    assert_eq!(e.key.as_deref(), Some("plant.base.damping_ratio"), "{e}");
+    let e = err("[sensors]\nadc_bits = 30\n");
+    assert_eq!(e.key.as_deref(), Some("sensors.adc_bits"), "{e}");
+}
+
+#[test]
+fn nan_gain_is_refused_by_name() {
+    let e = err("[controller.gains]\nKp = 1.0\nKvb = nan\n");
+    assert_eq!(e.key.as_deref(), Some("controller.gains.Kvb"), "{e}");
+    assert_eq!(e.line, Some(3));
+    assert!(e.message.contains("finite"));
+    // tune_at_hz together with named gains is ambiguous...
+    let e = err("[controller.gains]\ntune_at_hz = 10.0\nKp = 1.0\n");
+    assert_eq!(e.key.as_deref(), Some("controller.gains.tune_at_hz"), "{e}");
+    // ...named gains alone replace the default tuning; missing ones are 0.
+    let s = Scenario::from_toml("[controller.gains]\nKv = 500.0\n", None).unwrap();
+    let g = havis_core::gains::Gains { kv: 500.0, ..havis_core::gains::Gains::ZERO };
+    assert_eq!(s.controller.gains.spec(), GainsSpec::Fixed(g));
+}
+
+#[test]
+fn window_must_hold_integer_periods() {
+    // 0.3 Hz steps: 1 s holds 0.3 periods at the first point.
+    let e = err("[sweep]\nstart_hz = 0.3\nstop_hz = 3.0\nstep_hz = 0.3\nwindow_s = 1.0\n[controller.conditioning]\nintegrator_corner_hz = 0.01\n");
+    assert_eq!(e.key.as_deref(), Some("sweep.window_s"), "{e}");
+    assert!(e.message.contains("integer number of periods"), "{e}");
+    // 10 s fixes it.
+    Scenario::from_toml(
+        "[sweep]\nstart_hz = 0.3\nstop_hz = 3.0\nstep_hz = 0.3\nwindow_s = 10.0\n[controller.conditioning]\nintegrator_corner_hz = 0.01\n",
+        None,
+    )
+    .unwrap();
+    // Fractional samples.
+    let e = err("[sweep]\nwindow_s = 2.0001\n");
+    assert!(e.message.contains("samples"), "{e}");
+}
+
+#[test]
+fn consistency_errors_point_at_the_default_when_absent() {
+    // Raising start_hz above nothing is fine; lowering it under the integrator corner is not.
+    let e = err("[sweep]\nstart_hz = 0.04\nstop_hz = 50.04\nstep_hz = 0.5\nwindow_s = 50.0\n");
+    assert_eq!(e.key.as_deref(), Some("controller.conditioning.integrator_corner_hz"), "{e}");
+    assert_eq!(e.line, None);
+    assert!(e.to_string().contains("not in the file"), "{e}");
+}
+
+#[test]
+fn repeated_mode_is_refused() {
+    let e = err("[sweep]\nmodes = [\"linear\", \"linear\"]\n");
+    assert_eq!(e.key.as_deref(), Some("sweep.modes[1]"));
+    assert_eq!(e.line, Some(2));
+}

@@ -1,0 +1,512 @@
+//! The scenario's tables, one struct each, with the reference experiment as default.
+//!
+//! # Design
+//! Field names are the TOML keys and carry their units. Sections that mirror a `havis-core`
+//! type (`PlantParams`, `BaseParams`, `ConverterScale`, `Gains`) convert to it with a method,
+//! so the core types stay free of `serde`. Defaults come from the core's `REFERENCE`
+//! constants wherever one exists, so there is one source of truth for the plant.
+
+use core::fmt;
+
+use havis_core::gains::Gains;
+use havis_core::io::ConverterScale;
+use havis_core::params::{BaseParams, PlantParams};
+use serde::de::{self, Visitor};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+/// A whole scenario file.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Scenario {
+    /// Seed of every random source.
+    pub seed: u64,
+    /// `[sampling]`.
+    pub sampling: Sampling,
+    /// `[sweep]`.
+    pub sweep: Sweep,
+    /// `[plant]` (and `[plant.base]`).
+    pub plant: Plant,
+    /// `[sensors]`.
+    pub sensors: Sensors,
+    /// `[controller]` (`.gains`, `.conditioning`, `.network`).
+    pub controller: Controller,
+    /// `[logging]`.
+    pub logging: Logging,
+}
+
+/// The reference seed; any fixed value makes runs repeatable.
+pub const DEFAULT_SEED: u64 = 1;
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            seed: DEFAULT_SEED,
+            sampling: Sampling::default(),
+            sweep: Sweep::default(),
+            plant: Plant::default(),
+            sensors: Sensors::default(),
+            controller: Controller::default(),
+            logging: Logging::default(),
+        }
+    }
+}
+
+/// `[sampling]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Sampling {
+    /// Controller, ADC and DAC rate, Hz (1000..=20000).
+    pub rate_hz: f64,
+}
+
+impl Default for Sampling {
+    fn default() -> Self {
+        Self { rate_hz: 2000.0 }
+    }
+}
+
+/// Controller used in one sweep run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// No feedback: the passive isolator.
+    Uncontrolled,
+    /// The linear 7-signal controller alone, eq. (23).
+    Linear,
+    /// Linear plus the online-trained network (paper section 3).
+    Hybrid,
+}
+
+impl Mode {
+    /// The TOML / log name (`"hybrid"`).
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Mode::Uncontrolled => "uncontrolled",
+            Mode::Linear => "linear",
+            Mode::Hybrid => "hybrid",
+        }
+    }
+}
+
+/// Which plant a run simulates against the controller's nominal model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlantVariant {
+    /// The `[plant]` parameters as given.
+    Nominal,
+    /// `PlantParams::drifted()`: payload +25 %, stiffness -15 %, damping -30 %.
+    Drifted,
+}
+
+impl PlantVariant {
+    /// The TOML / log name (`"drifted"`).
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            PlantVariant::Nominal => "nominal",
+            PlantVariant::Drifted => "drifted",
+        }
+    }
+}
+
+/// `[sweep]`: the stepped sine of the base.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Sweep {
+    /// First frequency, Hz.
+    pub start_hz: f64,
+    /// Last frequency, Hz (reached by whole steps).
+    pub stop_hz: f64,
+    /// Frequency step, Hz.
+    pub step_hz: f64,
+    /// Displacement cap of the amplitude rule, m.
+    pub max_amplitude_m: f64,
+    /// Acceleration cap of the amplitude rule, m/s^2.
+    pub max_accel_mps2: f64,
+    /// Settling time before the lock-in window, s.
+    pub settle_s: f64,
+    /// Lock-in window, s (integer number of samples and of periods).
+    pub window_s: f64,
+    /// Controllers to sweep.
+    pub modes: Vec<Mode>,
+    /// Plants to sweep.
+    pub plants: Vec<PlantVariant>,
+}
+
+impl Default for Sweep {
+    fn default() -> Self {
+        Self {
+            start_hz: 0.5,
+            stop_hz: 50.0,
+            step_hz: 0.5,
+            max_amplitude_m: havis_core::excitation::REF_MAX_AMPLITUDE_M,
+            max_accel_mps2: havis_core::excitation::REF_MAX_ACCEL_MPS2,
+            settle_s: 5.0,
+            window_s: 2.0,
+            modes: vec![Mode::Uncontrolled, Mode::Linear, Mode::Hybrid],
+            plants: vec![PlantVariant::Nominal, PlantVariant::Drifted],
+        }
+    }
+}
+
+impl Sweep {
+    /// Number of sweep points, `(stop - start) / step + 1` rounded to the nearest integer.
+    pub fn point_count(&self) -> usize {
+        let n = ((self.stop_hz - self.start_hz) / self.step_hz).round();
+        if n.is_finite() && n >= 0.0 { n as usize + 1 } else { 0 }
+    }
+
+    /// The sweep frequencies `start + i step`, Hz (computed, not accumulated).
+    pub fn frequencies_hz(&self) -> Vec<f64> {
+        (0..self.point_count()).map(|i| self.start_hz + i as f64 * self.step_hz).collect()
+    }
+
+    /// Base displacement amplitude at `freq_hz`: `min(max_amplitude_m, max_accel_mps2 / w^2)`.
+    pub fn amplitude_m(&self, freq_hz: f64) -> f64 {
+        let w = 2.0 * core::f64::consts::PI * freq_hz;
+        if w > 0.0 { (self.max_accel_mps2 / (w * w)).min(self.max_amplitude_m) } else { self.max_amplitude_m }
+    }
+}
+
+/// Which plant model the simulation integrates.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PlantModel {
+    /// Linear 1-DOF with the coil's electrical state (eq. 15/17), exact ZOH.
+    Linear,
+    /// Adiabatic air spring (eq. 6) with actuator saturation.
+    Nonlinear,
+    /// The experimental rig: 2-DOF with the base on its own springs.
+    Rig,
+}
+
+/// `[plant]`: model choice and the fields of `havis_core::params::PlantParams`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+#[allow(missing_docs)] // The fields are PlantParams' fields; see there.
+pub struct Plant {
+    /// Which model to simulate.
+    pub model: PlantModel,
+    pub mass_kg: f64,
+    pub spring_area_m2: f64,
+    pub spring_count: f64,
+    pub pressure_pa: f64,
+    pub heat_ratio: f64,
+    pub bellows_stiffness_n_per_m: f64,
+    pub actuator_stiffness_n_per_m: f64,
+    pub volume_m3: f64,
+    pub damping_n_s_per_m: f64,
+    pub force_constant_n_per_a: f64,
+    pub resistance_ohm: f64,
+    pub inductance_h: f64,
+    pub voltage_limit_v: f64,
+    /// `[plant.base]`: the rig's base (used by `model = "rig"`).
+    pub base: Base,
+}
+
+impl Default for Plant {
+    fn default() -> Self {
+        let p = PlantParams::REFERENCE;
+        Self {
+            model: PlantModel::Linear,
+            mass_kg: p.mass_kg,
+            spring_area_m2: p.spring_area_m2,
+            spring_count: p.spring_count,
+            pressure_pa: p.pressure_pa,
+            heat_ratio: p.heat_ratio,
+            bellows_stiffness_n_per_m: p.bellows_stiffness_n_per_m,
+            actuator_stiffness_n_per_m: p.actuator_stiffness_n_per_m,
+            volume_m3: p.volume_m3,
+            damping_n_s_per_m: p.damping_n_s_per_m,
+            force_constant_n_per_a: p.force_constant_n_per_a,
+            resistance_ohm: p.resistance_ohm,
+            inductance_h: p.inductance_h,
+            voltage_limit_v: p.voltage_limit_v,
+            base: Base::default(),
+        }
+    }
+}
+
+impl Plant {
+    /// The nominal plant as the core's parameter type.
+    pub fn params(&self) -> PlantParams {
+        PlantParams {
+            mass_kg: self.mass_kg,
+            spring_area_m2: self.spring_area_m2,
+            spring_count: self.spring_count,
+            pressure_pa: self.pressure_pa,
+            heat_ratio: self.heat_ratio,
+            bellows_stiffness_n_per_m: self.bellows_stiffness_n_per_m,
+            actuator_stiffness_n_per_m: self.actuator_stiffness_n_per_m,
+            volume_m3: self.volume_m3,
+            damping_n_s_per_m: self.damping_n_s_per_m,
+            force_constant_n_per_a: self.force_constant_n_per_a,
+            resistance_ohm: self.resistance_ohm,
+            inductance_h: self.inductance_h,
+            voltage_limit_v: self.voltage_limit_v,
+        }
+    }
+
+    /// The plant a run simulates: nominal, or `PlantParams::drifted()` of it.
+    pub fn params_for(&self, variant: PlantVariant) -> PlantParams {
+        match variant {
+            PlantVariant::Nominal => self.params(),
+            PlantVariant::Drifted => self.params().drifted(),
+        }
+    }
+}
+
+/// `[plant.base]`: the fields of `havis_core::params::BaseParams`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Base {
+    /// Base mass Mb, kg.
+    pub mass_kg: f64,
+    /// Natural frequency of the base on its springs, Hz.
+    pub natural_frequency_hz: f64,
+    /// Damping ratio of the base suspension.
+    pub damping_ratio: f64,
+}
+
+impl Default for Base {
+    fn default() -> Self {
+        let b = BaseParams::REFERENCE;
+        Self { mass_kg: b.mass_kg, natural_frequency_hz: b.natural_frequency_hz, damping_ratio: b.damping_ratio }
+    }
+}
+
+impl Base {
+    /// As the core's parameter type.
+    pub fn params(&self) -> BaseParams {
+        BaseParams {
+            mass_kg: self.mass_kg,
+            natural_frequency_hz: self.natural_frequency_hz,
+            damping_ratio: self.damping_ratio,
+        }
+    }
+}
+
+/// `[sensors]`: accelerometers, converters and amplifier.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Sensors {
+    /// White noise added to each accelerometer, m/s^2 rms.
+    pub accel_noise_rms_mps2: f64,
+    /// Accelerometer ADC resolution, bits (2..=24).
+    pub adc_bits: u32,
+    /// Accelerometer ADC half range, m/s^2.
+    pub adc_full_scale_mps2: f64,
+    /// Actuator DAC resolution, bits (2..=24).
+    pub dac_bits: u32,
+    /// Actuator DAC half range, V.
+    pub dac_full_scale_v: f64,
+    /// Power amplifier voltage gain, V/V.
+    pub amplifier_gain: f64,
+}
+
+impl Default for Sensors {
+    fn default() -> Self {
+        Self {
+            accel_noise_rms_mps2: 1.0e-3,
+            adc_bits: ConverterScale::ACCEL_DEFAULT.bits,
+            adc_full_scale_mps2: ConverterScale::ACCEL_DEFAULT.full_scale,
+            dac_bits: ConverterScale::DAC_DEFAULT.bits,
+            dac_full_scale_v: ConverterScale::DAC_DEFAULT.full_scale,
+            amplifier_gain: 2.0,
+        }
+    }
+}
+
+impl Sensors {
+    /// The accelerometer ADC scale.
+    pub fn adc(&self) -> ConverterScale {
+        ConverterScale { bits: self.adc_bits, full_scale: self.adc_full_scale_mps2 }
+    }
+
+    /// The actuator DAC scale.
+    pub fn dac(&self) -> ConverterScale {
+        ConverterScale { bits: self.dac_bits, full_scale: self.dac_full_scale_v }
+    }
+}
+
+/// `[controller]`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Controller {
+    /// `[controller.gains]`.
+    pub gains: GainsSection,
+    /// `[controller.conditioning]`.
+    pub conditioning: Conditioning,
+    /// `[controller.network]`.
+    pub network: Network,
+}
+
+/// `[controller.gains]`: `tune_at_hz`, or the seven gains by name (a missing gain is 0).
+///
+/// Without the table the default is `tune_at_hz = 10`; with it, only what it says (no
+/// field-level default of `tune_at_hz`, so `Kv = 500` alone means fixed gains).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(missing_docs)] // Kp..Kab are eq. (23)'s gains, see havis_core::gains::Gains.
+pub struct GainsSection {
+    /// Tune the linear controller at this frequency, Hz.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tune_at_hz: Option<f64>,
+    #[serde(default, rename = "Kp", skip_serializing_if = "Option::is_none")]
+    pub kp: Option<f64>,
+    #[serde(default, rename = "Kv", skip_serializing_if = "Option::is_none")]
+    pub kv: Option<f64>,
+    #[serde(default, rename = "Ka", skip_serializing_if = "Option::is_none")]
+    pub ka: Option<f64>,
+    #[serde(default, rename = "Kj", skip_serializing_if = "Option::is_none")]
+    pub kj: Option<f64>,
+    #[serde(default, rename = "Kpb", skip_serializing_if = "Option::is_none")]
+    pub kpb: Option<f64>,
+    #[serde(default, rename = "Kvb", skip_serializing_if = "Option::is_none")]
+    pub kvb: Option<f64>,
+    #[serde(default, rename = "Kab", skip_serializing_if = "Option::is_none")]
+    pub kab: Option<f64>,
+}
+
+impl Default for GainsSection {
+    fn default() -> Self {
+        Self { tune_at_hz: Some(10.0), kp: None, kv: None, ka: None, kj: None, kpb: None, kvb: None, kab: None }
+    }
+}
+
+/// What the linear controller's gains are: tuned at a frequency, or given.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum GainsSpec {
+    /// Tune at this frequency (the paper's "fixed gain tuned at 10 Hz"), Hz.
+    TuneAt(f64),
+    /// These gains.
+    Fixed(Gains),
+}
+
+impl GainsSection {
+    /// The given gains in eq. (23)'s order, `None` where not given.
+    pub fn named(&self) -> [Option<f64>; 7] {
+        [self.kp, self.kv, self.ka, self.kj, self.kpb, self.kvb, self.kab]
+    }
+
+    /// `TuneAt` if `tune_at_hz` is set (validation refuses it together with named gains),
+    /// else the named gains with the missing ones 0.
+    pub fn spec(&self) -> GainsSpec {
+        match self.tune_at_hz {
+            Some(f) => GainsSpec::TuneAt(f),
+            None => GainsSpec::Fixed(Gains::from_array(self.named().map(|g| g.unwrap_or(0.0)))),
+        }
+    }
+}
+
+/// `[controller.conditioning]`: corner frequencies of the digital signal conditioning.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Conditioning {
+    /// Corner of the leaky integrators, Hz (< `sweep.start_hz`).
+    pub integrator_corner_hz: f64,
+    /// Bandwidth of the jerk differentiator, Hz (< `rate_hz / 2`).
+    pub jerk_corner_hz: f64,
+}
+
+impl Default for Conditioning {
+    fn default() -> Self {
+        Self { integrator_corner_hz: 0.05, jerk_corner_hz: 200.0 }
+    }
+}
+
+/// `[controller.network]`: online learning of the neural controller.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Network {
+    /// Back-propagation step size (0 < rate <= 1).
+    pub learning_rate: f64,
+    /// Time at which the hybrid takes over from the linear controller alone, s.
+    pub hybrid_start_s: f64,
+}
+
+impl Default for Network {
+    fn default() -> Self {
+        Self { learning_rate: 0.01, hybrid_start_s: 1.0 }
+    }
+}
+
+/// `[logging]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Logging {
+    /// Write an MCAP log.
+    pub mcap: bool,
+    /// Which samples of the per-sample topics are kept.
+    pub decimation: Decimation,
+}
+
+impl Default for Logging {
+    fn default() -> Self {
+        Self { mcap: true, decimation: Decimation::Every(20) }
+    }
+}
+
+/// Every n-th sample (`decimation = 20`) or all of them (`decimation = "full"`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Decimation {
+    /// Keep samples 0, n, 2n, ... (n >= 1; validation refuses 0).
+    Every(u32),
+    /// Keep every sample.
+    Full,
+}
+
+impl Decimation {
+    /// The step between kept samples (1 for `Full`).
+    pub fn factor(&self) -> u64 {
+        match *self {
+            Decimation::Every(n) => u64::from(n.max(1)),
+            Decimation::Full => 1,
+        }
+    }
+
+    /// Is sample number `index` (counted from 0) kept?
+    pub fn keeps(&self, index: u64) -> bool {
+        index % self.factor() == 0
+    }
+}
+
+impl Serialize for Decimation {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match *self {
+            Decimation::Every(n) => s.serialize_u32(n),
+            Decimation::Full => s.serialize_str("full"),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for Decimation {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl Visitor<'_> for V {
+            type Value = Decimation;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("an integer >= 1 or the string \"full\"")
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<Decimation, E> {
+                match u32::try_from(v) {
+                    Ok(n) if n >= 1 => Ok(Decimation::Every(n)),
+                    _ => Err(E::invalid_value(de::Unexpected::Signed(v), &self)),
+                }
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<Decimation, E> {
+                match u32::try_from(v) {
+                    Ok(n) if n >= 1 => Ok(Decimation::Every(n)),
+                    _ => Err(E::invalid_value(de::Unexpected::Unsigned(v), &self)),
+                }
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<Decimation, E> {
+                if v == "full" {
+                    Ok(Decimation::Full)
+                } else {
+                    Err(E::invalid_value(de::Unexpected::Str(v), &self))
+                }
+            }
+        }
+        d.deserialize_any(V)
+    }
+}

@@ -1,0 +1,166 @@
+//! Range and consistency checks of a parsed scenario.
+//!
+//! # Design
+//! One check per key, in file order, stopping at the first failure (the CLI prints one error;
+//! fixing it and re-running is the loop). Each check names the full key path and the allowed
+//! range in words. Physical parameters are checked by `havis-core`'s own `validate()`.
+
+use crate::lockin;
+
+use super::{ConfigError, Scenario};
+
+/// Sampling rates the controller is specified for, Hz (DESIGN.md section 6: 1-20 kHz).
+pub const RATE_RANGE_HZ: (f64, f64) = (1000.0, 20000.0);
+
+/// Largest sweep: 10 000 points is 100x the reference and still minutes of simulation.
+pub const MAX_SWEEP_POINTS: usize = 10_000;
+
+/// Tolerance of "an integer number of samples / periods": the float error of `f * T` for
+/// `T` up to 1e3 s is < 1e-12 relative, so 1e-9 only rejects genuinely fractional values.
+pub const INTEGER_TOL: f64 = 1e-9;
+
+fn check(ok: bool, key: &str, value: f64, allowed: &str) -> Result<(), ConfigError> {
+    if ok {
+        Ok(())
+    } else {
+        Err(ConfigError::at(key, format!("= {value}: must be {allowed}")))
+    }
+}
+
+fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
+    check(v.is_finite() && v > 0.0, key, v, "finite and > 0")
+}
+
+fn non_negative(key: &str, v: f64) -> Result<(), ConfigError> {
+    check(v.is_finite() && v >= 0.0, key, v, "finite and >= 0")
+}
+
+fn near_integer(x: f64) -> bool {
+    (x - x.round()).abs() <= INTEGER_TOL * x.abs().max(1.0)
+}
+
+impl Scenario {
+    /// Check every value; the first bad one is reported with its key path and allowed range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let fs = self.sampling.rate_hz;
+        let (lo, hi) = RATE_RANGE_HZ;
+        check(fs.is_finite() && (lo..=hi).contains(&fs), "sampling.rate_hz", fs, "in [1000, 20000] Hz")?;
+        let nyquist = fs / 2.0;
+
+        let s = &self.sweep;
+        positive("sweep.start_hz", s.start_hz)?;
+        check(
+            s.stop_hz.is_finite() && s.stop_hz >= s.start_hz && s.stop_hz < nyquist,
+            "sweep.stop_hz",
+            s.stop_hz,
+            &format!(">= sweep.start_hz ({}) and < rate_hz / 2 ({nyquist}) Hz", s.start_hz),
+        )?;
+        positive("sweep.step_hz", s.step_hz)?;
+        let steps = (s.stop_hz - s.start_hz) / s.step_hz;
+        check(
+            near_integer(steps),
+            "sweep.stop_hz",
+            s.stop_hz,
+            &format!("sweep.start_hz + a whole number of sweep.step_hz ({})", s.step_hz),
+        )?;
+        check(
+            s.point_count() <= MAX_SWEEP_POINTS,
+            "sweep.step_hz",
+            s.step_hz,
+            &format!("large enough for at most {MAX_SWEEP_POINTS} points"),
+        )?;
+        positive("sweep.max_amplitude_m", s.max_amplitude_m)?;
+        positive("sweep.max_accel_mps2", s.max_accel_mps2)?;
+        non_negative("sweep.settle_s", s.settle_s)?;
+        positive("sweep.window_s", s.window_s)?;
+        let n = s.window_s * fs;
+        check(
+            near_integer(n),
+            "sweep.window_s",
+            s.window_s,
+            &format!("an integer number of samples at {fs} Hz (window_s * rate_hz = {n})"),
+        )?;
+        for f in s.frequencies_hz() {
+            if let Err(e) = lockin::check_window(n.round() as usize, f, fs) {
+                return Err(ConfigError::at(
+                    "sweep.window_s",
+                    format!("= {}: must hold an integer number of periods of every sweep frequency: {e}", s.window_s),
+                ));
+            }
+        }
+        if s.modes.is_empty() {
+            return Err(ConfigError::at("sweep.modes", "is empty: give at least one of uncontrolled, linear, hybrid"));
+        }
+        if let Some(i) = (1..s.modes.len()).find(|&i| s.modes[..i].contains(&s.modes[i])) {
+            return Err(ConfigError::at(format!("sweep.modes[{i}]"), format!("\"{}\" is repeated", s.modes[i].as_str())));
+        }
+        if s.plants.is_empty() {
+            return Err(ConfigError::at("sweep.plants", "is empty: give at least one of nominal, drifted"));
+        }
+        if let Some(i) = (1..s.plants.len()).find(|&i| s.plants[..i].contains(&s.plants[i])) {
+            return Err(ConfigError::at(format!("sweep.plants[{i}]"), format!("\"{}\" is repeated", s.plants[i].as_str())));
+        }
+
+        self.plant.params().validate().map_err(|e| ConfigError::param("plant.", e))?;
+        // BaseParams already names its fields `base.*`.
+        self.plant.base.params().validate().map_err(|e| ConfigError::param("plant.", e))?;
+
+        let se = &self.sensors;
+        non_negative("sensors.accel_noise_rms_mps2", se.accel_noise_rms_mps2)?;
+        se.adc().validate("adc_bits", "adc_full_scale_mps2").map_err(|e| ConfigError::param("sensors.", e))?;
+        se.dac().validate("dac_bits", "dac_full_scale_v").map_err(|e| ConfigError::param("sensors.", e))?;
+        positive("sensors.amplifier_gain", se.amplifier_gain)?;
+
+        let g = &self.controller.gains;
+        for (name, v) in havis_core::gains::Gains::NAMES.iter().zip(g.named()) {
+            if let Some(v) = v {
+                check(v.is_finite(), &format!("controller.gains.{name}"), v, "finite")?;
+            }
+        }
+        if let Some(f) = g.tune_at_hz {
+            check(
+                f.is_finite() && f > 0.0 && f < nyquist,
+                "controller.gains.tune_at_hz",
+                f,
+                &format!("> 0 and < rate_hz / 2 ({nyquist}) Hz"),
+            )?;
+            if g.named().iter().any(Option::is_some) {
+                return Err(ConfigError::at(
+                    "controller.gains.tune_at_hz",
+                    "is given together with named gains (Kp .. Kab): give one or the other",
+                ));
+            }
+        }
+        let c = &self.controller.conditioning;
+        check(
+            c.integrator_corner_hz.is_finite() && c.integrator_corner_hz > 0.0 && c.integrator_corner_hz < s.start_hz,
+            "controller.conditioning.integrator_corner_hz",
+            c.integrator_corner_hz,
+            &format!("> 0 and < sweep.start_hz ({}) Hz", s.start_hz),
+        )?;
+        check(
+            c.jerk_corner_hz.is_finite() && c.jerk_corner_hz > 0.0 && c.jerk_corner_hz < nyquist,
+            "controller.conditioning.jerk_corner_hz",
+            c.jerk_corner_hz,
+            &format!("> 0 and < rate_hz / 2 ({nyquist}) Hz"),
+        )?;
+        let nw = &self.controller.network;
+        check(
+            nw.learning_rate.is_finite() && nw.learning_rate > 0.0 && nw.learning_rate <= 1.0,
+            "controller.network.learning_rate",
+            nw.learning_rate,
+            "in (0, 1]",
+        )?;
+        check(
+            nw.hybrid_start_s.is_finite() && nw.hybrid_start_s >= 0.0 && nw.hybrid_start_s <= s.settle_s,
+            "controller.network.hybrid_start_s",
+            nw.hybrid_start_s,
+            &format!(">= 0 and <= sweep.settle_s ({} s), so learning starts before the window", s.settle_s),
+        )?;
+        // Decimation::Every(0) cannot be deserialised; a value built in code is checked here.
+        if self.logging.decimation == super::Decimation::Every(0) {
+            return Err(ConfigError::at("logging.decimation", "= 0: must be an integer >= 1 or \"full\""));
+        }
+        Ok(())
+    }
+}
