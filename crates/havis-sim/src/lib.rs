@@ -15,3 +15,4 @@
 
 pub mod config;
 pub mod lockin;
+pub mod mcap_log;

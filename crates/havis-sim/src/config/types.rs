@@ -442,7 +442,7 @@ pub struct Logging {
 
 impl Default for Logging {
     fn default() -> Self {
-        Self { mcap: true, decimation: Decimation::Every(20) }
+        Self { mcap: true, decimation: Decimation::Every(40) }
     }
 }
 
