@@ -16,3 +16,5 @@
 pub mod config;
 pub mod lockin;
 pub mod mcap_log;
+pub mod output;
+pub mod plot;

@@ -1,0 +1,400 @@
+//! PNG figures: the transmissibility sweep (paper Figure 10) and controller voltage traces
+//! (Figures 11/12).
+//!
+//! # Design
+//! `plotters` with its bitmap backend and its `ab_glyph` text renderer. The font (DejaVu
+//! Sans, Bitstream Vera licence, `assets/DejaVuSans-LICENSE.txt`) is compiled into the
+//! binary and registered once as `sans-serif`, so no system font lookup happens at run time
+//! and a fresh machine renders the same pixels. Colours encode the mode, the line style the
+//! plant (solid nominal, dashed drifted). Non-finite or non-positive |T| values (an unstable
+//! or missing run) break the curve instead of being drawn on a log axis.
+
+use core::fmt;
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::prelude::*;
+use plotters::element::ComposedElement;
+use plotters::style::FontStyle;
+
+use crate::mcap_log::{LogData, TOPIC_CONTROLLER};
+use crate::output::SweepResult;
+
+/// The paper's headline: the hybrid keeps |T| below 0.63 over the whole range.
+pub const PAPER_BOUND: f64 = 0.63;
+
+/// Figure size in pixels (readable when scaled to a page width).
+pub const SIZE_PX: (u32, u32) = (1200, 800);
+
+const FONT: &str = "sans-serif";
+static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+fn register_font() {
+    REGISTER.call_once(|| {
+        // The bytes are a valid TrueType file (checked by the plot tests); a failure here
+        // would surface as a text-drawing error from plotters, not as a panic.
+        let _ = plotters::style::register_font(FONT, FontStyle::Normal, FONT_BYTES);
+    });
+}
+
+/// A failed figure: the file and plotters' message.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlotError {
+    /// The PNG being drawn.
+    pub path: String,
+    /// What went wrong.
+    pub message: String,
+}
+
+impl fmt::Display for PlotError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "cannot draw {}: {}", self.path, self.message)
+    }
+}
+
+impl std::error::Error for PlotError {}
+
+fn err<E: fmt::Debug>(path: &Path) -> impl Fn(E) -> PlotError + '_ {
+    move |e| PlotError { path: path.display().to_string(), message: format!("{e:?}") }
+}
+
+fn mode_colour(mode: &str) -> RGBColor {
+    match mode {
+        "uncontrolled" => RGBColor(60, 60, 60),
+        "linear" => RGBColor(31, 119, 180),
+        "hybrid" => RGBColor(214, 39, 40),
+        _ => RGBColor(44, 160, 44),
+    }
+}
+
+/// Legend sample width, px: plotters puts the label text ~20 px after the sample's origin.
+const LEGEND_PX: i32 = 18;
+
+/// A legend sample: two strokes, joined (solid) or with a gap (dashed), so that both kinds
+/// have one type.
+type Sample<DB> = ComposedElement<(i32, i32), DB, PathElement<(i32, i32)>, PathElement<(i32, i32)>>;
+
+fn legend_sample<DB: DrawingBackend>(x: i32, y: i32, style: ShapeStyle, dashed: bool) -> Sample<DB> {
+    let (end1, start2) = if dashed { (6, 11) } else { (LEGEND_PX / 2, LEGEND_PX / 2) };
+    EmptyElement::at((x, y))
+        + PathElement::new(vec![(0, 0), (end1, 0)], style)
+        + PathElement::new(vec![(start2, 0), (LEGEND_PX, 0)], style)
+}
+
+fn solid_legend<DB: DrawingBackend>(x: i32, y: i32, style: ShapeStyle) -> Sample<DB> {
+    legend_sample(x, y, style, false)
+}
+
+fn dash_legend<DB: DrawingBackend>(x: i32, y: i32, style: ShapeStyle) -> Sample<DB> {
+    legend_sample(x, y, style, true)
+}
+
+/// Split `(x, y)` points into runs of drawable points (finite, and > 0 for log axes).
+fn segments(x: &[f64], y: &[f64], log_y: bool) -> Vec<Vec<(f64, f64)>> {
+    let mut out = vec![Vec::new()];
+    for (&a, &b) in x.iter().zip(y) {
+        if a.is_finite() && b.is_finite() && (!log_y || b > 0.0) {
+            out.last_mut().map(|s| s.push((a, b)));
+        } else if out.last().is_some_and(|s| !s.is_empty()) {
+            out.push(Vec::new());
+        }
+    }
+    out.retain(|s| !s.is_empty());
+    out
+}
+
+/// Labelled ticks of a log axis: 1, 2, 5 times each power of ten within `[lo, hi]`.
+fn one_two_five(lo: f64, hi: f64) -> Vec<f64> {
+    decades(lo, hi, &[1.0, 2.0, 5.0])
+}
+
+/// Grid lines of a log axis: 1..9 times each power of ten within `[lo, hi]`.
+fn light_points(lo: f64, hi: f64) -> Vec<f64> {
+    decades(lo, hi, &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0])
+}
+
+fn decades(lo: f64, hi: f64, mantissas: &[f64]) -> Vec<f64> {
+    if !(lo > 0.0 && hi > lo && hi.is_finite()) {
+        return Vec::new();
+    }
+    let (e0, e1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    (e0..=e1)
+        .flat_map(|e| mantissas.iter().map(move |m| m * 10f64.powi(e)))
+        // Round away the float noise of m * 10^e (0.30000000000000004) before labelling.
+        .map(|v| format!("{v:.12e}").parse::<f64>().unwrap_or(v))
+        .filter(|v| *v >= lo * (1.0 - 1e-9) && *v <= hi * (1.0 + 1e-9))
+        .collect()
+}
+
+/// Smallest and largest positive finite value, if any.
+fn finite_span(values: impl Iterator<Item = f64>) -> Option<(f64, f64)> {
+    values.filter(|v| v.is_finite() && *v > 0.0).fold(None, |acc, v| match acc {
+        None => Some((v, v)),
+        Some((a, b)) => Some((a.min(v), b.max(v))),
+    })
+}
+
+/// Decade-aligned log range covering `values` (positive finite ones) and `must` points.
+fn log_range(values: impl Iterator<Item = f64>, must: &[f64]) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
+    for v in values.chain(must.iter().copied()).filter(|v| v.is_finite() && *v > 0.0) {
+        lo = lo.min(v);
+        hi = hi.max(v);
+    }
+    if !(lo.is_finite() && hi > 0.0) {
+        return (0.01, 10.0);
+    }
+    (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil()))
+}
+
+/// Draw `sweep.png`: |T| against frequency on log axes, one curve per (mode, plant), the
+/// 0.63 line, axis labels and a legend.
+pub fn sweep_png(path: &Path, result: &SweepResult, title: &str) -> Result<(), PlotError> {
+    register_font();
+    let e = err(path);
+    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    // Frequency axis: the swept range with a little air (a decade-aligned one wastes half the
+    // width on 50-100 Hz); |T| axis: whole decades, always showing 1 and the 0.63 line.
+    let (f_lo, f_hi) = finite_span(result.freq_hz.iter().copied()).map_or((0.4, 60.0), |(a, b)| (a * 0.8, b * 1.25));
+    let (t_lo, t_hi) = log_range(result.curves.iter().flat_map(|c| c.transmissibility.iter().copied()), &[PAPER_BOUND, 1.0]);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, (FONT, 30))
+        .margin(24)
+        .x_label_area_size(70)
+        .y_label_area_size(100)
+        .build_cartesian_2d(
+            (f_lo..f_hi).log_scale().with_key_points(one_two_five(f_lo, f_hi)).with_light_points(light_points(f_lo, f_hi)),
+            (t_lo..t_hi).log_scale().with_key_points(one_two_five(t_lo, t_hi)).with_light_points(light_points(t_lo, t_hi)),
+        )
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .x_desc("Frequency (Hz)")
+        .y_desc("Transmissibility |X1/X0|")
+        .axis_desc_style((FONT, 24))
+        .label_style((FONT, 20))
+        .x_label_formatter(&|v| format!("{v}"))
+        .y_label_formatter(&|v| format!("{v}"))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(&e)?;
+
+    let bound = ShapeStyle::from(&RGBColor(120, 120, 120)).stroke_width(2);
+    chart
+        .draw_series(DashedLineSeries::new([(f_lo, PAPER_BOUND), (f_hi, PAPER_BOUND)], 4, 8, bound))
+        .map_err(&e)?
+        .label(format!("|T| = {PAPER_BOUND} (paper, hybrid)"))
+        .legend(move |(x, y)| dash_legend(x, y, bound));
+
+    for c in &result.curves {
+        let style = ShapeStyle::from(&mode_colour(&c.mode)).stroke_width(3);
+        let dashed = c.plant != "nominal";
+        let mut labelled = false;
+        for seg in segments(&result.freq_hz, &c.transmissibility, true) {
+            let anno = if dashed {
+                chart.draw_series(DashedLineSeries::new(seg, 10, 6, style)).map_err(&e)?
+            } else {
+                chart.draw_series(LineSeries::new(seg, style)).map_err(&e)?
+            };
+            if !labelled {
+                labelled = true;
+                anno.label(format!("{} ({})", c.mode, c.plant)).legend(move |(x, y)| {
+                    if dashed { dash_legend(x, y, style) } else { solid_legend(x, y, style) }
+                });
+            }
+        }
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 20))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(&e)?;
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+/// Controller outputs against time, as in the paper's Figures 11/12.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct VoltageTrace {
+    /// Time, s.
+    pub t_s: Vec<f64>,
+    /// Linear controller output V_L, V.
+    pub v_l: Vec<f64>,
+    /// Network output V_N, V.
+    pub v_n: Vec<f64>,
+    /// Applied command V, V.
+    pub v: Vec<f64>,
+}
+
+impl VoltageTrace {
+    /// The `/controller` topic of a log, times from the log time.
+    pub fn from_log(log: &LogData) -> Self {
+        let t = log.log_time_ns.get(TOPIC_CONTROLLER).map_or(&[][..], Vec::as_slice);
+        Self {
+            t_s: t.iter().map(|&ns| ns as f64 * 1e-9).collect(),
+            v_l: log.column(TOPIC_CONTROLLER, "v_l").to_vec(),
+            v_n: log.column(TOPIC_CONTROLLER, "v_n").to_vec(),
+            v: log.column(TOPIC_CONTROLLER, "v").to_vec(),
+        }
+    }
+}
+
+/// Draw V_L, V_N and V against time; `switch_s` marks the start of the hybrid (paper: 1 s).
+pub fn trace_png(path: &Path, trace: &VoltageTrace, title: &str, switch_s: Option<f64>) -> Result<(), PlotError> {
+    register_font();
+    let e = err(path);
+    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let finite = |v: &&f64| v.is_finite();
+    let t_lo = trace.t_s.iter().filter(finite).copied().fold(f64::INFINITY, f64::min);
+    let t_hi = trace.t_s.iter().filter(finite).copied().fold(f64::NEG_INFINITY, f64::max);
+    let (t_lo, t_hi) = if t_lo < t_hi { (t_lo, t_hi) } else { (0.0, 1.0) };
+    let v_max = [&trace.v_l, &trace.v_n, &trace.v]
+        .iter()
+        .flat_map(|s| s.iter())
+        .filter(finite)
+        .fold(0.0f64, |m, v| m.max(v.abs()));
+    let v_max = if v_max > 0.0 { v_max } else { 1.0 };
+    // 10 % air below, 60 % above: room for the legend over the traces, not on them.
+    let (v_lo, v_hi) = (-1.1 * v_max, 1.6 * v_max);
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, (FONT, 30))
+        .margin(24)
+        .x_label_area_size(70)
+        .y_label_area_size(100)
+        .build_cartesian_2d(t_lo..t_hi, v_lo..v_hi)
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .x_desc("Time (s)")
+        .y_desc("Controller output (V)")
+        .axis_desc_style((FONT, 24))
+        .label_style((FONT, 20))
+        .light_line_style(RGBColor(246, 246, 246))
+        .draw()
+        .map_err(&e)?;
+    let series: [(&str, &Vec<f64>, RGBColor, u32); 3] = [
+        ("V (applied)", &trace.v, RGBColor(60, 60, 60), 2),
+        ("V_L (linear)", &trace.v_l, RGBColor(31, 119, 180), 2),
+        ("V_N (network)", &trace.v_n, RGBColor(214, 39, 40), 2),
+    ];
+    for (name, y, colour, width) in series {
+        let style = ShapeStyle::from(&colour).stroke_width(width);
+        let mut labelled = false;
+        for seg in segments(&trace.t_s, y, false) {
+            let anno = chart.draw_series(LineSeries::new(seg, style)).map_err(&e)?;
+            if !labelled {
+                labelled = true;
+                anno.label(name).legend(move |(x, y)| solid_legend(x, y, style));
+            }
+        }
+    }
+    if let Some(ts) = switch_s.filter(|t| (t_lo..=t_hi).contains(t)) {
+        let style = ShapeStyle::from(&BLACK).stroke_width(1);
+        chart
+            .draw_series(DashedLineSeries::new([(ts, v_lo), (ts, v_hi)], 6, 6, style))
+            .map_err(&e)?
+            .label(format!("hybrid on ({ts} s)"))
+            .legend(move |(x, y)| dash_legend(x, y, style));
+    }
+    chart
+        .configure_series_labels()
+        .label_font((FONT, 20))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(&e)?;
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::output::SweepCurve;
+
+    fn out(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("havis-sim-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        d.join(name)
+    }
+
+    /// |T| of a 1-DOF isolator with natural frequency fn and damping ratio z.
+    fn one_dof(f: f64, fnat: f64, z: f64) -> f64 {
+        let r = f / fnat;
+        ((1.0 + (2.0 * z * r).powi(2)) / ((1.0 - r * r).powi(2) + (2.0 * z * r).powi(2))).sqrt()
+    }
+
+    pub(crate) fn demo_result() -> SweepResult {
+        let freq_hz: Vec<f64> = (1..=100).map(|i| 0.5 * i as f64).collect();
+        let curve = |mode: &str, plant: &str, g: &dyn Fn(f64) -> f64| SweepCurve {
+            mode: mode.into(),
+            plant: plant.into(),
+            transmissibility: freq_hz.iter().map(|&f| g(f)).collect(),
+        };
+        SweepResult {
+            curves: vec![
+                curve("uncontrolled", "nominal", &|f| one_dof(f, 5.59, 0.128)),
+                curve("uncontrolled", "drifted", &|f| one_dof(f, 4.61, 0.087)),
+                curve("linear", "nominal", &|f| 0.8 * one_dof(f, 3.0, 0.5)),
+                curve("hybrid", "nominal", &|f| if f == 20.0 { f64::NAN } else { 0.5 * one_dof(f, 2.0, 0.7) }),
+            ],
+            freq_hz,
+        }
+    }
+
+    fn png_ok(path: &Path) {
+        let bytes = std::fs::read(path).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "PNG signature");
+        // A white canvas alone compresses to a few kB; curves, text and legend add more.
+        assert!(bytes.len() > 20_000, "{} bytes: nothing drawn?", bytes.len());
+    }
+
+    #[test]
+    fn sweep_png_is_written() {
+        let p = out("sweep.png");
+        sweep_png(&p, &demo_result(), "Transmissibility (synthetic 1-DOF curves)").unwrap();
+        png_ok(&p);
+    }
+
+    #[test]
+    fn trace_png_is_written() {
+        let t_s: Vec<f64> = (0..4000).map(|i| i as f64 / 2000.0).collect();
+        let w = 2.0 * std::f64::consts::PI * 10.0;
+        let share = |t: f64| if t < 1.0 { 0.0 } else { 1.0 - (-(t - 1.0) / 0.15).exp() };
+        let v_n: Vec<f64> = t_s.iter().map(|&t| 3.0 * share(t) * (w * t).sin()).collect();
+        let v_l: Vec<f64> = t_s.iter().map(|&t| 3.0 * (1.0 - share(t)) * (w * t).sin()).collect();
+        let v = v_l.iter().zip(&v_n).map(|(a, b)| a + b).collect();
+        let p = out("trace.png");
+        trace_png(&p, &VoltageTrace { t_s, v_l, v_n, v }, "Controller outputs at 10 Hz (synthetic)", Some(1.0)).unwrap();
+        png_ok(&p);
+    }
+
+    #[test]
+    fn segments_break_at_gaps() {
+        let s = segments(&[1.0, 2.0, 3.0, 4.0, 5.0], &[1.0, f64::NAN, 2.0, -1.0, 3.0], true);
+        assert_eq!(s, vec![vec![(1.0, 1.0)], vec![(3.0, 2.0)], vec![(5.0, 3.0)]]);
+        assert_eq!(segments(&[1.0, 2.0], &[-1.0, 2.0], false).len(), 1);
+    }
+
+    #[test]
+    fn log_ticks_are_round_numbers() {
+        assert_eq!(one_two_five(0.4, 62.5), vec![0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0]);
+        assert_eq!(one_two_five(0.01, 10.0), vec![0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0]);
+        assert_eq!(light_points(0.1, 1.0)[2], 0.3);
+        assert!(one_two_five(0.0, 1.0).is_empty());
+    }
+
+    #[test]
+    fn log_range_is_decade_aligned_and_holds_the_bound() {
+        assert_eq!(log_range([0.5, 50.0].into_iter(), &[]), (0.1, 100.0));
+        assert_eq!(log_range([0.2, 4.05].into_iter(), &[PAPER_BOUND]), (0.1, 10.0));
+        assert_eq!(log_range([f64::NAN].into_iter(), &[]), (0.01, 10.0));
+    }
+}
