@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod analyze;
+mod config_cmd;
 
 #[derive(Parser)]
 #[command(name = "havis", version, about = "Hybrid active vibration isolation: analysis, simulation, sweeps")]
@@ -21,12 +22,15 @@ struct Cli {
 enum Command {
     /// Closed-loop transmissibility, poles and stability verdict of a gain set.
     Analyze(analyze::Args),
+    /// Print the reference scenario, or validate a scenario file.
+    Config(config_cmd::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Analyze(a) => analyze::run(a),
+        Command::Config(a) => config_cmd::run(a),
     };
     match result {
         Ok(code) => code,

@@ -17,6 +17,8 @@ fn default_toml_is_the_default() {
     let f = parsed.sweep.frequencies_hz();
     assert_eq!((f[0], f[99]), (0.5, 50.0));
     assert_eq!(parsed.controller.gains.spec(), GainsSpec::TuneAt(10.0));
+    assert_eq!(parsed.sensors.config(1), havis_core::sim::SensorConfig::REFERENCE);
+    assert_eq!(parsed.controller.conditioning.config(2000.0), havis_core::conditioning::ConditionerConfig::REFERENCE);
 }
 
 #[test]
@@ -86,6 +88,12 @@ fn out_of_range_names_key_range_and_line() {
     assert_eq!(e.key.as_deref(), Some("plant.base.damping_ratio"), "{e}");
     let e = err("[sensors]\nadc_bits = 30\n");
     assert_eq!(e.key.as_deref(), Some("sensors.adc_bits"), "{e}");
+    let e = err("[sensors]\nnoise_rms_mps2 = -1e-3\n");
+    assert_eq!(e.key.as_deref(), Some("sensors.noise_rms_mps2"), "{e}");
+    // 0.45 fs at 2 kHz is 900 Hz.
+    let e = err("[controller.conditioning]\njerk_bandwidth_hz = 950.0\n");
+    assert_eq!(e.key.as_deref(), Some("controller.conditioning.jerk_bandwidth_hz"), "{e}");
+    assert!(e.message.contains("0.45 fs"), "{e}");
 }
 
 #[test]

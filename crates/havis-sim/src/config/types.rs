@@ -10,7 +10,9 @@ use core::fmt;
 
 use havis_core::gains::Gains;
 use havis_core::io::ConverterScale;
+use havis_core::conditioning::ConditionerConfig;
 use havis_core::params::{BaseParams, PlantParams};
+use havis_core::sim::SensorConfig;
 use serde::de::{self, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
@@ -290,7 +292,7 @@ impl Base {
 #[serde(default, deny_unknown_fields)]
 pub struct Sensors {
     /// White noise added to each accelerometer, m/s^2 rms.
-    pub accel_noise_rms_mps2: f64,
+    pub noise_rms_mps2: f64,
     /// Accelerometer ADC resolution, bits (2..=24).
     pub adc_bits: u32,
     /// Accelerometer ADC half range, m/s^2.
@@ -305,13 +307,14 @@ pub struct Sensors {
 
 impl Default for Sensors {
     fn default() -> Self {
+        let r = SensorConfig::REFERENCE;
         Self {
-            accel_noise_rms_mps2: 1.0e-3,
-            adc_bits: ConverterScale::ACCEL_DEFAULT.bits,
-            adc_full_scale_mps2: ConverterScale::ACCEL_DEFAULT.full_scale,
-            dac_bits: ConverterScale::DAC_DEFAULT.bits,
-            dac_full_scale_v: ConverterScale::DAC_DEFAULT.full_scale,
-            amplifier_gain: 2.0,
+            noise_rms_mps2: r.noise_rms_mps2,
+            adc_bits: r.accel.bits,
+            adc_full_scale_mps2: r.accel.full_scale,
+            dac_bits: r.dac.bits,
+            dac_full_scale_v: r.dac.full_scale,
+            amplifier_gain: r.amplifier_gain,
         }
     }
 }
@@ -325,6 +328,17 @@ impl Sensors {
     /// The actuator DAC scale.
     pub fn dac(&self) -> ConverterScale {
         ConverterScale { bits: self.dac_bits, full_scale: self.dac_full_scale_v }
+    }
+
+    /// The core's sensor configuration, noise seeded with `seed`.
+    pub fn config(&self, seed: u64) -> SensorConfig {
+        SensorConfig {
+            accel: self.adc(),
+            dac: self.dac(),
+            amplifier_gain: self.amplifier_gain,
+            noise_rms_mps2: self.noise_rms_mps2,
+            seed,
+        }
     }
 }
 
@@ -404,13 +418,21 @@ impl GainsSection {
 pub struct Conditioning {
     /// Corner of the leaky integrators, Hz (< `sweep.start_hz`).
     pub integrator_corner_hz: f64,
-    /// Bandwidth of the jerk differentiator, Hz (< `rate_hz / 2`).
-    pub jerk_corner_hz: f64,
+    /// Bandwidth of the jerk differentiator, Hz (10 Hz .. 0.45 `rate_hz`).
+    pub jerk_bandwidth_hz: f64,
 }
 
 impl Default for Conditioning {
     fn default() -> Self {
-        Self { integrator_corner_hz: 0.05, jerk_corner_hz: 200.0 }
+        let c = ConditionerConfig::REFERENCE;
+        Self { integrator_corner_hz: c.integrator_corner_hz, jerk_bandwidth_hz: c.jerk_bandwidth_hz }
+    }
+}
+
+impl Conditioning {
+    /// The core's conditioning configuration at sampling rate `fs_hz`.
+    pub fn config(&self, fs_hz: f64) -> ConditionerConfig {
+        ConditionerConfig { fs_hz, integrator_corner_hz: self.integrator_corner_hz, jerk_bandwidth_hz: self.jerk_bandwidth_hz }
     }
 }
 

@@ -105,11 +105,8 @@ impl Scenario {
         // BaseParams already names its fields `base.*`.
         self.plant.base.params().validate().map_err(|e| ConfigError::param("plant.", e))?;
 
-        let se = &self.sensors;
-        non_negative("sensors.accel_noise_rms_mps2", se.accel_noise_rms_mps2)?;
-        se.adc().validate("adc_bits", "adc_full_scale_mps2").map_err(|e| ConfigError::param("sensors.", e))?;
-        se.dac().validate("dac_bits", "dac_full_scale_v").map_err(|e| ConfigError::param("sensors.", e))?;
-        positive("sensors.amplifier_gain", se.amplifier_gain)?;
+        // SensorConfig names its fields as the `[sensors]` keys.
+        self.sensors.config(self.seed).validate().map_err(|e| ConfigError::param("sensors.", e))?;
 
         let g = &self.controller.gains;
         for (name, v) in havis_core::gains::Gains::NAMES.iter().zip(g.named()) {
@@ -138,12 +135,9 @@ impl Scenario {
             c.integrator_corner_hz,
             &format!("> 0 and < sweep.start_hz ({}) Hz", s.start_hz),
         )?;
-        check(
-            c.jerk_corner_hz.is_finite() && c.jerk_corner_hz > 0.0 && c.jerk_corner_hz < nyquist,
-            "controller.conditioning.jerk_corner_hz",
-            c.jerk_corner_hz,
-            &format!("> 0 and < rate_hz / 2 ({nyquist}) Hz"),
-        )?;
+        // The core checks both corners' own ranges (jerk bandwidth 10 Hz .. 0.45 fs); fs is
+        // already inside its [100, 100000] Hz.
+        c.config(fs).validate().map_err(|e| ConfigError::param("controller.conditioning.", e))?;
         let nw = &self.controller.network;
         check(
             nw.learning_rate.is_finite() && nw.learning_rate > 0.0 && nw.learning_rate <= 1.0,
