@@ -10,6 +10,7 @@ use clap::{Parser, Subcommand};
 
 mod analyze;
 mod config_cmd;
+mod digest;
 
 #[derive(Parser)]
 #[command(name = "havis", version, about = "Hybrid active vibration isolation: analysis, simulation, sweeps")]
@@ -24,6 +25,8 @@ enum Command {
     Analyze(analyze::Args),
     /// Print the reference scenario, or validate a scenario file.
     Config(config_cmd::Args),
+    /// Digest of the firmware sampling loop on the reference SIL scenario (one line).
+    Digest(digest::Args),
 }
 
 fn main() -> ExitCode {
@@ -31,6 +34,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Analyze(a) => analyze::run(a),
         Command::Config(a) => config_cmd::run(a),
+        Command::Digest(a) => digest::run(a),
     };
     match result {
         Ok(code) => code,

@@ -11,6 +11,7 @@
 //! - [`mcap_log`]: per-sample traces and sweep results as JSON messages in MCAP.
 //! - [`plot`]: PNG figures like the paper's Figures 10-12, with an embedded font.
 //! - [`output`]: CSV/JSON result files and the early `--out DIR` check.
+//! - [`tuning`]: linear gains tuned at a target frequency through the digital loop.
 #![forbid(unsafe_code)]
 
 pub mod analysis_report;
@@ -19,3 +20,4 @@ pub mod lockin;
 pub mod mcap_log;
 pub mod output;
 pub mod plot;
+pub mod tuning;
