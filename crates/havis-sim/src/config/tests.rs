@@ -19,6 +19,8 @@ fn default_toml_is_the_default() {
     assert_eq!(parsed.controller.gains.spec(), GainsSpec::TuneAt(10.0));
     assert_eq!(parsed.sensors.config(1), havis_core::sim::SensorConfig::REFERENCE);
     assert_eq!(parsed.controller.conditioning.config(2000.0), havis_core::conditioning::ConditionerConfig::REFERENCE);
+    let h = parsed.controller.network.config(0, 20.0);
+    assert_eq!(h, havis_core::hybrid::HybridConfig::DEFAULT);
 }
 
 #[test]
@@ -94,6 +96,12 @@ fn out_of_range_names_key_range_and_line() {
     let e = err("[controller.conditioning]\njerk_bandwidth_hz = 950.0\n");
     assert_eq!(e.key.as_deref(), Some("controller.conditioning.jerk_bandwidth_hz"), "{e}");
     assert!(e.message.contains("0.45 fs"), "{e}");
+    let e = err("[controller.network]\nlearning_rate = 1.5\n");
+    assert_eq!(e.key.as_deref(), Some("controller.network.learning_rate"), "{e}");
+    let e = err("[controller.network]\nweight_max = inf\n");
+    assert_eq!(e.key.as_deref(), Some("controller.network.weight_max"), "{e}");
+    let e = err("[plant]\nvoltage_limit_v = 5000.0\n");
+    assert_eq!(e.key.as_deref(), Some("plant.voltage_limit_v"), "{e}");
 }
 
 #[test]

@@ -11,6 +11,7 @@ use core::fmt;
 use havis_core::gains::Gains;
 use havis_core::io::ConverterScale;
 use havis_core::conditioning::ConditionerConfig;
+use havis_core::hybrid::HybridConfig;
 use havis_core::params::{BaseParams, PlantParams};
 use havis_core::sim::SensorConfig;
 use serde::de::{self, Visitor};
@@ -436,19 +437,58 @@ impl Conditioning {
     }
 }
 
-/// `[controller.network]`: online learning of the neural controller.
+/// `[controller.network]`: online learning of the neural controller. The fields mirror
+/// `havis_core::hybrid::HybridConfig` (defaults from `HybridConfig::DEFAULT`); its seed,
+/// voltage limit and input scales come from elsewhere (see [`Network::config`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Network {
-    /// Back-propagation step size (0 < rate <= 1).
+    /// NLMS step: fraction of V_L taken over per sample for a repeated pattern, (0, 1].
     pub learning_rate: f64,
+    /// Bound on every network weight, (0, 1000].
+    pub weight_max: f64,
     /// Time at which the hybrid takes over from the linear controller alone, s.
     pub hybrid_start_s: f64,
+    /// Linear-only time after a network fault, s.
+    pub hold_off_s: f64,
+    /// Train the network biases too.
+    pub learn_biases: bool,
+}
+
+/// The decimal value of an `f32` as `f64` (0.02f32 -> 0.02, not 0.019999999552965164), so
+/// defaults from the core's `f32` fields equal what the TOML file writes.
+fn decimal(x: f32) -> f64 {
+    x.to_string().parse().unwrap_or(f64::from(x))
 }
 
 impl Default for Network {
     fn default() -> Self {
-        Self { learning_rate: 0.01, hybrid_start_s: 1.0 }
+        let h = HybridConfig::DEFAULT;
+        Self {
+            learning_rate: decimal(h.learning_rate),
+            weight_max: decimal(h.weight_max),
+            hybrid_start_s: decimal(h.hybrid_start_s),
+            hold_off_s: decimal(h.hold_off_s),
+            learn_biases: h.learn_biases,
+        }
+    }
+}
+
+impl Network {
+    /// The core's hybrid configuration. The network seed is `seed ^ HybridConfig::DEFAULT.seed`
+    /// (so it differs from the noise seed), the voltage limit is the plant's, the input scales
+    /// are the core's reference ones.
+    pub fn config(&self, seed: u64, voltage_limit_v: f64) -> HybridConfig {
+        HybridConfig {
+            learning_rate: self.learning_rate as f32,
+            weight_max: self.weight_max as f32,
+            hybrid_start_s: self.hybrid_start_s as f32,
+            hold_off_s: self.hold_off_s as f32,
+            seed: seed ^ HybridConfig::DEFAULT.seed,
+            voltage_limit_v: voltage_limit_v as f32,
+            learn_biases: self.learn_biases,
+            ..HybridConfig::DEFAULT
+        }
     }
 }
 

@@ -140,17 +140,16 @@ impl Scenario {
         c.config(fs).validate().map_err(|e| ConfigError::param("controller.conditioning.", e))?;
         let nw = &self.controller.network;
         check(
-            nw.learning_rate.is_finite() && nw.learning_rate > 0.0 && nw.learning_rate <= 1.0,
-            "controller.network.learning_rate",
-            nw.learning_rate,
-            "in (0, 1]",
-        )?;
-        check(
             nw.hybrid_start_s.is_finite() && nw.hybrid_start_s >= 0.0 && nw.hybrid_start_s <= s.settle_s,
             "controller.network.hybrid_start_s",
             nw.hybrid_start_s,
             &format!(">= 0 and <= sweep.settle_s ({} s), so learning starts before the window", s.settle_s),
         )?;
+        nw.config(self.seed, self.plant.voltage_limit_v).validate(fs).map_err(|e| {
+            // The voltage limit is the plant's key; every other field is a `[controller.network]` key.
+            let section = if e.field == "voltage_limit_v" { "plant." } else { "controller.network." };
+            ConfigError::param(section, e)
+        })?;
         // Decimation::Every(0) cannot be deserialised; a value built in code is checked here.
         if self.logging.decimation == super::Decimation::Every(0) {
             return Err(ConfigError::at("logging.decimation", "= 0: must be an integer >= 1 or \"full\""));
