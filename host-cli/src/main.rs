@@ -9,6 +9,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 mod analyze;
+mod config_cmd;
 mod digest;
 
 #[derive(Parser)]
@@ -22,6 +23,8 @@ struct Cli {
 enum Command {
     /// Closed-loop transmissibility, poles and stability verdict of a gain set.
     Analyze(analyze::Args),
+    /// Print the reference scenario, or validate a scenario file.
+    Config(config_cmd::Args),
     /// Digest of the firmware sampling loop on the reference SIL scenario (one line).
     Digest(digest::Args),
 }
@@ -30,6 +33,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Analyze(a) => analyze::run(a),
+        Command::Config(a) => config_cmd::run(a),
         Command::Digest(a) => digest::run(a),
     };
     match result {

@@ -1,7 +1,23 @@
 //! # havis-sim
 //!
-//! The std side of havis: analysis reports, scenarios, sweeps, transmissibility estimation
-//! and MCAP logging, on top of the `no_std` `havis-core`.
+//! The std side of havis, on top of the `no_std` `havis-core`: analysis reports, scenarios,
+//! transmissibility estimation, MCAP logging, plots and result files for the reference
+//! experiment of DESIGN.md section 6 (Ahn et al., J. Sound Vib. 192(4), 1996, section 6).
+//!
+//! # Design
+//! - [`analysis_report`]: the closed-form report shared by `havis analyze` and the bindings.
+//! - [`config`]: a scenario is TOML, read and validated completely before any work starts.
+//! - [`lockin`]: |X1/X0| by a single-bin DFT over an integer number of periods.
+//! - [`mcap_log`]: per-sample traces and sweep results as JSON messages in MCAP.
+//! - [`plot`]: PNG figures like the paper's Figures 10-12, with an embedded font.
+//! - [`output`]: CSV/JSON result files and the early `--out DIR` check.
+//! - [`tuning`]: linear gains tuned at a target frequency through the digital loop.
+#![forbid(unsafe_code)]
 
 pub mod analysis_report;
+pub mod config;
+pub mod lockin;
+pub mod mcap_log;
+pub mod output;
+pub mod plot;
 pub mod tuning;
