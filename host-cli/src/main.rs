@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod analyze;
 mod config_cmd;
 mod digest;
+mod sweep_cmd;
 
 #[derive(Parser)]
 #[command(name = "havis", version, about = "Hybrid active vibration isolation: analysis, simulation, sweeps")]
@@ -25,6 +26,8 @@ enum Command {
     Analyze(analyze::Args),
     /// Print the reference scenario, or validate a scenario file.
     Config(config_cmd::Args),
+    /// Run the reference sweep (or a scenario's): table, plot, CSV/JSON and an MCAP log.
+    Sweep(sweep_cmd::Args),
     /// Digest of the firmware sampling loop on the reference SIL scenario (one line).
     Digest(digest::Args),
 }
@@ -35,6 +38,7 @@ fn main() -> ExitCode {
         Command::Analyze(a) => analyze::run(a),
         Command::Config(a) => config_cmd::run(a),
         Command::Digest(a) => digest::run(a),
+        Command::Sweep(a) => sweep_cmd::run(a),
     };
     match result {
         Ok(code) => code,

@@ -73,6 +73,9 @@ pub struct HybridConfig {
     /// Reference amplitude per signal (SI units, conditioner order) that normalises the
     /// network inputs to about 1; each in `[1e-12, 1e12]`.
     pub input_scales: [f32; SIGNALS],
+    /// Leaky learning: fraction of every weight lost per second, `[0, 10]` 1/s (0: none).
+    /// See [`Mlp::leak_next_unit`].
+    pub weight_leak_per_s: f32,
 }
 
 impl HybridConfig {
@@ -96,6 +99,12 @@ impl HybridConfig {
     ///   the conditioner's 3.2 s integrator transients carry DC into the inputs, i.e. for a
     ///   hybrid start before they have settled, and briefly after the switch-on.)
     /// - `input_scales`: [`REFERENCE_SCALES`] (derived from the reference sweep).
+    /// - `weight_leak_per_s = 0.5`: a 2 s time constant, four times the paper's 0.5 s
+    ///   takeover. Without a leak a continuous sweep's weights random-walk along the
+    ///   sensor-noise directions: in the reference sweep |T| went erratic between 0.002 and
+    ///   0.05 from 40 to 50 Hz (and up to 1 with the noise grown over a whole sweep); with
+    ///   it |T| stays between 0.003 and 0.01 there, at the price of a residual V_L of a few
+    ///   per cent of V_N (leak against learning rate) that leaves |T| near 0.01 mid-band.
     pub const DEFAULT: Self = Self {
         learning_rate: 0.02,
         weight_max: 32.0,
@@ -105,6 +114,7 @@ impl HybridConfig {
         voltage_limit_v: 20.0,
         learn_biases: false,
         input_scales: REFERENCE_SCALES,
+        weight_leak_per_s: 0.5,
     };
 
     /// Validate against the sampling rate `fs_hz` and convert times to sample counts.
@@ -116,11 +126,13 @@ impl HybridConfig {
         in_range("hybrid_start_s", self.hybrid_start_s as f64, 0.0, 3600.0, "finite and in [0, 3600] s")?;
         in_range("hold_off_s", self.hold_off_s as f64, 0.0, 60.0, "finite and in [0, 60] s")?;
         in_range("voltage_limit_v", self.voltage_limit_v as f64, f64::MIN_POSITIVE, 1000.0, "finite and in (0, 1000] V")?;
+        in_range("weight_leak_per_s", self.weight_leak_per_s as f64, 0.0, 10.0, "finite and in [0, 10] 1/s")?;
         let normaliser = Normaliser::new(&self.input_scales, &SCALE_FIELDS)?;
         let limits = MlpLimits::new(self.weight_max, self.voltage_limit_v)?;
         // <= 3600 s * 1e6 Hz = 3.6e9 < u32::MAX = 4.29e9: the casts cannot saturate.
         let samples = |s: f32| libm::round(s as f64 * fs_hz) as u32;
         Ok(HybridParams {
+            weight_leak_per_sample: (self.weight_leak_per_s as f64 / fs_hz) as f32,
             learning_rate: self.learning_rate,
             learn_biases: self.learn_biases,
             hybrid_start_samples: samples(self.hybrid_start_s),
@@ -142,6 +154,7 @@ impl Default for HybridConfig {
 /// A validated [`HybridConfig`], times in samples; only [`HybridConfig::validate`] makes one.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct HybridParams {
+    weight_leak_per_sample: f32,
     learning_rate: f32,
     learn_biases: bool,
     hybrid_start_samples: u32,
@@ -171,6 +184,17 @@ impl HybridParams {
     }
 }
 
+/// Per-call factor of [`Mlp::leak_next_unit`] for `hidden` units: each unit is visited once
+/// every `hidden` samples, so it loses `hidden` samples' worth of leak at once (>= 0).
+fn leak_keep(p: &HybridParams, hidden: usize) -> f32 {
+    let k = 1.0 - p.weight_leak_per_sample * hidden as f32;
+    if k > 0.0 {
+        k
+    } else {
+        0.0
+    }
+}
+
 /// Where a fresh network comes from (at construction, reset and after a fault).
 #[derive(Clone, Copy, Debug)]
 enum Init<const INPUTS: usize, const HIDDEN: usize> {
@@ -185,6 +209,9 @@ enum Init<const INPUTS: usize, const HIDDEN: usize> {
 #[derive(Clone, Debug)]
 pub struct HybridController<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> {
     params: HybridParams,
+    /// Factor applied to one hidden unit per learning step (each unit once every HIDDEN
+    /// steps): `1 - HIDDEN * leak per sample`.
+    leak_keep: f32,
     law: LinearController,
     init: Init<INPUTS, HIDDEN>,
     conditioner: Conditioner,
@@ -211,6 +238,7 @@ impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> HybridControll
         const { assert!(INPUTS == SIGNALS * TAPS, "INPUTS must be 7 * TAPS") };
         let params = cfg.validate(coeffs.fs_hz)?;
         Ok(Self {
+            leak_keep: leak_keep(&params, HIDDEN),
             params,
             law: LinearController::new(gains)?,
             init: Init::Seed(params.seed),
@@ -353,7 +381,9 @@ impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> Controller for
         // NoForward cannot happen (pending only after a good forward); NonFinite is a fault.
         if let Err(StepError::NonFinite) = self.net.backward_update_with(x, v_l, self.params.learning_rate) {
             self.fault();
+            return;
         }
+        self.net.leak_next_unit(self.leak_keep);
     }
 
     fn reset(&mut self) {

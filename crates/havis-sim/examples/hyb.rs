@@ -13,7 +13,8 @@ fn run<C: Controller>(c: C, f: f64, phase: f64, secs: f64, label: &str) {
     e.phase_rad = phase;
     let plant = LinearPlant::new(&PlantParams::REFERENCE, 2000.0, e).unwrap();
     let mut cl = ClosedLoop::new(SilRig::new(plant, SensorConfig::REFERENCE).unwrap(), c);
-    let win = 1000usize;
+    let win = 2000usize;
+    let (mut l0, mut l1) = (havis_core::analysis::lockin::LockIn::new(f, 2000.0), havis_core::analysis::lockin::LockIn::new(f, 2000.0));
     let (mut vl, mut vn, mut a1, mut x1, mut x0, mut n, mut dc) = (0.0, 0.0, 0.0, 0.0, 0.0, 0, 0.0);
     let mut line = String::new();
     cl.run((secs * 2000.0) as u64, |s| {
@@ -23,10 +24,13 @@ fn run<C: Controller>(c: C, f: f64, phase: f64, secs: f64, label: &str) {
         a1 += s.plant.x1_ddot.powi(2);
         x1 += s.plant.x1.powi(2);
         x0 += s.plant.x0.powi(2);
+        l0.push(s.plant.x0); l1.push(s.plant.x1);
         n += 1;
         if n == win {
             let k = win as f64;
-            line += &format!("t={:.1} vl={:.3} vn={:.3} dc={:+.2} T={:.3} | ", s.t_s + 0.0005, (vl / k).sqrt(), (vn / k).sqrt(), dc / k, (x1 / x0).sqrt());
+            line += &format!("t={:.1} vl={:.3} vn={:.3} dc={:+.2} T={:.3} | ", s.t_s + 0.0005, (vl / k).sqrt(), (vn / k).sqrt(), dc / k, havis_core::analysis::abs(l1.amplitude())/havis_core::analysis::abs(l0.amplitude()));
+            l0 = havis_core::analysis::lockin::LockIn::new(f, 2000.0); l1 = havis_core::analysis::lockin::LockIn::new(f, 2000.0);
+            let _ = (x1, x0);
             vl = 0.0; vn = 0.0; a1 = 0.0; x1 = 0.0; x0 = 0.0; n = 0; dc = 0.0;
         }
     });

@@ -12,6 +12,8 @@
 //! - [`plot`]: PNG figures like the paper's Figures 10-12, with an embedded font.
 //! - [`output`]: CSV/JSON result files and the early `--out DIR` check.
 //! - [`tuning`]: linear gains tuned at a target frequency through the digital loop.
+//! - [`setup`]: a scenario resolved once into plants, controllers and gains.
+//! - [`sweep`]: the stepped-sine sweep, continuous or independent, in parallel.
 #![forbid(unsafe_code)]
 
 pub mod analysis_report;
@@ -20,4 +22,6 @@ pub mod lockin;
 pub mod mcap_log;
 pub mod output;
 pub mod plot;
+pub mod setup;
+pub mod sweep;
 pub mod tuning;

@@ -187,6 +187,8 @@ pub struct Mlp<const INPUTS: usize, const HIDDEN: usize> {
     cache: Cache,
     /// Whether `b1`, `b2` are trained (see [`Mlp::with_bias_learning`]).
     learn_biases: bool,
+    /// Hidden unit whose weights [`Mlp::leak_next_unit`] decays next.
+    leak_cursor: usize,
 }
 
 /// `v` limited to `[-m, m]`; NaN passes through (unlike `f32::clamp`, never panics).
@@ -227,7 +229,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
 
     /// A network with the given weights (e.g. a trained set from a `static`). `const`.
     pub const fn from_weights(weights: MlpWeights<INPUTS, HIDDEN>, limits: MlpLimits) -> Self {
-        Self { weights, limits, x: [0.0; INPUTS], h: [0.0; HIDDEN], z: 0.0, cache: Cache::Empty, learn_biases: true }
+        Self { weights, limits, x: [0.0; INPUTS], h: [0.0; HIDDEN], z: 0.0, cache: Cache::Empty, learn_biases: true, leak_cursor: 0 }
     }
 
     /// Train the biases `b1`, `b2` (default) or hold them at their current values.
@@ -252,6 +254,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     pub fn reseed(&mut self, seed: u64) {
         self.weights = MlpWeights::seeded(seed);
         self.cache = Cache::Empty;
+        self.leak_cursor = 0;
     }
 
     /// The weights.
@@ -349,6 +352,26 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             return Err(StepError::NoForward);
         }
         self.update(x, v_l, lr)
+    }
+
+    /// Leaky learning: multiply one hidden unit's weights (its `w1` row, `b1` and `w2`) by
+    /// `keep`, the next unit at each call, so each unit decays once every `HIDDEN` calls
+    /// (`INPUTS + 2` multiplies per call, a seventieth of a learning step at the reference
+    /// size). The error `V_L` only constrains the weights along the input patterns it sees;
+    /// along every other direction (sensor noise, frequencies no longer present) plain
+    /// gradient steps random-walk and the output fills with their products. The leak pulls
+    /// those directions back to zero while the steps keep the useful ones.
+    pub fn leak_next_unit(&mut self, keep: f32) {
+        let j = self.leak_cursor % HIDDEN.max(1);
+        let w = &mut self.weights;
+        if let (Some(row), Some(b1), Some(w2)) = (w.w1.get_mut(j), w.b1.get_mut(j), w.w2.get_mut(j)) {
+            for wi in row.iter_mut() {
+                *wi *= keep;
+            }
+            *b1 *= keep;
+            *w2 *= keep;
+        }
+        self.leak_cursor = (j + 1) % HIDDEN.max(1);
     }
 
     fn update(&mut self, x: &[f32; INPUTS], v_l: f32, lr: f32) -> Result<(), StepError> {

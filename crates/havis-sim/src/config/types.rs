@@ -133,6 +133,30 @@ pub struct Sweep {
     pub modes: Vec<Mode>,
     /// Plants to sweep.
     pub plants: Vec<PlantVariant>,
+    /// `continuous` (one run per mode and plant, stepping the frequency, as the paper's
+    /// experiment; the network keeps learning from step to step) or `independent` (every
+    /// frequency from a fresh state, in parallel).
+    pub form: SweepForm,
+}
+
+/// How a sweep steps through its frequencies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SweepForm {
+    /// One run per (mode, plant); the frequency steps at an upper turning point of the base.
+    Continuous,
+    /// Every point from rest: settle, then measure; points run in parallel.
+    Independent,
+}
+
+impl SweepForm {
+    /// The TOML name.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            SweepForm::Continuous => "continuous",
+            SweepForm::Independent => "independent",
+        }
+    }
 }
 
 impl Default for Sweep {
@@ -147,6 +171,7 @@ impl Default for Sweep {
             window_s: 2.0,
             modes: vec![Mode::Uncontrolled, Mode::Linear, Mode::Hybrid],
             plants: vec![PlantVariant::Nominal, PlantVariant::Drifted],
+            form: SweepForm::Continuous,
         }
     }
 }
@@ -453,6 +478,36 @@ pub struct Network {
     pub hold_off_s: f64,
     /// Train the network biases too.
     pub learn_biases: bool,
+    /// Leaky learning: fraction of every weight lost per second, [0, 10] 1/s.
+    pub weight_leak_per_s: f64,
+    /// Which terms of eq. (23) form the hybrid's linear law, i.e. the error signal the
+    /// network learns from: `mass` (Kp, Kv, Ka, Kj; the base gains set to 0) or `all`.
+    pub linear_law: LinearLaw,
+}
+
+/// The terms of eq. (23) kept in the hybrid controller's linear law.
+///
+/// Feedback-error learning drives `V_L` to zero. With base terms in the law, that nulls
+/// `Cm A1 + Cb A0`, i.e. leaves `|X1/X0| = |Cb/Cm|` (0.10-0.23 over the sweep with the gains
+/// tuned at 10 Hz, see `DigitalLoop::learned_limit`); with the mass terms only it nulls the
+/// mass motion itself and the network learns the base feedforward. `mass` is the default.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinearLaw {
+    /// Kp, Kv, Ka, Kj as configured; Kpb = Kvb = Kab = 0.
+    Mass,
+    /// All seven gains as configured.
+    All,
+}
+
+impl LinearLaw {
+    /// Apply to a gain set.
+    pub fn apply(&self, g: &Gains) -> Gains {
+        match self {
+            LinearLaw::Mass => Gains { kpb: 0.0, kvb: 0.0, kab: 0.0, ..*g },
+            LinearLaw::All => *g,
+        }
+    }
 }
 
 /// The decimal value of an `f32` as `f64` (0.02f32 -> 0.02, not 0.019999999552965164), so
@@ -470,6 +525,8 @@ impl Default for Network {
             hybrid_start_s: decimal(h.hybrid_start_s),
             hold_off_s: decimal(h.hold_off_s),
             learn_biases: h.learn_biases,
+            weight_leak_per_s: decimal(h.weight_leak_per_s),
+            linear_law: LinearLaw::Mass,
         }
     }
 }
@@ -487,6 +544,7 @@ impl Network {
             seed: seed ^ HybridConfig::DEFAULT.seed,
             voltage_limit_v: voltage_limit_v as f32,
             learn_biases: self.learn_biases,
+            weight_leak_per_s: self.weight_leak_per_s as f32,
             ..HybridConfig::DEFAULT
         }
     }

@@ -1,0 +1,163 @@
+//! From a validated scenario to the pieces a run needs: plant, controller, gains.
+//!
+//! # Design
+//! [`Setup::new`] resolves everything that is decided once per scenario: the sampling rate,
+//! the sensors, the conditioning coefficients, the linear gains (tuned at the target
+//! frequency on the controller's nominal model, or as given), the hybrid's linear law and its
+//! network configuration. [`Setup::plant`] and [`Setup::controller`] then build a fresh plant
+//! and controller for any (mode, plant variant, excitation); sweeps, traces, the CLI and the
+//! Python bindings all go through here.
+
+use havis_core::analysis::digital::LoopPlant;
+use havis_core::conditioning::ConditionerCoeffs;
+use havis_core::controller::{ControlOutput, Controller, Uncontrolled};
+use havis_core::excitation::{Excitation, START_PHASE_RAD};
+use havis_core::gains::Gains;
+use havis_core::hybrid::{HybridConfig, ReferenceHybrid};
+use havis_core::linear_controller::LinearLoop;
+use havis_core::plant::{linear::LinearPlant, nonlinear::NonlinearPlant, rig::RigPlant, AnyPlant};
+use havis_core::sim::{ClosedLoop, SensorConfig, SilRig};
+
+use crate::config::{GainsSpec, Mode, PlantModel, PlantVariant, Scenario};
+use crate::tuning::{tune, TunedGains};
+
+/// A controller of any mode, chosen at run time.
+#[derive(Clone, Debug)]
+pub enum AnyController {
+    /// 0 V.
+    Uncontrolled(Uncontrolled),
+    /// Conditioning + eq. (23).
+    Linear(LinearLoop),
+    /// Linear + network (boxed: the reference network is about 5 kB).
+    Hybrid(Box<ReferenceHybrid>),
+}
+
+impl Controller for AnyController {
+    fn compute(&mut self, a0: f32, a1: f32) -> ControlOutput {
+        match self {
+            AnyController::Uncontrolled(c) => c.compute(a0, a1),
+            AnyController::Linear(c) => c.compute(a0, a1),
+            AnyController::Hybrid(c) => c.compute(a0, a1),
+        }
+    }
+    fn learn(&mut self) {
+        if let AnyController::Hybrid(c) = self {
+            c.learn()
+        }
+    }
+    fn reset(&mut self) {
+        match self {
+            AnyController::Uncontrolled(c) => c.reset(),
+            AnyController::Linear(c) => c.reset(),
+            AnyController::Hybrid(c) => c.reset(),
+        }
+    }
+}
+
+/// A closed loop of any plant and any controller.
+pub type AnyLoop = ClosedLoop<AnyPlant, AnyController>;
+
+/// Everything resolved once per scenario.
+#[derive(Clone, Debug)]
+pub struct Setup {
+    /// The scenario it came from.
+    pub scenario: Scenario,
+    /// Sampling rate, Hz.
+    pub fs_hz: f64,
+    /// Sensors and converters.
+    pub sensors: SensorConfig,
+    /// Conditioning filter coefficients.
+    pub coeffs: ConditionerCoeffs,
+    /// Gains of the linear mode.
+    pub linear_gains: Gains,
+    /// Gains of the hybrid's linear law.
+    pub hybrid_gains: Gains,
+    /// The tuning, when the gains were tuned.
+    pub tuned: Option<TunedGains>,
+    /// Network configuration.
+    pub hybrid: HybridConfig,
+}
+
+impl Setup {
+    /// Resolve a scenario (validated here again; tuning may fail with a message).
+    pub fn new(scenario: &Scenario) -> Result<Self, String> {
+        scenario.validate().map_err(|e| e.to_string())?;
+        let fs = scenario.sampling.rate_hz;
+        let cond = scenario.controller.conditioning.config(fs);
+        let coeffs = cond.coefficients().map_err(|e| format!("controller.conditioning.{e}"))?;
+        let nominal = scenario.plant.params();
+        let (linear_gains, tuned) = match scenario.controller.gains.spec() {
+            GainsSpec::Fixed(g) => (g, None),
+            GainsSpec::TuneAt(f) => {
+                // Tuned on the controller's model: the nominal plant, of the configured kind.
+                let model = match scenario.plant.model {
+                    PlantModel::Rig => LoopPlant::Rig(nominal, scenario.plant.base.params()),
+                    _ => LoopPlant::OneDof(nominal),
+                };
+                let t = tune(&model, &cond, f, nominal.voltage_limit_v).map_err(|e| format!("controller.gains: {e}"))?;
+                (t.gains, Some(t))
+            }
+        };
+        let net = &scenario.controller.network;
+        let hybrid = net.config(scenario.seed, nominal.voltage_limit_v);
+        hybrid.validate(fs).map_err(|e| format!("controller.network.{e}"))?;
+        Ok(Self {
+            scenario: scenario.clone(),
+            fs_hz: fs,
+            sensors: scenario.sensors.config(scenario.seed),
+            coeffs,
+            hybrid_gains: net.linear_law.apply(&linear_gains),
+            linear_gains,
+            tuned,
+            hybrid,
+        })
+    }
+
+    /// The reference excitation of the sweep at `freq_hz` (its amplitude rule, starting at
+    /// the top of the stroke).
+    pub fn excitation(&self, freq_hz: f64) -> Excitation {
+        Excitation { amplitude_m: self.scenario.sweep.amplitude_m(freq_hz), freq_hz, phase_rad: START_PHASE_RAD }
+    }
+
+    /// A fresh plant of the configured model for a variant.
+    pub fn plant(&self, variant: PlantVariant, e: Excitation) -> Result<AnyPlant, String> {
+        let p = self.scenario.plant.params_for(variant);
+        let fs = self.fs_hz;
+        let plant = match self.scenario.plant.model {
+            PlantModel::Linear => AnyPlant::Linear(LinearPlant::new(&p, fs, e).map_err(|e| format!("plant.{e}"))?),
+            PlantModel::Nonlinear => {
+                AnyPlant::Nonlinear(NonlinearPlant::new(&p, fs, e).map_err(|e| format!("plant.{e}"))?)
+            }
+            PlantModel::Rig => AnyPlant::Rig(
+                RigPlant::new(&p, &self.scenario.plant.base.params(), fs, e).map_err(|e| format!("plant.{e}"))?,
+            ),
+        };
+        Ok(plant)
+    }
+
+    /// A fresh controller for a mode.
+    pub fn controller(&self, mode: Mode) -> Result<AnyController, String> {
+        let limit = self.scenario.plant.params().voltage_limit_v;
+        Ok(match mode {
+            Mode::Uncontrolled => AnyController::Uncontrolled(Uncontrolled),
+            Mode::Linear => AnyController::Linear(
+                LinearLoop::new(self.coeffs, &self.linear_gains, limit).map_err(|e| format!("controller.gains.{e}"))?,
+            ),
+            Mode::Hybrid => AnyController::Hybrid(Box::new(
+                ReferenceHybrid::new(&self.hybrid, self.coeffs, &self.hybrid_gains)
+                    .map_err(|e| format!("controller.network.{e}"))?,
+            )),
+        })
+    }
+
+    /// A fresh closed loop.
+    pub fn closed_loop(&self, mode: Mode, variant: PlantVariant, e: Excitation) -> Result<AnyLoop, String> {
+        let rig = SilRig::new(self.plant(variant, e)?, self.sensors).map_err(|e| format!("sensors.{e}"))?;
+        Ok(ClosedLoop::new(rig, self.controller(mode)?))
+    }
+
+    /// Samples in `seconds` at the sampling rate (rounded).
+    pub fn samples(&self, seconds: f64) -> u64 {
+        (seconds * self.fs_hz).round() as u64
+    }
+}

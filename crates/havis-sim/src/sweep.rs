@@ -1,0 +1,273 @@
+//! The stepped-sine sweep of the reference experiment (paper section 6, DESIGN.md section 6).
+//!
+//! # Design
+//! A sweep is one run per (mode, plant variant) of the scenario:
+//! - **continuous** (the paper's experiment): one closed loop per run; at each frequency it
+//!   settles for `settle_s`, then measures over a window of whole periods; the next
+//!   frequency starts at an upper turning point of the base
+//!   ([`havis_core::sim::ClosedLoop::step_excitation`]), so the network learns on from step
+//!   to step. Runs go in parallel (rayon).
+//! - **independent**: every (run, frequency) from rest: settle, measure. Every point in
+//!   parallel.
+//!
+//! Measurement: the lock-in (single-bin DFT) of the true `x1` and `x0` over the smallest
+//! window of whole periods at least `window_s` long; `|T| = |X1| / |X0|`.
+//!
+//! Logging: workers send each finished point (its decimated samples and result) to the
+//! calling thread, which writes them in (run, point) order so that log time only increases
+//! through the file; run `r` occupies the time slot `[r S, (r+1) S)` with
+//! `S = points * (settle + window + 2 / f_start)` (an upper bound of a run's length). After
+//! each point the log is flushed (a complete chunk survives a crash). Cancellation (Ctrl-C)
+//! is checked before every point; a cancelled sweep returns what it finished.
+
+use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc;
+
+use havis_core::analysis::abs;
+use havis_core::analysis::lockin::LockIn;
+use havis_core::plant::Plant;
+use havis_core::sim::Sample;
+use rayon::prelude::*;
+
+use crate::config::{Mode, PlantVariant, SweepForm};
+use crate::lockin::window_len;
+use crate::mcap_log::{sim_time_ns, ControllerSample, ExcitationSample, LogWriter, PlantSample, SweepPoint};
+use crate::output::{SweepCurve, SweepResult};
+use crate::setup::{AnyLoop, Setup};
+
+/// One logged sample: local time and the three per-sample messages.
+pub type LoggedSample = (f64, PlantSample, ControllerSample, ExcitationSample);
+
+/// Convert a simulation sample to the log's messages.
+pub fn log_messages(s: &Sample) -> (PlantSample, ControllerSample, ExcitationSample) {
+    let p = &s.plant;
+    (
+        PlantSample { x0: p.x0, x0_dot: p.x0_dot, x0_ddot: p.x0_ddot, x1: p.x1, x1_dot: p.x1_dot, x1_ddot: p.x1_ddot },
+        ControllerSample {
+            v_l: s.control.v_l as f64,
+            v_n: s.control.v_n as f64,
+            v: s.control.v as f64,
+            health: s.control.faults,
+        },
+        ExcitationSample { freq_hz: s.excitation_freq_hz, amplitude_m: s.excitation_amplitude_m },
+    )
+}
+
+/// What a sweep produced.
+#[derive(Clone, Debug)]
+pub struct SweepOutcome {
+    /// |T| per (mode, plant); NaN where a point was not reached.
+    pub result: SweepResult,
+    /// `false` when cancelled before the end.
+    pub completed: bool,
+    /// Points finished.
+    pub points_done: usize,
+    /// Points in the sweep.
+    pub points_total: usize,
+    /// Closed-loop steps simulated.
+    pub steps: u64,
+}
+
+/// Options of a sweep run.
+pub struct SweepOptions<'a> {
+    /// Set to stop after the points in progress.
+    pub cancel: &'a AtomicBool,
+    /// Called on the calling thread after every finished point with (done, total).
+    pub progress: &'a mut dyn FnMut(usize, usize),
+}
+
+struct PointMsg {
+    run: usize,
+    point: usize,
+    t_end_s: f64,
+    transmissibility: f64,
+    steps: u64,
+    samples: Vec<LoggedSample>,
+}
+
+/// Sample logger of one run: keeps every `decimation`-th sample, with local time.
+struct Collector {
+    keep: bool,
+    decimation: crate::config::Decimation,
+    index: u64,
+    out: Vec<LoggedSample>,
+}
+
+impl Collector {
+    fn push(&mut self, s: &Sample) {
+        if self.keep && self.decimation.keeps(self.index) {
+            let (p, c, e) = log_messages(s);
+            self.out.push((s.t_s, p, c, e));
+        }
+        self.index += 1;
+    }
+}
+
+/// Settle, then lock in over whole periods: `(|T|, steps)`.
+fn measure(setup: &Setup, cl: &mut AnyLoop, f_hz: f64, col: &mut Collector) -> Result<(f64, u64), String> {
+    let settle = setup.samples(setup.scenario.sweep.settle_s);
+    cl.run(settle, |s| col.push(s));
+    let n = window_len(setup.samples(setup.scenario.sweep.window_s) as usize, f_hz, setup.fs_hz).map_err(|e| e.to_string())?;
+    let (mut l0, mut l1) = (LockIn::new(f_hz, setup.fs_hz), LockIn::new(f_hz, setup.fs_hz));
+    cl.run(n as u64, |s| {
+        col.push(s);
+        l0.push(s.plant.x0);
+        l1.push(s.plant.x1);
+    });
+    Ok((abs(l1.amplitude()) / abs(l0.amplitude()), settle + n as u64))
+}
+
+/// Run the sweep of `setup`'s scenario, logging to `log` if given.
+pub fn run_sweep<W: std::io::Write + std::io::Seek>(
+    setup: &Setup,
+    opts: SweepOptions<'_>,
+    mut log: Option<&mut LogWriter<W>>,
+) -> Result<SweepOutcome, String> {
+    let sw = &setup.scenario.sweep;
+    let freqs = sw.frequencies_hz();
+    let runs: Vec<(Mode, PlantVariant)> = sw.modes.iter().flat_map(|&m| sw.plants.iter().map(move |&p| (m, p))).collect();
+    let total = runs.len() * freqs.len();
+    let keep = log.is_some();
+    let decimation = setup.scenario.logging.decimation;
+    let point_s = sw.settle_s + sw.window_s;
+    let slot_s = freqs.len() as f64 * (point_s + 2.0 / sw.start_hz.max(1e-3));
+    let cancel = opts.cancel;
+    let (tx, rx) = mpsc::channel::<Result<PointMsg, String>>();
+
+    let mut t = vec![vec![f64::NAN; freqs.len()]; runs.len()];
+    let mut done = 0usize;
+    let mut steps_total = 0u64;
+    let mut first_error: Option<String> = None;
+    std::thread::scope(|scope| {
+        let freqs = &freqs;
+        let runs = &runs;
+        scope.spawn(move || match sw.form {
+            SweepForm::Continuous => runs.par_iter().enumerate().for_each_with(tx, |tx, (r, &(mode, variant))| {
+                let res = (|| -> Result<(), String> {
+                    let mut cl = setup.closed_loop(mode, variant, setup.excitation(freqs[0]))?;
+                    let mut col = Collector { keep, decimation, index: 0, out: Vec::new() };
+                    for (i, &f) in freqs.iter().enumerate() {
+                        if cancel.load(Ordering::Relaxed) {
+                            return Ok(());
+                        }
+                        let mut steps = 0;
+                        if i > 0 {
+                            steps += cl.step_excitation(setup.excitation(f), |s| col.push(s));
+                        }
+                        let (tr, n) = measure(setup, &mut cl, f, &mut col)?;
+                        steps += n;
+                        let samples = std::mem::take(&mut col.out);
+                        let t_end_s = cl.rig.plant().time_s();
+                        let msg = PointMsg { run: r, point: i, t_end_s, transmissibility: tr, steps, samples };
+                        if tx.send(Ok(msg)).is_err() {
+                            return Ok(());
+                        }
+                    }
+                    Ok(())
+                })();
+                if let Err(e) = res {
+                    let _ = tx.send(Err(e));
+                }
+            }),
+            SweepForm::Independent => {
+                let jobs: Vec<(usize, usize)> = (0..runs.len()).flat_map(|r| (0..freqs.len()).map(move |i| (r, i))).collect();
+                jobs.par_iter().for_each_with(tx, |tx, &(r, i)| {
+                    if cancel.load(Ordering::Relaxed) {
+                        return;
+                    }
+                    let (mode, variant) = runs[r];
+                    let f = freqs[i];
+                    let res = (|| -> Result<PointMsg, String> {
+                        let mut cl = setup.closed_loop(mode, variant, setup.excitation(f))?;
+                        let mut col = Collector { keep, decimation, index: 0, out: Vec::new() };
+                        let (tr, steps) = measure(setup, &mut cl, f, &mut col)?;
+                        let t_end_s = cl.rig.plant().time_s();
+                        Ok(PointMsg { run: r, point: i, t_end_s, transmissibility: tr, steps, samples: col.out })
+                    })();
+                    let _ = tx.send(res);
+                });
+            }
+        });
+
+        // Write in (run, point) order as points arrive.
+        let mut pending: BTreeMap<(usize, usize), PointMsg> = BTreeMap::new();
+        let mut next = (0usize, 0usize);
+        for msg in rx {
+            let msg = match msg {
+                Ok(m) => m,
+                Err(e) => {
+                    first_error.get_or_insert(e);
+                    cancel.store(true, Ordering::Relaxed);
+                    continue;
+                }
+            };
+            t[msg.run][msg.point] = msg.transmissibility;
+            steps_total += msg.steps;
+            done += 1;
+            (opts.progress)(done, total);
+            pending.insert((msg.run, msg.point), msg);
+            while let Some(m) = pending.remove(&next) {
+                if let Some(w) = log.as_deref_mut() {
+                    if let Err(e) = write_point(w, setup, runs[m.run], &m, slot_s, point_s, freqs[m.point]) {
+                        first_error.get_or_insert(e);
+                        cancel.store(true, Ordering::Relaxed);
+                    }
+                }
+                next = if next.1 + 1 < freqs.len() { (next.0, next.1 + 1) } else { (next.0 + 1, 0) };
+            }
+        }
+        // Cancelled: log what arrived out of order too (still in increasing time).
+        for m in pending.into_values() {
+            if let Some(w) = log.as_deref_mut() {
+                let _ = write_point(w, setup, runs[m.run], &m, slot_s, point_s, freqs[m.point]);
+            }
+        }
+    });
+    if let Some(e) = first_error {
+        return Err(e);
+    }
+    let curves = runs
+        .iter()
+        .zip(t)
+        .map(|(&(m, p), tr)| SweepCurve { mode: m.as_str().into(), plant: p.as_str().into(), transmissibility: tr })
+        .collect();
+    Ok(SweepOutcome {
+        result: SweepResult { freq_hz: freqs, curves },
+        completed: done == total,
+        points_done: done,
+        points_total: total,
+        steps: steps_total,
+    })
+}
+
+fn write_point<W: std::io::Write + std::io::Seek>(
+    w: &mut LogWriter<W>,
+    setup: &Setup,
+    (mode, variant): (Mode, PlantVariant),
+    m: &PointMsg,
+    slot_s: f64,
+    point_s: f64,
+    f_hz: f64,
+) -> Result<(), String> {
+    let offset = m.run as f64 * slot_s
+        + match setup.scenario.sweep.form {
+            SweepForm::Continuous => 0.0,
+            SweepForm::Independent => m.point as f64 * point_s,
+        };
+    let e = |e: crate::mcap_log::LogError| format!("MCAP log: {e}");
+    for (t, p, c, x) in &m.samples {
+        let ns = sim_time_ns(offset + t);
+        w.write_plant(ns, p).map_err(e)?;
+        w.write_controller(ns, c).map_err(e)?;
+        w.write_excitation(ns, x).map_err(e)?;
+    }
+    let point = SweepPoint {
+        mode: mode.as_str().into(),
+        plant: variant.as_str().into(),
+        freq_hz: f_hz,
+        transmissibility: m.transmissibility,
+    };
+    w.write_sweep_point(sim_time_ns(offset + m.t_end_s), &point).map_err(e)?;
+    w.flush().map_err(e)
+}
