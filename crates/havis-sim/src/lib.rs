@@ -14,6 +14,7 @@
 //! - [`tuning`]: linear gains tuned at a target frequency through the digital loop.
 //! - [`setup`]: a scenario resolved once into plants, controllers and gains.
 //! - [`sweep`]: the stepped-sine sweep, continuous or independent, in parallel.
+//! - [`trace`]: one closed-loop time trace, column-wise.
 #![forbid(unsafe_code)]
 
 pub mod analysis_report;
@@ -24,4 +25,5 @@ pub mod output;
 pub mod plot;
 pub mod setup;
 pub mod sweep;
+pub mod trace;
 pub mod tuning;
