@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod analyze;
 mod config_cmd;
 mod digest;
+mod simulate_cmd;
 mod sweep_cmd;
 
 #[derive(Parser)]
@@ -28,6 +29,8 @@ enum Command {
     Config(config_cmd::Args),
     /// Run the reference sweep (or a scenario's): table, plot, CSV/JSON and an MCAP log.
     Sweep(sweep_cmd::Args),
+    /// One closed-loop time trace: plot of V_L, V_N, V (paper Figs. 11/12) and an MCAP log.
+    Simulate(simulate_cmd::Args),
     /// Digest of the firmware sampling loop on the reference SIL scenario (one line).
     Digest(digest::Args),
 }
@@ -39,6 +42,7 @@ fn main() -> ExitCode {
         Command::Config(a) => config_cmd::run(a),
         Command::Digest(a) => digest::run(a),
         Command::Sweep(a) => sweep_cmd::run(a),
+        Command::Simulate(a) => simulate_cmd::run(a),
     };
     match result {
         Ok(code) => code,

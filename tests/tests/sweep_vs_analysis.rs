@@ -1,0 +1,91 @@
+//! The time-domain sweep against the closed-form digital loop (issue 4): every point of the
+//! reference sweep for the linear controller within 1 %, uncontrolled within 0.5 %, and
+//! continuous and independent sweeps of the linear controller agreeing.
+//!
+//! The sweeps run the reference scenario (16-bit ADC and DAC, f32 controller) with the
+//! accelerometer noise off, so that what is compared is the loop's dynamics. The one
+//! exception to the relative bound is the tuning frequency itself, where the closed form of
+//! the tuned loop is an exact zero (|T| ~ 1e-16): there the bound is absolute, 5e-4, the
+//! level the quantised loop reaches (3.4e-4 measured).
+
+use std::sync::atomic::AtomicBool;
+
+use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
+use havis_core::gains::Gains;
+use havis_sim::config::{Mode, PlantVariant, Scenario, SweepForm};
+use havis_sim::mcap_log::LogWriter;
+use havis_sim::output::SweepResult;
+use havis_sim::setup::Setup;
+use havis_sim::sweep::{run_sweep, SweepOptions};
+
+/// Absolute bound at the tuned notch (see the module doc).
+const NOTCH_FLOOR: f64 = 5e-4;
+
+fn sweep(s: &Scenario) -> SweepResult {
+    let setup = Setup::new(s).unwrap();
+    let cancel = AtomicBool::new(false);
+    let mut progress = |_: usize, _: usize| {};
+    let o = run_sweep(&setup, SweepOptions { cancel: &cancel, progress: &mut progress }, None::<&mut LogWriter<std::fs::File>>)
+        .unwrap();
+    assert!(o.completed && o.points_done == o.points_total);
+    o.result
+}
+
+fn scenario(modes: Vec<Mode>, form: SweepForm) -> Scenario {
+    let mut s = Scenario::reference();
+    s.sweep.modes = modes;
+    s.sweep.form = form;
+    s.sensors.noise_rms_mps2 = 0.0;
+    s
+}
+
+fn within(t: f64, expect: f64, f: f64, tuned_hz: f64, rel: f64) -> bool {
+    if (f - tuned_hz).abs() < 1e-9 {
+        (t - expect).abs() < NOTCH_FLOOR
+    } else {
+        (t / expect - 1.0).abs() < rel
+    }
+}
+
+#[test]
+fn linear_and_uncontrolled_sweeps_match_the_digital_loop() {
+    let s = scenario(vec![Mode::Uncontrolled, Mode::Linear], SweepForm::Continuous);
+    let setup = Setup::new(&s).unwrap();
+    let tuned_hz = setup.tuned.as_ref().unwrap().target_hz;
+    let r = sweep(&s);
+    for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
+        let p = s.plant.params_for(variant);
+        for (mode, gains, tol) in [(Mode::Uncontrolled, Gains::ZERO, 0.005), (Mode::Linear, setup.linear_gains, 0.01)] {
+            let d = DigitalLoop::new(&LoopPlant::OneDof(p), &setup.coeffs, &gains).unwrap();
+            assert!(d.stability().stable);
+            let c = r.curve(mode.as_str(), variant.as_str()).unwrap();
+            let mut worst = (0.0f64, 0.0);
+            for (&f, &t) in r.freq_hz.iter().zip(&c.transmissibility) {
+                let expect = d.transmissibility(f);
+                // The drifted plant is not tuned: its notch is elsewhere, no exception.
+                let notch = if variant == PlantVariant::Nominal && mode == Mode::Linear { tuned_hz } else { f64::NAN };
+                assert!(within(t, expect, f, notch, tol), "{} {} at {f} Hz: {t} vs {expect}", mode.as_str(), variant.as_str());
+                let rel = (t / expect - 1.0).abs();
+                if !((f - notch).abs() < 1e-9) && rel > worst.0 {
+                    worst = (rel, f);
+                }
+            }
+            println!("{} {}: worst relative error {:.2e} at {} Hz", mode.as_str(), variant.as_str(), worst.0, worst.1);
+        }
+    }
+}
+
+#[test]
+fn continuous_and_independent_linear_sweeps_agree() {
+    let a = sweep(&scenario(vec![Mode::Linear], SweepForm::Continuous));
+    let b = sweep(&scenario(vec![Mode::Linear], SweepForm::Independent));
+    assert_eq!(a.freq_hz, b.freq_hz);
+    for (ca, cb) in a.curves.iter().zip(&b.curves) {
+        for ((&f, &x), &y) in a.freq_hz.iter().zip(&ca.transmissibility).zip(&cb.transmissibility) {
+            // No learning: both settle to the same steady state; they differ by the
+            // residual start-up transients (5 s settle against the 3.2 s filter corners).
+            let notch = if ca.plant == "nominal" { 10.0 } else { f64::NAN };
+            assert!(within(x, y, f, notch, 0.005), "{} at {f} Hz: {x} vs {y}", ca.name());
+        }
+    }
+}
