@@ -17,6 +17,9 @@
 //! when `wait_next` is entered and starts the next one when it returns, so the plant's own
 //! integration (which on a real rig is physics, not CPU time) is never counted. A step longer
 //! than the deadline is reported as an overrun, exactly as a hardware clock would.
+//! A caller that does bookkeeping of its own between steps (the digest run hashes every
+//! command) calls [`SilHal::end_step`] right after the control step, so that its own work is
+//! not charged to the controller either; `wait_next` then reports the lateness recorded there.
 
 use crate::hal::{AdcCode, AdcError, AdcPair, Dac, DacCode, SampleClock, Tick};
 use crate::timing::{NoTicks, StepMeter, TickSource};
@@ -39,6 +42,8 @@ pub struct SilHal<P, T = NoTicks> {
     meter: StepMeter,
     started: bool,
     sample: [AdcCode; 2],
+    /// The step ended by [`SilHal::end_step`] was late (reported by the next `wait_next`).
+    late: bool,
 }
 
 impl<P: SilPlant> SilHal<P, NoTicks> {
@@ -51,12 +56,25 @@ impl<P: SilPlant> SilHal<P, NoTicks> {
 impl<P: SilPlant, T: TickSource> SilHal<P, T> {
     /// A SIL HAL that times every control step with `timer`, late beyond `deadline_ticks`.
     pub fn with_timer(plant: P, timer: T, deadline_ticks: u32) -> Self {
-        Self { plant, timer, meter: StepMeter::new(deadline_ticks), started: false, sample: [AdcCode(0); 2] }
+        Self { plant, timer, meter: StepMeter::new(deadline_ticks), started: false, sample: [AdcCode(0); 2], late: false }
     }
 
     /// Step timing so far.
     pub fn meter(&self) -> &StepMeter {
         &self.meter
+    }
+
+    /// Take the step timing so far and restart it (same deadline): per-phase figures.
+    pub fn take_meter(&mut self) -> StepMeter {
+        let fresh = StepMeter::new(self.meter.deadline_ticks());
+        core::mem::replace(&mut self.meter, fresh)
+    }
+
+    /// End the running step now (before the caller's own bookkeeping). Without a running
+    /// step (called twice, or before the first `wait_next`) nothing is recorded.
+    pub fn end_step(&mut self) {
+        let now = self.timer.ticks();
+        self.late |= self.meter.end(now, T::MASK);
     }
 
     /// The plant.
@@ -90,7 +108,7 @@ impl<P: SilPlant, T: TickSource> Dac for SilHal<P, T> {
 impl<P: SilPlant, T: TickSource> SampleClock for SilHal<P, T> {
     fn wait_next(&mut self) -> Tick {
         let now = self.timer.ticks();
-        let overrun = self.meter.end(now, T::MASK);
+        let overrun = self.meter.end(now, T::MASK) | core::mem::take(&mut self.late);
         if self.started {
             self.plant.advance();
         }

@@ -20,6 +20,14 @@ pub trait TickSource {
     fn ticks(&mut self) -> u32;
 }
 
+/// A borrowed tick source is one too (several timed runs share one SysTick).
+impl<T: TickSource> TickSource for &mut T {
+    const MASK: u32 = T::MASK;
+    fn ticks(&mut self) -> u32 {
+        (**self).ticks()
+    }
+}
+
 /// No timer: every step takes 0 ticks (the host, where only the outputs matter).
 #[derive(Clone, Copy, Debug, Default)]
 pub struct NoTicks;
@@ -61,6 +69,11 @@ impl StepMeter {
         Self { deadline_ticks, ..Self::default() }
     }
 
+    /// The deadline, ticks.
+    pub fn deadline_ticks(&self) -> u32 {
+        self.deadline_ticks
+    }
+
     /// A step starts at `now`.
     pub fn begin(&mut self, now: u32) {
         self.start = Some(now);
@@ -81,6 +94,18 @@ impl StepMeter {
             self.late = self.late.saturating_add(1);
         }
         late
+    }
+
+    /// The figures of `self` and `other` together (deadline of `self`; no step running).
+    pub fn merged(&self, other: &StepMeter) -> StepMeter {
+        StepMeter {
+            deadline_ticks: self.deadline_ticks,
+            start: None,
+            steps: self.steps.saturating_add(other.steps),
+            total_ticks: self.total_ticks.saturating_add(other.total_ticks),
+            max_ticks: self.max_ticks.max(other.max_ticks),
+            late: self.late.saturating_add(other.late),
+        }
     }
 
     /// Mean step, ticks (0 before the first step).
