@@ -6,23 +6,41 @@
 //! 1. for every control step `k = 0 .. steps-1`, in order: the 4 little-endian bytes of
 //!    `f32::to_bits(v_cmd_k)`, where `v_cmd_k` is the coil voltage the sampling loop
 //!    commanded (after saturation and fault handling, i.e. what went to the DAC);
-//! 2. then the controller's final state as written by its [`DigestState`] hook (for a
-//!    network: every weight's `f32` bits, little-endian, in storage order).
+//! 2. then the controller's final state as written by its [`DigestState`] hook (for the
+//!    hybrid controller: every network weight's `f32` bits, little-endian, in the storage
+//!    order of `Mlp::weights_flat`; the linear controller adds nothing).
 //!
 //! It is printed as one line, `digest: <16 lower-case hex digits>` ([`DigestLine`]).
 //!
+//! **The scenario** (issue 5), built here and only here ([`reference_rig`],
+//! [`reference_controller`], [`RunPlan::REFERENCE`]): the reference plant's exact linear
+//! 1-DOF model (`PlantParams::REFERENCE`, `LinearPlant`) at 2 kHz; base moved by
+//! `Excitation::reference(10 Hz)` (starting at the top of its stroke); the reference sensors
+//! (`SensorConfig::REFERENCE`: 16-bit ADC with seeded noise, 16-bit DAC, amplifier gain 2);
+//! the reference hybrid controller `<10, 70, 16>` (`HybridConfig::DEFAULT`: linear only for
+//! 1 s, then hybrid) whose linear law uses the mass feedback only, [`REFERENCE_GAINS`]; 3 s,
+//! 6000 steps.
+//!
 //! **One code path.** [`run`] is the only loop that produces a digest; the host CLI
 //! (`havis digest`) and the QEMU image both call [`run_reference`], which builds the
-//! scenario and the SIL HAL and hands them to [`run`]. Only the tick source differs (none on
-//! the host, SysTick on the image), and ticks never feed the arithmetic.
+//! scenario and the SIL HAL and hands them to [`run`]. The QEMU bench image runs other
+//! controllers through the same [`run_scenario`]. Only the tick source differs (none on the
+//! host, SysTick on the image), and ticks never feed the arithmetic.
+//!
+//! **Timing and takeover.** [`run`] ends each step's timing right after the control step
+//! ([`SilHal::end_step`]), so hashing is not charged to the controller; it keeps one
+//! [`StepMeter`] per phase (before / from the hybrid start) and the RMS of `V_L` and `V_N`
+//! over the last 1.5 s ([`Takeover`]), which shows that the network took over.
+//! The RMS sums are `f64`, outside the timed part, and never feed the digest.
 
 use core::fmt;
 
-use havis_core::controller::Controller;
+use havis_core::controller::{ControlOutput, Controller};
 
 use havis_core::conditioning::ConditionerConfig;
 use havis_core::excitation::Excitation;
 use havis_core::gains::Gains;
+use havis_core::hybrid::{HybridConfig, HybridController, ReferenceHybrid};
 use havis_core::linear_controller::LinearLoop;
 use havis_core::params::{ParamError, PlantParams};
 use havis_core::plant::linear::LinearPlant;
@@ -85,33 +103,99 @@ impl fmt::Display for DigestLine {
     }
 }
 
-/// Result of a digest run.
-#[derive(Clone, Copy, Debug)]
-pub struct DigestRun {
-    /// The digest.
-    pub digest: u64,
-    /// The loop's counters.
-    pub stats: LoopStats,
-    /// Control-step timing (all zero without a tick source).
-    pub meter: StepMeter,
-    /// The controller's fault count at the end.
-    pub controller_faults: u32,
+/// RMS of the two parts of the command over a window: did the network take over?
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Takeover {
+    /// Samples in the window.
+    pub samples: u32,
+    /// Sum of `V_L^2`, V^2.
+    pub v_l_sq: f64,
+    /// Sum of `V_N^2`, V^2.
+    pub v_n_sq: f64,
 }
 
-/// Run `steps` samples of `lp` against `hal` and digest them (see the module doc).
-pub fn run<P, C, T>(hal: &mut SilHal<P, T>, lp: &mut SamplingLoop<C>, steps: u32) -> u64
+impl Takeover {
+    /// Fold in one step's controller output.
+    pub fn add(&mut self, o: &ControlOutput) {
+        self.samples = self.samples.saturating_add(1);
+        self.v_l_sq += o.v_l as f64 * o.v_l as f64;
+        self.v_n_sq += o.v_n as f64 * o.v_n as f64;
+    }
+    fn rms(sq: f64, n: u32) -> f64 {
+        if n == 0 {
+            0.0
+        } else {
+            libm::sqrt(sq / n as f64)
+        }
+    }
+    /// RMS of `V_L`, V.
+    pub fn v_l_rms(&self) -> f64 {
+        Self::rms(self.v_l_sq, self.samples)
+    }
+    /// RMS of `V_N`, V.
+    pub fn v_n_rms(&self) -> f64 {
+        Self::rms(self.v_n_sq, self.samples)
+    }
+}
+
+/// How long to run and where the bookkeeping windows are (step indices, 0-based).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RunPlan {
+    /// Control steps.
+    pub steps: u32,
+    /// First step of the second timing phase (the hybrid start).
+    pub phase_split: u32,
+    /// First step of the [`Takeover`] window (it runs to the end).
+    pub takeover_from: u32,
+}
+
+impl RunPlan {
+    /// The reference scenario: 3 s at 2 kHz; phases split at the hybrid start (1 s =
+    /// 2000 samples, `HybridConfig::DEFAULT`); takeover measured over 1.5-3 s (the paper's
+    /// network has taken most of V within 0.5 s of the start).
+    pub const REFERENCE: Self = Self { steps: REFERENCE_STEPS, phase_split: 2_000, takeover_from: 3_000 };
+}
+
+/// What [`run`] measured.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RunReport {
+    /// The digest.
+    pub digest: u64,
+    /// Control-step timing before and from [`RunPlan::phase_split`] (zero without ticks).
+    pub phases: [StepMeter; 2],
+    /// `V_L` and `V_N` RMS from [`RunPlan::takeover_from`] on.
+    pub takeover: Takeover,
+}
+
+/// Run `plan.steps` samples of `lp` against `hal` and digest them (see the module doc).
+pub fn run<P, C, T>(hal: &mut SilHal<P, T>, lp: &mut SamplingLoop<C>, plan: &RunPlan) -> RunReport
 where
     P: SilPlant,
     C: Controller + DigestState,
     T: TickSource,
 {
     let mut h = Fnv1a64::new();
-    for _ in 0..steps {
+    let mut r = RunReport::default();
+    for k in 0..plan.steps {
+        if k == plan.phase_split {
+            r.phases[0] = hal.take_meter();
+        }
         let out = lp.step(hal);
+        hal.end_step();
         h.write_f32(out.v_cmd);
+        if k >= plan.takeover_from {
+            r.takeover.add(&out.ctl);
+        }
+    }
+    let last = hal.take_meter();
+    if plan.phase_split < plan.steps {
+        r.phases[1] = last;
+    } else {
+        r.phases[0] = last;
     }
     lp.controller().digest_state(&mut h);
-    h.finish()
+    r.digest = h.finish();
+    r
 }
 
 /// Samples in the reference digest scenario: 3 s at 2 kHz.
@@ -119,37 +203,49 @@ pub const REFERENCE_STEPS: u32 = 6_000;
 /// Excitation frequency of the reference digest scenario, Hz.
 pub const REFERENCE_FREQ_HZ: f64 = 10.0;
 
-/// The digest scenario's gains: the paper's Figure 5 set without jerk feedback (Kj = 0), the
-/// stable variant of DESIGN.md section 4 (the set with Kj = 50 is unstable on this plant).
-pub const REFERENCE_GAINS: Gains = Gains { kj: 0.0, ..Gains::PAPER_FIG5 };
+/// The gains of the hybrid's linear law: mass feedback only (velocity and acceleration of
+/// the mass, the feedback part of the set the sweep tunes at 10 Hz). The lead's decision:
+/// the network learns the base feedforward.
+pub const REFERENCE_GAINS: Gains = Gains { kv: 1000.0, ka: 10.0, ..Gains::ZERO };
 
-/// The controller of the digest scenario (interim: linear only, see [`reference_scenario`]).
-pub type ReferenceController = LinearLoop;
+/// The neural part and mode timing of the digest scenario.
+pub const REFERENCE_HYBRID: HybridConfig = HybridConfig::DEFAULT;
+
+/// The controller of the digest scenario: the reference-size hybrid `<10, 70, 16>`.
+pub type ReferenceController = ReferenceHybrid;
 /// The rig of the digest scenario.
 pub type ReferenceRig = SilRig<LinearPlant>;
 
-/// Build the reference digest scenario: the reference plant's exact linear 1-DOF model at
-/// 2 kHz, base moved by [`Excitation::reference`] at 10 Hz, the reference sensors (16-bit
-/// ADC with seeded noise, 16-bit DAC, amplifier gain 2) in the core's `SilRig`, and the
-/// reference conditioning with [`REFERENCE_GAINS`].
-///
-/// Interim: linear controller only. When the core's hybrid controller lands, this becomes
-/// "linear for 1 s, then hybrid", and the network weights enter the digest through
-/// [`DigestState`].
+/// The digest scenario's rig for the loop `cfg`: reference plant, 10 Hz reference
+/// excitation, reference sensors (see the module doc).
+pub fn reference_rig(cfg: &LoopConfig) -> Result<ReferenceRig, ParamError> {
+    let plant = LinearPlant::new(&PlantParams::REFERENCE, cfg.sample_rate_hz as f64, Excitation::reference(REFERENCE_FREQ_HZ))?;
+    SilRig::new(plant, SensorConfig::REFERENCE)
+}
+
+/// The whole digest scenario: rig, controller and loop configuration.
 pub fn reference_scenario() -> Result<(ReferenceRig, ReferenceController, LoopConfig), ParamError> {
     let cfg = LoopConfig::REFERENCE;
-    let fs = cfg.sample_rate_hz as f64;
-    let p = PlantParams::REFERENCE;
-    let plant = LinearPlant::new(&p, fs, Excitation::reference(REFERENCE_FREQ_HZ))?;
-    let rig = SilRig::new(plant, SensorConfig::REFERENCE)?;
-    let ctrl = reference_controller(&cfg)?;
-    Ok((rig, ctrl, cfg))
+    Ok((reference_rig(&cfg)?, reference_controller(&cfg)?, cfg))
 }
 
 /// The digest scenario's controller alone, for the loop configuration `cfg` (the board image
-/// runs it too): reference conditioning at `cfg`'s rate, [`REFERENCE_GAINS`], the reference
-/// plant's voltage limit.
+/// runs it too).
 pub fn reference_controller(cfg: &LoopConfig) -> Result<ReferenceController, ParamError> {
+    hybrid_controller(cfg)
+}
+
+/// A hybrid controller of any size with the scenario's settings: reference conditioning at
+/// `cfg`'s rate, [`REFERENCE_GAINS`], [`REFERENCE_HYBRID`].
+pub fn hybrid_controller<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize>(
+    cfg: &LoopConfig,
+) -> Result<HybridController<TAPS, INPUTS, HIDDEN>, ParamError> {
+    let coeffs = ConditionerConfig::at_rate(cfg.sample_rate_hz as f64).coefficients()?;
+    HybridController::new(&REFERENCE_HYBRID, coeffs, &REFERENCE_GAINS)
+}
+
+/// The linear loop alone with the scenario's gains and conditioning (the cost baseline).
+pub fn linear_controller(cfg: &LoopConfig) -> Result<LinearLoop, ParamError> {
     let coeffs = ConditionerConfig::at_rate(cfg.sample_rate_hz as f64).coefficients()?;
     LinearLoop::new(coeffs, &REFERENCE_GAINS, PlantParams::REFERENCE.voltage_limit_v)
 }
@@ -159,15 +255,61 @@ impl DigestState for LinearLoop {
     fn digest_state(&self, _h: &mut Fnv1a64) {}
 }
 
+/// The hybrid controller's learned state: every network weight, `weights_flat` order.
+impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> DigestState for HybridController<TAPS, INPUTS, HIDDEN> {
+    fn digest_state(&self, h: &mut Fnv1a64) {
+        for w in self.network().weights_flat() {
+            h.write_f32(w);
+        }
+    }
+}
+
+/// Result of a digest run.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct DigestRun {
+    /// The digest.
+    pub digest: u64,
+    /// The loop's counters.
+    pub stats: LoopStats,
+    /// Control-step timing over the whole run (all zero without a tick source).
+    pub meter: StepMeter,
+    /// Control-step timing before (`[0]`) and from (`[1]`) the hybrid start.
+    pub phases: [StepMeter; 2],
+    /// `V_L` / `V_N` RMS over 1.5-3 s.
+    pub takeover: Takeover,
+    /// The controller's fault count at the end.
+    pub controller_faults: u32,
+}
+
+/// Run controller `ctrl` in the digest scenario's rig and loop, timed by `timer` (deadline
+/// `deadline_ticks` per step). A loop that fails to build gives digest 0.
+pub fn run_scenario<C, T>(ctrl: C, timer: T, deadline_ticks: u32) -> DigestRun
+where
+    C: Controller + DigestState,
+    T: TickSource,
+{
+    let cfg = LoopConfig::REFERENCE;
+    let Ok(rig) = reference_rig(&cfg) else { return DigestRun::default() };
+    let mut hal = SilHal::with_timer(rig, timer, deadline_ticks);
+    let Ok(mut lp) = SamplingLoop::new(ctrl, cfg) else { return DigestRun::default() };
+    let r = run(&mut hal, &mut lp, &RunPlan::REFERENCE);
+    DigestRun {
+        digest: r.digest,
+        stats: *lp.stats(),
+        meter: r.phases[0].merged(&r.phases[1]),
+        phases: r.phases,
+        takeover: r.takeover,
+        controller_faults: lp.stats().controller_faults,
+    }
+}
+
 /// The reference digest scenario, timed by `timer` (deadline `deadline_ticks` per step).
 /// A scenario that fails to build (it is made of validated constants) gives digest 0.
 pub fn run_reference<T: TickSource>(timer: T, deadline_ticks: u32) -> DigestRun {
-    let empty = DigestRun { digest: 0, stats: LoopStats::default(), meter: StepMeter::default(), controller_faults: 0 };
-    let Ok((rig, ctrl, cfg)) = reference_scenario() else { return empty };
-    let mut hal = SilHal::with_timer(rig, timer, deadline_ticks);
-    let Ok(mut lp) = SamplingLoop::new(ctrl, cfg) else { return empty };
-    let digest = run(&mut hal, &mut lp, REFERENCE_STEPS);
-    DigestRun { digest, stats: *lp.stats(), meter: *hal.meter(), controller_faults: lp.stats().controller_faults }
+    match reference_controller(&LoopConfig::REFERENCE) {
+        Ok(ctrl) => run_scenario(ctrl, timer, deadline_ticks),
+        Err(_) => DigestRun::default(),
+    }
 }
 
 #[cfg(test)]
@@ -200,7 +342,8 @@ mod tests {
             let cfg = LoopConfig::REFERENCE;
             let mut hal = SilHal::new(StandinPlant::new(10.0, 2000.0, 7));
             let mut lp = SamplingLoop::new(StandinController::new(2000.0), cfg).unwrap();
-            (run(&mut hal, &mut lp, 2000), lp.controller().weight())
+            let plan = RunPlan { steps: 2000, phase_split: 1000, takeover_from: 1000 };
+            (run(&mut hal, &mut lp, &plan).digest, lp.controller().weight())
         };
         let (a, w) = go();
         assert_eq!(a, go().0);
@@ -212,7 +355,7 @@ mod tests {
         // The firmware loop and the core's ClosedLoop must command the same codes.
         extern crate std;
         let (rig, ctrl, cfg) = reference_scenario().unwrap();
-        let mut cl = havis_core::sim::ClosedLoop::new(rig.clone(), ctrl);
+        let mut cl = havis_core::sim::ClosedLoop::new(rig.clone(), ctrl.clone());
         let mut hal = SilHal::new(rig);
         let mut lp = SamplingLoop::new(ctrl, cfg).unwrap();
         for k in 0..4000 {
@@ -233,5 +376,40 @@ mod tests {
         assert_eq!(a.stats.overruns, 0);
         assert_eq!(a.stats.sensor_fault_events, 0);
         assert_eq!(a.stats.nonfinite_commands, 0);
+        assert_eq!(a.controller_faults, 0);
+    }
+
+    #[test]
+    fn plan_matches_the_hybrid_start() {
+        let p = REFERENCE_HYBRID.validate(LoopConfig::REFERENCE.sample_rate_hz as f64).unwrap();
+        assert_eq!(RunPlan::REFERENCE.phase_split, p.hybrid_start_samples());
+        assert_eq!(RunPlan::REFERENCE.takeover_from, 3 * p.hybrid_start_samples() / 2);
+    }
+
+    #[test]
+    fn the_network_takes_over() {
+        extern crate std;
+        let r = run_reference(crate::timing::NoTicks, u32::MAX);
+        let (vl, vn) = (r.takeover.v_l_rms(), r.takeover.v_n_rms());
+        std::println!("takeover 1.5-3 s: V_L rms {vl:.4} V, V_N rms {vn:.4} V, ratio {:.2}", vn / vl);
+        assert_eq!(r.takeover.samples, 3_000);
+        assert!(vn > 3.0 * vl, "V_N rms {vn} vs V_L rms {vl}");
+    }
+
+    #[test]
+    fn the_hybrid_adds_its_weights_to_the_digest() {
+        let (rig, ctrl, cfg) = reference_scenario().unwrap();
+        let mut hal = SilHal::new(rig);
+        let mut lp = SamplingLoop::new(ctrl, cfg).unwrap();
+        let r = run(&mut hal, &mut lp, &RunPlan::REFERENCE);
+        let mut lp2 = lp.clone();
+        lp2.controller_mut().network_mut().weights_mut().w2[0] += 1.0e-3;
+        let (mut a, mut b) = (Fnv1a64(r.digest), Fnv1a64(r.digest));
+        // The digest is the commands' hash continued with the weights: changing one
+        // weight changes the tail.
+        lp.controller().digest_state(&mut a);
+        lp2.controller().digest_state(&mut b);
+        assert_ne!(a, b);
+        assert_eq!(lp.controller().network().weights_flat().count(), 70 * 16 + 2 * 16 + 1);
     }
 }

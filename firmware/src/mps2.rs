@@ -66,3 +66,43 @@ pub fn calibrate(t: &mut SysTickCounter, n1: u32, n2: u32) -> (u64, u32) {
     let d2 = c.wrapping_sub(b) & SYST_MASK;
     (2 * (n2 as u64 - n1 as u64), d2.wrapping_sub(d1))
 }
+
+/// Volts as tenths of a millivolt, for printing without float formatting (saturating).
+fn tenth_mv(v: f64) -> u32 {
+    let t = libm::round(v * 1.0e4);
+    if t >= u32::MAX as f64 {
+        u32::MAX
+    } else if t > 0.0 {
+        t as u32
+    } else {
+        0
+    }
+}
+
+/// Print one scenario run over semihosting: counters, instructions per control step (whole
+/// run, then before / from the hybrid start) and the takeover RMS. `label` prefixes every
+/// line but the `digest:` one when non-empty.
+pub fn report(label: &str, r: &crate::digest::DigestRun) {
+    use crate::hprintln;
+    use crate::timing::ticks_to_instructions_icount5 as instr;
+    let s = r.stats;
+    let sep = if label.is_empty() { "" } else { " " };
+    hprintln!("{}{}{}", label, sep, crate::digest::DigestLine(r.digest));
+    hprintln!(
+        "{}{}steps: {} overruns: {} sensor_faults: {} controller_faults: {} nonfinite: {}",
+        label, sep, s.steps, s.overruns, s.sensor_fault_events, s.controller_faults, s.nonfinite_commands
+    );
+    let m = r.meter;
+    hprintln!(
+        "{}{}instructions/step: mean {} max {} (deadline {} = 500 us of virtual time)",
+        label, sep, instr(m.mean_ticks()), instr(m.max_ticks as u64), instr(m.deadline_ticks() as u64)
+    );
+    for (name, m) in [("0-1 s, linear only", r.phases[0]), ("1-3 s, hybrid", r.phases[1])] {
+        hprintln!(
+            "{}{}instructions/step {}: mean {} max {} over {} steps",
+            label, sep, name, instr(m.mean_ticks()), instr(m.max_ticks as u64), m.steps
+        );
+    }
+    let (l, n) = (tenth_mv(r.takeover.v_l_rms()), tenth_mv(r.takeover.v_n_rms()));
+    hprintln!("{}{}takeover 1.5-3 s: V_L rms {}.{} mV, V_N rms {}.{} mV", label, sep, l / 10, l % 10, n / 10, n % 10);
+}

@@ -6,7 +6,9 @@
 //! build lock is never waited on), runs it under the runner command read from that same
 //! config file (one source of truth for the QEMU flags) with a timeout, and compares its
 //! `digest:` line with `havis_firmware::digest::run_reference` run here on the host -- the
-//! function behind `havis digest`. Skips loudly only when `qemu-system-arm` is absent.
+//! function behind `havis digest`. The scenario (hybrid controller, linear for 1 s) is built
+//! in one place, `havis_firmware::digest`. Timing is reported by the image, not asserted
+//! here. Skips loudly only when `qemu-system-arm` is absent.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -100,4 +102,6 @@ fn qemu_image_digest_matches_host() {
     let host = DigestLine(run_reference(NoTicks, u32::MAX).digest).to_string();
     assert_eq!(img.trim_end(), host, "firmware in QEMU and host disagree");
     assert!(all.lines().any(|l| l.starts_with("instructions/step: ")), "a timing line");
+    assert!(all.lines().any(|l| l.starts_with("takeover 1.5-3 s: ")), "a takeover line");
+    assert!(all.lines().any(|l| l.starts_with("budget: ")), "a budget line");
 }

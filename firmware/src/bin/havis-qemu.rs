@@ -9,10 +9,22 @@
 //! digest: <16 hex>
 //! steps: <n> overruns: <n> sensor_faults: <n> controller_faults: <n> nonfinite: <n>
 //! instructions/step: mean <n> max <n> (deadline <n> = 500 us of virtual time)
+//! instructions/step 0-1 s, linear only: mean <n> max <n> over <n> steps
+//! instructions/step 1-3 s, hybrid: mean <n> max <n> over <n> steps
+//! takeover 1.5-3 s: V_L rms <x> mV, V_N rms <x> mV
+//! budget: hybrid step mean <n> of 10000 instructions: <ok|OVER>
 //! ```
-//! and exits 0, or non-zero on any fault: 1 sensor fault, 2 controller fault or non-finite
-//! command, 3 deadline overrun, 4 SysTick/instruction calibration off, 101 panic,
-//! 102 hard fault. Run: `cd firmware && cargo run --release --bin havis-qemu`.
+//! Instructions, not cycles: QEMU's `-icount shift=5` SysTick (see [`havis_firmware::mps2`]).
+//! It exits 0, or non-zero on a fault: 1 sensor fault, 2 controller fault or non-finite
+//! command, 4 SysTick/instruction calibration off, 101 panic, 102 hard fault.
+//!
+//! Timing does not set the exit code. QEMU's virtual CPU runs one instruction per 32 ns
+//! (31.25 MIPS), so its 500 us "deadline" of 15 625 instructions says nothing about a
+//! 168 MHz board; the project's yardstick is the 10 000-instruction budget of the reference
+//! hybrid step, reported on the `budget:` line (and overruns of the emulated deadline are
+//! counted on the `steps:` line). This image is the bit-exactness check; a timing regression
+//! shows in its figures, not in its exit code.
+//! Run: `cd firmware && cargo run --release --bin havis-qemu`.
 #![cfg_attr(target_os = "none", no_std, no_main)]
 #![deny(unsafe_code)]
 
@@ -22,8 +34,8 @@ fn main() {}
 #[cfg(target_os = "none")]
 mod image {
     use cortex_m_rt::{entry, exception, ExceptionFrame};
-    use havis_firmware::digest::{run_reference, DigestLine};
-    use havis_firmware::mps2::{calibrate, SysTickCounter};
+    use havis_firmware::digest::run_reference;
+    use havis_firmware::mps2::{calibrate, report, SysTickCounter};
     use havis_firmware::timing::{ticks_to_instructions_icount5, MPS2_SYSTICK_HZ};
     use havis_firmware::{hprintln, semihosting};
 
@@ -33,6 +45,9 @@ mod image {
 
     /// Calibration loop lengths: 100k and 300k iterations, 400 000 instructions apart,
     /// 320 000 ticks, well inside SysTick's 2^24 range.
+    /// Instruction budget of one reference hybrid step (issue 5).
+    const BUDGET_INSTRUCTIONS: u64 = 10_000;
+
     const CAL_N1: u32 = 100_000;
     const CAL_N2: u32 = 300_000;
 
@@ -48,24 +63,14 @@ mod image {
 
         let run = run_reference(systick, DEADLINE_TICKS);
         let s = run.stats;
-        let m = run.meter;
-        hprintln!("{}", DigestLine(run.digest));
-        hprintln!(
-            "steps: {} overruns: {} sensor_faults: {} controller_faults: {} nonfinite: {}",
-            s.steps, s.overruns, s.sensor_fault_events, s.controller_faults, s.nonfinite_commands
-        );
-        hprintln!(
-            "instructions/step: mean {} max {} (deadline {} = 500 us of virtual time)",
-            ticks_to_instructions_icount5(m.mean_ticks()),
-            ticks_to_instructions_icount5(m.max_ticks as u64),
-            ticks_to_instructions_icount5(DEADLINE_TICKS as u64)
-        );
+        report("", &run);
+        let hybrid_mean = ticks_to_instructions_icount5(run.phases[1].mean_ticks());
+        let verdict = if hybrid_mean <= BUDGET_INSTRUCTIONS { "ok" } else { "OVER" };
+        hprintln!("budget: hybrid step mean {} of {} instructions: {}", hybrid_mean, BUDGET_INSTRUCTIONS, verdict);
         let code = if s.sensor_fault_events > 0 {
             1
         } else if s.controller_faults > 0 || s.nonfinite_commands > 0 {
             2
-        } else if s.overruns > 0 {
-            3
         } else if !cal_ok {
             4
         } else {
