@@ -3,7 +3,7 @@
 //! # Design
 //! cortex-m-rt's `link.x` does `INCLUDE memory.x`. The two images have different memories, so
 //! each bin gets its own search directory under `OUT_DIR` holding its own `memory.x`
-//! (`firmware/memory.x` for QEMU mps2-an386, `firmware/stm32f407/memory.x` for the board),
+//! (`firmware/memory.x` for the QEMU mps2-an386 images, `firmware/stm32f407/memory.x` for the board),
 //! passed with `rustc-link-arg-bin`. Nothing is emitted for host builds.
 
 use std::{env, fs, path::PathBuf};
@@ -16,7 +16,7 @@ fn main() {
         return;
     }
     let out = PathBuf::from(env::var("OUT_DIR").expect("OUT_DIR"));
-    for (bin, src) in [("havis-qemu", "memory.x"), ("havis-stm32f407", "stm32f407/memory.x")] {
+    for (bin, src) in [("havis-qemu", "memory.x"), ("havis-qemu-bench", "memory.x"), ("havis-stm32f407", "stm32f407/memory.x")] {
         let dir = out.join(bin);
         fs::create_dir_all(&dir).expect("create link dir");
         fs::copy(src, dir.join("memory.x")).expect("copy memory.x");

@@ -1,0 +1,174 @@
+//! QEMU `mps2-an386` bench image: instructions per control step of three controllers.
+//!
+//! # Design
+//! Runs the digest scenario's rig and loop ([`havis_firmware::digest::run_scenario`], the
+//! code path of the digest image) three times with one SysTick, each time with another
+//! controller:
+//! - `linear`: the linear loop alone (`LinearLoop`, conditioning + eq. 23);
+//! - `hybrid-70x16`: the reference hybrid `<10, 70, 16>` (its digest equals the digest
+//!   image's); phase `0-1 s` is its linear-only part, `1-3 s` forward + backward;
+//! - `hybrid-140x32`: `HybridController<20, 140, 32>`.
+//!
+//! Then a breakdown of the reference network alone (`Mlp<70, 16>`, seeded, inputs uniform in
+//! `[-1, 1)`, 64 forward/update pairs after 64 warm-up pairs): `forward_borrowed`,
+//! `backward_update_with`, and 16 `libm::tanhf` calls, each net of the SysTick-read overhead.
+//!
+//! Every line is prefixed with the controller's name (format of
+//! [`havis_firmware::mps2::report`]). Figures are **instructions** (QEMU `-icount shift=5`,
+//! SysTick x 5/4), not cycles, of steps 2-8 of the sampling loop; the simulated plant and the
+//! digest's own bookkeeping are outside the timed part. Overruns of the emulated 500 us
+//! deadline are reported, not fatal (the 140x32 network is expected to exceed it). Exit 0,
+//! or 2 on a controller fault / non-finite command, 101 panic, 102 hard fault.
+//! Run: `cd firmware && cargo run --release --bin havis-qemu-bench`.
+#![cfg_attr(target_os = "none", no_std, no_main)]
+#![deny(unsafe_code)]
+
+#[cfg(not(target_os = "none"))]
+fn main() {}
+
+#[cfg(target_os = "none")]
+mod image {
+    use cortex_m_rt::{entry, exception, ExceptionFrame};
+    use havis_firmware::digest::{hybrid_controller, linear_controller, run_scenario, DigestRun};
+    use havis_firmware::mps2::{report, SysTickCounter};
+    use havis_firmware::sampling::LoopConfig;
+    use havis_firmware::timing::MPS2_SYSTICK_HZ;
+    use havis_firmware::{hprintln, semihosting};
+    use havis_core::hybrid::HybridController;
+    use havis_core::nn::{symmetric_f32, Mlp, MlpLimits};
+    use havis_core::rng::SplitMix64;
+    use havis_firmware::timing::{ticks_to_instructions_icount5, TickSource};
+
+    /// One 500 us sample period at 25 MHz.
+    const DEADLINE_TICKS: u32 = MPS2_SYSTICK_HZ / 2_000;
+
+    fn healthy(r: &DigestRun) -> bool {
+        r.stats.controller_faults == 0 && r.stats.nonfinite_commands == 0 && r.stats.sensor_fault_events == 0
+    }
+
+    /// Mean and max of `n` timed intervals, ticks.
+    #[derive(Default)]
+    struct Acc {
+        n: u64,
+        sum: u64,
+        max: u32,
+    }
+
+    impl Acc {
+        fn add(&mut self, d: u32) {
+            self.n += 1;
+            self.sum += d as u64;
+            self.max = self.max.max(d);
+        }
+        fn print(&self, what: &str, overhead: u32) {
+            let mean = self.sum.checked_div(self.n).unwrap_or(0);
+            hprintln!(
+                "parts-70x16 {}: mean {} max {} instructions",
+                what,
+                ticks_to_instructions_icount5(mean.saturating_sub(overhead as u64)),
+                ticks_to_instructions_icount5(self.max.saturating_sub(overhead) as u64)
+            );
+        }
+    }
+
+    /// The reference network's parts, timed one by one (see the module doc).
+    fn parts(t: &mut SysTickCounter) {
+        const MASK: u32 = <SysTickCounter as TickSource>::MASK;
+        let Ok(lim) = MlpLimits::new(32.0, 20.0) else { return };
+        let mut net = Mlp::<70, 16>::seeded(0x0048_4156_4953, lim).with_bias_learning(false);
+        let mut rng = SplitMix64::new(3);
+        let mut x = [0.0f32; 70];
+        let (mut fwd, mut upd, mut tanh) = (Acc::default(), Acc::default(), Acc::default());
+        let a = t.ticks();
+        let b = t.ticks();
+        let overhead = b.wrapping_sub(a) & MASK;
+        for n in 0..128 {
+            for v in x.iter_mut() {
+                *v = symmetric_f32(&mut rng);
+            }
+            let a = t.ticks();
+            let y = net.forward_borrowed(core::hint::black_box(&x));
+            let b = t.ticks();
+            let _ = net.backward_update_with(&x, 0.5 * x[0] - 0.25 * x[13] - y, 0.02);
+            let c = t.ticks();
+            let mut hs = [0.0f32; 16];
+            for (h, xv) in hs.iter_mut().zip(x.iter()) {
+                *h = core::hint::black_box(*xv) * 1.5;
+            }
+            let d = t.ticks();
+            for h in hs.iter_mut() {
+                *h = libm::tanhf(core::hint::black_box(*h));
+            }
+            let e = t.ticks();
+            core::hint::black_box(&hs);
+            if n >= 64 {
+                fwd.add(b.wrapping_sub(a) & MASK);
+                upd.add(c.wrapping_sub(b) & MASK);
+                tanh.add(e.wrapping_sub(d) & MASK);
+            }
+        }
+        fwd.print("forward_borrowed (1120 MACs + 16 tanhf)", overhead);
+        upd.print("backward_update_with (1120 weight updates + bounds)", overhead);
+        tanh.print("16 x libm::tanhf", overhead);
+    }
+
+    #[entry]
+    fn main() -> ! {
+        let Some(cp) = cortex_m::Peripherals::take() else { semihosting::exit(101) };
+        let mut systick = SysTickCounter::new(cp.SYST);
+        let cfg = LoopConfig::REFERENCE;
+        let mut ok = true;
+
+        hprintln!("bench: instructions per control step (QEMU -icount shift=5, SysTick x 5/4), not cycles");
+        match linear_controller(&cfg) {
+            Ok(c) => {
+                let r = run_scenario(c, &mut systick, DEADLINE_TICKS);
+                report("linear", &r);
+                ok &= healthy(&r);
+            }
+            Err(_) => ok = false,
+        }
+        match hybrid_controller::<10, 70, 16>(&cfg) {
+            Ok(c) => {
+                let r = run_scenario(c, &mut systick, DEADLINE_TICKS);
+                report("hybrid-70x16", &r);
+                ok &= healthy(&r);
+            }
+            Err(_) => ok = false,
+        }
+        let big: Result<HybridController<20, 140, 32>, _> = hybrid_controller(&cfg);
+        match big {
+            Ok(c) => {
+                let r = run_scenario(c, &mut systick, DEADLINE_TICKS);
+                report("hybrid-140x32", &r);
+                ok &= healthy(&r);
+            }
+            Err(_) => ok = false,
+        }
+        parts(&mut systick);
+        // The controller state lives on the stack (no .bss/.data): its size is the RAM it takes.
+        hprintln!(
+            "ram: LinearLoop {} B, HybridController<10,70,16> {} B, HybridController<20,140,32> {} B, SamplingLoop<ref hybrid> {} B",
+            core::mem::size_of::<havis_core::linear_controller::LinearLoop>(),
+            core::mem::size_of::<HybridController<10, 70, 16>>(),
+            core::mem::size_of::<HybridController<20, 140, 32>>(),
+            core::mem::size_of::<havis_firmware::sampling::SamplingLoop<HybridController<10, 70, 16>>>()
+        );
+        semihosting::exit(if ok { 0 } else { 2 })
+    }
+
+    #[panic_handler]
+    fn panic(info: &core::panic::PanicInfo) -> ! {
+        hprintln!("panic: {}", info);
+        semihosting::exit(101)
+    }
+
+    #[exception]
+    #[allow(unsafe_code)]
+    // SAFETY: cortex-m-rt requires the HardFault handler to be an `unsafe fn`; it only reads
+    // the stacked frame it is given and exits.
+    unsafe fn HardFault(ef: &ExceptionFrame) -> ! {
+        hprintln!("hard fault at pc {:#010x}", ef.pc());
+        semihosting::exit(102)
+    }
+}
