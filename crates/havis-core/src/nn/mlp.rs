@@ -162,6 +162,13 @@ pub fn symmetric_f32(rng: &mut SplitMix64) -> f32 {
     (u as f32) * (1.0 / 8_388_608.0) - 1.0 // 1/2^23
 }
 
+/// Relative growth allowed per f32 operation on a tracked bound: one rounding of a result
+/// of magnitude `<= b` is at most `b 2^-24`; `1 + 2^-22` covers it with a factor 4.
+const ROUNDING_SLACK: f32 = 1.0 + 1.0 / 4_194_304.0;
+/// A row is clamped once its tracked bound could pass this fraction of `weight_max`; the
+/// margin covers the rounding of the bound's own additions between recomputations.
+const BOUND_MARGIN: f32 = 0.999;
+
 /// Which forward pass the cache holds.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Cache {
@@ -189,6 +196,11 @@ pub struct Mlp<const INPUTS: usize, const HIDDEN: usize> {
     learn_biases: bool,
     /// Hidden unit whose weights [`Mlp::leak_next_unit`] decays next.
     leak_cursor: usize,
+    /// Upper bound of `max_i |w1[j][i]|` per hidden unit, so that a learning step only
+    /// clamps a row that could reach `weight_max` (see the learning step).
+    row_bound: [f32; HIDDEN],
+    /// `row_bound` must be recomputed (weights were set from outside).
+    bounds_stale: bool,
 }
 
 /// `v` limited to `[-m, m]`; NaN passes through (unlike `f32::clamp`, never panics).
@@ -229,7 +241,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
 
     /// A network with the given weights (e.g. a trained set from a `static`). `const`.
     pub const fn from_weights(weights: MlpWeights<INPUTS, HIDDEN>, limits: MlpLimits) -> Self {
-        Self { weights, limits, x: [0.0; INPUTS], h: [0.0; HIDDEN], z: 0.0, cache: Cache::Empty, learn_biases: true, leak_cursor: 0 }
+        Self { weights, limits, x: [0.0; INPUTS], h: [0.0; HIDDEN], z: 0.0, cache: Cache::Empty, learn_biases: true, leak_cursor: 0, row_bound: [0.0; HIDDEN], bounds_stale: true }
     }
 
     /// Train the biases `b1`, `b2` (default) or hold them at their current values.
@@ -247,7 +259,18 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
 
     /// A freshly initialised network ([`MlpWeights::seeded`]): output 0 for every input.
     pub fn seeded(seed: u64, limits: MlpLimits) -> Self {
-        Self::from_weights(MlpWeights::seeded(seed), limits)
+        let mut n = Self::from_weights(MlpWeights::seeded(seed), limits);
+        n.measure_row_bounds();
+        n
+    }
+
+    /// Recompute the per-row weight bounds (outside the per-sample path: at construction and
+    /// re-seeding; after an outside write the next learning step does it).
+    fn measure_row_bounds(&mut self) {
+        for (b, row) in self.row_bound.iter_mut().zip(&self.weights.w1) {
+            *b = row.iter().fold(0.0f32, |a, v| if v.abs() > a { v.abs() } else { a });
+        }
+        self.bounds_stale = false;
     }
 
     /// Re-initialise the weights from `seed` and drop the forward cache.
@@ -255,6 +278,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         self.weights = MlpWeights::seeded(seed);
         self.cache = Cache::Empty;
         self.leak_cursor = 0;
+        self.measure_row_bounds();
     }
 
     /// The weights.
@@ -266,6 +290,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     /// value written here is caught by the next forward pass.
     pub fn weights_mut(&mut self) -> &mut MlpWeights<INPUTS, HIDDEN> {
         self.cache = Cache::Empty;
+        self.bounds_stale = true;
         &mut self.weights
     }
 
@@ -298,6 +323,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             *w = *s;
         }
         self.cache = Cache::Empty;
+        self.bounds_stale = true;
         Ok(())
     }
 
@@ -371,6 +397,10 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             *b1 *= keep;
             *w2 *= keep;
         }
+        if let Some(b) = self.row_bound.get_mut(j) {
+            // |w keep| rounds to at most |w| keep (1 + 2^-24).
+            *b *= keep * ROUNDING_SLACK;
+        }
         self.leak_cursor = (j + 1) % HIDDEN.max(1);
     }
 
@@ -397,10 +427,34 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             return Err(StepError::NonFinite);
         }
         let m = self.limits.weight_max;
-        for (((row, b1), w2), (gj, hj)) in w.w1.iter_mut().zip(&mut w.b1).zip(&mut w.w2).zip(g.iter().zip(&self.h)) {
+        if self.bounds_stale {
+            self.measure_row_bounds();
+        }
+        let w = &mut self.weights;
+        // Rows far from the bound skip the per-weight clamp (two compares per weight, most of
+        // a learning step's cost on a Cortex-M4F): |w + kg x| <= bound + |kg| max|x|, plus a
+        // rounding slack. A row whose bound could pass the margin is clamped and re-measured,
+        // so no weight ever exceeds weight_max. The result is the same either way.
+        let xmax = x.iter().fold(0.0f32, |a, v| if v.abs() > a { v.abs() } else { a });
+        for ((((row, b1), w2), (gj, hj)), rb) in
+            w.w1.iter_mut().zip(&mut w.b1).zip(&mut w.w2).zip(g.iter().zip(&self.h)).zip(&mut self.row_bound)
+        {
             let kg = k * gj;
-            for (wi, xi) in row.iter_mut().zip(x) {
-                *wi = bound(*wi + kg * xi, m);
+            let grown = *rb * ROUNDING_SLACK + (kg * xmax).abs() * ROUNDING_SLACK;
+            if grown <= BOUND_MARGIN * m {
+                for (wi, xi) in row.iter_mut().zip(x) {
+                    *wi += kg * xi;
+                }
+                *rb = grown;
+            } else {
+                let mut top = 0.0f32;
+                for (wi, xi) in row.iter_mut().zip(x) {
+                    *wi = bound(*wi + kg * xi, m);
+                    if wi.abs() > top {
+                        top = wi.abs();
+                    }
+                }
+                *rb = top;
             }
             if self.learn_biases {
                 *b1 = bound(*b1 + kg, m);
