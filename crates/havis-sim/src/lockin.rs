@@ -15,15 +15,13 @@
 //! so the estimate is exact to rounding (~1e-15 relative per sample) for any `N`.
 //! Transmissibility is `|X1 / X0|` of the two signals over the same window.
 
-use core::f64::consts::PI;
+
 use core::fmt;
 
 use havis_core::Complex;
 
-/// Largest distance of `N f / fs` from an integer still taken as "an integer number of
-/// periods": float error of the product is ~1e-16 * N f / fs, far below; any genuinely
-/// fractional window misses by at least 1 / (denominator of f / fs).
-pub const PERIOD_TOL: f64 = 1e-9;
+pub use havis_core::analysis::lockin::PERIOD_TOL;
+use havis_core::analysis::lockin::{whole_periods_len, LockIn};
 
 /// How far [`window_len`] searches beyond the requested length, samples. One million samples
 /// is 50 s at 20 kHz: any frequency that is a multiple of 1 mHz at an integer sampling rate
@@ -94,9 +92,7 @@ impl fmt::Display for LockInError {
 impl std::error::Error for LockInError {}
 
 /// Modulus `|z|` (the core's `Complex` is `no_std` without the float methods enabled).
-pub fn modulus(z: Complex<f64>) -> f64 {
-    z.re.hypot(z.im)
-}
+pub use havis_core::analysis::abs as modulus;
 
 /// Argument of `z`, rad in (-pi, pi].
 pub fn phase(z: Complex<f64>) -> f64 {
@@ -131,8 +127,8 @@ pub fn check_window(samples: usize, freq_hz: f64, rate_hz: f64) -> Result<u64, L
 pub fn window_len(min_samples: usize, freq_hz: f64, rate_hz: f64) -> Result<usize, LockInError> {
     check_frequency(freq_hz, rate_hz)?;
     let start = min_samples.max(1);
-    (start..=start + MAX_WINDOW_SEARCH)
-        .find(|&n| check_window(n, freq_hz, rate_hz).is_ok())
+    whole_periods_len(freq_hz, rate_hz, start as u64, (start + MAX_WINDOW_SEARCH) as u64)
+        .map(|n| n as usize)
         .ok_or(LockInError::NoWindow { min_samples, freq_hz })
 }
 
@@ -140,19 +136,14 @@ pub fn window_len(min_samples: usize, freq_hz: f64, rate_hz: f64) -> Result<usiz
 /// (sample 0 at phase 0). `x` must hold an integer number of periods.
 pub fn amplitude(x: &[f64], freq_hz: f64, rate_hz: f64) -> Result<Complex<f64>, LockInError> {
     check_window(x.len(), freq_hz, rate_hz)?;
-    let step = freq_hz / rate_hz;
-    let (mut re, mut im) = (0.0f64, 0.0f64);
-    for (n, &v) in x.iter().enumerate() {
-        if !v.is_finite() {
-            return Err(LockInError::NonFinite);
-        }
-        // Phase from n, reduced to one period before the multiplication by 2 pi.
-        let (s, c) = (2.0 * PI * (n as f64 * step).fract()).sin_cos();
-        re += v * c;
-        im -= v * s;
+    if x.iter().any(|v| !v.is_finite()) {
+        return Err(LockInError::NonFinite);
     }
-    let scale = 2.0 / x.len() as f64;
-    Ok(Complex::new(re * scale, im * scale))
+    let mut l = LockIn::new(freq_hz, rate_hz);
+    for &v in x {
+        l.push(v);
+    }
+    Ok(l.amplitude())
 }
 
 /// Complex ratio `X1 / X0` of two signals over the same window.
@@ -176,6 +167,7 @@ pub fn transmissibility(x1: &[f64], x0: &[f64], freq_hz: f64, rate_hz: f64) -> R
 #[cfg(test)]
 mod tests {
     use super::*;
+    use core::f64::consts::PI;
 
     fn tone(n: usize, f: f64, fs: f64, a: f64, phi: f64) -> Vec<f64> {
         (0..n).map(|i| a * (2.0 * PI * f * i as f64 / fs + phi).cos()).collect()

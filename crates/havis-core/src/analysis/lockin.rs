@@ -6,31 +6,33 @@
 //! (a whole number of periods), DC and every harmonic of `f` fall exactly on the zeros of the
 //! window's response and are rejected; [`whole_periods_len`] picks such an `N`.
 //! Streaming, no storage: the reference phasor is computed from the sample index with `libm`
-//! at every sample, so no rotation error accumulates over long windows.
+//! at every sample, so no rotation error accumulates over long windows. `havis-sim`'s
+//! `lockin` adds the checks (whole periods, finite samples) for recorded signals.
 
 use core::f64::consts::PI;
 
 use crate::Complex;
 
+/// Largest distance of `N f / fs` from an integer still taken as a whole number of periods.
+/// The product's rounding is ~1e-16 N f / fs, far below; a genuinely fractional window misses
+/// by at least 1 / (denominator of f / fs).
+pub const PERIOD_TOL: f64 = 1e-9;
+
 /// The smallest window length `N >= min_len` (samples) holding a whole number of periods of
-/// `f_hz` at `fs_hz`, i.e. `N f / fs` integer within 1e-9, searched up to `max_len`.
+/// `f_hz` at `fs_hz` (`N f / fs` within [`PERIOD_TOL`] of an integer), up to `max_len`.
 pub fn whole_periods_len(f_hz: f64, fs_hz: f64, min_len: u64, max_len: u64) -> Option<u64> {
-    if !(f_hz > 0.0 && fs_hz > 0.0) {
+    if !(f_hz > 0.0 && fs_hz > 0.0 && f_hz.is_finite() && fs_hz.is_finite()) {
         return None;
     }
     let ratio = f_hz / fs_hz; // periods per sample
-    let mut periods = libm::ceil(min_len as f64 * ratio - 1e-9);
-    if periods < 1.0 {
-        periods = 1.0;
-    }
+    let mut periods = libm::ceil(min_len.max(1) as f64 * ratio - PERIOD_TOL).max(1.0);
     loop {
-        let n = periods / ratio;
-        let nr = libm::round(n);
-        if nr > max_len as f64 {
+        let n = libm::round(periods / ratio);
+        if n > max_len as f64 {
             return None;
         }
-        if libm::fabs(n - nr) < 1e-9 * n.max(1.0) && nr >= min_len as f64 {
-            return Some(nr as u64);
+        if n >= min_len as f64 && libm::fabs(n * ratio - periods) <= PERIOD_TOL {
+            return Some(n as u64);
         }
         periods += 1.0;
     }
@@ -39,7 +41,7 @@ pub fn whole_periods_len(f_hz: f64, fs_hz: f64, min_len: u64, max_len: u64) -> O
 /// Streaming single-bin DFT.
 #[derive(Clone, Copy, Debug)]
 pub struct LockIn {
-    w: f64,
+    cycles_per_sample: f64,
     k: u64,
     acc: Complex<f64>,
 }
@@ -47,12 +49,14 @@ pub struct LockIn {
 impl LockIn {
     /// Reference at `f_hz` for samples at `fs_hz`; `k = 0` is the first sample pushed.
     pub fn new(f_hz: f64, fs_hz: f64) -> Self {
-        Self { w: 2.0 * PI * f_hz / fs_hz, k: 0, acc: Complex::new(0.0, 0.0) }
+        Self { cycles_per_sample: f_hz / fs_hz, k: 0, acc: Complex::new(0.0, 0.0) }
     }
 
-    /// Add one sample.
+    /// Add one sample. The reference phase is `2 pi frac(k f / fs)`: reduced to one period
+    /// before the multiplication by 2 pi, so it stays exact to rounding for any `k`.
     pub fn push(&mut self, x: f64) {
-        let th = self.w * self.k as f64;
+        let c = self.k as f64 * self.cycles_per_sample;
+        let th = 2.0 * PI * (c - libm::floor(c));
         self.acc += Complex::new(libm::cos(th), -libm::sin(th)) * x;
         self.k += 1;
     }
