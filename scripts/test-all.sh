@@ -19,11 +19,11 @@ if ! command -v qemu-system-arm >/dev/null; then
 fi
 qemu-system-arm --version | head -1
 
-log "cargo test (host)"
-cargo test --workspace --release
+log "cargo test (host, release; includes the firmware image in QEMU)"
+cargo test --release
 
-log "firmware images build"
-(cd firmware && cargo build --release --bins) 2>/dev/null || echo "(no firmware images yet)"
+log "firmware images build (QEMU mps2-an386 and STM32F407)"
+cargo build --release --target thumbv7em-none-eabihf -p havis-firmware --bins
 
 if [ -f bindings/pyproject.toml ]; then
     log "python bindings"
