@@ -11,6 +11,7 @@ use clap::{Parser, Subcommand};
 mod analyze;
 mod config_cmd;
 mod digest;
+mod live_cmd;
 mod simulate_cmd;
 mod sweep_cmd;
 
@@ -33,6 +34,8 @@ enum Command {
     Simulate(simulate_cmd::Args),
     /// Digest of the firmware sampling loop on the reference SIL scenario (one line).
     Digest(digest::Args),
+    /// Live loop over iceoryx2: plant, controller and monitor as separate processes.
+    Live(live_cmd::Args),
 }
 
 fn main() -> ExitCode {
@@ -41,6 +44,7 @@ fn main() -> ExitCode {
         Command::Analyze(a) => analyze::run(a),
         Command::Config(a) => config_cmd::run(a),
         Command::Digest(a) => digest::run(a),
+        Command::Live(a) => live_cmd::run(a),
         Command::Sweep(a) => sweep_cmd::run(a),
         Command::Simulate(a) => simulate_cmd::run(a),
     };

@@ -1,0 +1,147 @@
+//! The controller process: the unchanged firmware sampling loop on the IPC HAL.
+//!
+//! # Design
+//! [`havis_firmware::sampling::SamplingLoop`] with the digest's reference controller
+//! ([`havis_firmware::digest::reference_controller`]) steps through [`IpcHal`]. In lockstep
+//! the run is [`havis_firmware::digest::RunPlan::REFERENCE`]'s number of steps and the digest
+//! is computed exactly as `havis_firmware::digest::run` does (FNV-1a 64 over every commanded
+//! `v`, then the network weights via [`DigestState`]); it is printed as the same
+//! `digest: <16 hex>` line. In realtime the loop runs until the plant's end marker, the
+//! duration bound, or `give_up` of plant silence (0 V is held meanwhile by the sampling
+//! loop's sensor-fault path; the HAL reports it).
+
+use core::time::Duration;
+use std::time::Instant;
+
+use havis_firmware::digest::{reference_controller, DigestState, Fnv1a64};
+use havis_firmware::sampling::{LoopConfig, LoopStats, SamplingLoop};
+
+use crate::hal::{HalStats, IpcHal, Tap};
+use crate::transport::{self, IpcError};
+use crate::Clock;
+
+/// Options of the controller process.
+#[derive(Clone, Debug)]
+pub struct ControllerOpts {
+    /// Service prefix.
+    pub prefix: String,
+    /// Clock.
+    pub clock: Clock,
+    /// Sampling rate, Hz.
+    pub rate_hz: f64,
+    /// Lockstep: steps to run (the digest's count).
+    pub steps: u64,
+    /// Upper bound of the run's wall time.
+    pub max_wall: Duration,
+    /// Silence after which the plant counts as lost.
+    pub timeout: Duration,
+    /// Wait for the first sample this long.
+    pub start_timeout: Duration,
+    /// Exit after the plant has been silent this long.
+    pub give_up: Duration,
+}
+
+/// What a controller run did.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct ControllerReport {
+    /// The lockstep digest (FNV-1a 64 as in `havis_firmware::digest`).
+    pub digest: Option<u64>,
+    /// The sampling loop's counters.
+    pub loop_stats: LoopStats,
+    /// The HAL's counters.
+    pub hal: HalStats,
+    /// The run ended because the plant was silent for `give_up`.
+    pub gave_up: bool,
+    /// DAC code written last.
+    pub last_code: i32,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+impl core::fmt::Display for ControllerReport {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let (l, h) = (&self.loop_stats, &self.hal);
+        write!(
+            f,
+            "controller: steps={} samples={} overruns={} sensor_fault_events={} faulted_samples={} gaps={} skipped={} \
+             restarts={} plant_lost_events={} plant_lost_steps={} publish_errors={} last_dac_code={} gave_up={} wall_s={:.3}",
+            l.steps,
+            h.samples,
+            l.overruns,
+            l.sensor_fault_events,
+            l.faulted_samples,
+            h.gaps.gaps,
+            h.skipped,
+            h.gaps.restarts,
+            h.plant_lost_events,
+            h.plant_lost_steps,
+            h.publish_errors,
+            self.last_code,
+            self.gave_up,
+            self.wall_s
+        )
+    }
+}
+
+/// Run the controller process.
+pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
+    let (node, cleaned) = transport::node("havis-controller")?;
+    if cleaned > 0 {
+        eprintln!("controller: cleaned up {cleaned} dead node(s)");
+    }
+    let sensor = transport::open_sensor(&node, &o.prefix)?;
+    let command = transport::open_command(&node, &o.prefix)?;
+    let sub = sensor
+        .subscriber_builder()
+        .buffer_size(transport::LOOP_BUFFER)
+        .create()
+        .map_err(|e| IpcError(format!("sensor subscriber: {e:?}")))?;
+    let publ = command.publisher_builder().create().map_err(|e| IpcError(format!("command publisher: {e:?}")))?;
+    let cfg = LoopConfig { sample_rate_hz: o.rate_hz as f32, ..LoopConfig::REFERENCE };
+    let ctrl = Tap::new(reference_controller(&cfg).map_err(|e| IpcError(format!("controller: {e}")))?);
+    let probe = ctrl.probe();
+    let mut lp = SamplingLoop::new(ctrl, cfg).map_err(|e| IpcError(format!("loop: {e}")))?;
+    let period = match o.clock {
+        Clock::Lockstep => None,
+        Clock::Realtime => Some(Duration::from_secs_f64(1.0 / o.rate_hz)),
+    };
+    let mut hal = IpcHal::new(sub, publ, probe, period, o.timeout, o.start_timeout, cfg.v_limit_v);
+    let start = Instant::now();
+    let mut r = ControllerReport::default();
+    match o.clock {
+        Clock::Lockstep => {
+            let mut h = Fnv1a64::new();
+            for _ in 0..o.steps {
+                let out = lp.step(&mut hal);
+                if hal.ended() || start.elapsed() > o.max_wall {
+                    break;
+                }
+                h.write_f32(out.v_cmd);
+                if hal.plant_lost() && hal.silent_for(start) > o.give_up {
+                    r.gave_up = true;
+                    break;
+                }
+            }
+            lp.controller().digest_state(&mut h);
+            r.digest = Some(h.finish());
+        }
+        Clock::Realtime => loop {
+            lp.step(&mut hal);
+            if hal.ended() || start.elapsed() > o.max_wall {
+                break;
+            }
+            if hal.plant_lost() && hal.silent_for(start) > o.give_up {
+                r.gave_up = true;
+                break;
+            }
+            if lp.stats().steps % 256 == 0 && node.wait(Duration::ZERO).is_err() {
+                break;
+            }
+        },
+    }
+    r.loop_stats = *lp.stats();
+    r.hal = *hal.stats();
+    r.last_code = hal.last_code().0;
+    r.wall_s = start.elapsed().as_secs_f64();
+    Ok(r)
+}

@@ -1,0 +1,119 @@
+//! Live loop: plant simulator, controller and monitor as separate processes over iceoryx2.
+//!
+//! # Design
+//! - Two publish-subscribe services per run, named `<prefix>/sensor` ([`SensorSample`], plant
+//!   -> controller and monitor) and `<prefix>/command` ([`CommandSample`], controller -> plant
+//!   and monitor). Payloads are `#[repr(C)]`, fixed size, `ZeroCopySend` with a stable
+//!   `type_name`, so a Python subscriber (PyPI `iceoryx2`) can read them by name and size.
+//! - The controller runs the unchanged firmware [`havis_firmware::sampling::SamplingLoop`]
+//!   with the digest's reference controller through [`hal::IpcHal`], an implementation of the
+//!   firmware HAL traits: `wait_next` receives a sample, `read` returns its codes, `write`
+//!   publishes the command.
+//! - The plant is the digest's [`havis_core::sim::SilRig`] (`reference_rig`). Two clocks:
+//!   *lockstep* (the plant waits for command `k` before integrating period `k`: deterministic,
+//!   bit-identical to `havis digest`) and *realtime* (the plant publishes at the sampling rate;
+//!   a command that is not there when the next sample is due is a deadline miss).
+//! - Every wait is bounded (spin, then `yield`, against a deadline); nothing in the per-sample
+//!   path allocates or panics. Faults: a silent controller (2 periods) -> the plant applies
+//!   0 V and says so, and resumes when commands come back; a silent plant -> the read fails,
+//!   the sampling loop's sensor monitor drives 0 V and the controller says so; dead nodes of
+//!   killed processes are cleaned up on start ([`transport::cleanup_dead_nodes`]); sequence
+//!   gaps are counted on every subscriber.
+
+pub mod controller;
+pub mod hal;
+pub mod monitor;
+pub mod plant;
+pub mod stats;
+pub mod transport;
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// `SensorSample::flags`: the plant's stream ends with this sample (it carries no data).
+pub const FLAG_END: u32 = 1;
+/// `SensorSample::flags`: the plant considers the controller lost and applies 0 V.
+pub const FLAG_CONTROLLER_LOST: u32 = 2;
+
+/// `CommandSample::flags`: the controller has no plant (read failed); the code is 0.
+pub const FLAG_PLANT_LOST: u32 = 1;
+
+/// One sample of the plant: the two ADC codes for the controller plus the true state for the
+/// monitor. Published once per sample period, `seq` counting from 0.
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("havis_live::SensorSample")]
+#[repr(C)]
+pub struct SensorSample {
+    /// Sample number, from 0 within a plant run.
+    pub seq: u64,
+    /// Simulation time of the sample, ns.
+    pub t_ns: u64,
+    /// ADC codes `[base, mass]`.
+    pub adc: [i32; 2],
+    /// [`FLAG_END`], [`FLAG_CONTROLLER_LOST`].
+    pub flags: u32,
+    /// Deadline misses so far (realtime clock; 0 in lockstep).
+    pub missed: u32,
+    /// Round-trip latency of the last command received (publish of its sample -> receipt), ns.
+    pub latency_ns: u64,
+    /// Sequence number that `latency_ns` belongs to (`u64::MAX`: none yet).
+    pub latency_seq: u64,
+    /// True plant motion: base x0, x0', x0'', mass x1, x1', x1'' (SI).
+    pub state: [f64; 6],
+    /// Coil voltage applied during the period that starts at this sample, V.
+    pub v_applied: f64,
+    /// Excitation frequency, Hz.
+    pub freq_hz: f64,
+    /// Excitation amplitude, m.
+    pub amplitude_m: f64,
+}
+
+/// One command of the controller, answering the sensor sample with the same `seq`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[type_name("havis_live::CommandSample")]
+#[repr(C)]
+pub struct CommandSample {
+    /// The sensor sample this answers.
+    pub seq: u64,
+    /// Its simulation time, ns.
+    pub t_ns: u64,
+    /// DAC code written.
+    pub dac: i32,
+    /// [`FLAG_PLANT_LOST`].
+    pub flags: u32,
+    /// Linear output V_L, V.
+    pub v_l: f32,
+    /// Network output V_N, V.
+    pub v_n: f32,
+    /// Command V after saturation, V.
+    pub v: f32,
+    /// Controller fault count.
+    pub health: u32,
+}
+
+/// The two clocks of the live loop.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Clock {
+    /// The plant waits for each command; as fast as possible, deterministic.
+    Lockstep,
+    /// The plant publishes at the sampling rate and counts deadline misses.
+    Realtime,
+}
+
+impl Clock {
+    /// Parse `lockstep` / `realtime`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "lockstep" => Some(Self::Lockstep),
+            "realtime" => Some(Self::Realtime),
+            _ => None,
+        }
+    }
+}
+
+/// Ask process `pid` to stop (SIGTERM); the live processes finish their files and exit.
+pub fn terminate(pid: u32) {
+    // SAFETY: kill(2) with a pid we spawned and a valid signal number has no memory effects.
+    unsafe {
+        libc::kill(pid as libc::pid_t, libc::SIGTERM);
+    }
+}

@@ -1,0 +1,309 @@
+//! The plant process: the digest's SIL rig, published sample by sample.
+//!
+//! # Design
+//! The rig is [`havis_firmware::digest::reference_rig`] (the `havis digest` scenario) at the
+//! chosen rate. Per sample `k`: integrate period `k-1` (`advance`, not before the first),
+//! read the ADC pair, publish [`SensorSample`] `k`, then take command `k`:
+//! - lockstep: wait for it (bounded by `cmd_timeout`), as fast as the two processes go. The
+//!   order is exactly the firmware SIL HAL's, so the controller's digest equals `havis digest`;
+//! - realtime: sample `k` is published at `t0 + k T`; command `k` must arrive before
+//!   `t0 + (k+1) T`, else it is a deadline miss (the previous command stays latched, as on a
+//!   board whose DAC holds). After 2 consecutive misses (2 sample periods without a command)
+//!   the controller counts as lost: the plant applies 0 V, logs it, and resumes with the first
+//!   command that answers the current sample.
+//! Round-trip latency = publish of sample `k` -> receipt of command `k` (plant's monotonic
+//! clock), late commands included. Commands flagged [`FLAG_PLANT_LOST`] are ignored.
+
+use core::time::Duration;
+use std::time::Instant;
+
+use havis_core::plant::Plant;
+use havis_firmware::digest::{reference_rig, ReferenceRig};
+use havis_firmware::hal::DacCode;
+use havis_firmware::sampling::LoopConfig;
+use iceoryx2::prelude::PortFactory as _;
+
+use crate::stats::LatencyHist;
+use crate::transport::{self, sleep_until, wait_until, CommandSub, GapCounter, IpcError, SensorPub};
+use crate::{Clock, SensorSample, FLAG_CONTROLLER_LOST, FLAG_END, FLAG_PLANT_LOST};
+
+/// Options of the plant process.
+#[derive(Clone, Debug)]
+pub struct PlantOpts {
+    /// Service prefix.
+    pub prefix: String,
+    /// Clock.
+    pub clock: Clock,
+    /// Sampling rate, Hz.
+    pub rate_hz: f64,
+    /// Samples to run.
+    pub steps: u64,
+    /// Lockstep: wait this long for a command before applying 0 V.
+    pub cmd_timeout: Duration,
+    /// Wait this long for the controller (and monitor) before the first sample.
+    pub start_timeout: Duration,
+    /// Sensor subscribers to wait for before the first sample (controller + monitor = 2).
+    pub subscribers: usize,
+    /// Consecutive misses after which the controller counts as lost (realtime).
+    pub lost_after: u32,
+}
+
+/// What a plant run did.
+#[derive(Clone, Debug, Default)]
+pub struct PlantReport {
+    /// Samples published.
+    pub samples: u64,
+    /// Wall time of the loop, s.
+    pub wall_s: f64,
+    /// Deadline misses while a controller was present (realtime).
+    pub missed: u32,
+    /// Commands that arrived after their deadline.
+    pub late: u64,
+    /// Times the controller was declared lost.
+    pub lost_events: u32,
+    /// Times it came back.
+    pub back_events: u32,
+    /// Samples run at 0 V because the controller was lost.
+    pub lost_samples: u64,
+    /// Gaps in the command sequence.
+    pub cmd_gaps: u64,
+    /// Samples the plant itself published more than one period late (machine overload).
+    pub plant_late: u64,
+    /// Dead nodes cleaned up at start.
+    pub cleaned: usize,
+    /// Round trip p50 / p99 / max, ns, and count.
+    pub p50_ns: u64,
+    /// p99, ns.
+    pub p99_ns: u64,
+    /// Max, ns.
+    pub max_ns: u64,
+    /// Round trips measured.
+    pub latencies: u64,
+}
+
+impl core::fmt::Display for PlantReport {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "plant: samples={} wall_s={:.3} samples_per_s={:.0} missed={} late={} lost_events={} back_events={} \
+             lost_samples={} cmd_gaps={} plant_late={} cleaned_dead_nodes={} latencies={} p50_us={:.1} p99_us={:.1} max_us={:.1}",
+            self.samples,
+            self.wall_s,
+            if self.wall_s > 0.0 { self.samples as f64 / self.wall_s } else { 0.0 },
+            self.missed,
+            self.late,
+            self.lost_events,
+            self.back_events,
+            self.lost_samples,
+            self.cmd_gaps,
+            self.plant_late,
+            self.cleaned,
+            self.latencies,
+            self.p50_ns as f64 / 1e3,
+            self.p99_ns as f64 / 1e3,
+            self.max_ns as f64 / 1e3,
+        )
+    }
+}
+
+const RING: usize = 1024;
+
+struct Loop {
+    rig: ReferenceRig,
+    publ: SensorPub,
+    sub: CommandSub,
+    sent: Vec<(u64, Instant)>,
+    hist: LatencyHist,
+    gaps: GapCounter,
+    r: PlantReport,
+    lost: bool,
+    last_latency: (u64, u64),
+    pub_errors: u64,
+}
+
+impl Loop {
+    fn publish(&mut self, seq: u64, flags: u32) {
+        let o = self.rig.plant().outputs();
+        let e = self.rig.plant().excitation();
+        let adc = if flags & FLAG_END != 0 { [0, 0] } else { let a = self.rig.read_adc(); [a[0].0, a[1].0] };
+        let s = SensorSample {
+            seq,
+            t_ns: (self.rig.plant().time_s() * 1e9).round() as u64,
+            adc,
+            flags: flags | if self.lost { FLAG_CONTROLLER_LOST } else { 0 },
+            missed: self.r.missed,
+            latency_ns: self.last_latency.1,
+            latency_seq: self.last_latency.0,
+            state: [o.x0, o.x0_dot, o.x0_ddot, o.x1, o.x1_dot, o.x1_ddot],
+            v_applied: self.rig.applied_volts(),
+            freq_hz: e.freq_hz,
+            amplitude_m: e.amplitude_m,
+        };
+        let now = Instant::now();
+        if let Some(slot) = self.sent.get_mut(seq as usize % RING) {
+            *slot = (seq, now);
+        }
+        let ok = match self.publ.loan_uninit() {
+            Ok(l) => l.write_payload(s).send().is_ok(),
+            Err(_) => false,
+        };
+        if !ok {
+            self.pub_errors = self.pub_errors.saturating_add(1);
+        }
+    }
+
+    /// Drain commands; returns the DAC code of command `want` if it arrived.
+    fn take(&mut self, want: u64, found: &mut Option<i32>) -> bool {
+        while let Ok(Some(c)) = self.sub.receive() {
+            let c = *c;
+            if c.flags & FLAG_PLANT_LOST != 0 {
+                continue;
+            }
+            let now = Instant::now();
+            self.gaps.see(c.seq);
+            if let Some((seq, t)) = self.sent.get(c.seq as usize % RING) {
+                if *seq == c.seq {
+                    let ns = now.duration_since(*t).as_nanos() as u64;
+                    self.hist.add(ns);
+                    self.last_latency = (c.seq, ns);
+                }
+            }
+            if c.seq == want {
+                *found = Some(c.dac);
+            } else if c.seq < want {
+                self.r.late = self.r.late.saturating_add(1);
+            }
+        }
+        found.is_some()
+    }
+
+    fn command(&mut self, k: u64, code: Option<i32>) {
+        match code {
+            Some(c) => {
+                self.rig.write_dac(DacCode(c));
+                if self.lost {
+                    self.lost = false;
+                    self.r.back_events = self.r.back_events.saturating_add(1);
+                    eprintln!("plant: controller back at sample {k}");
+                }
+            }
+            None => {
+                if self.lost {
+                    self.rig.write_dac(DacCode(0));
+                    self.r.lost_samples = self.r.lost_samples.saturating_add(1);
+                }
+            }
+        }
+    }
+
+    fn declare_lost(&mut self, k: u64, why: &str) {
+        if !self.lost {
+            self.lost = true;
+            self.r.lost_events = self.r.lost_events.saturating_add(1);
+            eprintln!("plant: controller lost at sample {k} ({why}): applying 0 V");
+        }
+        self.rig.write_dac(DacCode(0));
+    }
+}
+
+/// Run the plant process to completion.
+pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
+    let (node, cleaned) = transport::node("havis-plant")?;
+    let sensor = transport::open_sensor(&node, &o.prefix)?;
+    let command = transport::open_command(&node, &o.prefix)?;
+    let publ = sensor.publisher_builder().create().map_err(|e| IpcError(format!("sensor publisher: {e:?}")))?;
+    let sub = command
+        .subscriber_builder()
+        .buffer_size(transport::LOOP_BUFFER)
+        .create()
+        .map_err(|e| IpcError(format!("command subscriber: {e:?}")))?;
+    let cfg = LoopConfig { sample_rate_hz: o.rate_hz as f32, ..LoopConfig::REFERENCE };
+    let rig = reference_rig(&cfg).map_err(|e| IpcError(format!("rig: {e}")))?;
+
+    // Wait for the controller's command publisher and the sensor subscribers.
+    let ready = wait_until(Instant::now() + o.start_timeout, || {
+        std::thread::sleep(Duration::from_millis(1));
+        command.dynamic_config().number_of_publishers() >= 1
+            && sensor.dynamic_config().number_of_subscribers() >= o.subscribers
+    });
+    if !ready {
+        eprintln!("plant: no controller/monitor within {:?}; starting anyway", o.start_timeout);
+    }
+    let mut lp = Loop {
+        rig,
+        publ,
+        sub,
+        sent: vec![(u64::MAX, Instant::now()); RING],
+        hist: LatencyHist::new(),
+        gaps: GapCounter::default(),
+        r: PlantReport { cleaned, ..PlantReport::default() },
+        lost: false,
+        last_latency: (u64::MAX, 0),
+        pub_errors: 0,
+    };
+    let period = Duration::from_secs_f64(1.0 / o.rate_hz);
+    let t0 = Instant::now() + Duration::from_millis(1);
+    let mut misses_run = 0u32;
+    let mut k = 0u64;
+    while k < o.steps {
+        if k % 256 == 0 && node.wait(Duration::ZERO).is_err() {
+            eprintln!("plant: termination requested at sample {k}");
+            break;
+        }
+        match o.clock {
+            Clock::Lockstep => {
+                if k > 0 {
+                    lp.rig.advance();
+                }
+                lp.publish(k, 0);
+                let mut found = None;
+                wait_until(Instant::now() + o.cmd_timeout, || lp.take(k, &mut found));
+                if found.is_none() {
+                    lp.declare_lost(k, "no command within the timeout");
+                }
+                lp.command(k, found);
+            }
+            Clock::Realtime => {
+                let due = t0 + period.mul_f64(k as f64);
+                sleep_until(due);
+                if Instant::now() > due + period {
+                    lp.r.plant_late = lp.r.plant_late.saturating_add(1);
+                }
+                if k > 0 {
+                    lp.rig.advance();
+                }
+                lp.publish(k, 0);
+                let next = due + period;
+                let mut found = None;
+                wait_until(next, || lp.take(k, &mut found));
+                if found.is_none() {
+                    if !lp.lost {
+                        lp.r.missed = lp.r.missed.saturating_add(1);
+                    }
+                    misses_run = misses_run.saturating_add(1);
+                    if misses_run >= o.lost_after {
+                        lp.declare_lost(k, "no command for 2 sample periods");
+                    }
+                } else {
+                    misses_run = 0;
+                }
+                lp.command(k, found);
+            }
+        }
+        k += 1;
+    }
+    lp.r.wall_s = t0.elapsed().as_secs_f64().max(0.0);
+    lp.r.samples = k;
+    lp.publish(k, FLAG_END);
+    // Late commands still in flight count toward the latency figures.
+    let mut none = None;
+    wait_until(Instant::now() + Duration::from_millis(5), || lp.take(u64::MAX, &mut none));
+    lp.r.cmd_gaps = lp.gaps.gaps;
+    lp.r.p50_ns = lp.hist.quantile_ns(0.5);
+    lp.r.p99_ns = lp.hist.quantile_ns(0.99);
+    lp.r.max_ns = lp.hist.max_ns();
+    lp.r.latencies = lp.hist.count();
+    // Give subscribers a moment to pick up the end marker before the publisher goes away.
+    std::thread::sleep(Duration::from_millis(20));
+    Ok(lp.r)
+}
