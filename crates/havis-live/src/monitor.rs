@@ -132,7 +132,10 @@ impl Log {
 
 /// Run the monitor until the plant's end marker, a termination signal or `max_wall`.
 pub fn run(prefix: &str, out: &Path, max_wall: Duration, meta: BTreeMap<String, String>) -> Result<MonitorReport, IpcError> {
-    let (node, _) = transport::node("havis-monitor")?;
+    let (node, cleaned) = transport::node("havis-monitor")?;
+    if cleaned > 0 {
+        eprintln!("monitor: cleaned up {cleaned} dead node(s)");
+    }
     let sensor = transport::open_sensor(&node, prefix)?;
     let command = transport::open_command(&node, prefix)?;
     let ssub = sensor

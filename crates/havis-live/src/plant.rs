@@ -65,6 +65,8 @@ pub struct PlantReport {
     pub back_events: u32,
     /// Samples run at 0 V because the controller was lost.
     pub lost_samples: u64,
+    /// Longest run of consecutive lost samples.
+    pub longest_lost: u64,
     /// Gaps in the command sequence.
     pub cmd_gaps: u64,
     /// Samples the plant itself published more than one period late (machine overload).
@@ -86,7 +88,7 @@ impl core::fmt::Display for PlantReport {
         write!(
             f,
             "plant: samples={} wall_s={:.3} samples_per_s={:.0} missed={} late={} lost_events={} back_events={} \
-             lost_samples={} cmd_gaps={} plant_late={} cleaned_dead_nodes={} latencies={} p50_us={:.1} p99_us={:.1} max_us={:.1}",
+             lost_samples={} longest_lost={} cmd_gaps={} plant_late={} cleaned_dead_nodes={} latencies={} p50_us={:.1} p99_us={:.1} max_us={:.1}",
             self.samples,
             self.wall_s,
             if self.wall_s > 0.0 { self.samples as f64 / self.wall_s } else { 0.0 },
@@ -95,6 +97,7 @@ impl core::fmt::Display for PlantReport {
             self.lost_events,
             self.back_events,
             self.lost_samples,
+            self.longest_lost,
             self.cmd_gaps,
             self.plant_late,
             self.cleaned,
@@ -117,6 +120,7 @@ struct Loop {
     gaps: GapCounter,
     r: PlantReport,
     lost: bool,
+    lost_run: u64,
     last_latency: (u64, u64),
     pub_errors: u64,
 }
@@ -183,6 +187,7 @@ impl Loop {
                 self.rig.write_dac(DacCode(c));
                 if self.lost {
                     self.lost = false;
+                    self.lost_run = 0;
                     self.r.back_events = self.r.back_events.saturating_add(1);
                     eprintln!("plant: controller back at sample {k}");
                 }
@@ -191,6 +196,8 @@ impl Loop {
                 if self.lost {
                     self.rig.write_dac(DacCode(0));
                     self.r.lost_samples = self.r.lost_samples.saturating_add(1);
+                    self.lost_run = self.lost_run.saturating_add(1);
+                    self.r.longest_lost = self.r.longest_lost.max(self.lost_run);
                 }
             }
         }
@@ -238,6 +245,7 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
         gaps: GapCounter::default(),
         r: PlantReport { cleaned, ..PlantReport::default() },
         lost: false,
+        lost_run: 0,
         last_latency: (u64::MAX, 0),
         pub_errors: 0,
     };

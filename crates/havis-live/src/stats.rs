@@ -81,7 +81,8 @@ mod tests {
         h.add(50_000_000);
         assert_eq!(h.count(), 1001);
         assert_eq!(h.max_ns(), 50_000_000);
-        assert_eq!(h.quantile_ns(0.5), 501_000);
+        // rank 501 of 1001 is 501 us, reported as its bin's upper edge.
+        assert_eq!(h.quantile_ns(0.5), 501_100);
         assert_eq!(h.quantile_ns(1.0), 50_000_000);
     }
 }

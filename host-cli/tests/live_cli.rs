@@ -1,0 +1,198 @@
+//! `havis live` over iceoryx2: processes of the real binary, each test bounded in time and on
+//! its own service prefix (tests run in parallel). Stale nodes of killed processes are part
+//! of what is tested, so every spawned child is killed and reaped at the end of its test.
+
+use std::io::Read;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_havis");
+
+/// The realtime tests measure deadlines on a 2-core machine: one live test at a time.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn prefix(tag: &str) -> String {
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().subsec_nanos();
+    format!("havis-test/{tag}/{}/{nanos}", std::process::id())
+}
+
+/// Run to completion, killed after `limit`.
+fn run(args: &[&str], limit: Duration) -> Output {
+    let mut ch = Command::new(BIN).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let t = Instant::now();
+    while ch.try_wait().unwrap().is_none() {
+        if t.elapsed() > limit {
+            let _ = ch.kill();
+            let out = ch.wait_with_output().unwrap();
+            panic!("{args:?} exceeded {limit:?}; stderr:\n{}", String::from_utf8_lossy(&out.stderr));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    ch.wait_with_output().unwrap()
+}
+
+/// A child killed and reaped when dropped.
+struct Proc(Child);
+impl Proc {
+    fn start(args: &[&str]) -> Self {
+        Self(Command::new(BIN).args(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap())
+    }
+    fn kill9(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+    /// Wait for exit (bounded) and return (success, stdout, stderr).
+    fn finish(mut self, limit: Duration) -> (Option<i32>, String, String) {
+        let t = Instant::now();
+        while self.0.try_wait().unwrap().is_none() && t.elapsed() < limit {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+        let st = self.0.try_wait().unwrap().and_then(|s| s.code());
+        let (mut o, mut e) = (String::new(), String::new());
+        if let Some(mut s) = self.0.stdout.take() {
+            let _ = s.read_to_string(&mut o);
+        }
+        if let Some(mut s) = self.0.stderr.take() {
+            let _ = s.read_to_string(&mut e);
+        }
+        (st, o, e)
+    }
+}
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn field(report: &str, key: &str) -> f64 {
+    let pat = format!("{key}=");
+    report
+        .split_whitespace()
+        .find_map(|w| w.strip_prefix(&pat))
+        .unwrap_or_else(|| panic!("no {key} in {report}"))
+        .parse()
+        .unwrap()
+}
+
+fn line<'a>(text: &'a str, start: &str) -> &'a str {
+    text.lines().find(|l| l.starts_with(start)).unwrap_or_else(|| panic!("no '{start}' line in:\n{text}"))
+}
+
+#[test]
+fn lockstep_digest_equals_havis_digest_and_mcap_is_complete() {
+    let _g = serial();
+    let d = run(&["digest"], Duration::from_secs(60));
+    let want = String::from_utf8(d.stdout).unwrap();
+    let dir = std::env::temp_dir().join(format!("havis-live-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mcap = dir.join("lockstep.mcap");
+    let p = prefix("lockstep");
+    let o = run(&["live", "--clock", "lockstep", "--service", &p, "--out", mcap.to_str().unwrap()], Duration::from_secs(60));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let got = String::from_utf8(o.stdout).unwrap();
+    assert_eq!(line(&got, "digest: "), line(&want, "digest: "), "{err}");
+    let plant = line(&err, "plant: ");
+    assert_eq!(field(plant, "samples"), 6000.0);
+    assert_eq!(field(plant, "lost_events"), 0.0);
+    let log = havis_sim::mcap_log::read_log_file(&mcap).unwrap();
+    for topic in ["/plant", "/controller", "/excitation", "/live"] {
+        assert_eq!(log.count(topic), 6000, "{topic}");
+    }
+    assert_eq!(log.column("/live", "seq").last().copied(), Some(5999.0));
+    assert!(log.column("/live", "gaps").iter().all(|g| *g == 0.0));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn controller_killed_plant_applies_zero_and_resumes() {
+    let _g = serial();
+    let p = prefix("ctlkill");
+    let plant = Proc::start(&["live", "plant", "--clock", "realtime", "--duration", "4", "--service", &p]);
+    let mut c1 = Proc::start(&["live", "controller", "--clock", "realtime", "--duration", "4", "--service", &p]);
+    std::thread::sleep(Duration::from_millis(1500));
+    c1.kill9();
+    std::thread::sleep(Duration::from_millis(800));
+    let c2 = Proc::start(&["live", "controller", "--clock", "realtime", "--duration", "4", "--service", &p]);
+    let (st, _, err) = plant.finish(Duration::from_secs(15));
+    let (_, _, err2) = c2.finish(Duration::from_secs(5));
+    assert_eq!(st, Some(0), "{err}");
+    let lost = line(&err, "plant: controller lost at sample");
+    assert!(lost.contains("no command for 2 sample periods") && lost.contains("applying 0 V"), "{lost}");
+    line(&err, "plant: controller back at sample");
+    let r = line(&err, "plant: samples=");
+    // On a loaded 2-core machine a debug controller also misses 2 periods now and then
+    // (counted, 0 V meanwhile); the kill is the one long stretch: 0.8 s + a start = >1000
+    // samples at 2 kHz, and the loop came back after it.
+    assert!(field(r, "lost_events") >= 1.0 && field(r, "back_events") >= 1.0, "{err}");
+    assert!(field(r, "longest_lost") > 1000.0, "{r}");
+    assert!(err2.contains("controller: steps="), "{err2}");
+}
+
+#[test]
+fn plant_killed_controller_holds_zero_and_reports() {
+    let _g = serial();
+    let p = prefix("plantkill");
+    let mut plant = Proc::start(&["live", "plant", "--clock", "realtime", "--duration", "10", "--service", &p]);
+    let ctl = Proc::start(&["live", "controller", "--clock", "realtime", "--duration", "10", "--give-up-ms", "1000", "--service", &p]);
+    std::thread::sleep(Duration::from_millis(1500));
+    plant.kill9();
+    let (st, _, err) = ctl.finish(Duration::from_secs(10));
+    assert_eq!(st, Some(3), "gave up with its own exit code: {err}");
+    assert!(line(&err, "controller: plant lost after seq").contains("holding 0 V"), "{err}");
+    let r = line(&err, "controller: steps=");
+    assert_eq!(field(r, "last_dac_code"), 0.0, "{r}");
+    assert!(field(r, "plant_lost_events") >= 1.0, "{r}");
+    assert!(field(r, "sensor_fault_events") >= 1.0, "the sampling loop drove 0 V: {r}");
+}
+
+#[test]
+fn stale_service_of_killed_processes_does_not_stop_the_next_start() {
+    let _g = serial();
+    let p = prefix("stale");
+    let mut plant = Proc::start(&["live", "plant", "--clock", "realtime", "--duration", "10", "--service", &p]);
+    let mut ctl = Proc::start(&["live", "controller", "--clock", "realtime", "--duration", "10", "--service", &p]);
+    std::thread::sleep(Duration::from_millis(1000));
+    plant.kill9();
+    ctl.kill9();
+    let mcap = std::env::temp_dir().join(format!("havis-live-stale-{}.mcap", std::process::id()));
+    let o = run(&["live", "--clock", "lockstep", "--steps", "500", "--service", &p, "--out", mcap.to_str().unwrap()], Duration::from_secs(30));
+    std::fs::remove_file(&mcap).ok();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let r = line(&err, "plant: samples=");
+    assert_eq!(field(r, "samples"), 500.0, "{r}");
+    assert_eq!(field(r, "lost_events"), 0.0, "{r}");
+    // The dead plant and controller nodes were removed (by this run's processes).
+    assert!(field(r, "cleaned_dead_nodes") >= 1.0 || err.contains("cleaned up"), "{err}");
+    assert!(String::from_utf8_lossy(&o.stdout).starts_with("digest: "));
+}
+
+#[test]
+fn sequence_gap_is_counted() {
+    let _g = serial();
+    // A controller stopped (SIGSTOP) for 100 ms at 2 kHz misses ~200 samples of its 64-deep
+    // buffer: the overwritten ones are a gap, the queued ones are skipped, both counted.
+    let p = prefix("gap");
+    let plant = Proc::start(&["live", "plant", "--clock", "realtime", "--duration", "3", "--service", &p]);
+    let ctl = Proc::start(&["live", "controller", "--clock", "realtime", "--duration", "3", "--timeout-ms", "1000", "--service", &p]);
+    std::thread::sleep(Duration::from_millis(1000));
+    let pid = ctl.0.id().to_string();
+    assert!(Command::new("kill").args(["-STOP", &pid]).status().unwrap().success());
+    std::thread::sleep(Duration::from_millis(100));
+    assert!(Command::new("kill").args(["-CONT", &pid]).status().unwrap().success());
+    let (_, _, perr) = plant.finish(Duration::from_secs(10));
+    let (_, _, err) = ctl.finish(Duration::from_secs(5));
+    let r = line(&err, "controller: steps=");
+    assert!(field(r, "gaps") >= 50.0, "{r}");
+    assert!(field(r, "skipped") >= 1.0, "{r}");
+    let pr = line(&perr, "plant: samples=");
+    assert!(field(pr, "cmd_gaps") >= 50.0, "{pr}");
+}
