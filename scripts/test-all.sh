@@ -7,6 +7,8 @@ cd "$(dirname "$0")/.."
 ROOT=$PWD
 
 log() { printf '\n== %s ==\n' "$*"; }
+SUMMARY=$(mktemp)
+trap 'rm -f "$SUMMARY"' EXIT
 
 log "toolchain"
 rustup target add thumbv7em-none-eabihf >/dev/null
@@ -20,7 +22,7 @@ fi
 qemu-system-arm --version | head -1
 
 log "cargo test (host, release; includes the firmware image in QEMU)"
-cargo test --release
+cargo test --release 2>&1 | tee -a "$SUMMARY"
 
 log "firmware images build (QEMU mps2-an386 and STM32F407)"
 cargo build --release --target thumbv7em-none-eabihf -p havis-firmware --bins
@@ -32,6 +34,16 @@ if [ -f bindings/pyproject.toml ]; then
     "$VENV/bin/pip" install -q --upgrade pip >/dev/null
     "$VENV/bin/pip" install -q maturin numpy pytest mcap >/dev/null
     "$VENV/bin/pip" install -q ./bindings
-    "$VENV/bin/python" -m pytest -q tests/python
+    "$VENV/bin/python" -m pytest -q tests/python 2>&1 | tee -a "$SUMMARY"
 fi
+# One closing line over every runner: cargo's "test result: ok. N passed; M failed" lines
+# and pytest's "N passed" line.
+count() { # count WORD: sum the numbers before WORD on the runners' summary lines
+    awk -v w="$1" '/^test result:/ || / passed| failed/ && /^[0-9=]/ {
+        for (i = 2; i <= NF; i++) { f = $i; gsub(/[;,]/, "", f); if (f == w && $(i-1) ~ /^[0-9]+$/) s += $(i-1) } }
+        END { print s + 0 }' "$SUMMARY"
+}
+passed=$(count passed)
+failed=$(count failed)
 log "all tests passed"
+echo "total: ${passed:-0} passed, ${failed:-0} failed"
