@@ -96,6 +96,11 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         .map(|(k, v)| format!("{k}={v:.6}"))
         .collect();
     writeln!(stdout, "hybrid linear law: {}", hg.join(", "))?;
+    let warnings = setup.instability_warnings();
+    for w in &warnings {
+        writeln!(stdout, "!!! WARNING: {w}")?;
+        eprintln!("!!! WARNING: {w}");
+    }
 
     let cancel = Arc::new(AtomicBool::new(false));
     {
@@ -153,6 +158,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         wall,
         outcome.steps as f64 / wall / 1e6
     )?;
+    for w in &warnings {
+        writeln!(stdout, "!!! WARNING: {w}")?;
+    }
     writeln!(stdout, "files: {}", ["sweep.csv", "sweep.json", "sweep.png", "sweep.mcap"].map(|f| out.join(f).display().to_string()).join(", "))?;
     if !outcome.completed {
         writeln!(stdout, "INTERRUPTED after {} of {} points; the files hold what was finished", outcome.points_done, outcome.points_total)?;

@@ -43,6 +43,7 @@ fn small_sweep_writes_every_file_and_a_readable_log() {
         assert!(d.join("out").join(f).metadata().unwrap().len() > 0, "{f}");
     }
     assert!(stdout.contains("max |T| uncontrolled_nominal") && stdout.contains("max |T| hybrid_nominal"), "{stdout}");
+    assert!(!stdout.contains("WARNING"), "the tuned reference loops are stable: {stdout}");
     // Steps simulated, from the summary line "... N closed-loop steps ...".
     let steps: u64 = stdout
         .lines()
@@ -136,4 +137,22 @@ fn unwritable_output_and_bad_config_fail_before_any_work() {
 
     let out = havis().args(["sweep", "--log-rate", "0", "--out"]).arg(d.join("o3")).output().unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("--log-rate"));
+}
+
+#[test]
+fn an_unstable_gain_set_is_shouted_about() {
+    let d = tmp("unstable");
+    let cfg = d.join("unstable.toml");
+    // The paper's Figure 5 set, jerk included: unstable on the reference plant.
+    std::fs::write(
+        &cfg,
+        "[sweep]\nstart_hz = 5.0\nstop_hz = 5.0\nsettle_s = 1.0\nwindow_s = 2.0\nmodes = [\"linear\"]\nplants = [\"nominal\"]\n\
+         [controller.gains]\nKp = 1.0\nKv = 1000.0\nKa = 10.0\nKj = 50.0\nKpb = 10285.0\nKvb = 10.0\nKab = -10.0\n",
+    )
+    .unwrap();
+    let out = havis().args(["sweep", "--no-log", "--config"]).arg(&cfg).arg("--out").arg(d.join("out")).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(stdout.contains("!!! WARNING: the linear loop is UNSTABLE on the nominal plant"), "{stdout}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("UNSTABLE"));
 }

@@ -8,7 +8,7 @@
 //! and controller for any (mode, plant variant, excitation); sweeps, traces, the CLI and the
 //! Python bindings all go through here.
 
-use havis_core::analysis::digital::LoopPlant;
+use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
 use havis_core::conditioning::ConditionerCoeffs;
 use havis_core::controller::{ControlOutput, Controller, Uncontrolled};
 use havis_core::excitation::{Excitation, START_PHASE_RAD};
@@ -154,6 +154,37 @@ impl Setup {
     pub fn closed_loop(&self, mode: Mode, variant: PlantVariant, e: Excitation) -> Result<AnyLoop, String> {
         let rig = SilRig::new(self.plant(variant, e)?, self.sensors).map_err(|e| format!("sensors.{e}"))?;
         Ok(ClosedLoop::new(rig, self.controller(mode)?))
+    }
+
+    /// A line for every (controller, plant variant) whose linear loop is unstable at the
+    /// sample instants ([`DigitalLoop::stability`]; the linear gains and the hybrid's
+    /// linear law, on the configured plant model). Empty when every loop is stable. A sweep of
+    /// an unstable loop still runs (it saturates), but its |T| is not a steady state.
+    pub fn instability_warnings(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
+            let p = self.scenario.plant.params_for(variant);
+            let model = match self.scenario.plant.model {
+                PlantModel::Rig => LoopPlant::Rig(p, self.scenario.plant.base.params()),
+                _ => LoopPlant::OneDof(p),
+            };
+            for (name, g) in [("linear", &self.linear_gains), ("hybrid's linear law", &self.hybrid_gains)] {
+                match DigitalLoop::new(&model, &self.coeffs, g) {
+                    Ok(l) => {
+                        let st = l.stability();
+                        if !st.stable {
+                            out.push(format!(
+                                "the {name} loop is UNSTABLE on the {} plant (spectral radius {:.6}): its |T| is not a steady state",
+                                variant.as_str(),
+                                1.0 + st.margin
+                            ));
+                        }
+                    }
+                    Err(e) => out.push(format!("the {name} loop on the {} plant: {e}", variant.as_str())),
+                }
+            }
+        }
+        out
     }
 
     /// Samples in `seconds` at the sampling rate (rounded).
