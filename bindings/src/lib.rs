@@ -1,1 +1,45 @@
-//! Python bindings (being written).
+//! # havis (Python module)
+//!
+//! Thin pyo3 bindings of havis: the plant parameters, the closed-form analysis, time traces,
+//! sweeps, MCAP logs and the fixed-size network, with numpy arrays in and out.
+//!
+//! # Design
+//! Every function converts its Python arguments, calls the very function the `havis` CLI
+//! calls (`havis_sim::analysis_report::analyze`, `havis_sim::trace::simulate`,
+//! `havis_sim::sweep::run_sweep`, `havis_sim::mcap_log::read_log_file`, `havis_core::nn::Mlp`)
+//! and converts the result back; no maths is re-implemented here. Long runs (`simulate`,
+//! `sweep`) release the GIL (`Python::detach`), so Python threads run them concurrently.
+//! Bad arguments raise `ValueError`/`TypeError`/`OSError` naming the culprit; nothing panics
+//! across the boundary.
+//!
+//! One file per Python name: [`plant`], [`analyze`], [`simulate`], [`sweep`], [`mcap`],
+//! [`mlp`]; [`args`] holds the shared argument parsing (gains, modes, scenarios).
+#![forbid(unsafe_code)]
+
+use pyo3::prelude::*;
+
+mod analyze;
+mod args;
+mod mcap;
+mod mlp;
+mod plant;
+mod simulate;
+mod sweep;
+
+/// havis: hybrid active vibration isolation (Ahn et al., J. Sound Vib. 192(4), 1996).
+///
+/// Plant(**params), analyze(gains, freq_hz, ...), simulate(mode, freq_hz, duration_s, ...),
+/// sweep(config, form, modes, plants), read_mcap(path), Mlp(inputs, hidden, seed).
+/// Arrays are numpy; units are SI (m, s, kg, N, V, Hz).
+#[pymodule]
+fn havis(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    m.add_class::<plant::Plant>()?;
+    m.add_class::<mlp::Mlp>()?;
+    m.add_function(wrap_pyfunction!(analyze::analyze, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(simulate::simulate_bench, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep::sweep, m)?)?;
+    m.add_function(wrap_pyfunction!(mcap::read_mcap, m)?)?;
+    Ok(())
+}

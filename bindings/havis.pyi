@@ -1,0 +1,155 @@
+"""Type stubs of the havis extension module (bindings/src/*.rs; keep in step)."""
+
+import os
+from typing import Literal, Mapping, Sequence, TypedDict
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+Mode = Literal["uncontrolled", "linear", "hybrid"]
+Variant = Literal["nominal", "drifted"]
+Config = str | os.PathLike[str] | None
+
+class Plant:
+    """The 1-DOF isolator's parameters (havis_core::params::PlantParams), SI units."""
+
+    def __init__(
+        self,
+        *,
+        mass_kg: float = ...,
+        spring_area_m2: float = ...,
+        spring_count: float = ...,
+        pressure_pa: float = ...,
+        heat_ratio: float = ...,
+        bellows_stiffness_n_per_m: float = ...,
+        actuator_stiffness_n_per_m: float = ...,
+        volume_m3: float = ...,
+        damping_n_s_per_m: float = ...,
+        force_constant_n_per_a: float = ...,
+        resistance_ohm: float = ...,
+        inductance_h: float = ...,
+        voltage_limit_v: float = ...,
+    ) -> None: ...
+    @staticmethod
+    def from_dict(d: Mapping[str, float]) -> Plant: ...
+    @staticmethod
+    def reference() -> Plant: ...
+    def replace(self, **params: float) -> Plant: ...
+    def drifted(self) -> Plant: ...
+    def to_dict(self) -> dict[str, float]: ...
+    @property
+    def stiffness_n_per_m(self) -> float: ...
+    @property
+    def natural_frequency_hz(self) -> float: ...
+    @property
+    def damping_ratio(self) -> float: ...
+    @property
+    def cancelling_kpb(self) -> float: ...
+    @property
+    def mass_kg(self) -> float: ...
+    @property
+    def spring_area_m2(self) -> float: ...
+    @property
+    def spring_count(self) -> float: ...
+    @property
+    def pressure_pa(self) -> float: ...
+    @property
+    def heat_ratio(self) -> float: ...
+    @property
+    def bellows_stiffness_n_per_m(self) -> float: ...
+    @property
+    def actuator_stiffness_n_per_m(self) -> float: ...
+    @property
+    def volume_m3(self) -> float: ...
+    @property
+    def damping_n_s_per_m(self) -> float: ...
+    @property
+    def force_constant_n_per_a(self) -> float: ...
+    @property
+    def resistance_ohm(self) -> float: ...
+    @property
+    def inductance_h(self) -> float: ...
+    @property
+    def voltage_limit_v(self) -> float: ...
+
+class AnalysisReport(TypedDict):
+    loop: Literal["analog", "digital"]
+    stable: bool
+    poles: npt.NDArray[np.complex128]
+    freq_hz: npt.NDArray[np.float64]
+    transmissibility: npt.NDArray[np.float64]
+    peak_hz: float
+    peak_transmissibility: float
+    gains: dict[str, float]
+
+def analyze(
+    gains: Mapping[str, float] | None = None,
+    freq_hz: npt.ArrayLike | None = None,
+    plant: Plant | None = None,
+    loop: Literal["analog", "digital"] = "analog",
+    fs: float = 2000.0,
+) -> AnalysisReport: ...
+def simulate(
+    mode: Mode = "hybrid",
+    freq_hz: float = 10.0,
+    duration_s: float = 3.0,
+    plant: Variant = "nominal",
+    config: Config = None,
+    freq_steps: Sequence[tuple[float, float]] | None = None,
+) -> dict[str, npt.NDArray[np.float64]]: ...
+def _simulate_bench(
+    mode: Mode = "hybrid",
+    freq_hz: float = 10.0,
+    duration_s: float = 3.0,
+    plant: Variant = "nominal",
+    config: Config = None,
+    freq_steps: Sequence[tuple[float, float]] | None = None,
+) -> tuple[dict[str, npt.NDArray[np.float64]], float]: ...
+
+class SweepResult(TypedDict):
+    freq_hz: npt.NDArray[np.float64]
+    curves: dict[str, npt.NDArray[np.float64]]
+    tuned_gains: dict[str, float] | None
+    completed: bool
+    points_done: int
+    points_total: int
+    steps: int
+
+def sweep(
+    config: Config = None,
+    form: Literal["continuous", "independent"] | None = None,
+    modes: Sequence[Mode] | None = None,
+    plants: Sequence[Variant] | None = None,
+) -> SweepResult: ...
+def read_mcap(path: str | os.PathLike[str]) -> dict[str, object]:
+    """topic -> {field: float64 array | list[str], "log_time_ns": uint64 array};
+    plus "_metadata" (dict[str, dict[str, str]]) and "_complete" (bool)."""
+
+class Mlp:
+    """The controller's network (havis_core::nn::Mlp); sizes (70, 16) or (140, 32)."""
+
+    def __init__(
+        self,
+        inputs: int = 70,
+        hidden: int = 16,
+        seed: int = 1,
+        weight_max: float = 32.0,
+        output_max: float = 20.0,
+        learn_biases: bool = True,
+    ) -> None: ...
+    @property
+    def inputs(self) -> int: ...
+    @property
+    def hidden(self) -> int: ...
+    @property
+    def params(self) -> int: ...
+    @property
+    def weight_max(self) -> float: ...
+    @property
+    def output_max(self) -> float: ...
+    def weights(self) -> npt.NDArray[np.float32]: ...
+    def set_weights(self, w: npt.ArrayLike) -> None: ...
+    def forward(self, x: npt.ArrayLike) -> float: ...
+    def train_step(self, x: npt.ArrayLike, error: float, lr: float) -> float: ...

@@ -1,0 +1,100 @@
+//! Argument parsing shared by the Python functions: gains, modes, plants, scenarios.
+//!
+//! # Design
+//! Names are matched against the Rust enums' own `as_str` names and `Gains::NAMES`, so the
+//! Python spelling is the TOML/CLI spelling by construction. Every error names the argument
+//! and lists what is allowed.
+
+use std::path::PathBuf;
+
+use havis_core::gains::Gains;
+use havis_sim::config::{Mode, PlantVariant, Scenario, SweepForm};
+use pyo3::exceptions::{PyOSError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyString};
+
+/// Every controller mode, in the scenario's order.
+pub const MODES: [Mode; 3] = [Mode::Uncontrolled, Mode::Linear, Mode::Hybrid];
+/// Every plant variant.
+pub const VARIANTS: [PlantVariant; 2] = [PlantVariant::Nominal, PlantVariant::Drifted];
+/// Every sweep form.
+pub const FORMS: [SweepForm; 2] = [SweepForm::Continuous, SweepForm::Independent];
+
+fn pick<T: Copy>(what: &str, name: &str, all: &[T], as_str: impl Fn(&T) -> &'static str) -> PyResult<T> {
+    all.iter().copied().find(|v| as_str(v) == name).ok_or_else(|| {
+        let allowed: Vec<String> = all.iter().map(|v| format!("'{}'", as_str(v))).collect();
+        PyValueError::new_err(format!("{what} = '{name}': expected one of {}", allowed.join(", ")))
+    })
+}
+
+/// `"uncontrolled" | "linear" | "hybrid"`.
+pub fn mode(name: &str) -> PyResult<Mode> {
+    pick("mode", name, &MODES, Mode::as_str)
+}
+
+/// `"nominal" | "drifted"`.
+pub fn variant(name: &str) -> PyResult<PlantVariant> {
+    pick("plant", name, &VARIANTS, PlantVariant::as_str)
+}
+
+/// `"continuous" | "independent"`.
+pub fn form(name: &str) -> PyResult<SweepForm> {
+    pick("form", name, &FORMS, SweepForm::as_str)
+}
+
+/// A gains dict: keys the 7 names of eq. (23) (case-insensitive, each at most once), values
+/// finite numbers; missing gains are 0 (the rules of the CLI's `--gains`).
+pub fn gains(d: Option<&Bound<'_, PyDict>>) -> PyResult<Gains> {
+    let mut g = Gains::ZERO;
+    let Some(d) = d else { return Ok(g) };
+    let mut seen = [false; 7];
+    for (k, v) in d.iter() {
+        let key: String = k.extract().map_err(|_| PyTypeError::new_err(format!("gain name {k}: must be a str")))?;
+        let Some(i) = Gains::NAMES.iter().position(|n| n.eq_ignore_ascii_case(&key)) else {
+            return Err(PyValueError::new_err(format!(
+                "unknown gain '{key}': expected one of {}",
+                Gains::NAMES.join(", ")
+            )));
+        };
+        let name = Gains::NAMES[i];
+        let value: f64 = v.extract().map_err(|_| PyTypeError::new_err(format!("gain {name} = {v}: must be a number")))?;
+        if !value.is_finite() {
+            return Err(PyValueError::new_err(format!("gain {name} = {value}: must be a finite number")));
+        }
+        if seen[i] {
+            return Err(PyValueError::new_err(format!("gain {name} is given twice (names are case-insensitive)")));
+        }
+        seen[i] = true;
+        g.set(name, value);
+    }
+    Ok(g)
+}
+
+/// The scenario of `config`: `None` is the reference scenario (`havis config
+/// --print-default`); an `os.PathLike`, or a `str` without a newline or `=`, is a TOML file;
+/// any other `str` is TOML text. Returns the scenario and its TOML text.
+pub fn scenario(config: Option<&Bound<'_, PyAny>>) -> PyResult<(Scenario, String)> {
+    let Some(c) = config else {
+        return Ok((Scenario::reference(), havis_sim::config::DEFAULT_TOML.to_owned()));
+    };
+    if c.is_instance_of::<PyString>() {
+        let s: String = c.extract()?;
+        if s.contains('\n') || s.contains('=') {
+            let sc = Scenario::from_toml(&s, Some("<config>")).map_err(|e| PyValueError::new_err(e.to_string()))?;
+            return Ok((sc, s));
+        }
+    }
+    let path: PathBuf = c
+        .extract()
+        .map_err(|_| PyTypeError::new_err("config: expected None, a path (str or os.PathLike) or TOML text (str)"))?;
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| PyOSError::new_err(format!("config {}: cannot read: {e}", path.display())))?;
+    let name = path.display().to_string();
+    let sc = Scenario::from_toml(&text, Some(&name)).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok((sc, text))
+}
+
+/// A list of names parsed with `one`, or `None`.
+pub fn names<T>(list: Option<Vec<String>>, one: impl Fn(&str) -> PyResult<T>) -> PyResult<Option<Vec<T>>> {
+    list.map(|l| l.iter().map(|s| one(s)).collect()).transpose()
+}

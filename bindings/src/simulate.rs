@@ -1,0 +1,112 @@
+//! `havis.simulate`: one closed-loop time trace as numpy columns.
+//!
+//! # Design
+//! Resolves the scenario (Python objects read while the GIL is held), then, with the GIL
+//! released, builds `havis_sim::setup::Setup` and runs `havis_sim::trace::simulate` -- the
+//! same path as the CLI. Each `Trace` column becomes a float64 array without a copy
+//! (`PyArray1::from_vec` takes the `Vec`). `_simulate_bench` runs the same call and also
+//! returns the time spent inside the Rust simulation alone, to measure the binding overhead.
+
+use std::time::Instant;
+
+use havis_sim::setup::Setup;
+use havis_sim::trace::{simulate as run_trace, Trace, TraceSpec};
+use numpy::PyArray1;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::args;
+
+/// Python arguments resolved to Rust values (nothing borrowed from Python).
+fn request(
+    mode: &str,
+    freq_hz: f64,
+    duration_s: f64,
+    plant: &str,
+    config: Option<&Bound<'_, PyAny>>,
+    freq_steps: Option<Vec<(f64, f64)>>,
+) -> PyResult<(havis_sim::config::Scenario, TraceSpec)> {
+    let spec = TraceSpec {
+        mode: args::mode(mode)?,
+        plant: args::variant(plant)?,
+        freq_hz,
+        duration_s,
+        freq_steps: freq_steps.unwrap_or_default(),
+    };
+    let (scenario, _) = args::scenario(config)?;
+    Ok((scenario, spec))
+}
+
+/// Setup and trace with the GIL released: `(trace, seconds inside trace::simulate)`.
+fn run(py: Python<'_>, scenario: havis_sim::config::Scenario, spec: TraceSpec) -> PyResult<(Trace, f64)> {
+    py.detach(move || -> Result<(Trace, f64), String> {
+        let setup = Setup::new(&scenario)?;
+        let t0 = Instant::now();
+        let trace = run_trace(&setup, &spec, |_| {})?;
+        Ok((trace, t0.elapsed().as_secs_f64()))
+    })
+    .map_err(PyValueError::new_err)
+}
+
+fn columns<'py>(py: Python<'py>, trace: Trace) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (name, col) in trace.names.iter().zip(trace.columns) {
+        d.set_item(*name, PyArray1::from_vec(py, col))?;
+    }
+    Ok(d)
+}
+
+/// One closed-loop run of the scenario's plant and controller under a sinusoidal base
+/// excitation (amplitude from the sweep's rule, min(1 mm, 0.5 m/s^2 / w^2)), sampled at the
+/// scenario's rate (2 kHz by default). The GIL is released while it runs.
+///
+/// Arguments:
+///   mode: "uncontrolled", "linear" or "hybrid" (linear alone for the first
+///     controller.network.hybrid_start_s, then linear + network).
+///   freq_hz: excitation frequency at the start, Hz (0 < f < fs/2).
+///   duration_s: length, s (0 < duration <= 3600).
+///   plant: "nominal" or "drifted" (payload +25 %, stiffness -15 %, damping -30 %).
+///   config: None (the reference scenario), a TOML file path, or TOML text.
+///   freq_steps: list of (time_s, freq_hz): step the excitation frequency at these times
+///     (at the next upper turning point of the base), times increasing.
+///
+/// Returns one float64 array per column, each duration_s * fs long: t (s), x0, x0_dot,
+/// x0_ddot (base, m, m/s, m/s^2), x1, x1_dot, x1_ddot (mass), v_l, v_n, v (linear, network
+/// and commanded voltage, V), health (fault count), freq_hz, amplitude_m (excitation),
+/// v_applied (coil voltage after the DAC and amplifier, V), current_a (coil current, A).
+/// Raises ValueError for a bad mode, plant, frequency, duration or scenario.
+#[pyfunction]
+#[pyo3(signature = (mode="hybrid", freq_hz=10.0, duration_s=3.0, plant="nominal", config=None, freq_steps=None))]
+pub fn simulate<'py>(
+    py: Python<'py>,
+    mode: &str,
+    freq_hz: f64,
+    duration_s: f64,
+    plant: &str,
+    config: Option<&Bound<'py, PyAny>>,
+    freq_steps: Option<Vec<(f64, f64)>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (scenario, spec) = request(mode, freq_hz, duration_s, plant, config, freq_steps)?;
+    let (trace, _) = run(py, scenario, spec)?;
+    columns(py, trace)
+}
+
+/// Same arguments as simulate(); returns (the same dict, seconds): simulate() plus the wall time, s, spent inside the Rust trace::simulate call alone (no
+/// argument parsing, setup, GIL hand-over or array conversion): the binding overhead is the
+/// Python-side wall time of this call minus that figure. For benchmarks; not a stable API.
+#[pyfunction(name = "_simulate_bench")]
+#[pyo3(signature = (mode="hybrid", freq_hz=10.0, duration_s=3.0, plant="nominal", config=None, freq_steps=None))]
+pub fn simulate_bench<'py>(
+    py: Python<'py>,
+    mode: &str,
+    freq_hz: f64,
+    duration_s: f64,
+    plant: &str,
+    config: Option<&Bound<'py, PyAny>>,
+    freq_steps: Option<Vec<(f64, f64)>>,
+) -> PyResult<(Bound<'py, PyDict>, f64)> {
+    let (scenario, spec) = request(mode, freq_hz, duration_s, plant, config, freq_steps)?;
+    let (trace, secs) = run(py, scenario, spec)?;
+    Ok((columns(py, trace)?, secs))
+}

@@ -1,0 +1,89 @@
+//! `havis.sweep`: the stepped-sine sweep of the reference experiment (Figure 10).
+//!
+//! # Design
+//! The scenario is resolved and overridden (form, modes, plants) while the GIL is held;
+//! then `Setup::new` (gain tuning) and `havis_sim::sweep::run_sweep` (rayon inside) run with
+//! the GIL released, without a log. Defaults are the CLI's: `sweep()` is `havis sweep`.
+//! No cancellation from Python: the cancel flag stays clear (a KeyboardInterrupt is seen when
+//! the call returns).
+
+use std::sync::atomic::AtomicBool;
+
+use havis_sim::mcap_log::LogWriter;
+use havis_sim::setup::Setup;
+use havis_sim::sweep::{run_sweep, SweepOptions, SweepOutcome};
+use numpy::PyArray1;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::args;
+
+/// Run the stepped-sine sweep of a scenario, as `havis sweep` does (without writing files):
+/// 0.5..50 Hz in 0.5 Hz steps, every mode on every plant, settle 5 s, lock-in over 2 s, by
+/// default. The GIL is released while it runs (it uses every core through rayon).
+///
+/// Arguments:
+///   config: None (the reference scenario), a TOML file path, or TOML text.
+///   form: override sweep.form: "continuous" (one run per mode and plant, the network
+///     learning on from step to step; the paper's experiment) or "independent".
+///   modes: override sweep.modes, a list of "uncontrolled", "linear", "hybrid".
+///   plants: override sweep.plants, a list of "nominal", "drifted".
+///
+/// Returns a dict: "freq_hz" (array, Hz), "curves" (dict "<mode>_<plant>" -> |X1/X0|
+/// array; NaN where a point was not reached), "tuned_gains" (dict by gain name, or None when
+/// the scenario gives fixed gains), "completed" (bool), "points_done", "points_total",
+/// "steps" (closed-loop steps simulated). Raises ValueError for a bad scenario or override.
+#[pyfunction]
+#[pyo3(signature = (config=None, form=None, modes=None, plants=None))]
+pub fn sweep<'py>(
+    py: Python<'py>,
+    config: Option<&Bound<'py, PyAny>>,
+    form: Option<&str>,
+    modes: Option<Vec<String>>,
+    plants: Option<Vec<String>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (mut scenario, _) = args::scenario(config)?;
+    if let Some(f) = form {
+        scenario.sweep.form = args::form(f)?;
+    }
+    if let Some(m) = args::names(modes, args::mode)? {
+        scenario.sweep.modes = m;
+    }
+    if let Some(p) = args::names(plants, args::variant)? {
+        scenario.sweep.plants = p;
+    }
+    scenario.validate().map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let (setup, outcome) = py
+        .detach(move || -> Result<(Setup, SweepOutcome), String> {
+            let setup = Setup::new(&scenario)?;
+            let cancel = AtomicBool::new(false);
+            let mut progress = |_: usize, _: usize| {};
+            let opts = SweepOptions { cancel: &cancel, progress: &mut progress };
+            let outcome = run_sweep(&setup, opts, None::<&mut LogWriter<std::fs::File>>)?;
+            Ok((setup, outcome))
+        })
+        .map_err(PyValueError::new_err)?;
+    let d = PyDict::new(py);
+    d.set_item("freq_hz", PyArray1::from_vec(py, outcome.result.freq_hz.clone()))?;
+    let curves = PyDict::new(py);
+    for c in &outcome.result.curves {
+        curves.set_item(c.name(), PyArray1::from_slice(py, &c.transmissibility))?;
+    }
+    d.set_item("curves", curves)?;
+    match &setup.tuned {
+        Some(t) => {
+            let g = PyDict::new(py);
+            for (k, v) in &t.by_name {
+                g.set_item(*k, *v)?;
+            }
+            d.set_item("tuned_gains", g)?;
+        }
+        None => d.set_item("tuned_gains", py.None())?,
+    }
+    d.set_item("completed", outcome.completed)?;
+    d.set_item("points_done", outcome.points_done)?;
+    d.set_item("points_total", outcome.points_total)?;
+    d.set_item("steps", outcome.steps)?;
+    Ok(d)
+}
