@@ -8,7 +8,7 @@
 use havis_core::conditioning::ConditionerConfig;
 use havis_core::params::PlantParams;
 use havis_sim::analysis_report::{analyze as report, parse_freq_grid, LoopKind};
-use numpy::{AllowTypeChange, Complex64, PyArray1, PyArrayLike1, PyUntypedArrayMethods};
+use numpy::{Complex64, PyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -19,9 +19,9 @@ use crate::plant::Plant;
 /// The CLI's default grid, `--freqs 0.5:50:0.5`.
 const DEFAULT_GRID: &str = "0.5:50:0.5";
 
-fn frequencies(freq_hz: Option<PyArrayLike1<'_, f64, AllowTypeChange>>) -> PyResult<Vec<f64>> {
+fn frequencies(freq_hz: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<f64>> {
     let f: Vec<f64> = match freq_hz {
-        Some(a) => a.as_array().iter().copied().collect(),
+        Some(a) => args::vector(a, "freq_hz")?,
         None => parse_freq_grid(DEFAULT_GRID).map_err(PyValueError::new_err)?.points(),
     };
     if let Some((i, v)) = f.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
@@ -53,17 +53,12 @@ fn frequencies(freq_hz: Option<PyArrayLike1<'_, f64, AllowTypeChange>>) -> PyRes
 pub fn analyze<'py>(
     py: Python<'py>,
     gains: Option<&Bound<'py, PyDict>>,
-    freq_hz: Option<PyArrayLike1<'py, f64, AllowTypeChange>>,
+    freq_hz: Option<&Bound<'py, PyAny>>,
     plant: Option<Plant>,
     r#loop: &str,
     fs: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     let g = args::gains(gains)?;
-    if let Some(a) = &freq_hz {
-        if a.ndim() != 1 {
-            return Err(PyValueError::new_err(format!("freq_hz: expected a 1-D array, got {} dimensions", a.ndim())));
-        }
-    }
     let f = frequencies(freq_hz)?;
     let p = plant.map_or(PlantParams::REFERENCE, |p| p.0);
     let kind = match r#loop {

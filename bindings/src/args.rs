@@ -94,7 +94,29 @@ pub fn scenario(config: Option<&Bound<'_, PyAny>>) -> PyResult<(Scenario, String
     Ok((sc, text))
 }
 
-/// A list of names parsed with `one`, or `None`.
-pub fn names<T>(list: Option<Vec<String>>, one: impl Fn(&str) -> PyResult<T>) -> PyResult<Option<Vec<T>>> {
-    list.map(|l| l.iter().map(|s| one(s)).collect()).transpose()
+/// A list of names (`what` = "modes", "plants") parsed with `one`, or `None`. A bare `str`
+/// is refused (it would otherwise be read as a list of letters or fail obscurely).
+pub fn names<T>(list: Option<&Bound<'_, PyAny>>, what: &str, one: impl Fn(&str) -> PyResult<T>) -> PyResult<Option<Vec<T>>> {
+    let Some(list) = list else { return Ok(None) };
+    let example = if what == "modes" { "['hybrid']" } else { "['nominal']" };
+    if list.is_instance_of::<PyString>() {
+        return Err(PyTypeError::new_err(format!("{what}: expected a list of names, e.g. {example}, not a str")));
+    }
+    let v: Vec<String> = list
+        .extract()
+        .map_err(|_| PyTypeError::new_err(format!("{what}: expected a list of names, e.g. {example}")))?;
+    v.iter().map(|s| one(s)).collect::<PyResult<Vec<T>>>().map(Some)
+}
+
+/// A 1-D array-like of numbers (numpy array, list, tuple) as a `Vec`, converted to `T`
+/// (float32 or float64); any other shape or content is a `ValueError` naming `what`.
+pub fn vector<'py, T>(obj: &Bound<'py, PyAny>, what: &str) -> PyResult<Vec<T>>
+where
+    T: numpy::Element + Copy + 'py,
+    Vec<T>: for<'a> FromPyObject<'a, 'py>,
+{
+    let a: numpy::PyArrayLike1<'py, T, numpy::AllowTypeChange> = obj.extract().map_err(|e: PyErr| {
+        PyValueError::new_err(format!("{what}: expected a 1-D array of numbers ({})", e.value(obj.py())))
+    })?;
+    Ok(a.as_array().iter().copied().collect())
 }

@@ -9,9 +9,11 @@
 use havis_core::hybrid::HybridConfig;
 use havis_core::nn::mlp::{Mlp as CoreMlp, MlpLimits, StepError};
 use havis_sim::config::DEFAULT_SEED;
-use numpy::{AllowTypeChange, PyArray1, PyArrayLike1};
+use numpy::PyArray1;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
+
+use crate::args;
 
 /// Supported `(inputs, hidden)` sizes: the reference (7 signals x 10 taps, 16 hidden units)
 /// and twice it (7 x 20 taps, 32 hidden units).
@@ -64,8 +66,8 @@ fn step_error(e: StepError) -> PyErr {
     })
 }
 
-fn input<const I: usize>(x: &PyArrayLike1<'_, f32, AllowTypeChange>) -> PyResult<[f32; I]> {
-    let v: Vec<f32> = x.as_array().iter().copied().collect();
+fn input<const I: usize>(x: &Bound<'_, PyAny>) -> PyResult<[f32; I]> {
+    let v: Vec<f32> = args::vector(x, "x")?;
     let n = v.len();
     v.try_into().map_err(|_| PyValueError::new_err(format!("x: expected {I} values (the network's inputs), got {n}")))
 }
@@ -125,8 +127,8 @@ impl Mlp {
 
     /// set_weights(w): load weights in the order of weights() (converted to float32).
     /// ValueError unless len(w) == params and every value is finite and within +/- weight_max.
-    fn set_weights(&mut self, w: PyArrayLike1<'_, f32, AllowTypeChange>) -> PyResult<()> {
-        let v: Vec<f32> = w.as_array().iter().copied().collect();
+    fn set_weights(&mut self, w: &Bound<'_, PyAny>) -> PyResult<()> {
+        let v: Vec<f32> = args::vector(w, "set_weights")?;
         let expected = self.params();
         if v.len() != expected {
             return Err(PyValueError::new_err(format!(
@@ -142,8 +144,8 @@ impl Mlp {
 
     /// forward(x) -> float: the output V_N (volts, clamped to +/- output_max) for the input
     /// array x of length inputs; NaN if x or a weight is non-finite.
-    fn forward(&mut self, x: PyArrayLike1<'_, f32, AllowTypeChange>) -> PyResult<f32> {
-        with_net!(&mut self.net, n, I => Ok(n.forward(&input::<I>(&x)?)))
+    fn forward(&mut self, x: &Bound<'_, PyAny>) -> PyResult<f32> {
+        with_net!(&mut self.net, n, I => Ok(n.forward(&input::<I>(x)?)))
     }
 
     /// train_step(x, error, lr) -> float: one learning step on x with the error signal
@@ -151,9 +153,9 @@ impl Mlp {
     /// corrected, 0 < lr < 2 is the stable NLMS range); returns the network's new output on x.
     /// Weights move by lr * error * g / ||g||^2, g = dV_N/dw at x (then clamped to
     /// +/- weight_max); no step when the output is clamped and the error pushes further.
-    fn train_step(&mut self, x: PyArrayLike1<'_, f32, AllowTypeChange>, error: f32, lr: f32) -> PyResult<f32> {
+    fn train_step(&mut self, x: &Bound<'_, PyAny>, error: f32, lr: f32) -> PyResult<f32> {
         with_net!(&mut self.net, n, I => {
-            let x = input::<I>(&x)?;
+            let x = input::<I>(x)?;
             n.forward(&x);
             n.backward_update(error, lr).map_err(step_error)?;
             Ok(n.forward(&x))

@@ -40,17 +40,17 @@ pub fn sweep<'py>(
     py: Python<'py>,
     config: Option<&Bound<'py, PyAny>>,
     form: Option<&str>,
-    modes: Option<Vec<String>>,
-    plants: Option<Vec<String>>,
+    modes: Option<&Bound<'py, PyAny>>,
+    plants: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (mut scenario, _) = args::scenario(config)?;
     if let Some(f) = form {
         scenario.sweep.form = args::form(f)?;
     }
-    if let Some(m) = args::names(modes, args::mode)? {
+    if let Some(m) = args::names(modes, "modes", args::mode)? {
         scenario.sweep.modes = m;
     }
-    if let Some(p) = args::names(plants, args::variant)? {
+    if let Some(p) = args::names(plants, "plants", args::variant)? {
         scenario.sweep.plants = p;
     }
     scenario.validate().map_err(|e| PyValueError::new_err(e.to_string()))?;
