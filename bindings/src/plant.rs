@@ -110,6 +110,7 @@ impl Plant {
     }
 
     /// to_dict(): every field by name (Plant.from_dict(p.to_dict()) == p).
+    #[allow(clippy::wrong_self_convention)] // pyo3 methods take &self
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
         for (k, v) in FIELDS.iter().zip(values(&self.0)) {

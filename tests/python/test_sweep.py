@@ -157,4 +157,5 @@ def test_two_sweeps_in_threads_beat_two_in_a_row():
         ratios.append(threaded() / sequential())
         if ratios[-1] < 0.85:
             break
+    print(f"two processes: {capacity:.2f}x; threaded / sequential sweeps: {[round(r, 3) for r in ratios]}")
     assert min(ratios) < 0.85, (ratios, capacity)
