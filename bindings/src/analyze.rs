@@ -2,8 +2,8 @@
 //!
 //! # Design
 //! Calls `havis_sim::analysis_report::analyze`, the function behind `havis analyze`, and
-//! returns its report as a dict of numpy arrays. The frequency grid is checked here (finite,
-//! >= 0) because the CLI checks it in its grid parser, which a free array bypasses.
+//! returns its report as a dict of numpy arrays. The frequencies are checked there too
+//! (finite, >= 0, below Nyquist for the digital loop), so the rules are the CLI's.
 
 use havis_core::conditioning::ConditionerConfig;
 use havis_core::params::PlantParams;
@@ -24,9 +24,6 @@ fn frequencies(freq_hz: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<f64>> {
         Some(a) => args::vector(a, "freq_hz")?,
         None => parse_freq_grid(DEFAULT_GRID).map_err(PyValueError::new_err)?.points(),
     };
-    if let Some((i, v)) = f.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
-        return Err(PyValueError::new_err(format!("freq_hz[{i}] = {v}: frequencies must be finite and >= 0 Hz")));
-    }
     Ok(f)
 }
 

@@ -130,8 +130,12 @@ pub fn parse_gains(s: &str) -> Result<Gains, String> {
     Ok(g)
 }
 
-/// Analyse `gains` on plant `p` over `freqs`.
+/// Analyse `gains` on plant `p` over `freqs` (each finite and >= 0 Hz; below Nyquist for
+/// the digital loop).
 pub fn analyze(p: &PlantParams, gains: &Gains, freqs: &[f64], kind: LoopKind) -> Result<AnalysisReport, String> {
+    if let Some((i, v)) = freqs.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
+        return Err(format!("freq_hz[{i}] = {v}: frequencies must be finite and >= 0 Hz"));
+    }
     let (stable, poles, t): (bool, Vec<[f64; 2]>, Vec<f64>) = match kind {
         LoopKind::Analog => {
             let l = ContinuousLoop::new(p, gains).map_err(|e| e.to_string())?;
@@ -219,5 +223,7 @@ mod tests {
         }
         assert!(d.stable);
         assert!(analyze(&p, &Gains::ZERO, &[1500.0], LoopKind::Digital(ConditionerConfig::REFERENCE)).is_err());
+        assert!(analyze(&p, &Gains::ZERO, &[1.0, f64::NAN], LoopKind::Analog).unwrap_err().contains("freq_hz[1]"));
+        assert!(analyze(&p, &Gains::ZERO, &[-2.0], LoopKind::Analog).unwrap_err().contains("freq_hz[0]"));
     }
 }
