@@ -49,7 +49,9 @@ def _build_cli():
     )
     if r.returncode != 0:
         return None, "cargo build -p havis-cli failed:\n" + r.stderr[-2000:]
-    exe = ROOT / "target" / "release" / "havis"
+    # cargo honours CARGO_TARGET_DIR (relative to the workspace root when not absolute).
+    target = Path(os.environ.get("CARGO_TARGET_DIR", "target"))
+    exe = (target if target.is_absolute() else ROOT / target) / "release" / "havis"
     if not exe.exists():
         return None, f"{exe} missing after a successful build"
     return exe, None
