@@ -82,6 +82,56 @@ pub fn clamp_voltage(v: f64, limit: f64) -> f64 {
     }
 }
 
+/// An exactly discretised linear plant whose states start `[x1, x1', i_a, x0, x0']` (the
+/// 1-DOF model's `x0, x0'` are its exosystem; the rig's are the base's own states, its
+/// exosystem follows). [`linear::LinearPlant`] and [`rig::RigPlant`] are this type.
+#[derive(Clone, Debug)]
+pub struct ExoPlant<const N: usize> {
+    exo: crate::lti::ExoDiscrete<N>,
+    voltage_limit_v: f64,
+}
+
+impl<const N: usize> ExoPlant<N> {
+    /// Wrap a discretised model (states laid out as in the type's doc).
+    pub(crate) fn from_model(exo: crate::lti::ExoDiscrete<N>, voltage_limit_v: f64) -> Self {
+        const { assert!(N >= 5, "states [x1, x1', i_a, x0, x0'] come first") };
+        Self { exo, voltage_limit_v }
+    }
+}
+
+impl<const N: usize> Plant for ExoPlant<N> {
+    fn step(&mut self, v_volts: f64) {
+        self.exo.step(clamp_voltage(v_volts, self.voltage_limit_v));
+    }
+
+    fn outputs(&self) -> PlantOutputs {
+        let z = self.exo.state();
+        // Accelerations do not depend on v (it enters through the inductance).
+        let d = self.exo.derivative(0.0);
+        PlantOutputs { x0: z[3], x0_dot: z[4], x0_ddot: d[4], x1: z[0], x1_dot: z[1], x1_ddot: d[1], current_a: z[2] }
+    }
+
+    fn set_excitation(&mut self, excitation: Excitation) {
+        self.exo.set_excitation(excitation)
+    }
+
+    fn excitation(&self) -> Excitation {
+        self.exo.excitation()
+    }
+
+    fn time_s(&self) -> f64 {
+        self.exo.time_s()
+    }
+
+    fn sample_period_s(&self) -> f64 {
+        self.exo.period_s()
+    }
+
+    fn reset(&mut self) {
+        self.exo.reset()
+    }
+}
+
 /// Which model, chosen at run time (configuration), dispatched without allocation.
 #[derive(Clone, Debug)]
 pub enum AnyPlant {

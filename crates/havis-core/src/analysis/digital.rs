@@ -126,6 +126,14 @@ impl DigitalLoop {
         (cm, cb)
     }
 
+    /// The controller with its command delay, `z^-1 (Cm, Cb)`, at `f_hz`.
+    fn delayed_controller(&self, f_hz: f64) -> (C64, C64) {
+        let (cm, cb) = self.controller(f_hz);
+        let th = 2.0 * PI * f_hz * self.period();
+        let zi = C64::new(libm::cos(th), -libm::sin(th));
+        (zi * cm, zi * cb)
+    }
+
     /// Open-loop pieces at `f_hz`: exciter responses and voltage responses of
     /// `[x0, x1, a0, a1]` at the sample instants.
     fn pieces(&self, f_hz: f64) -> Option<([C64; 4], [C64; 4])> {
@@ -161,11 +169,8 @@ impl DigitalLoop {
         let Some((ye, pv)) = self.pieces(f_hz) else {
             return C64::new(f64::NAN, f64::NAN);
         };
-        let (cm, cb) = self.controller(f_hz);
-        let th = 2.0 * PI * f_hz * self.period();
-        let zi = C64::new(libm::cos(th), -libm::sin(th));
-        let one = C64::new(1.0, 0.0);
-        let v = -(zi * (cm * ye[3] + cb * ye[2])) / (one + zi * (cm * pv[3] + cb * pv[2]));
+        let (dm, db) = self.delayed_controller(f_hz);
+        let v = -(dm * ye[3] + db * ye[2]) / (C64::new(1.0, 0.0) + dm * pv[3] + db * pv[2]);
         (ye[1] + pv[1] * v) / (ye[0] + pv[0] * v)
     }
 
@@ -177,10 +182,8 @@ impl DigitalLoop {
         let Some((_, pv)) = self.pieces(f_hz) else {
             return C64::new(f64::NAN, f64::NAN);
         };
-        let (cm, cb) = self.controller(f_hz);
-        let th = 2.0 * PI * f_hz * self.period();
-        let zi = C64::new(libm::cos(th), -libm::sin(th));
-        let l = zi * (cm * pv[3] + cb * pv[2]);
+        let (dm, db) = self.delayed_controller(f_hz);
+        let l = dm * pv[3] + db * pv[2];
         -(l / (C64::new(1.0, 0.0) + l))
     }
 
@@ -395,6 +398,26 @@ mod tests {
             assert!(r.abs() < 0.01, "{f} Hz: {r}");
         }
         assert!(d.stability().stable);
+    }
+
+    #[test]
+    fn learning_converges_where_the_loop_keeps_the_network_in_phase() {
+        // Feedback-error learning steps along -V_L dV_N/dw, assuming dV_L/dV_N = -1; it
+        // reduces V_L while Re(L/(1+L)) > 0. With the hybrid's law (Kv = 1000, Ka = 10) that
+        // holds over the whole sweep on both plants (phase 84 deg at 0.5 Hz, -34 deg at 50 Hz);
+        // without Ka the velocity loop's lag takes it past -90 deg above 40 Hz.
+        let band = || (1..=100).map(|i| 0.5 * i as f64);
+        let c = ConditionerConfig::REFERENCE.coefficients().unwrap();
+        let law = Gains { kv: 1000.0, ka: 10.0, ..Gains::ZERO };
+        for p in [PlantParams::REFERENCE, PlantParams::REFERENCE.drifted()] {
+            let d = DigitalLoop::new(&LoopPlant::OneDof(p), &c, &law).unwrap();
+            for f in band() {
+                assert!((-d.learning_sensitivity(f)).re > 0.0, "{f} Hz");
+            }
+        }
+        let no_ka = one_dof(Gains { kv: 1000.0, ..Gains::ZERO });
+        assert!((-no_ka.learning_sensitivity(5.5)).re > 0.0);
+        assert!((-no_ka.learning_sensitivity(50.0)).re < 0.0);
     }
 
     #[test]

@@ -14,7 +14,7 @@ use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 use crate::excitation::Excitation;
 use crate::lti::ExoDiscrete;
 use crate::params::{ParamError, PlantParams};
-use crate::plant::{clamp_voltage, validate_fs, Plant, PlantOutputs};
+use crate::plant::{validate_fs, ExoPlant};
 
 /// The continuous model as matrices: `x' = A x + B_base [x0, x0'] + b_v v`.
 #[derive(Clone, Copy, Debug)]
@@ -49,14 +49,11 @@ impl LinearModel {
     }
 }
 
-/// Exactly discretised linear 1-DOF plant with exosystem base.
-#[derive(Clone, Debug)]
-pub struct LinearPlant {
-    exo: ExoDiscrete<5>,
-    voltage_limit_v: f64,
-}
+/// Exactly discretised linear 1-DOF plant with exosystem base: states
+/// `[x1, x1', i_a, x0, x0']`, the last two the exosystem.
+pub type LinearPlant = ExoPlant<5>;
 
-impl LinearPlant {
+impl ExoPlant<5> {
     /// Build for parameters `p`, sampling rate `fs_hz` and base excitation.
     pub fn new(p: &PlantParams, fs_hz: f64, excitation: Excitation) -> Result<Self, ParamError> {
         let fs = validate_fs(fs_hz)?;
@@ -66,47 +63,6 @@ impl LinearPlant {
         a.fixed_view_mut::<3, 2>(0, 3).copy_from(&m.b_base);
         let mut b = SVector::<f64, 5>::zeros();
         b.fixed_rows_mut::<3>(0).copy_from(&m.b_v);
-        Ok(Self { exo: ExoDiscrete::new(a, b, excitation, 1.0 / fs), voltage_limit_v: p.voltage_limit_v })
-    }
-}
-
-impl Plant for LinearPlant {
-    fn step(&mut self, v_volts: f64) {
-        self.exo.step(clamp_voltage(v_volts, self.voltage_limit_v));
-    }
-
-    fn outputs(&self) -> PlantOutputs {
-        let z = self.exo.state();
-        // Accelerations do not depend on v (it enters through the inductance).
-        let d = self.exo.derivative(0.0);
-        PlantOutputs {
-            x0: z[3],
-            x0_dot: z[4],
-            x0_ddot: d[4],
-            x1: z[0],
-            x1_dot: z[1],
-            x1_ddot: d[1],
-            current_a: z[2],
-        }
-    }
-
-    fn set_excitation(&mut self, excitation: Excitation) {
-        self.exo.set_excitation(excitation)
-    }
-
-    fn excitation(&self) -> Excitation {
-        self.exo.excitation()
-    }
-
-    fn time_s(&self) -> f64 {
-        self.exo.time_s()
-    }
-
-    fn sample_period_s(&self) -> f64 {
-        self.exo.period_s()
-    }
-
-    fn reset(&mut self) {
-        self.exo.reset();
+        Ok(Self::from_model(ExoDiscrete::new(a, b, excitation, 1.0 / fs), p.voltage_limit_v))
     }
 }

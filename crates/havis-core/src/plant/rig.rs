@@ -17,7 +17,7 @@ use nalgebra::{SMatrix, SVector};
 use crate::excitation::Excitation;
 use crate::lti::ExoDiscrete;
 use crate::params::{BaseParams, ParamError, PlantParams};
-use crate::plant::{clamp_voltage, validate_fs, Plant, PlantOutputs};
+use crate::plant::{validate_fs, ExoPlant};
 
 /// Continuous state matrix and voltage input of the rig over `[x1, x1', i_a, x0, x0']`
 /// (5 states) plus the exciter input matrix over `[e, e']`.
@@ -50,14 +50,11 @@ pub fn rig_matrices(
     Ok((a, bv, be))
 }
 
-/// The rig, exactly discretised; the excitation is the exciter's displacement.
-#[derive(Clone, Debug)]
-pub struct RigPlant {
-    exo: ExoDiscrete<7>,
-    voltage_limit_v: f64,
-}
+/// The rig, exactly discretised; the excitation is the exciter's displacement. States
+/// `[x1, x1', i_a, x0, x0', e, e']`.
+pub type RigPlant = ExoPlant<7>;
 
-impl RigPlant {
+impl ExoPlant<7> {
     /// Build for plant and base parameters, sampling rate and exciter motion.
     pub fn new(p: &PlantParams, base: &BaseParams, fs_hz: f64, excitation: Excitation) -> Result<Self, ParamError> {
         let fs = validate_fs(fs_hz)?;
@@ -67,46 +64,6 @@ impl RigPlant {
         a.fixed_view_mut::<5, 2>(0, 5).copy_from(&be);
         let mut b = SVector::<f64, 7>::zeros();
         b.fixed_rows_mut::<5>(0).copy_from(&bv);
-        Ok(Self { exo: ExoDiscrete::new(a, b, excitation, 1.0 / fs), voltage_limit_v: p.voltage_limit_v })
-    }
-}
-
-impl Plant for RigPlant {
-    fn step(&mut self, v_volts: f64) {
-        self.exo.step(clamp_voltage(v_volts, self.voltage_limit_v));
-    }
-
-    fn outputs(&self) -> PlantOutputs {
-        let z = self.exo.state();
-        let d = self.exo.derivative(0.0);
-        PlantOutputs {
-            x0: z[3],
-            x0_dot: z[4],
-            x0_ddot: d[4],
-            x1: z[0],
-            x1_dot: z[1],
-            x1_ddot: d[1],
-            current_a: z[2],
-        }
-    }
-
-    fn set_excitation(&mut self, excitation: Excitation) {
-        self.exo.set_excitation(excitation)
-    }
-
-    fn excitation(&self) -> Excitation {
-        self.exo.excitation()
-    }
-
-    fn time_s(&self) -> f64 {
-        self.exo.time_s()
-    }
-
-    fn sample_period_s(&self) -> f64 {
-        self.exo.period_s()
-    }
-
-    fn reset(&mut self) {
-        self.exo.reset()
+        Ok(Self::from_model(ExoDiscrete::new(a, b, excitation, 1.0 / fs), p.voltage_limit_v))
     }
 }
