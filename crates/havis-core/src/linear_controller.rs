@@ -44,11 +44,6 @@ impl LinearController {
         }
         v
     }
-
-    /// The signed per-signal gains (`V_L = sum k_i s_i`), signal order.
-    pub fn signed_gains(&self) -> &[f32; SIGNALS] {
-        &self.k
-    }
 }
 
 /// Clamp to `+/- limit`, mapping a non-finite value to 0 (never a NaN on the DAC).

@@ -198,8 +198,4 @@ impl<const N: usize> ExoDiscrete<N> {
         self.restart_exosystem();
     }
 
-    /// The discrete transition matrix `Phi` (exosystem included).
-    pub fn phi(&self) -> &SMatrix<f64, N, N> {
-        &self.phi
-    }
 }

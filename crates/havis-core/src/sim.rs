@@ -126,16 +126,6 @@ impl<P: Plant> SilRig<P> {
         &self.plant
     }
 
-    /// The plant, mutably (to change the excitation).
-    pub fn plant_mut(&mut self) -> &mut P {
-        &mut self.plant
-    }
-
-    /// The sensor configuration.
-    pub fn sensors(&self) -> &SensorConfig {
-        &self.sensors
-    }
-
     /// Back to rest at t = 0 (plant, noise sequence and converters).
     pub fn reset(&mut self) {
         self.plant.reset();
