@@ -75,7 +75,8 @@ struct Common {
     /// Wait for the other processes this long at start, s.
     #[arg(long, default_value_t = 10.0)]
     start_timeout: f64,
-    /// Plant: sensor subscribers to wait for before the first sample.
+    /// Subscribers to wait for at the start: plant, sensor subscribers before the first
+    /// sample; controller, command subscribers before its publisher is created.
     #[arg(long, default_value_t = 1)]
     subscribers: usize,
 }
@@ -172,6 +173,7 @@ fn controller(c: &Common) -> anyhow::Result<ExitCode> {
         timeout: c.timeout_ms.map(Duration::from_millis).unwrap_or(default_timeout),
         start_timeout: Duration::from_secs_f64(c.start_timeout),
         give_up: Duration::from_millis(c.give_up_ms),
+        subscribers: c.subscribers,
     };
     let r = havis_live::controller::run(&o)?;
     if let Some(d) = r.digest {
@@ -222,7 +224,11 @@ fn all(c: &Common, out: &std::path::Path) -> anyhow::Result<ExitCode> {
     mon_args.extend(["--out".into(), out.display().to_string()]);
     let mut children: Vec<(&str, Child)> = Vec::new();
     children.push(("monitor", spawn("monitor", &mon_args)?));
-    children.push(("controller", spawn("controller", &base)?));
+    // Two subscribers of each stream: the sensor samples go to the controller and the
+    // monitor, the commands to the plant and the monitor.
+    let mut ctl_args = base.clone();
+    ctl_args.extend(["--subscribers".into(), "2".into()]);
+    children.push(("controller", spawn("controller", &ctl_args)?));
     let mut plant_args = base.clone();
     plant_args.extend(["--subscribers".into(), "2".into()]);
     children.push(("plant", spawn("plant", &plant_args)?));

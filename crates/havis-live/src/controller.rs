@@ -13,6 +13,8 @@
 use core::time::Duration;
 use std::time::Instant;
 
+use iceoryx2::prelude::PortFactory as _;
+
 use havis_firmware::digest::{reference_controller, DigestState, Fnv1a64};
 use havis_firmware::sampling::{LoopConfig, LoopStats, SamplingLoop};
 
@@ -39,6 +41,9 @@ pub struct ControllerOpts {
     pub start_timeout: Duration,
     /// Exit after the plant has been silent this long.
     pub give_up: Duration,
+    /// Command subscribers (the plant, and the monitor if there is one) to wait for before
+    /// the command publisher is created.
+    pub subscribers: usize,
 }
 
 /// What a controller run did.
@@ -96,6 +101,15 @@ pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
         .buffer_size(transport::LOOP_BUFFER)
         .create()
         .map_err(|e| IpcError(format!("sensor subscriber: {e:?}")))?;
+    // Create the publisher only once its subscribers exist, so that none misses the first
+    // commands.
+    let ready = transport::wait_until(Instant::now() + o.start_timeout, || {
+        std::thread::sleep(Duration::from_millis(1));
+        command.dynamic_config().number_of_subscribers() >= o.subscribers
+    });
+    if !ready {
+        eprintln!("controller: fewer than {} command subscribers within {:?}; starting anyway", o.subscribers, o.start_timeout);
+    }
     let publ = command.publisher_builder().create().map_err(|e| IpcError(format!("command publisher: {e:?}")))?;
     let cfg = LoopConfig { sample_rate_hz: o.rate_hz as f32, ..LoopConfig::REFERENCE };
     let ctrl = Tap::new(reference_controller(&cfg).map_err(|e| IpcError(format!("controller: {e}")))?);
@@ -143,5 +157,8 @@ pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
     r.hal = *hal.stats();
     r.last_code = hal.last_code().0;
     r.wall_s = start.elapsed().as_secs_f64();
+    // As the plant: the monitor may not have drained the commands yet, and they go away with
+    // this publisher (seen: a lockstep run whose monitor got none of the 6000 commands).
+    std::thread::sleep(transport::LINGER);
     Ok(r)
 }

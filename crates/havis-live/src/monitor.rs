@@ -6,10 +6,10 @@
 //! never a stall of the loop). Writes the sweep topics `/plant`, `/excitation` (from sensor
 //! samples) and `/controller` (from commands) with the schemas and message types of
 //! `havis_sim::mcap_log`, plus `/live` (`seq`, `latency_ns`, `latency_seq`, `missed`,
-//! `controller_lost`, `gaps`) per sensor sample. `havis_sim::mcap_log::LogWriter` has a fixed
-//! channel set, so this module drives the `mcap` writer itself with the same options (zstd
-//! chunks, JSON Schema + JSON, log time = simulation time); `havis_sim::mcap_log::read_log`
-//! reads the file. Stops at the plant's end marker, on SIGINT/SIGTERM, or at `max_wall`.
+//! `controller_lost`, `gaps`) per sensor sample, all through `havis_sim::mcap_log::LogWriter`
+//! (the sweep's writer, with `/live` as an extra JSON channel; log time = simulation time).
+//! The run's settings (clock, rate, service) are the scenario metadata, one `key = value`
+//! line each. Stops at the plant's end marker, on SIGINT/SIGTERM, or at `max_wall`.
 
 use core::time::Duration;
 use std::collections::BTreeMap;
@@ -18,9 +18,8 @@ use std::io::BufWriter;
 use std::path::Path;
 use std::time::Instant;
 
-use havis_sim::mcap_log::{topic_schemas, ControllerSample, ExcitationSample, PlantSample};
-use mcap::records::MessageHeader;
-use mcap::{Compression, WriteOptions, Writer};
+use havis_sim::config::Decimation;
+use havis_sim::mcap_log::{ControllerSample, ExcitationSample, LogError, LogWriter, PlantSample};
 use serde::Serialize;
 
 use crate::transport::{self, GapCounter, IpcError};
@@ -91,43 +90,22 @@ impl core::fmt::Display for MonitorReport {
 }
 
 struct Log {
-    w: Writer<BufWriter<File>>,
-    ch: [u16; 4],
-    seq: u32,
-    buf: Vec<u8>,
+    w: LogWriter<BufWriter<File>>,
+    live: u16,
 }
 
 impl Log {
     fn create(path: &Path, meta: BTreeMap<String, String>) -> Result<Self, IpcError> {
-        let e = |what: &'static str| move |x: mcap::McapError| IpcError(format!("mcap {what}: {x}"));
-        let f = File::create(path).map_err(|x| IpcError(format!("create {}: {x}", path.display())))?;
-        let mut w = WriteOptions::new()
-            .compression(Some(Compression::Zstd))
-            .chunk_size(Some(1 << 20))
-            .compression_threads(0)
-            .profile("")
-            .library(concat!("havis-live/", env!("CARGO_PKG_VERSION")))
-            .create(BufWriter::new(f))
-            .map_err(e("create"))?;
-        w.write_metadata(&mcap::records::Metadata { name: "live".to_owned(), metadata: meta }).map_err(e("metadata"))?;
-        let mut ch = [0u16; 4];
-        let [p, c, x, _sweep] = topic_schemas();
-        for (slot, (topic, name, schema)) in
-            ch.iter_mut().zip([p, c, x, (TOPIC_LIVE, "havis.Live", live_schema())])
-        {
-            let sid = w.add_schema(name, "jsonschema", schema.as_bytes()).map_err(e("schema"))?;
-            *slot = w.add_channel(sid, topic, "json", &BTreeMap::new()).map_err(e("channel"))?;
-        }
-        Ok(Self { w, ch, seq: 0, buf: Vec::with_capacity(256) })
+        let e = |x: LogError| IpcError(format!("{}: {x}", path.display()));
+        let text: String = meta.iter().map(|(k, v)| format!("{k} = {v:?}\n")).collect();
+        let mut w = LogWriter::create(path, &text, Decimation::Full).map_err(e)?;
+        let live = w.add_json_channel(TOPIC_LIVE, "havis.Live", &live_schema()).map_err(e)?;
+        Ok(Self { w, live })
     }
+}
 
-    fn put<T: Serialize>(&mut self, slot: usize, t_ns: u64, m: &T) -> Result<(), IpcError> {
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, m).map_err(|x| IpcError(format!("json: {x}")))?;
-        self.seq = self.seq.wrapping_add(1);
-        let h = MessageHeader { channel_id: self.ch[slot], sequence: self.seq, log_time: t_ns, publish_time: t_ns };
-        self.w.write_to_known_channel(&h, &self.buf).map_err(|x| IpcError(format!("mcap write: {x}")))
-    }
+fn logged(r: Result<(), LogError>) -> Result<(), IpcError> {
+    r.map_err(|x| IpcError(format!("mcap write: {x}")))
 }
 
 /// Run the monitor until the plant's end marker, a termination signal or `max_wall`.
@@ -138,17 +116,21 @@ pub fn run(prefix: &str, out: &Path, max_wall: Duration, meta: BTreeMap<String, 
     }
     let sensor = transport::open_sensor(&node, prefix)?;
     let command = transport::open_command(&node, prefix)?;
-    let ssub = sensor
-        .subscriber_builder()
-        .buffer_size(transport::MAX_BUFFER)
-        .create()
-        .map_err(|e| IpcError(format!("sensor subscriber: {e:?}")))?;
+    // The log first (file, header, compressor), so that draining starts at once.
+    let mut log = Log::create(out, meta)?;
+    // The command subscriber first: the plant starts once it sees this process's sensor
+    // subscriber, and the controller's first command must already find this one (a
+    // subscriber only gets what is published after it exists).
     let csub = command
         .subscriber_builder()
         .buffer_size(transport::MAX_BUFFER)
         .create()
         .map_err(|e| IpcError(format!("command subscriber: {e:?}")))?;
-    let mut log = Log::create(out, meta)?;
+    let ssub = sensor
+        .subscriber_builder()
+        .buffer_size(transport::MAX_BUFFER)
+        .create()
+        .map_err(|e| IpcError(format!("sensor subscriber: {e:?}")))?;
     let (mut sg, mut cg) = (GapCounter::default(), GapCounter::default());
     let mut r = MonitorReport::default();
     let start = Instant::now();
@@ -166,8 +148,8 @@ pub fn run(prefix: &str, out: &Path, max_wall: Duration, meta: BTreeMap<String, 
             sg.see(s.seq);
             r.sensor += 1;
             let [x0, x0_dot, x0_ddot, x1, x1_dot, x1_ddot] = s.state;
-            log.put(0, s.t_ns, &PlantSample { x0, x0_dot, x0_ddot, x1, x1_dot, x1_ddot })?;
-            log.put(2, s.t_ns, &ExcitationSample { freq_hz: s.freq_hz, amplitude_m: s.amplitude_m })?;
+            logged(log.w.write_plant(s.t_ns, &PlantSample { x0, x0_dot, x0_ddot, x1, x1_dot, x1_ddot }))?;
+            logged(log.w.write_excitation(s.t_ns, &ExcitationSample { freq_hz: s.freq_hz, amplitude_m: s.amplitude_m }))?;
             let live = LiveSample {
                 seq: s.seq,
                 latency_ns: s.latency_ns,
@@ -176,7 +158,7 @@ pub fn run(prefix: &str, out: &Path, max_wall: Duration, meta: BTreeMap<String, 
                 controller_lost: u32::from(s.flags & FLAG_CONTROLLER_LOST != 0),
                 gaps: sg.gaps,
             };
-            log.put(3, s.t_ns, &live)?;
+            logged(log.w.write_json(log.live, s.t_ns, &live))?;
         }
         while let Ok(Some(c)) = csub.receive() {
             idle = false;
@@ -184,7 +166,7 @@ pub fn run(prefix: &str, out: &Path, max_wall: Duration, meta: BTreeMap<String, 
             cg.see(c.seq);
             r.commands += 1;
             let m = ControllerSample { v_l: c.v_l as f64, v_n: c.v_n as f64, v: c.v as f64, health: c.health };
-            log.put(1, c.t_ns, &m)?;
+            logged(log.w.write_controller(c.t_ns, &m))?;
         }
         if end_at.is_some_and(|t| Instant::now() >= t) || start.elapsed() > max_wall {
             break;

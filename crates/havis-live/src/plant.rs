@@ -227,11 +227,14 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
     let cfg = LoopConfig { sample_rate_hz: o.rate_hz as f32, ..LoopConfig::REFERENCE };
     let rig = reference_rig(&cfg).map_err(|e| IpcError(format!("rig: {e}")))?;
 
-    // Wait for the controller's command publisher and the sensor subscribers.
+    // Wait for the controller's command publisher, the sensor subscribers (controller and
+    // monitor) and as many command subscribers (this plant and the monitor): a subscriber
+    // only gets what is published after it exists, so starting earlier loses samples.
     let ready = wait_until(Instant::now() + o.start_timeout, || {
         std::thread::sleep(Duration::from_millis(1));
         command.dynamic_config().number_of_publishers() >= 1
             && sensor.dynamic_config().number_of_subscribers() >= o.subscribers
+            && command.dynamic_config().number_of_subscribers() >= o.subscribers
     });
     if !ready {
         eprintln!("plant: no controller/monitor within {:?}; starting anyway", o.start_timeout);
@@ -311,7 +314,8 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
     lp.r.p99_ns = lp.hist.quantile_ns(0.99);
     lp.r.max_ns = lp.hist.max_ns();
     lp.r.latencies = lp.hist.count();
-    // Give subscribers a moment to pick up the end marker before the publisher goes away.
-    std::thread::sleep(Duration::from_millis(20));
+    // A publisher's undelivered samples go with it: give the subscribers (the monitor may be
+    // a whole lockstep run behind) time to drain before this process exits.
+    std::thread::sleep(transport::LINGER);
     Ok(lp.r)
 }

@@ -42,6 +42,10 @@ pub const MAX_BUFFER: usize = 8192;
 pub const LOOP_BUFFER: usize = 64;
 /// Subscribers per service: the loop end, the monitor, a Python reader, one spare.
 pub const MAX_SUBSCRIBERS: usize = 4;
+/// How long a publishing process stays after its last sample: the samples a subscriber has
+/// not taken yet go away with the publisher. 200 ms covers a monitor draining a whole
+/// 6000-step lockstep run (about 20 ms here) ten times over.
+pub const LINGER: Duration = Duration::from_millis(200);
 
 /// An error of the plumbing, as text (iceoryx2 errors are distinct types per call).
 #[derive(Debug)]

@@ -84,11 +84,27 @@ impl<W: Write + Seek> LogWriter<W> {
         self.decimation
     }
 
+    /// Add a topic beyond the four standard ones, with its JSON Schema (same encodings);
+    /// returns the channel to give [`LogWriter::write_json`].
+    pub fn add_json_channel(&mut self, topic: &str, schema_name: &str, schema: &str) -> Result<u16, LogError> {
+        let schema_id = self.mcap.add_schema(schema_name, "jsonschema", schema.as_bytes())?;
+        Ok(self.mcap.add_channel(schema_id, topic, "json", &BTreeMap::new())?)
+    }
+
+    /// Write one message on a channel from [`LogWriter::add_json_channel`].
+    pub fn write_json<T: Serialize>(&mut self, channel: u16, t_ns: u64, msg: &T) -> Result<(), LogError> {
+        self.write_channel(channel, t_ns, msg)
+    }
+
     fn write<T: Serialize>(&mut self, slot: usize, t_ns: u64, msg: &T) -> Result<(), LogError> {
+        self.write_channel(self.channels[slot], t_ns, msg)
+    }
+
+    fn write_channel<T: Serialize>(&mut self, channel_id: u16, t_ns: u64, msg: &T) -> Result<(), LogError> {
         let data = serde_json::to_vec(msg)?;
         self.sequence = self.sequence.wrapping_add(1);
         let header = MessageHeader {
-            channel_id: self.channels[slot],
+            channel_id,
             sequence: self.sequence,
             log_time: t_ns,
             publish_time: t_ns,
