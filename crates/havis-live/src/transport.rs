@@ -95,30 +95,32 @@ fn service_name(prefix: &str, leaf: &str) -> Result<ServiceName, IpcError> {
     ServiceName::new(&format!("{prefix}/{leaf}")).map_err(err("service name"))
 }
 
-/// Open (or create) `<prefix>/sensor`.
-pub fn open_sensor(node: &Node<Svc>, prefix: &str) -> Result<SensorService, IpcError> {
-    node.service_builder(&service_name(prefix, "sensor")?)
-        .publish_subscribe::<SensorSample>()
+/// Open (or create) the publish-subscribe service `<prefix>/<leaf>` of payload `T`, with the
+/// settings every havis service shares (buffers, no history, safe overflow).
+fn open_service<T: core::fmt::Debug + ZeroCopySend + 'static>(
+    node: &Node<Svc>,
+    prefix: &str,
+    leaf: &str,
+) -> Result<PubSub<Svc, T, ()>, IpcError> {
+    node.service_builder(&service_name(prefix, leaf)?)
+        .publish_subscribe::<T>()
         .max_publishers(2)
         .max_subscribers(MAX_SUBSCRIBERS)
         .subscriber_max_buffer_size(MAX_BUFFER)
         .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(err("open sensor service"))
+        .map_err(|e| IpcError(format!("open {leaf} service: {e:?}")))
+}
+
+/// Open (or create) `<prefix>/sensor`.
+pub fn open_sensor(node: &Node<Svc>, prefix: &str) -> Result<SensorService, IpcError> {
+    open_service(node, prefix, "sensor")
 }
 
 /// Open (or create) `<prefix>/command`.
 pub fn open_command(node: &Node<Svc>, prefix: &str) -> Result<CommandService, IpcError> {
-    node.service_builder(&service_name(prefix, "command")?)
-        .publish_subscribe::<CommandSample>()
-        .max_publishers(2)
-        .max_subscribers(MAX_SUBSCRIBERS)
-        .subscriber_max_buffer_size(MAX_BUFFER)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(err("open command service"))
+    open_service(node, prefix, "command")
 }
 
 /// Spin briefly, then yield, until `done()` or `deadline`; returns whether `done()` held.

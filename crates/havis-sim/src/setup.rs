@@ -21,6 +21,15 @@ use havis_core::sim::{ClosedLoop, SensorConfig, SilRig};
 use crate::config::{GainsSpec, Mode, PlantModel, PlantVariant, Scenario};
 use crate::tuning::{tune, TunedGains};
 
+/// The plant for the closed-form analysis of the digital loop: the rig when the scenario
+/// simulates the rig, else the 1-DOF model (the nonlinear plant's linearisation).
+fn loop_plant(scenario: &Scenario, p: havis_core::params::PlantParams) -> LoopPlant {
+    match scenario.plant.model {
+        PlantModel::Rig => LoopPlant::Rig(p, scenario.plant.base.params()),
+        _ => LoopPlant::OneDof(p),
+    }
+}
+
 /// A controller of any mode, chosen at run time.
 #[derive(Clone, Debug)]
 pub enum AnyController {
@@ -90,11 +99,7 @@ impl Setup {
             GainsSpec::Fixed(g) => (g, None),
             GainsSpec::TuneAt(f) => {
                 // Tuned on the controller's model: the nominal plant, of the configured kind.
-                let model = match scenario.plant.model {
-                    PlantModel::Rig => LoopPlant::Rig(nominal, scenario.plant.base.params()),
-                    _ => LoopPlant::OneDof(nominal),
-                };
-                let t = tune(&model, &cond, f, nominal.voltage_limit_v).map_err(|e| format!("controller.gains: {e}"))?;
+                let t = tune(&loop_plant(scenario, nominal), &cond, f, nominal.voltage_limit_v).map_err(|e| format!("controller.gains: {e}"))?;
                 (t.gains, Some(t))
             }
         };
@@ -163,11 +168,7 @@ impl Setup {
     pub fn instability_warnings(&self) -> Vec<String> {
         let mut out = Vec::new();
         for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
-            let p = self.scenario.plant.params_for(variant);
-            let model = match self.scenario.plant.model {
-                PlantModel::Rig => LoopPlant::Rig(p, self.scenario.plant.base.params()),
-                _ => LoopPlant::OneDof(p),
-            };
+            let model = loop_plant(&self.scenario, self.scenario.plant.params_for(variant));
             for (name, g) in [("linear", &self.linear_gains), ("hybrid's linear law", &self.hybrid_gains)] {
                 match DigitalLoop::new(&model, &self.coeffs, g) {
                     Ok(l) => {
