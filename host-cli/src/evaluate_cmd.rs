@@ -67,12 +67,7 @@ fn scenario(a: &Args) -> anyhow::Result<Scenario> {
         s.excitation = crate::names::excitation(k).map_err(|e| anyhow!(e))?;
     }
     if let Some(r) = &a.record {
-        s.excitation = Excitation::Record {
-            file: r.clone(),
-            time_column: "t_s".into(),
-            accel_column: "accel_mps2".into(),
-            wav_full_scale_mps2: a.wav_full_scale,
-        };
+        s.excitation = crate::names::record_excitation(r, a.wav_full_scale);
     }
     if let Some(d) = a.duration {
         s.evaluate.duration_s = d;

@@ -5,6 +5,8 @@
 //! names the scenario and Python accept ([`Mode::ALL`], [`PlantVariant::ALL`]) and `--help`
 //! lists them with one line each; nothing here re-lists a mode by hand.
 
+use std::path::Path;
+
 use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use havis_sim::config::{Excitation, Mode, PlantVariant};
 
@@ -31,5 +33,16 @@ pub fn excitation(name: &str) -> Result<Excitation, String> {
         other => Err(format!(
             "--excitation '{other}': expected vc, random or vc-a .. vc-g (other kinds: [excitation] in a scenario)"
         )),
+    }
+}
+
+/// A recorded base motion named on the command line (`--record FILE`, WAV files with
+/// `--wav-full-scale`): CSV columns `t_s` and `accel_mps2`.
+pub fn record_excitation(file: &Path, wav_full_scale_mps2: Option<f64>) -> Excitation {
+    Excitation::Record {
+        file: file.to_path_buf(),
+        time_column: "t_s".into(),
+        accel_column: "accel_mps2".into(),
+        wav_full_scale_mps2,
     }
 }

@@ -263,8 +263,162 @@ impl VoltageTrace {
     }
 }
 
+/// Buckets a [`VoltageEnvelope`] holds at most ([`ENVELOPE_BUCKETS`] / 2 to this many once
+/// merging started): at least 1.7 per pixel column of the plot, whatever the run's length.
+pub const ENVELOPE_BUCKETS: usize = 4096;
+
+/// Extremes of one series within a bucket: the least and the greatest finite value and the
+/// sample index of each (the earlier one on a tie); `None` when the bucket held none.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Extremes {
+    lo: (f64, u64),
+    hi: (f64, u64),
+}
+
+impl Extremes {
+    fn of(x: f64, k: u64) -> Option<Self> {
+        x.is_finite().then_some(Self { lo: (x, k), hi: (x, k) })
+    }
+
+    fn merge(a: Option<Self>, b: Option<Self>) -> Option<Self> {
+        match (a, b) {
+            (Some(a), Some(b)) => Some(Self {
+                lo: if b.lo.0 < a.lo.0 { b.lo } else { a.lo },
+                hi: if b.hi.0 > a.hi.0 { b.hi } else { a.hi },
+            }),
+            (a, b) => a.or(b),
+        }
+    }
+}
+
+/// Consecutive samples folded into one bucket: first and last time, each series' extremes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Bucket {
+    t_first: f64,
+    t_last: f64,
+    n: u64,
+    ext: [Option<Extremes>; 3],
+}
+
+impl Bucket {
+    fn merge(a: &Self, b: &Self) -> Self {
+        Self {
+            t_first: a.t_first,
+            t_last: b.t_last,
+            n: a.n + b.n,
+            ext: [0, 1, 2].map(|i| Extremes::merge(a.ext[i], b.ext[i])),
+        }
+    }
+}
+
+/// V_L, V_N and V of a run of any length in bounded memory, for [`trace_png`]: consecutive
+/// samples fold into at most [`ENVELOPE_BUCKETS`] buckets of equal width (a power of two of
+/// samples: when the buckets are full, neighbours merge and the width doubles), each keeping
+/// per series its least and greatest value in the order they occurred. Drawn as a line
+/// through those, a bucket narrower than a pixel column paints what the line through every
+/// sample paints: the band between the extremes. Up to twice [`ENVELOPE_BUCKETS`] samples
+/// (4.1 s at 2 kHz) the buckets hold one or two samples and the series are the samples
+/// themselves, exactly.
+#[derive(Clone, Debug, PartialEq)]
+pub struct VoltageEnvelope {
+    cap: usize,
+    width: u64,
+    buckets: Vec<Bucket>,
+    current: Option<Bucket>,
+    index: u64,
+}
+
+impl Default for VoltageEnvelope {
+    fn default() -> Self {
+        Self::new(ENVELOPE_BUCKETS)
+    }
+}
+
+impl VoltageEnvelope {
+    /// Empty, holding at most `buckets` buckets (rounded up to an even number >= 2).
+    pub fn new(buckets: usize) -> Self {
+        let cap = buckets.max(2).next_multiple_of(2);
+        Self { cap, width: 1, buckets: Vec::with_capacity(cap), current: None, index: 0 }
+    }
+
+    /// Take the sample at `t_s` s: `[v_l, v_n, v]`, V.
+    pub fn push(&mut self, t_s: f64, v: [f64; 3]) {
+        let k = self.index;
+        self.index += 1;
+        let one = Bucket { t_first: t_s, t_last: t_s, n: 1, ext: [0, 1, 2].map(|i| Extremes::of(v[i], k)) };
+        let b = match &self.current {
+            Some(c) => Bucket::merge(c, &one),
+            None => one,
+        };
+        if b.n < self.width {
+            self.current = Some(b);
+            return;
+        }
+        self.current = None;
+        self.buckets.push(b);
+        if self.buckets.len() == self.cap {
+            self.buckets = self.buckets.chunks(2).map(|p| Bucket::merge(&p[0], &p[1])).collect();
+            self.buckets.reserve(self.cap - self.buckets.len());
+            self.width *= 2;
+        }
+    }
+
+    /// Samples taken.
+    pub fn samples(&self) -> u64 {
+        self.index
+    }
+
+    /// Whether [`VoltageEnvelope::to_trace`] is every sample as it was (buckets of one or two).
+    pub fn is_exact(&self) -> bool {
+        self.width <= 2
+    }
+
+    /// The series to draw: one point per single-sample bucket, two per wider one (at its
+    /// first and last sample's time, each series' earlier extreme first); NaN where a bucket
+    /// held no finite value of a series (a gap in its line).
+    pub fn to_trace(&self) -> VoltageTrace {
+        let mut out = VoltageTrace::default();
+        for b in self.buckets.iter().chain(&self.current) {
+            let rows: &[usize] = if b.n == 1 { &[0] } else { &[0, 1] };
+            for &r in rows {
+                out.t_s.push(if r == 0 { b.t_first } else { b.t_last });
+                for (col, e) in [&mut out.v_l, &mut out.v_n, &mut out.v].into_iter().zip(b.ext) {
+                    col.push(e.map_or(f64::NAN, |e| {
+                        let (first, second) = if e.hi.1 < e.lo.1 { (e.hi, e.lo) } else { (e.lo, e.hi) };
+                        if r == 0 {
+                            first.0
+                        } else {
+                            second.0
+                        }
+                    }));
+                }
+            }
+        }
+        out
+    }
+}
+
 /// Draw V_L, V_N and V against time; `switch_s` marks the start of the hybrid (paper: 1 s).
 pub fn trace_png(path: &Path, trace: &VoltageTrace, title: &str, switch_s: Option<f64>) -> Result<(), PlotError> {
+    draw_trace(path, trace, title, switch_s, false)
+}
+
+/// [`trace_png`] of a [`VoltageEnvelope`]: the same figure, pixel for pixel, while it holds
+/// every sample. Once it folds samples, each series is a solid band: its lines are drawn
+/// 1 px wide (a 2 px line is a polygon whose joins, at the envelope's near-vertical
+/// reversals, shoot out as spikes), and from the widest band to the narrowest (V, V_N, V_L),
+/// so that none hides another.
+pub fn envelope_png(path: &Path, env: &VoltageEnvelope, title: &str, switch_s: Option<f64>) -> Result<(), PlotError> {
+    draw_trace(path, &env.to_trace(), title, switch_s, !env.is_exact())
+}
+
+fn draw_trace(
+    path: &Path,
+    trace: &VoltageTrace,
+    title: &str,
+    switch_s: Option<f64>,
+    folded: bool,
+) -> Result<(), PlotError> {
     register_font();
     let e = err(path);
     let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
@@ -297,19 +451,23 @@ pub fn trace_png(path: &Path, trace: &VoltageTrace, title: &str, switch_s: Optio
         .light_line_style(RGBColor(246, 246, 246))
         .draw()
         .map_err(&e)?;
-    let series: [(&str, &Vec<f64>, RGBColor, u32); 3] = [
-        ("V (applied)", &trace.v, RGBColor(60, 60, 60), 2),
-        ("V_L (linear)", &trace.v_l, RGBColor(31, 119, 180), 2),
-        ("V_N (network)", &trace.v_n, RGBColor(214, 39, 40), 2),
+    let mut series: [(&str, &Vec<f64>, RGBColor); 3] = [
+        ("V (applied)", &trace.v, RGBColor(60, 60, 60)),
+        ("V_L (linear)", &trace.v_l, RGBColor(31, 119, 180)),
+        ("V_N (network)", &trace.v_n, RGBColor(214, 39, 40)),
     ];
-    for (name, y, colour, width) in series {
-        let style = ShapeStyle::from(&colour).stroke_width(width);
+    if folded {
+        series.swap(1, 2);
+    }
+    for (name, y, colour) in series {
+        let style = ShapeStyle::from(&colour).stroke_width(if folded { 1 } else { 2 });
+        let legend = ShapeStyle::from(&colour).stroke_width(2);
         let mut labelled = false;
         for seg in segments(&trace.t_s, y, false) {
             let anno = chart.draw_series(LineSeries::new(seg, style)).map_err(&e)?;
             if !labelled {
                 labelled = true;
-                anno.label(name).legend(move |(x, y)| solid_legend(x, y, style));
+                anno.label(name).legend(move |(x, y)| solid_legend(x, y, legend));
             }
         }
     }
@@ -685,5 +843,51 @@ mod tests {
         assert_eq!(log_range([0.5, 50.0].into_iter(), &[]), (0.1, 100.0));
         assert_eq!(log_range([0.2, 4.05].into_iter(), &[PAPER_BOUND]), (0.1, 10.0));
         assert_eq!(log_range([f64::NAN].into_iter(), &[]), (0.01, 10.0));
+    }
+
+    #[test]
+    fn envelope_is_exact_for_short_runs_and_bounded_with_the_extremes_for_long_ones() {
+        let sample = |k: u64| {
+            let t = k as f64 / 2000.0;
+            let x = (2.0 * std::f64::consts::PI * 10.0 * t).sin();
+            (t, [x, -2.0 * x, if k == 4321 { f64::NAN } else { 0.5 * x + 0.1 }])
+        };
+        // Up to twice the bucket count: every sample, as it was.
+        let mut e = VoltageEnvelope::new(64);
+        for k in 0..128 {
+            let (t, v) = sample(k);
+            e.push(t, v);
+        }
+        let tr = e.to_trace();
+        assert!(e.is_exact());
+        assert_eq!(tr.t_s.len(), 128);
+        for k in 0..128 {
+            let (t, v) = sample(k as u64);
+            assert_eq!((tr.t_s[k], tr.v_l[k], tr.v_n[k], tr.v[k]), (t, v[0], v[1], v[2]));
+        }
+        // Long: at most two points per bucket, in time order, and each bucket's band holds
+        // the samples it folded (checked against the extremes computed from all samples).
+        let n = 100_003u64;
+        let mut e = VoltageEnvelope::new(64);
+        for k in 0..n {
+            let (t, v) = sample(k);
+            e.push(t, v);
+        }
+        let tr = e.to_trace();
+        assert!(tr.t_s.len() <= 2 * 64 + 2 && tr.t_s.len() >= 64, "{}", tr.t_s.len());
+        assert!(tr.t_s.windows(2).all(|w| w[0] <= w[1]) && tr.t_s[0] == 0.0);
+        assert_eq!(*tr.t_s.last().unwrap(), (n - 1) as f64 / 2000.0);
+        let max = |c: &[f64]| c.iter().copied().filter(|x| x.is_finite()).fold(f64::MIN, f64::max);
+        let all: Vec<[f64; 3]> = (0..n).map(|k| sample(k).1).collect();
+        for (i, c) in [&tr.v_l, &tr.v_n, &tr.v].into_iter().enumerate() {
+            let col: Vec<f64> = all.iter().map(|v| v[i]).collect();
+            assert_eq!(max(c), max(&col), "series {i}");
+            assert!(c.iter().all(|x| x.is_finite()), "a single NaN inside a wide bucket is no gap");
+        }
+        assert_eq!(e.samples(), n);
+        assert!(!e.is_exact());
+        let p = out("envelope.png");
+        envelope_png(&p, &e, "Envelope (synthetic)", Some(1.0)).unwrap();
+        png_ok(&p);
     }
 }
