@@ -223,6 +223,9 @@ fn simulate_stops_on_sigterm_and_sighup_with_its_log_closed() {
         assert!(!st.complete && st.interrupted_by.as_deref() == Some(&format!("SIG{sig}")[..]));
         assert!(st.interrupted_at.unwrap().ends_with("of 300 s"));
         assert!(data.count(TOPIC_PLANT) > 0);
+        // The run stops between two simulated seconds: the log holds every sample it reports.
+        let n: usize = stdout.lines().find_map(|l| l.split_once(" samples, ")?.0.parse().ok()).unwrap();
+        assert_eq!(data.count(TOPIC_PLANT), n, "{stdout}");
         assert!(!out.join("simulate.png").exists() && !out.join("simulate.mcap").exists());
         assert!(out.join("simulate.partial.png").exists());
         std::fs::remove_dir_all(&d).ok();

@@ -354,13 +354,17 @@ impl VoltageEnvelope {
             self.current = Some(b);
             return;
         }
-        self.current = None;
-        self.buckets.push(b);
         if self.buckets.len() == self.cap {
+            // Full: neighbours merge, and the bucket just completed is the first half of the
+            // next one of the doubled width.
             self.buckets = self.buckets.chunks(2).map(|p| Bucket::merge(&p[0], &p[1])).collect();
             self.buckets.reserve(self.cap - self.buckets.len());
             self.width *= 2;
+            self.current = Some(b);
+            return;
         }
+        self.current = None;
+        self.buckets.push(b);
     }
 
     /// Samples taken.
