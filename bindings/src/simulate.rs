@@ -3,7 +3,7 @@
 //! # Design
 //! Resolves the scenario (Python objects read while the GIL is held), then, with the GIL
 //! released, builds `havis_sim::setup::Setup` and runs `havis_sim::trace::simulate` -- the
-//! same path as the CLI. Each `Trace` column becomes a float64 array without a copy
+//! CLI's stepping (`trace::TraceRun`), keeping every sample where the CLI streams it. Each `Trace` column becomes a float64 array without a copy
 //! (`PyArray1::from_vec` takes the `Vec`). `_simulate_bench` runs the same call and also
 //! returns the time spent inside the Rust simulation alone, to measure the binding overhead.
 
