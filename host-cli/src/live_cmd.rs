@@ -26,7 +26,9 @@
 //! Real time: `--lost-after-periods N` sets after how many periods without a command the plant
 //! declares the controller lost (default 2); `--rt` asks the OS for SCHED_FIFO, locked memory
 //! and pins the plant and the controller to different cores ([`havis_live::rt`]), and prints
-//! what was granted and what was refused.
+//! what was granted and what was refused. `--spin-us N` sets how long a waiting plant or
+//! controller busy-polls before it blocks until its peer's notification (default 0, 50 with
+//! `--rt`: the measured choice, `havis_live::transport`).
 
 use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;
@@ -112,6 +114,11 @@ struct Common {
     /// different cores; what the OS refuses is said and the run goes on without it.
     #[arg(long)]
     rt: bool,
+    /// Plant and controller: busy-poll at most this long, us, where the peer's sample is
+    /// expected, before blocking until its notification (0: always block at once). Default: 0,
+    /// or 50 with --rt.
+    #[arg(long, value_name = "US")]
+    spin_us: Option<u64>,
     /// Base motion of the plant: the digest's exact 10 Hz sine by default, or a broadband
     /// floor (`vc`, `vc-a` .. `vc-g`, `random`) from the same generators as `havis evaluate`.
     #[arg(long, value_name = "KIND")]
@@ -121,6 +128,10 @@ struct Common {
 impl Common {
     fn base(&self) -> anyhow::Result<Option<havis_sim::config::Excitation>> {
         self.excitation.as_deref().map(crate::names::excitation).transpose().map_err(|e| anyhow::anyhow!(e))
+    }
+    /// The spin budget of a wait: `--spin-us`, else the default for `--rt` or not.
+    fn spin(&self) -> Duration {
+        Duration::from_micros(self.spin_us.unwrap_or(havis_live::transport::default_spin_us(self.rt)))
     }
     fn service(&self) -> String {
         self.service.clone().unwrap_or_else(|| havis_live::transport::DEFAULT_PREFIX.to_owned())
@@ -146,6 +157,9 @@ impl Common {
         }
         if !(self.start_timeout > 0.0 && self.start_timeout <= 600.0) {
             bail!("--start-timeout must be in (0, 600] s");
+        }
+        if let Some(s) = self.spin_us.filter(|s| *s > havis_live::transport::MAX_SPIN_US) {
+            bail!("--spin-us {s}: must be in [0, {}] us", havis_live::transport::MAX_SPIN_US);
         }
         Ok(match (self.steps, self.clock()?) {
             (Some(n), _) => n,
@@ -186,6 +200,9 @@ impl Common {
         }
         if let Some(t) = self.timeout_ms {
             v.extend(["--timeout-ms".into(), t.to_string()]);
+        }
+        if let Some(s) = self.spin_us {
+            v.extend(["--spin-us".into(), s.to_string()]);
         }
         v
     }
@@ -228,6 +245,7 @@ fn plant(c: &Common) -> anyhow::Result<ExitCode> {
         subscribers: c.subscribers,
         lost_after: c.lost_after_periods,
         give_up: Duration::from_millis(c.give_up_ms),
+        spin: c.spin(),
         stop: interrupt::flag(),
         base: c.base()?,
     };
@@ -260,6 +278,7 @@ fn controller(c: &Common) -> anyhow::Result<ExitCode> {
         start_timeout: Duration::from_secs_f64(c.start_timeout),
         give_up: Duration::from_millis(c.give_up_ms),
         subscribers: c.subscribers,
+        spin: c.spin(),
         stop: interrupt::flag(),
     };
     real_time(c, "controller");

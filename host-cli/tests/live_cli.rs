@@ -252,3 +252,85 @@ fn sequence_gap_is_counted() {
     let pr = line(&perr, "plant: samples=");
     assert!(field(pr, "cmd_gaps") >= 50.0, "{pr}");
 }
+
+/// CPU time (user + system) of process `pid` so far, from `/proc/<pid>/stat`.
+fn cpu_of(pid: u32) -> Duration {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap();
+    // Fields after the command name's closing ')': state is the first, utime the 12th,
+    // stime the 13th (stat(5) fields 14 and 15).
+    let f: Vec<u64> =
+        stat.rsplit_once(')').unwrap().1.split_whitespace().skip(1).map(|x| x.parse().unwrap_or(0)).collect();
+    // SAFETY: sysconf only reads a configuration value.
+    let tck = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+    Duration::from_secs_f64((f[10] + f[11]) as f64 / tck)
+}
+
+/// `sig` to `p` (SIGSTOP / SIGCONT).
+fn signal(p: &Proc, sig: &str) {
+    assert!(Command::new("kill").args([sig, &p.0.id().to_string()]).status().unwrap().success());
+}
+
+/// CPU share of `p` over `wall`: (CPU time used, wall time measured).
+fn cpu_share(p: &Proc, wall: Duration) -> (Duration, Duration) {
+    let (c0, t0) = (cpu_of(p.0.id()), Instant::now());
+    std::thread::sleep(wall);
+    (cpu_of(p.0.id()) - c0, t0.elapsed())
+}
+
+#[test]
+fn a_role_waiting_for_a_stopped_peer_sleeps_in_the_os_instead_of_spinning() {
+    // A role that waits for its peer blocks on the peer's iceoryx2 notification (with a
+    // deadline), it does not spin: with the peer stopped (SIGSTOP), the waiting role's CPU time
+    // over 1.5 s stays under 5 % of the wall time. Behind the bound: a blocked lockstep plant
+    // wakes once per 10 ms slice of its 1 s command timeout (100 wake-ups/s, a few us each),
+    // a blocked realtime controller once per 5 ms timeout (10 periods at 2 kHz) to run one
+    // 0 V step: about 1 %, below the 10 ms resolution of /proc here. The spinning wait this
+    // replaces used all the CPU it was given (a whole core on an idle machine, a fair share of
+    // 2 cores among ~8 runnable builders on a loaded one, 25 %), and so would a wake-up that
+    // never blocks (a notification that is not consumed). The bound is on CPU time while
+    // idle, not on speed: a slow machine only makes the waiting role use less.
+    let _g = serial();
+    let bound = 0.05;
+    let share = |(cpu, wall): (Duration, Duration)| cpu.as_secs_f64() / wall.as_secs_f64();
+
+    // Lockstep: the plant waits for each command (timeout 1 s, give up after 10 s).
+    let p = prefix("idle-lockstep");
+    let common = ["--clock", "lockstep", "--steps", "100000000", "--give-up-ms", "10000", "--service", &p];
+    let plant = Proc::start(&[&["live", "plant"][..], &common].concat());
+    let ctl = Proc::start(&[&["live", "controller"][..], &common].concat());
+    std::thread::sleep(Duration::from_millis(1000));
+    signal(&ctl, "-STOP");
+    std::thread::sleep(Duration::from_millis(100));
+    let plant_idle = cpu_share(&plant, Duration::from_millis(1500));
+    signal(&ctl, "-CONT");
+    let (st, _, err) = plant.finish(Duration::from_millis(100));
+    assert_eq!(st, None, "the plant was still running (waiting), not exited: {err}");
+    drop(ctl);
+    assert!(share(plant_idle) < bound, "lockstep plant waiting for a stopped controller: {plant_idle:?}");
+
+    // Realtime: the controller waits for the next sample (timeout 10 periods, give up after
+    // 10 s), the plant is stopped.
+    let p = prefix("idle-realtime");
+    let common = ["--clock", "realtime", "--duration", "30", "--give-up-ms", "10000", "--service", &p];
+    let plant = Proc::start(&[&["live", "plant"][..], &common].concat());
+    let ctl = Proc::start(&[&["live", "controller"][..], &common].concat());
+    std::thread::sleep(Duration::from_millis(1500));
+    signal(&plant, "-STOP");
+    std::thread::sleep(Duration::from_millis(100));
+    let ctl_idle = cpu_share(&ctl, Duration::from_millis(1500));
+    signal(&plant, "-CONT");
+    let (st, _, err) = ctl.finish(Duration::from_millis(100));
+    assert_eq!(st, None, "the controller was still running (waiting), not exited: {err}");
+    drop(plant);
+    assert!(share(ctl_idle) < bound, "realtime controller waiting for a stopped plant: {ctl_idle:?}");
+}
+
+#[test]
+fn a_spin_budget_out_of_range_is_refused_by_name() {
+    let out = std::env::temp_dir().join(format!("havis-live-spin-{}", std::process::id()));
+    let o = run(&["live", "--spin-us", "1001", "--out", out.to_str().unwrap()], Duration::from_secs(20));
+    std::fs::remove_dir_all(&out).ok();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--spin-us 1001: must be in [0, 1000] us"), "{err}");
+}

@@ -48,6 +48,8 @@ pub struct ControllerOpts {
     /// Command subscribers (the plant, and the monitor if there is one) to wait for before
     /// the command publisher is created.
     pub subscribers: usize,
+    /// Spin budget of a wait for the next sample ([`transport::Waiter`]).
+    pub spin: Duration,
     /// Set to stop (signal).
     pub stop: Stop,
 }
@@ -69,6 +71,8 @@ pub struct ControllerReport {
     pub wall_s: f64,
     /// The run was stopped by the stop flag.
     pub interrupted: bool,
+    /// CPU time of the process (user + system), s.
+    pub cpu_s: f64,
 }
 
 impl core::fmt::Display for ControllerReport {
@@ -78,7 +82,7 @@ impl core::fmt::Display for ControllerReport {
             f,
             "controller: steps={} samples={} overruns={} sensor_fault_events={} faulted_samples={} gaps={} skipped={} \
              restarts={} plant_lost_events={} plant_lost_steps={} publish_errors={} last_dac_code={} gave_up={} wall_s={:.3} \
-             interrupted={}",
+             cpu_s={:.3} interrupted={}",
             l.steps,
             h.samples,
             l.overruns,
@@ -93,6 +97,7 @@ impl core::fmt::Display for ControllerReport {
             self.last_code,
             self.gave_up,
             self.wall_s,
+            self.cpu_s,
             self.interrupted
         )
     }
@@ -106,16 +111,12 @@ pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
     }
     let sensor = transport::open_sensor(&node, &o.prefix)?;
     let command = transport::open_command(&node, &o.prefix)?;
-    let sub = sensor
-        .subscriber_builder()
-        .buffer_size(transport::LOOP_BUFFER)
-        .create()
-        .map_err(|e| IpcError(format!("sensor subscriber: {e:?}")))?;
+    let (sub, waiter) = sensor.inlet(transport::LOOP_BUFFER, o.spin, o.stop)?;
+    transport::precise_timers();
     // Create the publisher only once its subscribers exist, so that none misses the first
     // commands.
-    let ready = transport::wait_until(Instant::now() + o.start_timeout, || {
-        std::thread::sleep(Duration::from_millis(1));
-        stopped(o.stop) || command.dynamic_config().number_of_subscribers() >= o.subscribers
+    let ready = transport::poll_until(Instant::now() + o.start_timeout, Duration::from_millis(1), || {
+        stopped(o.stop) || command.data.dynamic_config().number_of_subscribers() >= o.subscribers
     });
     if stopped(o.stop) {
         eprintln!("controller: stop requested (signal) while waiting for the plant; nothing run");
@@ -127,14 +128,15 @@ pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
              Start `havis live plant` with the same --service, or use `havis live`",
             o.prefix,
             o.start_timeout.as_secs_f64(),
-            command.dynamic_config().number_of_subscribers(),
+            command.data.dynamic_config().number_of_subscribers(),
             o.subscribers
         )));
     }
-    transport::refuse_second(command.dynamic_config().number_of_publishers(), "controller", &o.prefix, "command")?;
-    let publ = command.publisher_builder().create().map_err(|e| IpcError(format!("command publisher: {e:?}")))?;
+    let publishers = || command.data.dynamic_config().number_of_publishers();
+    transport::refuse_second(publishers(), "controller", &o.prefix, "command")?;
+    let publ = command.outlet()?;
     // Two controllers started at the same instant both got past the check: both refuse.
-    transport::refuse_second(command.dynamic_config().number_of_publishers() - 1, "controller", &o.prefix, "command")?;
+    transport::refuse_second(publishers() - 1, "controller", &o.prefix, "command")?;
     let cfg = LoopConfig { sample_rate_hz: o.rate_hz as f32, ..LoopConfig::REFERENCE };
     let ctrl = Tap::new(reference_controller(&cfg).map_err(|e| IpcError(format!("controller: {e}")))?);
     let probe = ctrl.probe();
@@ -143,7 +145,7 @@ pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
         Clock::Lockstep => None,
         Clock::Realtime => Some(Duration::from_secs_f64(1.0 / o.rate_hz)),
     };
-    let mut hal = IpcHal::new(sub, publ, probe, period, o.timeout, o.start_timeout, cfg.v_limit_v, o.stop);
+    let mut hal = IpcHal::new(sub, waiter, publ, probe, period, o.timeout, o.start_timeout, cfg.v_limit_v, o.stop);
     let start = Instant::now();
     let mut r = ControllerReport::default();
     match o.clock {
@@ -183,11 +185,12 @@ pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
         },
     }
     r.loop_stats = *lp.stats();
-    r.hal = *hal.stats();
+    r.hal = hal.stats();
     r.last_code = hal.last_code().0;
     r.wall_s = start.elapsed().as_secs_f64();
     // As the plant: the monitor may not have drained the commands yet, and they go away with
     // this publisher (seen: a lockstep run whose monitor got none of the 6000 commands).
     std::thread::sleep(transport::LINGER);
+    r.cpu_s = transport::cpu_time().as_secs_f64();
     Ok(r)
 }

@@ -6,8 +6,11 @@
 //! - `wait_next` waits (bounded) for the next [`SensorSample`]; if several are queued it
 //!   takes the newest and counts the others as skipped. `overrun` is raised when the next
 //!   sample was already waiting when the loop asked for it: the previous command left after
-//!   that sample's instant, i.e. after its deadline. With a known period (realtime) it sleeps
-//!   until shortly before the next sample is expected, then spins.
+//!   that sample's instant, i.e. after its deadline. It blocks until the plant's notification
+//!   ([`crate::transport::Waiter`]); a spin budget, if given, is centred on the instant the
+//!   next sample is due: in realtime that is the plant's schedule `t0 + k T` as seen here, the
+//!   earliest `receipt - seq T` of the session (a late wake-up never moves it later, so the
+//!   window does not drift behind the samples it is meant to catch).
 //! - `read` returns the sample's codes; after a timeout (no plant) it fails with
 //!   [`AdcError::Timeout`], which the sampling loop's sensor monitor turns into 0 V at the DAC.
 //! - `write` publishes a [`CommandSample`] at once (output leaves before learning). The
@@ -25,7 +28,7 @@ use havis_core::controller::{ControlOutput, Controller};
 use havis_firmware::digest::{DigestState, Fnv1a64};
 use havis_firmware::hal::{AdcCode, AdcError, AdcPair, Dac, DacCode, SampleClock, Tick};
 
-use crate::transport::{stopped, wait_until, CommandPub, GapCounter, SensorSub, Stop};
+use crate::transport::{stopped, CommandOutlet, GapCounter, SensorSub, Stop, Waiter};
 use crate::{CommandSample, SensorSample, FLAG_END, FLAG_PLANT_LOST};
 
 /// A controller wrapper that records each `compute` output for the HAL (same behaviour and
@@ -88,18 +91,24 @@ pub struct HalStats {
     pub publish_errors: u64,
     /// Receive errors.
     pub receive_errors: u64,
+    /// Failed blocking waits (the wait then polls).
+    pub wait_errors: u64,
 }
 
 /// The HAL of the controller process.
 pub struct IpcHal {
     sub: SensorSub,
-    publ: CommandPub,
+    waiter: Waiter,
+    publ: CommandOutlet,
     probe: Rc<Cell<Option<ControlOutput>>>,
     current: Option<SensorSample>,
     last_seq: u64,
     last_t_ns: u64,
     last_rx: Option<Instant>,
-    /// Expected period (realtime) to sleep through most of the wait; `None`: spin (lockstep).
+    /// Realtime: the earliest `receipt - seq * period` of this plant session, i.e. the plant's
+    /// sample schedule `t0 + k T` plus the smallest delivery delay seen.
+    schedule: Option<Instant>,
+    /// Expected period (realtime): the spin phase is placed where the next sample is due.
     period: Option<Duration>,
     timeout: Duration,
     start_timeout: Duration,
@@ -112,13 +121,14 @@ pub struct IpcHal {
 }
 
 impl IpcHal {
-    /// A HAL on `sub` / `publ`; `timeout`: silence after which the plant counts as lost
-    /// (`start_timeout` before the first sample); `period`: the sampling period if known;
-    /// `stop` cuts every wait short.
+    /// A HAL on `sub` (woken by `waiter`) / `publ`; `timeout`: silence after which the plant
+    /// counts as lost (`start_timeout` before the first sample); `period`: the sampling period
+    /// if known; `stop` cuts every wait short.
     #[allow(clippy::too_many_arguments)]
     pub fn new(
         sub: SensorSub,
-        publ: CommandPub,
+        waiter: Waiter,
+        publ: CommandOutlet,
         probe: Rc<Cell<Option<ControlOutput>>>,
         period: Option<Duration>,
         timeout: Duration,
@@ -128,12 +138,14 @@ impl IpcHal {
     ) -> Self {
         Self {
             sub,
+            waiter,
             publ,
             probe,
             current: None,
             last_seq: 0,
             last_t_ns: 0,
             last_rx: None,
+            schedule: None,
             period,
             timeout,
             start_timeout,
@@ -159,33 +171,34 @@ impl IpcHal {
         self.last_code
     }
     /// Counters.
-    pub fn stats(&self) -> &HalStats {
-        &self.stats
+    pub fn stats(&self) -> HalStats {
+        HalStats { publish_errors: self.publ.errors, wait_errors: self.waiter.errors, ..self.stats }
     }
     /// Time since the last sample was received (since start if none).
     pub fn silent_for(&self, start: Instant) -> Duration {
         self.last_rx.unwrap_or(start).elapsed()
     }
 
-    /// Drain the subscriber; keep the newest data sample. Returns whether one was found.
-    fn drain(&mut self, found: &mut Option<SensorSample>) -> bool {
+    /// Drain `sub`; keep the newest data sample. Returns whether one was found (or the end
+    /// marker, which sets `ended`). Takes the fields it needs, so that the waiter can run it.
+    fn drain(sub: &SensorSub, stats: &mut HalStats, ended: &mut bool, found: &mut Option<SensorSample>) -> bool {
         loop {
-            match self.sub.receive() {
+            match sub.receive() {
                 Ok(Some(s)) => {
                     let s = *s;
                     if s.flags & FLAG_END != 0 {
-                        self.ended = true;
+                        *ended = true;
                         return true;
                     }
-                    self.stats.gaps.see(s.seq);
+                    stats.gaps.see(s.seq);
                     if found.is_some() {
-                        self.stats.skipped = self.stats.skipped.saturating_add(1);
+                        stats.skipped = stats.skipped.saturating_add(1);
                     }
                     *found = Some(s);
                 }
                 Ok(None) => return found.is_some(),
                 Err(_) => {
-                    self.stats.receive_errors = self.stats.receive_errors.saturating_add(1);
+                    stats.receive_errors = stats.receive_errors.saturating_add(1);
                     return found.is_some();
                 }
             }
@@ -200,17 +213,20 @@ impl SampleClock for IpcHal {
         let overrun = self.period.is_some() && self.current.is_some() && self.sub.has_samples().unwrap_or(false);
         let now = Instant::now();
         let timeout = if self.last_rx.is_some() { self.timeout } else { self.start_timeout };
-        if let (Some(p), Some(rx), false) = (self.period, self.last_rx, overrun) {
-            // Sleep through most of the period: the next sample is due at rx + p.
-            let wake = rx + p.saturating_sub(Duration::from_micros(150));
-            if wake > now + Duration::from_micros(100) {
-                std::thread::sleep(wake - now);
+        // Spin (if at all) where the next sample is due: centred on the plant's schedule in
+        // realtime, at once in lockstep (the plant answers as soon as the command is out).
+        let spin_from = match (self.period, self.schedule) {
+            (Some(p), Some(t0)) => {
+                let due = t0 + p.mul_f64(self.last_seq.saturating_add(1) as f64);
+                due.checked_sub(self.waiter.spin() / 2).unwrap_or(now).max(now)
             }
-        }
+            _ => now,
+        };
         let deadline = now + timeout;
         let mut found = None;
         let stop = self.stop;
-        let got = wait_until(deadline, || self.drain(&mut found) || stopped(stop));
+        let (sub, stats, ended) = (&self.sub, &mut self.stats, &mut self.ended);
+        let got = self.waiter.until(spin_from, deadline, || Self::drain(sub, stats, ended, &mut found));
         self.current = None;
         if found.is_none() && !self.ended && stopped(stop) {
             // Stopping: no sample, but not a lost plant either (the loop ends after this step).
@@ -222,7 +238,21 @@ impl SampleClock for IpcHal {
                     self.plant_lost = false;
                     eprintln!("controller: plant back at seq {}", s.seq);
                 }
-                self.last_rx = Some(Instant::now());
+                let at = Instant::now();
+                if let Some(p) = self.period {
+                    // A restarted plant has a new schedule (so has one that comes back after
+                    // being lost, reset below); a delivery sooner than any before moves it
+                    // earlier.
+                    if s.seq <= self.last_seq {
+                        self.schedule = None;
+                    }
+                    let t0 = at.checked_sub(p.mul_f64(s.seq as f64));
+                    self.schedule = match (self.schedule, t0) {
+                        (Some(a), Some(b)) => Some(a.min(b)),
+                        (a, b) => b.or(a),
+                    };
+                }
+                self.last_rx = Some(at);
                 self.last_seq = s.seq;
                 self.last_t_ns = s.t_ns;
                 self.current = Some(s);
@@ -233,6 +263,7 @@ impl SampleClock for IpcHal {
                 self.plant_lost = true;
                 self.stats.plant_lost_events = self.stats.plant_lost_events.saturating_add(1);
                 self.stats.gaps.reset();
+                self.schedule = None;
                 eprintln!(
                     "controller: plant lost after seq {} (no sample for {} ms): holding 0 V",
                     self.last_seq,
@@ -271,12 +302,6 @@ impl Dac for IpcHal {
             v,
             health: ctl.faults,
         };
-        let sent = match self.publ.loan_uninit() {
-            Ok(s) => s.write_payload(cmd).send().is_ok(),
-            Err(_) => false,
-        };
-        if !sent {
-            self.stats.publish_errors = self.stats.publish_errors.saturating_add(1);
-        }
+        self.publ.send(cmd);
     }
 }

@@ -1,9 +1,10 @@
 //! Live loop: plant simulator, controller and monitor as separate processes over iceoryx2.
 //!
 //! # Design
-//! - Two publish-subscribe services per run, named `<prefix>/sensor` ([`SensorSample`], plant
-//!   -> controller and monitor) and `<prefix>/command` ([`CommandSample`], controller -> plant
-//!   and monitor). Payloads are `#[repr(C)]`, fixed size, `ZeroCopySend` with a stable
+//! - Two streams per run, named `<prefix>/sensor` ([`SensorSample`], plant -> controller and
+//!   monitor) and `<prefix>/command` ([`CommandSample`], controller -> plant and monitor),
+//!   each a publish-subscribe service with an event service `<prefix>/<leaf>/ready` beside it
+//!   that is notified after every sample. Payloads are `#[repr(C)]`, fixed size, `ZeroCopySend` with a stable
 //!   `type_name`, so a Python subscriber (PyPI `iceoryx2`) can read them by name and size.
 //! - The controller runs the unchanged firmware [`havis_firmware::sampling::SamplingLoop`]
 //!   with the digest's reference controller through [`hal::IpcHal`], an implementation of the
@@ -13,9 +14,11 @@
 //!   *lockstep* (the plant waits for command `k` before integrating period `k`: deterministic,
 //!   bit-identical to `havis digest`) and *realtime* (the plant publishes at the sampling rate;
 //!   a command that is not there when the next sample is due is a deadline miss).
-//! - Every wait is bounded (spin, then `yield`, against a deadline) and cut short by the stop
-//!   flag of the process's signal handler; nothing in the per-sample path allocates or
-//!   panics. A role whose peer never appears refuses to run (an error, not an empty run), and a
+//! - Every wait is bounded and event-driven: the plant and the controller block in the OS
+//!   until the peer's notification, the deadline or a signal ([`transport::Waiter`]; an
+//!   optional spin budget, off by default, is weighed there with the measurements); the stop
+//!   flag of the process's signal handler cuts every wait short; nothing in the per-sample
+//!   path allocates or panics. A role whose peer never appears refuses to run (an error, not an empty run), and a
 //!   second plant or controller on a service in use is refused. Faults: a silent controller
 //!   (`lost_after` periods, default 2) -> the plant applies
 //!   0 V and says so, and resumes when commands come back; a silent plant -> the read fails,

@@ -172,11 +172,13 @@ pub fn run(o: &MonitorOpts) -> Result<MonitorReport, IpcError> {
     // subscriber, and the controller's first command must already find this one (a
     // subscriber only gets what is published after it exists).
     let csub = command
+        .data
         .subscriber_builder()
         .buffer_size(transport::MAX_BUFFER)
         .create()
         .map_err(|e| IpcError(format!("command subscriber: {e:?}")))?;
     let ssub = sensor
+        .data
         .subscriber_builder()
         .buffer_size(transport::MAX_BUFFER)
         .create()

@@ -18,7 +18,10 @@
 //! already publishes on the service, and when its controller (and the subscribers asked for)
 //! have not appeared within `start_timeout`: a plant without controller would only produce
 //! lost samples. In lockstep a controller silent for `give_up` ends the run (`gave_up`). The
-//! stop flag is polled at every sample and in every wait.
+//! stop flag is polled at every sample and in every wait. Waits for a command block until the
+//! controller's notification or the deadline ([`crate::transport::Waiter`], spinning first for
+//! the spin budget if one is given); the realtime pacing sleeps until the sample is due,
+//! spinning only the last spin budget of it.
 //!
 //! Round-trip latency = publish of sample `k` -> receipt of command `k` (plant's monotonic
 //! clock), late commands included. Commands flagged [`FLAG_PLANT_LOST`] are ignored.
@@ -39,7 +42,7 @@ use havis_sim::source::AnySource;
 use iceoryx2::prelude::PortFactory as _;
 
 use crate::stats::LatencyHist;
-use crate::transport::{self, sleep_until, stopped, wait_until, CommandSub, GapCounter, IpcError, SensorPub, Stop};
+use crate::transport::{self, sleep_until, stopped, CommandSub, GapCounter, IpcError, SensorOutlet, Stop};
 use crate::{Clock, SensorSample, FLAG_CONTROLLER_LOST, FLAG_END, FLAG_PLANT_LOST};
 
 /// Options of the plant process.
@@ -63,6 +66,8 @@ pub struct PlantOpts {
     pub lost_after: u32,
     /// Lockstep: end the run when the controller has been silent this long.
     pub give_up: Duration,
+    /// Spin budget of a wait ([`transport::Waiter`]; the last `spin` of the pacing sleep too).
+    pub spin: Duration,
     /// Set to stop (signal).
     pub stop: Stop,
     /// Base motion: `None` for the digest's exact sine, or a generated floor (the scenario's
@@ -156,6 +161,10 @@ pub struct PlantReport {
     pub plant_late: u64,
     /// Dead nodes cleaned up at start.
     pub cleaned: usize,
+    /// Samples that could not be published or notified.
+    pub publish_errors: u64,
+    /// CPU time of the process (user + system), s.
+    pub cpu_s: f64,
     /// Round trip p50 / p99 / max, ns, and count.
     pub p50_ns: u64,
     /// p99, ns.
@@ -175,8 +184,8 @@ impl core::fmt::Display for PlantReport {
         write!(
             f,
             "plant: samples={} wall_s={:.3} samples_per_s={:.0} missed={} late={} lost_events={} back_events={} \
-             lost_samples={} longest_lost={} cmd_gaps={} plant_late={} cleaned_dead_nodes={} latencies={} p50_us={:.1} p99_us={:.1} max_us={:.1} \
-             interrupted={} gave_up={}",
+             lost_samples={} longest_lost={} cmd_gaps={} plant_late={} cleaned_dead_nodes={} publish_errors={} latencies={} \
+             p50_us={:.1} p99_us={:.1} max_us={:.1} cpu_s={:.3} interrupted={} gave_up={}",
             self.samples,
             self.wall_s,
             if self.wall_s > 0.0 { self.samples as f64 / self.wall_s } else { 0.0 },
@@ -189,10 +198,12 @@ impl core::fmt::Display for PlantReport {
             self.cmd_gaps,
             self.plant_late,
             self.cleaned,
+            self.publish_errors,
             self.latencies,
             self.p50_ns as f64 / 1e3,
             self.p99_ns as f64 / 1e3,
             self.max_ns as f64 / 1e3,
+            self.cpu_s,
             self.interrupted,
             self.gave_up,
         )
@@ -203,7 +214,7 @@ const RING: usize = 1024;
 
 struct Loop {
     rig: SilRig<LivePlant>,
-    publ: SensorPub,
+    publ: SensorOutlet,
     sub: CommandSub,
     sent: Vec<(u64, Instant)>,
     hist: LatencyHist,
@@ -212,7 +223,6 @@ struct Loop {
     lost: bool,
     lost_run: u64,
     last_latency: (u64, u64),
-    pub_errors: u64,
 }
 
 impl Loop {
@@ -242,13 +252,7 @@ impl Loop {
         if let Some(slot) = self.sent.get_mut(seq as usize % RING) {
             *slot = (seq, now);
         }
-        let ok = match self.publ.loan_uninit() {
-            Ok(l) => l.write_payload(s).send().is_ok(),
-            Err(_) => false,
-        };
-        if !ok {
-            self.pub_errors = self.pub_errors.saturating_add(1);
-        }
+        self.publ.send(s);
     }
 
     /// Drain commands; returns the DAC code of command `want` if it arrived.
@@ -313,15 +317,12 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
     let (node, cleaned) = transport::node("havis-plant")?;
     let sensor = transport::open_sensor(&node, &o.prefix)?;
     let command = transport::open_command(&node, &o.prefix)?;
-    transport::refuse_second(sensor.dynamic_config().number_of_publishers(), "plant", &o.prefix, "sensor")?;
-    let publ = sensor.publisher_builder().create().map_err(|e| IpcError(format!("sensor publisher: {e:?}")))?;
+    transport::refuse_second(sensor.data.dynamic_config().number_of_publishers(), "plant", &o.prefix, "sensor")?;
+    let publ = sensor.outlet()?;
     // Two plants started at the same instant both got past the check: both refuse.
-    transport::refuse_second(sensor.dynamic_config().number_of_publishers() - 1, "plant", &o.prefix, "sensor")?;
-    let sub = command
-        .subscriber_builder()
-        .buffer_size(transport::LOOP_BUFFER)
-        .create()
-        .map_err(|e| IpcError(format!("command subscriber: {e:?}")))?;
+    transport::refuse_second(sensor.data.dynamic_config().number_of_publishers() - 1, "plant", &o.prefix, "sensor")?;
+    let (sub, mut waiter) = command.inlet(transport::LOOP_BUFFER, o.spin, o.stop)?;
+    transport::precise_timers();
     let cfg = LoopConfig { sample_rate_hz: o.rate_hz as f32, ..LoopConfig::REFERENCE };
     let plant = live_plant(&cfg, o.base.as_ref()).map_err(IpcError)?;
     // The digest scenario's sensors (`havis_firmware::digest::reference_rig`).
@@ -330,12 +331,11 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
     // Wait for the controller's command publisher, the sensor subscribers (controller and
     // monitor) and as many command subscribers (this plant and the monitor): a subscriber
     // only gets what is published after it exists, so starting earlier loses samples.
-    let ready = wait_until(Instant::now() + o.start_timeout, || {
-        std::thread::sleep(Duration::from_millis(1));
+    let ready = transport::poll_until(Instant::now() + o.start_timeout, Duration::from_millis(1), || {
         stopped(o.stop)
-            || (command.dynamic_config().number_of_publishers() >= 1
-                && sensor.dynamic_config().number_of_subscribers() >= o.subscribers
-                && command.dynamic_config().number_of_subscribers() >= o.subscribers)
+            || (command.data.dynamic_config().number_of_publishers() >= 1
+                && sensor.data.dynamic_config().number_of_subscribers() >= o.subscribers
+                && command.data.dynamic_config().number_of_subscribers() >= o.subscribers)
     });
     if stopped(o.stop) {
         eprintln!("plant: stop requested (signal) while waiting for the controller; nothing run");
@@ -348,10 +348,10 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
              use `havis live`",
             o.prefix,
             o.start_timeout.as_secs_f64(),
-            command.dynamic_config().number_of_publishers(),
-            sensor.dynamic_config().number_of_subscribers(),
+            command.data.dynamic_config().number_of_publishers(),
+            sensor.data.dynamic_config().number_of_subscribers(),
             o.subscribers,
-            command.dynamic_config().number_of_subscribers(),
+            command.data.dynamic_config().number_of_subscribers(),
             o.subscribers
         )));
     }
@@ -366,7 +366,6 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
         lost: false,
         lost_run: 0,
         last_latency: (u64::MAX, 0),
-        pub_errors: 0,
     };
     let period = Duration::from_secs_f64(1.0 / o.rate_hz);
     let t0 = Instant::now() + Duration::from_millis(1);
@@ -387,7 +386,8 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
                 }
                 lp.publish(k, 0);
                 let mut found = None;
-                wait_until(Instant::now() + o.cmd_timeout, || lp.take(k, &mut found) || stopped(o.stop));
+                let now = Instant::now();
+                waiter.until(now, now + o.cmd_timeout, || lp.take(k, &mut found));
                 if found.is_none() {
                     if stopped(o.stop) {
                         continue;
@@ -410,7 +410,7 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
             }
             Clock::Realtime => {
                 let due = t0 + period.mul_f64(k as f64);
-                sleep_until(due);
+                sleep_until(due, o.spin);
                 if Instant::now() > due + period {
                     lp.r.plant_late = lp.r.plant_late.saturating_add(1);
                 }
@@ -420,8 +420,11 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
                 lp.publish(k, 0);
                 let next = due + period;
                 let mut found = None;
-                wait_until(next, || lp.take(k, &mut found));
+                waiter.until(Instant::now(), next, || lp.take(k, &mut found));
                 if found.is_none() {
+                    if stopped(o.stop) {
+                        continue;
+                    }
                     if !lp.lost {
                         lp.r.missed = lp.r.missed.saturating_add(1);
                     }
@@ -442,14 +445,17 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
     lp.publish(k, FLAG_END);
     // Late commands still in flight count toward the latency figures.
     let mut none = None;
-    wait_until(Instant::now() + Duration::from_millis(5), || lp.take(u64::MAX, &mut none));
+    let now = Instant::now();
+    waiter.until(now, now + Duration::from_millis(5), || lp.take(u64::MAX, &mut none));
     lp.r.cmd_gaps = lp.gaps.gaps;
     lp.r.p50_ns = lp.hist.quantile_ns(0.5);
     lp.r.p99_ns = lp.hist.quantile_ns(0.99);
     lp.r.max_ns = lp.hist.max_ns();
     lp.r.latencies = lp.hist.count();
+    lp.r.publish_errors = lp.publ.errors;
     // A publisher's undelivered samples go with it: give the subscribers (the monitor may be
     // a whole lockstep run behind) time to drain before this process exits.
     std::thread::sleep(transport::LINGER);
+    lp.r.cpu_s = transport::cpu_time().as_secs_f64();
     Ok(lp.r)
 }
