@@ -31,7 +31,7 @@ while kill -0 "$LIVE" 2>/dev/null; do
 done
 wait "$LIVE" && rc=0 || rc=$?
 echo "rate=$RATE s=$SECS options='$*' exit=$rc load_before='$load_before' load_after='$(cut -d' ' -f1-3 /proc/loadavg)'"
-grep -E '^(plant: samples=|controller: steps=|monitor: sensor=|plant: rt:|controller: rt:)' "$OUT/err" || true
+grep -E '^(plant: samples=|controller: steps=|monitor: sensor=|[a-z]+: rt:)' "$OUT/err" || true
 for kid in "${!CPU[@]}"; do
     awk -v r="${ROLE[$kid]}" -v t="${CPU[$kid]}" -v h="$TCK" -v s="$SECS" \
         'BEGIN { printf "cpu %s: %.2f s (%.0f %% of %s s)\n", r, t / h, 100 * t / h / s, s }'

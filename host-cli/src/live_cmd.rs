@@ -25,8 +25,9 @@
 //!
 //! Real time: `--lost-after-periods N` sets after how many periods without a command the plant
 //! declares the controller lost (default 2); `--rt` asks the OS for SCHED_FIFO, locked memory
-//! and pins the plant and the controller to different cores ([`havis_live::rt`]), and prints
-//! what was granted and what was refused. `--spin-us N` sets how long a waiting plant or
+//! and pins the plant and the controller to different cores (the monitor gets a lower
+//! SCHED_FIFO priority, unpinned; [`havis_live::rt`]), and prints what was granted and what
+//! was refused. `--spin-us N` sets how long a waiting plant or
 //! controller busy-polls before it blocks until its peer's notification (default 0, 50 with
 //! `--rt`: the measured choice, `havis_live::transport`).
 
@@ -111,7 +112,8 @@ struct Common {
     #[arg(long, default_value_t = 2, value_name = "N")]
     lost_after_periods: u32,
     /// Ask for real-time scheduling: SCHED_FIFO, locked memory, plant and controller pinned to
-    /// different cores; what the OS refuses is said and the run goes on without it.
+    /// different cores, the monitor at a lower priority; what the OS refuses is said and the
+    /// run goes on without it.
     #[arg(long)]
     rt: bool,
     /// Plant and controller: busy-poll at most this long, us, where the peer's sample is
@@ -220,17 +222,18 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 }
 
 /// `--rt` for a role: ask, and say what was granted. Plant on the last CPU, controller on the
-/// first (different cores when there are two or more).
+/// first (different cores when there are two or more); the monitor unpinned, below them.
 fn real_time(c: &Common, role: &str) {
     if !c.rt {
         return;
     }
     let n = havis_live::rt::cpus();
-    let cpu = match role {
-        "plant" => n.checked_sub(1),
-        _ => Some(0),
+    let (priority, cpu) = match role {
+        "plant" => (havis_live::rt::PRIORITY, n.checked_sub(1)),
+        "controller" => (havis_live::rt::PRIORITY, Some(0)),
+        _ => (havis_live::rt::MONITOR_PRIORITY, None),
     };
-    eprintln!("{role}: {}", havis_live::rt::apply(cpu.filter(|_| n >= 2)));
+    eprintln!("{role}: {}", havis_live::rt::apply(priority, cpu.filter(|_| n >= 2)));
 }
 
 fn plant(c: &Common) -> anyhow::Result<ExitCode> {
@@ -314,6 +317,7 @@ fn monitor(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
         stop_reason: interrupt::signal_name,
         base_kind: kind,
     };
+    real_time(c, "monitor");
     let r = havis_live::monitor::run(&o)?;
     eprintln!("{r}");
     if r.interrupted {

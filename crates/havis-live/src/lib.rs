@@ -16,14 +16,15 @@
 //!   a command that is not there when the next sample is due is a deadline miss).
 //! - Every wait is bounded and event-driven: the plant and the controller block in the OS
 //!   until the peer's notification, the deadline or a signal ([`transport::Waiter`]; an
-//!   optional spin budget, off by default, is weighed there with the measurements); the stop
-//!   flag of the process's signal handler cuts every wait short; nothing in the per-sample
-//!   path allocates or panics. A role whose peer never appears refuses to run (an error, not an empty run), and a
-//!   second plant or controller on a service in use is refused. Faults: a silent controller
-//!   (`lost_after` periods, default 2) -> the plant applies
-//!   0 V and says so, and resumes when commands come back; a silent plant -> the read fails,
-//!   the sampling loop's sensor monitor drives 0 V and the controller says so; dead nodes of
-//!   killed processes are cleaned up on start ([`transport::cleanup_dead_nodes`]); sequence
+//!   optional spin budget, 50 us with `--rt` and none otherwise, is weighed there with the
+//!   measurements); the stop flag of the process's signal handler cuts every wait short;
+//!   nothing in the per-sample path allocates or panics. A role whose peer never appears
+//!   refuses to run (an error, not an empty run), and a second plant or controller on a
+//!   service in use is refused. Faults: a silent controller (`lost_after` periods, default 2)
+//!   -> the plant applies 0 V and says so, and resumes when commands come back; a silent
+//!   plant -> the read fails, the sampling loop's sensor monitor drives 0 V and the controller
+//!   says so; dead nodes of killed processes are cleaned up on start
+//!   ([`transport::cleanup_dead_nodes`]); sequence
 //!   gaps are counted on every subscriber.
 
 pub mod controller;

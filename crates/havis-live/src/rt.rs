@@ -10,13 +10,22 @@
 //!   loop cannot lock the machine;
 //! - `sched_setaffinity` to one CPU: plant and controller on different cores, no migration.
 //!
+//! The monitor asks for SCHED_FIFO too, at [`MONITOR_PRIORITY`], below the loop and unpinned:
+//! the loop preempts it, but the ordinary processes of a shared machine do not (measured at
+//! 10 kHz with four other builds running, load average 11: as an ordinary process it lost
+//! 4 % of the sensor samples to its full buffer, 17 % with a 70 us spin budget). It sleeps
+//! when idle, so it cannot hold a core.
+//!
 //! Needs root or `CAP_SYS_NICE` / `CAP_IPC_LOCK` (or `ulimit -r` / `-l`); a container may
 //! refuse even root.
 
 use std::fmt;
 
-/// SCHED_FIFO priority used (1..=99; kernel threads such as the watchdog run at 99).
+/// SCHED_FIFO priority of the plant and the controller (1..=99; kernel threads such as the
+/// watchdog run at 99).
 pub const PRIORITY: i32 = 80;
+/// SCHED_FIFO priority of the monitor: below the loop, above every ordinary process.
+pub const MONITOR_PRIORITY: i32 = 10;
 
 /// What the OS granted.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -27,6 +36,8 @@ pub struct RtReport {
     pub fifo: Result<(), String>,
     /// Of `sched_setaffinity`, with the CPU asked for (`None`: not asked).
     pub pin: Option<(usize, Result<(), String>)>,
+    /// The SCHED_FIFO priority asked for.
+    pub priority: i32,
 }
 
 impl RtReport {
@@ -45,7 +56,7 @@ fn show(r: &Result<(), String>) -> String {
 
 impl fmt::Display for RtReport {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "rt: SCHED_FIFO priority {PRIORITY} {}; memory lock {}", show(&self.fifo), show(&self.mlock))?;
+        write!(f, "rt: SCHED_FIFO priority {} {}; memory lock {}", self.priority, show(&self.fifo), show(&self.mlock))?;
         if let Some((cpu, r)) = &self.pin {
             write!(f, "; pinned to CPU {cpu} {}", show(r))?;
         }
@@ -75,11 +86,12 @@ pub fn cpus() -> usize {
     std::thread::available_parallelism().map_or(1, |n| n.get())
 }
 
-/// Ask for real-time scheduling of the calling process, pinned to `cpu` if given.
-pub fn apply(cpu: Option<usize>) -> RtReport {
+/// Ask for real-time scheduling (SCHED_FIFO at `priority`) of the calling process, pinned to
+/// `cpu` if given.
+pub fn apply(priority: i32, cpu: Option<usize>) -> RtReport {
     // SAFETY: mlockall takes only flags and has no memory-safety preconditions.
     let mlock = os_result(unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) });
-    let param = libc::sched_param { sched_priority: PRIORITY };
+    let param = libc::sched_param { sched_priority: priority };
     // SAFETY: pid 0 is the calling process; `param` is a valid, initialised sched_param that
     // outlives the call.
     let fifo = os_result(unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) });
@@ -96,5 +108,5 @@ pub fn apply(cpu: Option<usize>) -> RtReport {
         };
         (c, os_result(r))
     });
-    RtReport { mlock, fifo, pin }
+    RtReport { mlock, fifo, pin, priority }
 }

@@ -24,15 +24,22 @@
 //! - a signal during the block ends it (`EINTR`; `ppoll` is never restarted, whatever
 //!   `SA_RESTART` says), and one landing between the stop-flag check and the block is seen
 //!   after at most [`Waiter::SLICE`] (10 ms): every wait still ends promptly on SIGINT/TERM/HUP;
-//! - an optional spin budget (`havis live --spin-us`, default [`DEFAULT_SPIN_US`]) busy-polls
-//!   around the instant the peer's sample is expected before blocking. Measured on this 2-core
-//!   machine (30 s runs, load average 8-13, README "Live loop over iceoryx2"): without `--rt`
-//!   any spin raises the tail (the spinner takes CPU from its peer and the other builds:
-//!   10 kHz, spin 0 / 20 / 50 us: p99 253 / 212 / 624 us, misses 36 395 / 15 157 / 33 864 in a
-//!   noisy first series, 2 kHz p99 205 / 312 / 310 us); with `--rt` a 50 us spin cuts p50 of
-//!   the round trip from ~70 to ~5 us (a blocked real-time task is woken 30-40 us late in
-//!   this VM) but not the misses, and costs the monitor CPU. So the default is 0: block at
-//!   once; `--spin-us 50 --rt` is the low-p50 option.
+//! - an optional spin budget (`havis live --spin-us`, [`default_spin_us`]: 0, or 50 us with
+//!   `--rt`) busy-polls around the instant the peer's sample is expected before blocking.
+//!   Measured on this 2-core VM shared with four other builds (30 s runs, load average 7-11;
+//!   the README's "Live loop over iceoryx2" has the full table): without `--rt` a spin takes
+//!   CPU from the peer and the other builds; at 2 kHz, spin 0 / 20 / 50 us gave p99 205 /
+//!   312 / 310 us and 740 / 2 065 / 1 658 misses in one series, 117 / 169 / 395 us and
+//!   1 274 / 585 / 2 413 in another: a higher p99 with any spin, no steady gain in misses, so
+//!   the default is to block at once. With `--rt` a blocked task is woken about 50 us late in
+//!   this VM: at 10 kHz,
+//!   spin 0 gave p50 / p99 94 / 177 us and 17 463 misses of 300 000, spin 50 4.7 / 75 us and
+//!   8 828, with less CPU (plant 58 % instead of 80 %: a blocked wake-up costs more than the
+//!   spin) and the monitor still logging every sample; spin 100 (10 s) cut the misses further
+//!   but held the plant's core 94 % of the time and the monitor lost 42 % of its samples.
+//!   Hence 50 us with `--rt`. Against main's spinning waits, `--rt` at 10 kHz now misses
+//!   more deadlines (2.4 % against 0.36 %) but no longer starves the monitor or runs into
+//!   the real-time throttling (max 4.3 ms against 51 ms).
 //!
 //! Signals are not iceoryx2's business here (its handler is disabled): the process that runs a
 //! role owns SIGINT/SIGTERM/SIGHUP and hands every role a stop flag ([`Stop`]), which every
