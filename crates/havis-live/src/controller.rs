@@ -81,7 +81,7 @@ impl core::fmt::Display for ControllerReport {
         write!(
             f,
             "controller: steps={} samples={} overruns={} sensor_fault_events={} faulted_samples={} gaps={} skipped={} \
-             restarts={} plant_lost_events={} plant_lost_steps={} publish_errors={} last_dac_code={} gave_up={} wall_s={:.3} \
+             restarts={} plant_lost_events={} plant_lost_steps={} publish_errors={} wait_errors={} last_dac_code={} gave_up={} wall_s={:.3} \
              cpu_s={:.3} interrupted={}",
             l.steps,
             h.samples,
@@ -94,6 +94,7 @@ impl core::fmt::Display for ControllerReport {
             h.plant_lost_events,
             h.plant_lost_steps,
             h.publish_errors,
+            h.wait_errors,
             self.last_code,
             self.gave_up,
             self.wall_s,

@@ -163,6 +163,8 @@ pub struct PlantReport {
     pub cleaned: usize,
     /// Samples that could not be published or notified.
     pub publish_errors: u64,
+    /// Failed blocking waits (the wait then polls).
+    pub wait_errors: u64,
     /// CPU time of the process (user + system), s.
     pub cpu_s: f64,
     /// Round trip p50 / p99 / max, ns, and count.
@@ -184,7 +186,7 @@ impl core::fmt::Display for PlantReport {
         write!(
             f,
             "plant: samples={} wall_s={:.3} samples_per_s={:.0} missed={} late={} lost_events={} back_events={} \
-             lost_samples={} longest_lost={} cmd_gaps={} plant_late={} cleaned_dead_nodes={} publish_errors={} latencies={} \
+             lost_samples={} longest_lost={} cmd_gaps={} plant_late={} cleaned_dead_nodes={} publish_errors={} wait_errors={} latencies={} \
              p50_us={:.1} p99_us={:.1} max_us={:.1} cpu_s={:.3} interrupted={} gave_up={}",
             self.samples,
             self.wall_s,
@@ -199,6 +201,7 @@ impl core::fmt::Display for PlantReport {
             self.plant_late,
             self.cleaned,
             self.publish_errors,
+            self.wait_errors,
             self.latencies,
             self.p50_ns as f64 / 1e3,
             self.p99_ns as f64 / 1e3,
@@ -453,6 +456,7 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
     lp.r.max_ns = lp.hist.max_ns();
     lp.r.latencies = lp.hist.count();
     lp.r.publish_errors = lp.publ.errors;
+    lp.r.wait_errors = waiter.errors;
     // A publisher's undelivered samples go with it: give the subscribers (the monitor may be
     // a whole lockstep run behind) time to drain before this process exits.
     std::thread::sleep(transport::LINGER);

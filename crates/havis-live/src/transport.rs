@@ -396,8 +396,7 @@ impl Waiter {
     fn block(&mut self, t: Duration) {
         self.blocks = self.blocks.saturating_add(1);
         let mut pfd = libc::pollfd { fd: self.fd, events: libc::POLLIN, revents: 0 };
-        // A zero timeout would not block; sub-microsecond remainders are spun by the caller's
-        // next round anyway.
+        // `ppoll` takes nanoseconds (a high-resolution timer); `t` is never zero here.
         let ts = libc::timespec { tv_sec: t.as_secs() as libc::time_t, tv_nsec: t.subsec_nanos() as libc::c_long };
         // SAFETY: one valid pollfd, a valid timespec, no signal mask change (null).
         let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
