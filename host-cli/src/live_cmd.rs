@@ -25,8 +25,11 @@
 //!
 //! Real time: `--lost-after-periods N` sets after how many periods without a command the plant
 //! declares the controller lost (default 2); `--rt` asks the OS for SCHED_FIFO, locked memory
-//! and pins the plant and the controller to different cores ([`havis_live::rt`]), and prints
-//! what was granted and what was refused.
+//! and pins the plant and the controller to different cores (the monitor gets a lower
+//! SCHED_FIFO priority, unpinned; [`havis_live::rt`]), and prints what was granted and what
+//! was refused. `--spin-us N` sets how long a waiting plant or
+//! controller busy-polls before it blocks until its peer's notification (default 0, 50 with
+//! `--rt`: the measured choice, `havis_live::transport`).
 
 use std::collections::BTreeMap;
 use std::os::unix::process::CommandExt;
@@ -109,9 +112,15 @@ struct Common {
     #[arg(long, default_value_t = 2, value_name = "N")]
     lost_after_periods: u32,
     /// Ask for real-time scheduling: SCHED_FIFO, locked memory, plant and controller pinned to
-    /// different cores; what the OS refuses is said and the run goes on without it.
+    /// different cores, the monitor at a lower priority; what the OS refuses is said and the
+    /// run goes on without it.
     #[arg(long)]
     rt: bool,
+    /// Plant and controller: busy-poll at most this long, us, where the peer's sample is
+    /// expected, before blocking until its notification (0: always block at once). Default: 0,
+    /// or 50 with --rt.
+    #[arg(long, value_name = "US")]
+    spin_us: Option<u64>,
     /// Base motion of the plant: the digest's exact 10 Hz sine by default, or a broadband
     /// floor (`vc`, `vc-a` .. `vc-g`, `random`) from the same generators as `havis evaluate`.
     #[arg(long, value_name = "KIND")]
@@ -121,6 +130,10 @@ struct Common {
 impl Common {
     fn base(&self) -> anyhow::Result<Option<havis_sim::config::Excitation>> {
         self.excitation.as_deref().map(crate::names::excitation).transpose().map_err(|e| anyhow::anyhow!(e))
+    }
+    /// The spin budget of a wait: `--spin-us`, else the default for `--rt` or not.
+    fn spin(&self) -> Duration {
+        Duration::from_micros(self.spin_us.unwrap_or(havis_live::transport::default_spin_us(self.rt)))
     }
     fn service(&self) -> String {
         self.service.clone().unwrap_or_else(|| havis_live::transport::DEFAULT_PREFIX.to_owned())
@@ -146,6 +159,9 @@ impl Common {
         }
         if !(self.start_timeout > 0.0 && self.start_timeout <= 600.0) {
             bail!("--start-timeout must be in (0, 600] s");
+        }
+        if let Some(s) = self.spin_us.filter(|s| *s > havis_live::transport::MAX_SPIN_US) {
+            bail!("--spin-us {s}: must be in [0, {}] us", havis_live::transport::MAX_SPIN_US);
         }
         Ok(match (self.steps, self.clock()?) {
             (Some(n), _) => n,
@@ -187,6 +203,9 @@ impl Common {
         if let Some(t) = self.timeout_ms {
             v.extend(["--timeout-ms".into(), t.to_string()]);
         }
+        if let Some(s) = self.spin_us {
+            v.extend(["--spin-us".into(), s.to_string()]);
+        }
         v
     }
 }
@@ -203,17 +222,18 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 }
 
 /// `--rt` for a role: ask, and say what was granted. Plant on the last CPU, controller on the
-/// first (different cores when there are two or more).
+/// first (different cores when there are two or more); the monitor unpinned, below them.
 fn real_time(c: &Common, role: &str) {
     if !c.rt {
         return;
     }
     let n = havis_live::rt::cpus();
-    let cpu = match role {
-        "plant" => n.checked_sub(1),
-        _ => Some(0),
+    let (priority, cpu) = match role {
+        "plant" => (havis_live::rt::PRIORITY, n.checked_sub(1)),
+        "controller" => (havis_live::rt::PRIORITY, Some(0)),
+        _ => (havis_live::rt::MONITOR_PRIORITY, None),
     };
-    eprintln!("{role}: {}", havis_live::rt::apply(cpu.filter(|_| n >= 2)));
+    eprintln!("{role}: {}", havis_live::rt::apply(priority, cpu.filter(|_| n >= 2)));
 }
 
 fn plant(c: &Common) -> anyhow::Result<ExitCode> {
@@ -228,6 +248,7 @@ fn plant(c: &Common) -> anyhow::Result<ExitCode> {
         subscribers: c.subscribers,
         lost_after: c.lost_after_periods,
         give_up: Duration::from_millis(c.give_up_ms),
+        spin: c.spin(),
         stop: interrupt::flag(),
         base: c.base()?,
     };
@@ -260,6 +281,7 @@ fn controller(c: &Common) -> anyhow::Result<ExitCode> {
         start_timeout: Duration::from_secs_f64(c.start_timeout),
         give_up: Duration::from_millis(c.give_up_ms),
         subscribers: c.subscribers,
+        spin: c.spin(),
         stop: interrupt::flag(),
     };
     real_time(c, "controller");
@@ -295,6 +317,7 @@ fn monitor(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
         stop_reason: interrupt::signal_name,
         base_kind: kind,
     };
+    real_time(c, "monitor");
     let r = havis_live::monitor::run(&o)?;
     eprintln!("{r}");
     if r.interrupted {
