@@ -64,7 +64,9 @@ import threading
 REFILL = 2  # P: pipeline refill after a taken branch (TRM: 1..3)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-DEFAULT_ELF = os.path.join(ROOT, "target", "thumbv7em-none-eabihf", "release", "havis-qemu-bench")
+# Where cargo puts the image: $CARGO_TARGET_DIR if set, else the workspace's target/.
+DEFAULT_ELF = os.path.join(os.environ.get("CARGO_TARGET_DIR") or os.path.join(ROOT, "target"), "thumbv7em-none-eabihf",
+                           "release", "havis-qemu-bench")
 
 CONDS = ("eq", "ne", "cs", "hs", "cc", "lo", "mi", "pl", "vs", "vc", "hi", "ls", "ge", "lt", "gt", "le", "al")
 
@@ -388,8 +390,8 @@ def run_trace(elf, insns, funcs):
 
 
 ORDER = [
-    "hybrid_70x16", "linear_70x16", "forward_70x16", "tanh16", "update_70x16", "update_biases_70x16",
-    "update_clamped_70x16", "leak_70x16",
+    "hybrid_70x16", "linear_70x16", "forward_70x16", "tanh16", "update_70x16", "update_full_70x16",
+    "update_biases_70x16", "update_clamped_70x16", "leak_70x16",
     "hybrid_140x32", "linear_140x32", "forward_140x32", "tanh32", "update_140x32", "leak_140x32",
 ]
 

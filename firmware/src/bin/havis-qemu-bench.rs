@@ -60,6 +60,20 @@ mod image {
     /// One 500 us sample period at 25 MHz.
     const DEADLINE_TICKS: u32 = MPS2_SYSTICK_HZ / 2_000;
 
+    /// A bare network as the hybrid controller builds it (seeded, biases held, the default
+    /// update blocks unless `blocks` says otherwise), with weight bound `wmax`.
+    fn bench_net<const INPUTS: usize, const HIDDEN: usize>(
+        wmax: f32,
+        biases: bool,
+        blocks: usize,
+    ) -> Option<Mlp<INPUTS, HIDDEN>> {
+        let lim = MlpLimits::new(wmax, 20.0).ok()?;
+        Mlp::seeded(0x0048_4156_4953, lim).with_bias_learning(biases).with_update_blocks(blocks).ok()
+    }
+
+    /// `HybridConfig::DEFAULT.update_blocks`, what the hybrid controllers run.
+    const BLOCKS: usize = havis_core::controller::hybrid::HybridConfig::DEFAULT.update_blocks;
+
     fn healthy(r: &DigestRun) -> bool {
         r.stats.controller_faults == 0 && r.stats.nonfinite_commands == 0 && r.stats.sensor_fault_events == 0
     }
@@ -92,8 +106,7 @@ mod image {
     /// The reference network's parts, timed one by one (see the module doc).
     fn parts(t: &mut SysTickCounter) {
         const MASK: u32 = <SysTickCounter as TickSource>::MASK;
-        let Ok(lim) = MlpLimits::new(32.0, 20.0) else { return };
-        let mut net = Mlp::<70, 16>::seeded(0x0048_4156_4953, lim).with_bias_learning(false);
+        let Some(mut net) = bench_net::<70, 16>(32.0, false, BLOCKS) else { return };
         let mut rng = SplitMix64::new(3);
         let mut x = [0.0f32; 70];
         let (mut fwd, mut upd, mut tanh) = (Acc::default(), Acc::default(), Acc::default());
@@ -126,7 +139,7 @@ mod image {
             }
         }
         fwd.print("forward_borrowed (1120 MACs + 16 tanh)", overhead);
-        upd.print("backward_update_with (1120 weight updates + bounds)", overhead);
+        upd.print("backward_update_with (70 x 16 / update_blocks weight updates + bounds)", overhead);
         tanh.print("16 x nn::arith::tanh", overhead);
     }
 
@@ -172,6 +185,7 @@ mod image {
             trace_mark_in_tanh32 = 12;
             trace_mark_in_update_biases_70x16 = 13;
             trace_mark_in_update_clamped_70x16 = 14;
+            trace_mark_in_update_full_70x16 = 15;
         }
 
         /// A tick source that marks the timed part of each loop step instead of reading a
@@ -227,8 +241,7 @@ mod image {
 
         /// The network's parts one by one, as `parts` times them.
         fn net_parts<const INPUTS: usize, const HIDDEN: usize>(marks: [fn(); 4], pairs: u32) {
-            let Ok(lim) = MlpLimits::new(32.0, 20.0) else { return };
-            let mut net = Mlp::<INPUTS, HIDDEN>::seeded(0x0048_4156_4953, lim).with_bias_learning(false);
+            let Some(mut net) = bench_net::<INPUTS, HIDDEN>(32.0, false, BLOCKS) else { return };
             let mut rng = SplitMix64::new(3);
             let mut x = [0.0f32; INPUTS];
             let mut hs = [0.0f32; HIDDEN];
@@ -258,15 +271,16 @@ mod image {
             }
         }
 
-        /// The update's optional parts at the reference size: with bias learning on, and with
-        /// every row on the clamped path (a weight bound below the initial weights).
+        /// The update's variants at the reference size: with bias learning on, with every row
+        /// on the clamped path (a weight bound below the initial weights), and with every
+        /// unit's input weights stepped (one update block).
         fn update_variants(pairs: u32) {
-            for (mark, wmax, biases) in [
-                (trace_mark_in_update_biases_70x16 as fn(), 32.0, true),
-                (trace_mark_in_update_clamped_70x16, 0.02, false),
+            for (mark, wmax, biases, blocks) in [
+                (trace_mark_in_update_biases_70x16 as fn(), 32.0, true, BLOCKS),
+                (trace_mark_in_update_clamped_70x16, 0.02, false, BLOCKS),
+                (trace_mark_in_update_full_70x16, 32.0, false, 1),
             ] {
-                let Ok(lim) = MlpLimits::new(wmax, 20.0) else { return };
-                let mut net = Mlp::<70, 16>::seeded(0x0048_4156_4953, lim).with_bias_learning(biases);
+                let Some(mut net) = bench_net::<70, 16>(wmax, biases, blocks) else { return };
                 let mut rng = SplitMix64::new(3);
                 let mut x = [0.0f32; 70];
                 for _ in 0..pairs {

@@ -215,6 +215,11 @@ pub struct Mlp<const INPUTS: usize, const HIDDEN: usize> {
     learn_biases: bool,
     /// Hidden unit whose weights [`Mlp::leak_next_unit`] decays next.
     leak_cursor: usize,
+    /// Number of blocks of hidden units whose input weights are stepped in turn
+    /// ([`Mlp::with_update_blocks`]; 1: every unit every step).
+    update_blocks: usize,
+    /// Block whose input weights the next learning step moves.
+    update_block: usize,
     /// Upper bound of `max_i |w1[j][i]|` per hidden unit, so that a learning step only
     /// clamps a row that could reach `weight_max` (see the learning step).
     row_bound: [f32; HIDDEN],
@@ -249,6 +254,8 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             cache: Cache::Empty,
             learn_biases: true,
             leak_cursor: 0,
+            update_blocks: 1,
+            update_block: 0,
             row_bound: [0.0; HIDDEN],
             bounds_stale: true,
         }
@@ -265,6 +272,40 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     pub const fn with_bias_learning(mut self, on: bool) -> Self {
         self.learn_biases = on;
         self
+    }
+
+    /// Step the input weights (`w1`, and `b1` when biases learn) of one block of hidden
+    /// units per learning step, the blocks in a fixed round-robin order; the output weights
+    /// `w2` (and `b2`) are stepped every time. `blocks = 1` (the default) steps every weight.
+    ///
+    /// Block `p` of `B` is the units `p H / B .. (p + 1) H / B` (integer division; every unit
+    /// in exactly one block, consecutive units so that the row-pair kernels still apply),
+    /// block 0 first after construction and [`Mlp::reseed`], the next block after every
+    /// step that moves the weights. The NLMS factor `k = lr V_L / ||phi||^2` is that of the
+    /// whole network; the moved block's input weights take `B k g_j x` (`B` steps' worth,
+    /// since each block moves once every `B` steps), `w2` takes `k h` as before. Over a
+    /// cycle of `B` steps with a slowly varying input this is the full step on average; for
+    /// one input the output moves by at most `B lr V_L` (when one block carries all of
+    /// `||phi||^2`), so NLMS stability asks `B lr < 2` (checked by `HybridConfig`).
+    ///
+    /// It saves `1 - 1/B` of the per-weight update work, the largest part of a learning
+    /// step; the forward pass is unchanged. Refused unless `blocks` is in `1..=HIDDEN`.
+    pub const fn with_update_blocks(mut self, blocks: usize) -> Result<Self, ParamError> {
+        if blocks == 0 || blocks > HIDDEN {
+            return Err(ParamError {
+                field: "update_blocks",
+                value: blocks as f64,
+                allowed: "in 1..=HIDDEN (the network's hidden units)",
+            });
+        }
+        self.update_blocks = blocks;
+        self.update_block = 0;
+        Ok(self)
+    }
+
+    /// Blocks of [`Mlp::with_update_blocks`].
+    pub const fn update_blocks(&self) -> usize {
+        self.update_blocks
     }
 
     /// A freshly initialised network ([`MlpWeights::seeded`]): output 0 for every input.
@@ -288,6 +329,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         self.weights = MlpWeights::seeded(seed);
         self.cache = Cache::Empty;
         self.leak_cursor = 0;
+        self.update_block = 0;
         self.measure_row_bounds();
     }
 
@@ -471,6 +513,14 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         if !k.is_finite() {
             return Err(StepError::NonFinite);
         }
+        // This step's block of units (all of them for one block) and its input weights' step
+        // factor: `blocks` steps' worth, since each block moves once every `blocks` steps
+        // (exactly `k` for one block: the product by 1.0 is exact).
+        let blocks = self.update_blocks.clamp(1, HIDDEN.max(1));
+        let block = self.update_block % blocks;
+        let rows = block * HIDDEN / blocks..(block + 1) * HIDDEN / blocks;
+        self.update_block = (block + 1) % blocks;
+        let kb = k * blocks as f32;
         let m = self.limits.weight_max;
         if self.bounds_stale {
             self.measure_row_bounds();
@@ -487,8 +537,18 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         let w = &mut self.weights;
         let mut kg = [0.0f32; HIDDEN];
         let mut fast = [false; HIDDEN];
-        for (((kgj, fj), gj), rb) in kg.iter_mut().zip(fast.iter_mut()).zip(&g).zip(&mut self.row_bound) {
-            *kgj = k * gj;
+        let (Some(gb), Some(kg), Some(fast), Some(bounds), Some(w1), Some(b1)) = (
+            g.get(rows.clone()),
+            kg.get_mut(rows.clone()),
+            fast.get_mut(rows.clone()),
+            self.row_bound.get_mut(rows.clone()),
+            w.w1.get_mut(rows.clone()),
+            w.b1.get_mut(rows.clone()),
+        ) else {
+            return Ok(());
+        };
+        for (((kgj, fj), gj), rb) in kg.iter_mut().zip(fast.iter_mut()).zip(gb).zip(bounds.iter_mut()) {
+            *kgj = kb * gj;
             let grown = *rb * ROUNDING_SLACK + (*kgj * xnorm).abs() * ROUNDING_SLACK;
             *fj = grown <= BOUND_MARGIN * m;
             if *fj {
@@ -496,7 +556,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             }
         }
         // Unclamped rows two at a time (x read once per pair), the rest one by one.
-        let (pairs, _) = w.w1.as_chunks_mut::<2>();
+        let (pairs, last) = w1.as_chunks_mut::<2>();
         for ((rows, kgp), fp) in pairs.iter_mut().zip(kg.as_chunks::<2>().0).zip(fast.as_chunks::<2>().0) {
             let [r0, r1] = rows;
             match (fp[0], fp[1]) {
@@ -506,12 +566,10 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
                 (false, false) => {}
             }
         }
-        if HIDDEN % 2 == 1 {
-            if let (Some(row), Some(kgj), Some(true)) = (w.w1.last_mut(), kg.last(), fast.last()) {
-                axpy(row, *kgj, x);
-            }
+        if let (Some(row), Some(kgj), Some(true)) = (last.first_mut(), kg.last(), fast.last()) {
+            axpy(row, *kgj, x);
         }
-        for (((row, kgj), fj), rb) in w.w1.iter_mut().zip(&kg).zip(&fast).zip(&mut self.row_bound) {
+        for (((row, kgj), fj), rb) in w1.iter_mut().zip(kg.iter()).zip(fast.iter()).zip(bounds.iter_mut()) {
             if *fj {
                 continue;
             }
@@ -525,7 +583,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             *rb = top;
         }
         if self.learn_biases {
-            for (b1, kgj) in w.b1.iter_mut().zip(&kg) {
+            for (b1, kgj) in b1.iter_mut().zip(kg.iter()) {
                 *b1 = bound(*b1 + kgj, m);
             }
             w.b2 = bound(w.b2 + k, m);
@@ -677,8 +735,8 @@ mod tests {
         // `forward_borrowed` / `backward_update_with` dispatch (AVX2 on a host that has it);
         // `forward_lanes` / `update_lanes` inlined here are the baseline build of the same
         // source, the one the Cortex-M4F runs. Both sizes, clamps included (huge rate).
-        fn run<const NI: usize, const NH: usize>(lr: f32, wmax: f32) {
-            let mut a = Mlp::<NI, NH>::seeded(17, limits(wmax, 20.0));
+        fn run<const NI: usize, const NH: usize>(lr: f32, wmax: f32, blocks: usize) {
+            let mut a = Mlp::<NI, NH>::seeded(17, limits(wmax, 20.0)).with_update_blocks(blocks).unwrap();
             let mut b = a.clone();
             let mut r = SplitMix64::new(18);
             for n in 0..3000 {
@@ -699,9 +757,103 @@ mod tests {
             }
         }
         std::println!("AVX2 copy in use: {}", crate::nn::simd::uses_avx2());
-        run::<70, 16>(0.5, 0.3);
-        run::<140, 32>(0.5, 0.3);
-        run::<12, 5>(0.02, 32.0);
+        run::<70, 16>(0.5, 0.3, 1);
+        run::<140, 32>(0.5, 0.3, 1);
+        run::<12, 5>(0.02, 32.0, 1);
+        run::<70, 16>(0.5, 0.3, 8);
+        run::<140, 32>(0.2, 0.3, 8);
+        run::<12, 5>(0.02, 32.0, 3); // uneven blocks (1, 2, 2 units)
+    }
+
+    /// The rows block `p` of `blocks` moves (the documented `p H / B .. (p + 1) H / B`).
+    fn block_rows(p: usize, blocks: usize, h: usize) -> std::ops::Range<usize> {
+        p * h / blocks..(p + 1) * h / blocks
+    }
+
+    #[test]
+    fn update_blocks_move_one_block_by_blocks_times_the_full_step() {
+        // From the same state, one step with B blocks against one with every weight: the
+        // moved block's input weights take B times the full step, every other row stays
+        // bit for bit, w2 (and b2) take exactly the full step; the blocks come in turn.
+        fn check<const NI: usize, const NH: usize>(blocks: usize, biases: bool) {
+            let mut r = SplitMix64::new(40 + blocks as u64);
+            let w = random_weights::<NI, NH>(blocks as u64, 0.5);
+            let full = Mlp::<NI, NH>::from_weights(w, limits(8.0, 20.0)).with_bias_learning(biases);
+            let mut part = full.clone().with_update_blocks(blocks).unwrap();
+            for p in 0..2 * blocks {
+                let mut one = Mlp::from_weights(*part.weights(), limits(8.0, 20.0)).with_bias_learning(biases);
+                let before = *part.weights();
+                let x: [f32; NI] = random_input(&mut r, 1.0);
+                assert_eq!(part.forward(&x).to_bits(), one.forward(&x).to_bits());
+                part.backward_update(0.3, 0.05).unwrap();
+                one.backward_update(0.3, 0.05).unwrap();
+                let (a, b) = (part.weights(), one.weights());
+                let moved = block_rows(p % blocks, blocks, NH);
+                for j in 0..NH {
+                    for i in 0..NI {
+                        let (dp, df) = (a.w1[j][i] - before.w1[j][i], b.w1[j][i] - before.w1[j][i]);
+                        if moved.contains(&j) {
+                            // Storing w + step rounds by half an ulp of |w| < 0.5 (1.5e-8): once
+                            // in dp, once in df, which B multiplies; plus the rounding of k B.
+                            let tol = (1 + blocks) as f32 * 1.5e-8 + 1e-6 * (blocks as f32 * df).abs();
+                            assert!(
+                                (dp - blocks as f32 * df).abs() <= tol,
+                                "B {blocks} step {p} w1[{j}][{i}]: {dp:e} vs {df:e}"
+                            );
+                        } else {
+                            assert_eq!(
+                                a.w1[j][i].to_bits(),
+                                before.w1[j][i].to_bits(),
+                                "B {blocks} step {p} row {j} moved"
+                            );
+                        }
+                    }
+                    let db = a.b1[j] - before.b1[j];
+                    if biases && moved.contains(&j) {
+                        assert!((db - blocks as f32 * (b.b1[j] - before.b1[j])).abs() <= 1e-6, "b1[{j}]");
+                    } else if !moved.contains(&j) {
+                        assert_eq!(db, 0.0, "b1[{j}]");
+                    }
+                }
+                assert_eq!(a.w2.map(f32::to_bits), b.w2.map(f32::to_bits));
+                assert_eq!(a.b2.to_bits(), b.b2.to_bits());
+                // The comparison bites: the full step moved every row.
+                assert!((0..NH).all(|j| b.w1[j] != before.w1[j]));
+            }
+        }
+        check::<70, 16>(8, false);
+        check::<12, 5>(5, true);
+        check::<12, 5>(2, true); // blocks of 2 and 3 units
+        check::<12, 5>(1, false);
+    }
+
+    #[test]
+    fn update_blocks_restart_at_block_0_and_bad_counts_are_refused() {
+        let mut net = Mlp::<12, 5>::seeded(3, limits(8.0, 20.0)).with_update_blocks(5).unwrap();
+        assert_eq!(net.update_blocks(), 5);
+        let mut r = SplitMix64::new(9);
+        let moved_row = |net: &mut Mlp<12, 5>, r: &mut SplitMix64| {
+            let before = *net.weights();
+            let x: [f32; 12] = random_input(r, 1.0);
+            net.forward(&x);
+            net.backward_update(0.5, 0.1).unwrap();
+            (0..5).filter(|&j| net.weights().w1[j] != before.w1[j]).collect::<Vec<_>>()
+        };
+        // A seeded network has w2 = 0 (so g = 0 and no w1 row would move): give w2 values.
+        let mut w = *net.weights();
+        w.w2 = [0.5, -0.4, 0.3, -0.2, 0.1];
+        net.set_weights_flat(&w.iter().copied().collect::<Vec<_>>()).unwrap();
+        let order: Vec<Vec<usize>> = (0..7).map(|_| moved_row(&mut net, &mut r)).collect();
+        assert_eq!(order, [vec![0], vec![1], vec![2], vec![3], vec![4], vec![0], vec![1]]);
+        // Reseeding starts again at block 0.
+        net.reseed(3);
+        net.set_weights_flat(&w.iter().copied().collect::<Vec<_>>()).unwrap();
+        assert_eq!(moved_row(&mut net, &mut r), [0]);
+        for bad in [0, 6] {
+            let e = Mlp::<12, 5>::seeded(3, limits(8.0, 20.0)).with_update_blocks(bad).unwrap_err();
+            assert_eq!(e.field, "update_blocks", "{bad}");
+            assert_eq!(e.value, bad as f64);
+        }
     }
 
     #[test]
