@@ -127,9 +127,7 @@ mod image {
                 *h = core::hint::black_box(*xv) * 1.5;
             }
             let d = t.ticks();
-            for h in hs.iter_mut() {
-                *h = tanh_under_test(core::hint::black_box(*h));
-            }
+            havis_core::nn::simd::tanh_in_place(core::hint::black_box(&mut hs));
             let e = t.ticks();
             core::hint::black_box(&hs);
             if n >= 64 {
@@ -140,7 +138,7 @@ mod image {
         }
         fwd.print("forward_borrowed (1120 MACs + 16 tanh)", overhead);
         upd.print("backward_update_with (70 x 16 / update_blocks weight updates + bounds)", overhead);
-        tanh.print("16 x nn::arith::tanh", overhead);
+        tanh.print("16 x tanh (nn::simd::tanh_in_place)", overhead);
     }
 
     /// Trace mode (`-semihosting-config ...,arg=trace`, used by `scripts/m4_cycles.py`): a
@@ -263,9 +261,7 @@ mod image {
                 net.leak_next_unit(core::hint::black_box(0.9995));
                 trace_mark_out();
                 marks[3]();
-                for h in hs.iter_mut() {
-                    *h = super::tanh_under_test(core::hint::black_box(*h));
-                }
+                havis_core::nn::simd::tanh_in_place(core::hint::black_box(&mut hs));
                 trace_mark_out();
                 core::hint::black_box(&hs);
             }
@@ -322,13 +318,44 @@ mod image {
         }
     }
 
-    /// The activation timed by the `tanh` parts.
-    #[inline(always)]
-    fn tanh_under_test(x: f32) -> f32 {
-        havis_core::nn::arith::tanh(x)
+    /// Does the network's tanh kernel give the bits of `nn::arith::tanh`? Every 65 537th
+    /// `f32` bit pattern (65 536 values, every exponent and both signs) and the special
+    /// values, 16 at a time; NaN only has to stay NaN. Prints the count of differences.
+    fn tanh_kernel_matches() -> bool {
+        let mut bad = 0u32;
+        let mut total = 0u32;
+        let mut buf = [0.0f32; 16];
+        let specials =
+            [0.0f32, -0.0, 9.5, -9.5, 9.02, 1e-30, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, 0.5, -0.5, 3.0];
+        let mut bits = 0u32;
+        let mut n = 0usize;
+        let check = |buf: &mut [f32; 16], len: usize, bad: &mut u32, total: &mut u32| {
+            let want = buf.map(havis_core::nn::arith::tanh);
+            havis_core::nn::simd::tanh_in_place(&mut buf[..len]);
+            for (g, w) in buf[..len].iter().zip(&want) {
+                *total += 1;
+                if !(g.to_bits() == w.to_bits() || (g.is_nan() && w.is_nan())) {
+                    *bad += 1;
+                }
+            }
+        };
+        loop {
+            buf[n] = f32::from_bits(bits);
+            n += 1;
+            if n == 16 {
+                check(&mut buf, 16, &mut bad, &mut total);
+                n = 0;
+            }
+            let Some(next) = bits.checked_add(65_537) else { break };
+            bits = next;
+        }
+        buf[..specials.len()].copy_from_slice(&specials);
+        check(&mut buf, specials.len(), &mut bad, &mut total); // 12: an even count
+        check(&mut buf, 11, &mut bad, &mut total); // odd: the last one through the Rust path
+        hprintln!("tanh kernel: {} of {} values differ from nn::arith::tanh", bad, total);
+        bad == 0
     }
 
-    /// `SYS_GET_CMDLINE` (0x15): does the semihosting command line contain `trace`?
     fn trace_requested() -> bool {
         let mut buf = [0u8; 64];
         let mut block = [buf.as_mut_ptr() as u32, buf.len() as u32];
@@ -395,6 +422,7 @@ mod image {
         let r = fxlms_controller::<128>(&cfg).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
         ok &= r.as_ref().map(|r| report("fxlms-64", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
         parts(&mut systick);
+        ok &= tanh_kernel_matches();
         // The controller state lives on the stack (no .bss/.data): its size is the RAM it takes.
         hprintln!(
             "ram: LinearLoop {} B, HybridController<10,70,16> {} B, HybridController<20,140,32> {} B, SamplingLoop<ref hybrid> {} B",

@@ -105,11 +105,11 @@ pub fn axpy(w: &mut [f32], k: f32, x: &[f32]) {
 /// ulp of 1 in `f32`); the clamp keeps `2^k` below in range.
 pub const TANH_CLAMP: f32 = 9.5;
 /// `2 log2(e)`, rounded to `f32`: `e^(2a) = 2^(a 2 log2 e)`.
-const TWO_LOG2_E: f32 = 2.885_39;
+pub(crate) const TWO_LOG2_E: f32 = 2.885_39;
 /// `p(f) = 1 + f (c1 + f (c2 + f (c3 + f (c4 + f c5))))` ~ `2^f` on `[0, 1)`: the relative
 /// minimax fit with `p(0) = 1` and `p(1) = 2` imposed (Lawson-weighted least squares; 9.2e-8
 /// relative in exact arithmetic). All coefficients are positive.
-const EXP2_C: [f32; 5] = [0.693_151_7, 0.240_159_27, 0.055_818_677, 0.008_990_995, 0.001_879_318_6];
+pub(crate) const EXP2_C: [f32; 5] = [0.693_151_7, 0.240_159_27, 0.055_818_677, 0.008_990_995, 0.001_879_318_6];
 
 /// Hyperbolic tangent in `f32`, the network's activation.
 ///

@@ -5,7 +5,7 @@
 //! and be flashed), copies of its bounds ([`MlpLimits`], validated once) and the cache of
 //! the last forward pass (hidden activations, unclamped output, optionally the input).
 //!
-//! Per sample: [`Mlp::forward`] (about `2 INPUTS HIDDEN` FLOPs and `HIDDEN` [`arith::tanh`]), then,
+//! Per sample: [`Mlp::forward`] (about `2 INPUTS HIDDEN` FLOPs and `HIDDEN` [`crate::nn::arith::tanh`]), then,
 //! after the command has left, [`Mlp::backward_update`] (about `2 INPUTS HIDDEN` FLOPs).
 //! Units: inputs are normalised (dimensionless, O(1)), the output is volts at the coil.
 //!
@@ -47,7 +47,7 @@
 //! mostly the 1 120 weights touched twice per sample (forward ~3.7 cycles, update ~5 cycles
 //! each: `VLDM`/`VSTM` + `VMUL` + `VADD`); see `firmware/README.md`.
 
-use crate::nn::arith::{self, axpy, dot};
+use crate::nn::arith::{axpy, dot};
 use crate::nn::simd::{axpy2, dot2};
 use crate::params::ParamError;
 use crate::rng::SplitMix64;
@@ -402,39 +402,39 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         crate::nn::simd::forward(self, x)
     }
 
+    /// The pre-activations `h_j = dot(w1[j], x) + b1[j]` two rows per pass over `x` (each
+    /// row's sum is still `dot(row, x)`, the same bits): on the M4F it saves a load per MAC.
+    /// The portable and Cortex-M4F path of [`Mlp::forward_lanes`].
+    #[inline(always)]
+    pub(crate) fn pre_activations_paired(w: &MlpWeights<INPUTS, HIDDEN>, x: &[f32; INPUTS], h: &mut [f32; HIDDEN]) {
+        let (pairs, last) = w.w1.as_chunks::<2>();
+        let (hp, hl) = h.as_chunks_mut::<2>();
+        for ((rows, hj), bj) in pairs.iter().zip(hp.iter_mut()).zip(w.b1.as_chunks::<2>().0) {
+            let [a0, a1] = dot2(&rows[0], &rows[1], x);
+            *hj = [a0 + bj[0], a1 + bj[1]];
+        }
+        if let (Some(row), Some(hj), Some(bj)) = (last.first(), hl.first_mut(), w.b1.last()) {
+            *hj = dot(row, x) + *bj;
+        }
+    }
+
     /// The forward pass in the arithmetic of [`crate::nn::arith`] (every target; the host
     /// compiles it a second time for AVX2, see [`crate::nn::simd`]).
     ///
-    /// `PAIRED`: two rows per pass over `x` (each row's sum is still `dot(row, x)`, the same
-    /// bits): on the M4F it saves a load per MAC; the host's vectoriser does better with one
-    /// row at a time (it would pair the two rows' lanes in a register instead of a row's
-    /// eight lanes).
+    /// `pre` fills the pre-activations `dot(w1[j], x) + b1[j]` ([`Mlp::pre_activations_paired`]
+    /// or a kernel with the same bits: the host's AVX2 one takes four rows at a time), `dot`
+    /// is [`crate::nn::arith::dot`] or a kernel with the same bits.
     #[inline(always)]
-    /// `dot`: [`arith::dot`] or a kernel with the same bits (the host's AVX2 one).
-    pub(crate) fn forward_lanes<const PAIRED: bool, D: Fn(&[f32], &[f32]) -> f32>(
-        &mut self,
-        x: &[f32; INPUTS],
-        dot: D,
-    ) -> f32 {
+    pub(crate) fn forward_lanes<P, D>(&mut self, x: &[f32; INPUTS], pre: P, dot: D) -> f32
+    where
+        P: Fn(&MlpWeights<INPUTS, HIDDEN>, &[f32; INPUTS], &mut [f32; HIDDEN]),
+        D: Fn(&[f32], &[f32]) -> f32,
+    {
         let w = &self.weights;
-        if PAIRED {
-            let (pairs, last) = w.w1.as_chunks::<2>();
-            let (hp, hl) = self.h.as_chunks_mut::<2>();
-            for ((rows, hj), bj) in pairs.iter().zip(hp.iter_mut()).zip(w.b1.as_chunks::<2>().0) {
-                let [a0, a1] = dot2(&rows[0], &rows[1], x);
-                *hj = [a0 + bj[0], a1 + bj[1]];
-            }
-            if let (Some(row), Some(hj), Some(bj)) = (last.first(), hl.first_mut(), w.b1.last()) {
-                *hj = dot(row, x) + *bj;
-            }
-        } else {
-            for ((hj, row), bj) in self.h.iter_mut().zip(&w.w1).zip(&w.b1) {
-                *hj = dot(row, x) + *bj;
-            }
-        }
+        pre(w, x, &mut self.h);
         // Guard sum of the pre-activations (sequential, j increasing), then the activations.
         let a_sum = self.h.iter().fold(0.0f32, |s, a| s + a);
-        arith::tanh_in_place(&mut self.h);
+        crate::nn::simd::tanh_in_place(&mut self.h);
         let z = dot(&w.w2, &self.h) + w.b2;
         if !(a_sum + z).is_finite() {
             self.cache = Cache::Empty;
@@ -599,6 +599,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
 mod tests {
     extern crate std;
     use super::*;
+    use crate::nn::arith;
     use std::vec::Vec;
 
     const I: usize = 12;
@@ -625,7 +626,7 @@ mod tests {
         x
     }
 
-    /// The activation of the forward pass ([`arith::tanh`]) in exact (f64) arithmetic: the
+    /// The activation of the forward pass ([`crate::nn::arith::tanh`]) in exact (f64) arithmetic: the
     /// same formula without the f32 roundings, so that the finite differences below are taken
     /// of the function the network computes. It differs from tanh by < 1e-7, and its slope
     /// from 1 - tanh^2 (what back-propagation uses) by < 1e-5 relative.
@@ -742,7 +743,7 @@ mod tests {
             for n in 0..3000 {
                 let x: [f32; NI] = random_input(&mut r, 1.5);
                 let ya = a.forward_borrowed(&x);
-                let yb = b.forward_lanes::<true, _>(&x, dot);
+                let yb = b.forward_lanes(&x, Mlp::pre_activations_paired, dot);
                 assert_eq!(ya.to_bits(), yb.to_bits(), "step {n}");
                 let e = 20.0 * (2.0 * x[0] - x[NI - 1]) - ya;
                 assert_eq!(a.backward_update_with(&x, e, lr), b.update_lanes(&x, e, lr));

@@ -86,9 +86,9 @@ mod avx2 {
             let (va, vb) = unsafe { (_mm256_loadu_ps(a.as_ptr().add(8 * c)), _mm256_loadu_ps(b.as_ptr().add(8 * c))) };
             s = _mm256_add_ps(s, _mm256_mul_ps(va, vb));
         }
-        let rem = (n - 8 * full) as i32;
+        let rem = n - 8 * full;
         if rem > 0 {
-            let mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(rem), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7));
+            let mask = tail_mask(rem);
             // SAFETY: the mask enables lanes 0..rem only, and 8 full + rem = n is in bounds of
             // both slices; masked-off lanes are not read.
             let (va, vb) = unsafe {
@@ -96,18 +96,94 @@ mod avx2 {
             };
             s = _mm256_add_ps(s, _mm256_mul_ps(va, vb));
         }
+        let u = tree_u(s);
+        _mm_cvtss_f32(_mm_add_ss(u, _mm_shuffle_ps::<0b01>(u, u))) // u_0 + u_1
+    }
+
+    /// The first two levels of the tree: lanes 0, 1 of the result are `u_0`, `u_1`.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn tree_u(s: __m256) -> __m128 {
         let t = _mm_add_ps(_mm256_castps256_ps128(s), _mm256_extractf128_ps::<1>(s)); // s_k + s_{k+4}
-        let u = _mm_add_ps(t, _mm_movehl_ps(t, t)); // t_k + t_{k+2}
-        let r = _mm_add_ss(u, _mm_shuffle_ps::<0b01>(u, u)); // u_0 + u_1
-        _mm_cvtss_f32(r)
+        _mm_add_ps(t, _mm_movehl_ps(t, t)) // t_k + t_{k+2}
+    }
+
+    /// Mask of the first `rem` lanes (`0 <= rem < 8`).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn tail_mask(rem: usize) -> __m256i {
+        _mm256_cmpgt_epi32(_mm256_set1_epi32(rem as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7))
+    }
+
+    /// `[dot(r[0], x), .., dot(r[3], x)] + b`, each bit for bit [`dot`]: four rows against
+    /// one `x` (loaded once per chunk for the four), so that four independent chains of
+    /// additions are in flight; the four trees' last level is one vector addition. Every row
+    /// must have `x.len()` elements (the network's rows do; checked, else `None`).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub fn dot4_plus(r: [&[f32]; 4], x: &[f32], b: [f32; 4]) -> Option<[f32; 4]> {
+        let n = x.len();
+        if r.iter().any(|row| row.len() != n) {
+            return None;
+        }
+        let full = n / 8;
+        let mut s = [_mm256_setzero_ps(); 4];
+        for c in 0..full {
+            // SAFETY: 8 c + 8 <= n = x.len() = every row's length: all reads are in bounds.
+            let xv = unsafe { _mm256_loadu_ps(x.as_ptr().add(8 * c)) };
+            for (sk, row) in s.iter_mut().zip(r) {
+                // SAFETY: as above.
+                let a = unsafe { _mm256_loadu_ps(row.as_ptr().add(8 * c)) };
+                *sk = _mm256_add_ps(*sk, _mm256_mul_ps(a, xv));
+            }
+        }
+        let rem = n - 8 * full;
+        if rem > 0 {
+            let mask = tail_mask(rem);
+            // SAFETY: the mask enables lanes 0..rem only, and 8 full + rem = n is in bounds of
+            // x and of every row; masked-off lanes are not read.
+            let xv = unsafe { _mm256_maskload_ps(x.as_ptr().add(8 * full), mask) };
+            for (sk, row) in s.iter_mut().zip(r) {
+                // SAFETY: as above.
+                let a = unsafe { _mm256_maskload_ps(row.as_ptr().add(8 * full), mask) };
+                *sk = _mm256_add_ps(*sk, _mm256_mul_ps(a, xv));
+            }
+        }
+        // u of rows 0..4 (lanes 0, 1 each), transposed into [u_0 of rows 0..4] and [u_1 ...].
+        let [u0, u1, u2, u3] = [tree_u(s[0]), tree_u(s[1]), tree_u(s[2]), tree_u(s[3])];
+        let a = _mm_unpacklo_ps(u0, u1); // u0_0 u0_1 u1_0 u1_1 (rows 0, 1)
+        let c = _mm_unpacklo_ps(u2, u3); // rows 2, 3
+        let first = _mm_movelh_ps(a, c); // u_0 of rows 0..4
+        let second = _mm_movehl_ps(c, a); // u_1 of rows 0..4
+        let sum = _mm_add_ps(_mm_add_ps(first, second), _mm_setr_ps(b[0], b[1], b[2], b[3]));
+        let mut out = [0.0f32; 4];
+        // SAFETY: out has 4 floats.
+        unsafe { _mm_storeu_ps(out.as_mut_ptr(), sum) };
+        Some(out)
     }
 }
 
 #[cfg(all(target_arch = "x86_64", not(target_feature = "avx2")))]
 #[target_feature(enable = "avx2")]
 fn forward_avx2<const I: usize, const H: usize>(net: &mut Mlp<I, H>, x: &[f32; I]) -> f32 {
-    // The closure inherits this function's target features: avx2::dot is safe to call here.
-    net.forward_lanes::<false, _>(x, |a, b| avx2::dot(a, b))
+    // The closures inherit this function's target features: the avx2 kernels are safe to
+    // call here. Rows four at a time, the rest one by one.
+    let pre = |w: &crate::nn::MlpWeights<I, H>, x: &[f32; I], h: &mut [f32; H]| {
+        let (quads, rest) = w.w1.as_chunks::<4>();
+        let (hq, hr) = h.as_chunks_mut::<4>();
+        let (bq, br) = w.b1.as_chunks::<4>();
+        for ((rows, hj), bj) in quads.iter().zip(hq.iter_mut()).zip(bq) {
+            let r = [&rows[0][..], &rows[1][..], &rows[2][..], &rows[3][..]];
+            // Always Some: every row has I elements.
+            if let Some(v) = avx2::dot4_plus(r, x, *bj) {
+                *hj = v;
+            }
+        }
+        for ((row, hj), bj) in rest.iter().zip(hr.iter_mut()).zip(br) {
+            *hj = avx2::dot(row, x) + *bj;
+        }
+    };
+    net.forward_lanes(x, pre, |a, b| avx2::dot(a, b))
 }
 
 #[cfg(all(target_arch = "x86_64", not(target_feature = "avx2")))]
@@ -129,7 +205,7 @@ pub(crate) fn forward<const I: usize, const H: usize>(net: &mut Mlp<I, H>, x: &[
         // SAFETY: the CPU and the OS support AVX2 (detect::avx2: CPUID and XCR0).
         return unsafe { forward_avx2(net, x) };
     }
-    net.forward_lanes::<true, _>(x, crate::nn::arith::dot)
+    net.forward_lanes(x, Mlp::pre_activations_paired, crate::nn::arith::dot)
 }
 
 /// The learning step on the best copy for this machine.
@@ -157,22 +233,27 @@ pub(crate) fn update<const I: usize, const H: usize>(
 /// The partial last chunk and the lane tree stay in Rust ([`crate::nn::arith`]).
 #[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
 mod m4 {
-    use crate::nn::arith::{reduce, LANES};
+    use crate::nn::arith::LANES;
 
-    /// Lane sums of the full chunks of two rows against `x` (`n8` chunks, `n8 >= 1`).
-    #[inline(always)]
-    fn lanes2(a0: &[f32], a1: &[f32], x: &[f32], n8: usize) -> ([f32; LANES], [f32; LANES]) {
-        let mut s0 = [0.0f32; LANES];
-        let mut s1 = [0.0f32; LANES];
-        debug_assert!(n8 >= 1 && 8 * n8 <= a0.len().min(a1.len()).min(x.len()));
-        // SAFETY: reads 8 n8 floats from each of a0, a1 and x, all in bounds (n8 <= len / 8,
-        // checked by the caller), writes the 8 + 8 lane sums into s0 and s1 (arrays of 8 on
-        // this frame); every FPU register used is declared clobbered (the compiler saves the
-        // callee-saved s16-s31), the pointer and counter registers are inout, flags clobbered.
-        unsafe {
-            core::arch::asm!(
-                "vldmia {o0}, {{s0-s7}}",
-                "vldmia {o1}, {{s8-s15}}",
+    /// +0.0 for the sixteen lane sums (one `VLDM`, 17 cycles).
+    static ZERO16: [f32; 16] = [0.0; 16];
+
+    /// The row-pair kernel: zero the 2 x 8 lane sums, `n8` chunks of eight (`VLDM`, eight
+    /// `VMUL`, eight `VADD` per row, the input chunk loaded once for both rows), the tail of
+    /// `R < 8` elements into lanes `0..R` (single `VLDR`s, which pipeline), and the two lane
+    /// trees interleaved; the sums come out of `s0` and `s8`. The tail's registers are listed
+    /// per lane, `(x, product, byte offset, lane of row 0, lane of row 1)`: a `VLDM` register
+    /// list is fixed in the instruction, so each `R` is its own instance of this one template.
+    macro_rules! dot2_kernel {
+        ($x:ident, $a:ident, $b:ident, $n8:ident, [$(($xr:literal, $p:literal, $off:literal, $l0:literal, $l1:literal)),*]) => {{
+            let (r0, r1): (u32, u32);
+            // SAFETY: reads 8 n8 + R floats from each of x, a0, a1 (the caller checks n8 >= 1
+            // and 8 n8 + R = their common length) and ZERO16; writes only registers, every
+            // one declared (the compiler saves the callee-saved s16-s31); the pointers and the
+            // counter are inout, the flags clobbered.
+            unsafe {
+                core::arch::asm!(
+                "vldmia {z}, {{s0-s15}}",
                 "2:",
                 "vldmia {x}!, {{s16-s23}}",
                 "vldmia {a}!, {{s24-s31}}",
@@ -211,22 +292,49 @@ mod m4 {
                 "vadd.f32 s15, s15, s31",
                 "subs {n}, {n}, #1",
                 "bne 2b",
-                "vstmia {o0}, {{s0-s7}}",
-                "vstmia {o1}, {{s8-s15}}",
-                x = inout(reg) x.as_ptr() => _,
-                a = inout(reg) a0.as_ptr() => _,
-                b = inout(reg) a1.as_ptr() => _,
-                n = inout(reg) n8 => _,
-                o0 = in(reg) s0.as_mut_ptr(),
-                o1 = in(reg) s1.as_mut_ptr(),
+                $(concat!("vldr ", $xr, ", [{x}, ", $off, "]"),)*
+                $(concat!("vldr ", $p, ", [{a}, ", $off, "]"),)*
+                $(concat!("vmul.f32 ", $p, ", ", $p, ", ", $xr),)*
+                $(concat!("vadd.f32 ", $l0, ", ", $l0, ", ", $p),)*
+                $(concat!("vldr ", $p, ", [{b}, ", $off, "]"),)*
+                $(concat!("vmul.f32 ", $p, ", ", $p, ", ", $xr),)*
+                $(concat!("vadd.f32 ", $l1, ", ", $l1, ", ", $p),)*
+                // t_k = s_k + s_{k+4}, both rows
+                "vadd.f32 s0, s0, s4",
+                "vadd.f32 s8, s8, s12",
+                "vadd.f32 s1, s1, s5",
+                "vadd.f32 s9, s9, s13",
+                "vadd.f32 s2, s2, s6",
+                "vadd.f32 s10, s10, s14",
+                "vadd.f32 s3, s3, s7",
+                "vadd.f32 s11, s11, s15",
+                // u_k = t_k + t_{k+2}
+                "vadd.f32 s0, s0, s2",
+                "vadd.f32 s8, s8, s10",
+                "vadd.f32 s1, s1, s3",
+                "vadd.f32 s9, s9, s11",
+                // u_0 + u_1, out through core registers (an FPU register output needs the
+                // double-precision `vfp2` feature, which the M4F has not)
+                "vadd.f32 s0, s0, s1",
+                "vadd.f32 s8, s8, s9",
+                "vmov {r0}, s0",
+                "vmov {r1}, s8",
+                z = in(reg) ZERO16.as_ptr(),
+                r0 = out(reg) r0,
+                r1 = out(reg) r1,
+                x = inout(reg) $x => _,
+                a = inout(reg) $a => _,
+                b = inout(reg) $b => _,
+                n = inout(reg) $n8 => _,
                 out("s0") _, out("s1") _, out("s2") _, out("s3") _, out("s4") _, out("s5") _, out("s6") _, out("s7") _,
                 out("s8") _, out("s9") _, out("s10") _, out("s11") _, out("s12") _, out("s13") _, out("s14") _, out("s15") _,
                 out("s16") _, out("s17") _, out("s18") _, out("s19") _, out("s20") _, out("s21") _, out("s22") _, out("s23") _,
                 out("s24") _, out("s25") _, out("s26") _, out("s27") _, out("s28") _, out("s29") _, out("s30") _, out("s31") _,
-                options(nostack),
-            );
-        }
-        (s0, s1)
+                options(nostack, readonly),
+                );
+            }
+            [f32::from_bits(r0), f32::from_bits(r1)]
+        }};
     }
 
     /// [`crate::nn::arith::dot2`], bit for bit.
@@ -237,13 +345,189 @@ mod m4 {
         if n8 == 0 {
             return crate::nn::arith::dot2(a0, a1, x);
         }
-        let (mut s0, mut s1) = lanes2(a0, a1, x, n8);
-        let tail = LANES * n8;
-        for (l, ((v0, v1), xv)) in a0[tail..n].iter().zip(&a1[tail..n]).zip(&x[tail..n]).enumerate().take(LANES) {
-            s0[l] += v0 * xv;
-            s1[l] += v1 * xv;
+        let (xp, ap, bp) = (x.as_ptr(), a0.as_ptr(), a1.as_ptr());
+        // n % 8 is a constant wherever the rows are arrays (the network's are): one arm stays.
+        match n % LANES {
+            0 => dot2_kernel!(xp, ap, bp, n8, []),
+            1 => dot2_kernel!(xp, ap, bp, n8, [("s16", "s24", "#0", "s0", "s8")]),
+            2 => dot2_kernel!(xp, ap, bp, n8, [("s16", "s24", "#0", "s0", "s8"), ("s17", "s25", "#4", "s1", "s9")]),
+            3 => dot2_kernel!(
+                xp,
+                ap,
+                bp,
+                n8,
+                [("s16", "s24", "#0", "s0", "s8"), ("s17", "s25", "#4", "s1", "s9"), ("s18", "s26", "#8", "s2", "s10")]
+            ),
+            4 => dot2_kernel!(
+                xp,
+                ap,
+                bp,
+                n8,
+                [
+                    ("s16", "s24", "#0", "s0", "s8"),
+                    ("s17", "s25", "#4", "s1", "s9"),
+                    ("s18", "s26", "#8", "s2", "s10"),
+                    ("s19", "s27", "#12", "s3", "s11")
+                ]
+            ),
+            5 => dot2_kernel!(
+                xp,
+                ap,
+                bp,
+                n8,
+                [
+                    ("s16", "s24", "#0", "s0", "s8"),
+                    ("s17", "s25", "#4", "s1", "s9"),
+                    ("s18", "s26", "#8", "s2", "s10"),
+                    ("s19", "s27", "#12", "s3", "s11"),
+                    ("s20", "s28", "#16", "s4", "s12")
+                ]
+            ),
+            6 => dot2_kernel!(
+                xp,
+                ap,
+                bp,
+                n8,
+                [
+                    ("s16", "s24", "#0", "s0", "s8"),
+                    ("s17", "s25", "#4", "s1", "s9"),
+                    ("s18", "s26", "#8", "s2", "s10"),
+                    ("s19", "s27", "#12", "s3", "s11"),
+                    ("s20", "s28", "#16", "s4", "s12"),
+                    ("s21", "s29", "#20", "s5", "s13")
+                ]
+            ),
+            7 => dot2_kernel!(
+                xp,
+                ap,
+                bp,
+                n8,
+                [
+                    ("s16", "s24", "#0", "s0", "s8"),
+                    ("s17", "s25", "#4", "s1", "s9"),
+                    ("s18", "s26", "#8", "s2", "s10"),
+                    ("s19", "s27", "#12", "s3", "s11"),
+                    ("s20", "s28", "#16", "s4", "s12"),
+                    ("s21", "s29", "#20", "s5", "s13"),
+                    ("s22", "s30", "#24", "s6", "s14")
+                ]
+            ),
+            _ => [0.0; 2], // n % 8 < 8
         }
-        [reduce(&s0), reduce(&s1)]
+    }
+
+    /// The constants of [`crate::nn::arith::tanh`] in the order the kernel loads them
+    /// (`s16`-`s24`): clamp, `2 log2 e`, `c5 .. c1`, 1, 2.
+    static TANH_K: [f32; 9] = {
+        use crate::nn::arith::{EXP2_C, TANH_CLAMP, TWO_LOG2_E};
+        [TANH_CLAMP, TWO_LOG2_E, EXP2_C[4], EXP2_C[3], EXP2_C[2], EXP2_C[1], EXP2_C[0], 1.0, 2.0]
+    };
+
+    /// [`crate::nn::arith::tanh`] of every element in place, bit for bit: two elements per
+    /// pass with their operations interleaved (no instruction waits for the one before), the
+    /// constants loaded once, the Horner steps as `VMUL` + `VADD` (the rounding of Rust's
+    /// `p * f + c`; LLVM emits the chained `VMLA`, 3 cycles, and stalls on every step). An
+    /// odd last element goes through the Rust function.
+    #[inline(always)]
+    pub fn tanh_in_place(v: &mut [f32]) {
+        let (pairs, last) = v.as_chunks_mut::<2>();
+        if !pairs.is_empty() {
+            // SAFETY: reads and writes 2 floats per pair of `pairs` (in bounds: pairs.len()
+            // pairs from its start), reads the 9 of TANH_K; every register written is declared
+            // (FPU ones clobbered, the compiler saves s16-s31; two core scratch registers);
+            // the pointer and the counter are inout, the flags clobbered.
+            unsafe {
+                core::arch::asm!(
+                    "vldmia {k}, {{s16-s24}}",
+                    "2:",
+                    "vldmia {p}, {{s0-s1}}",
+                    "vabs.f32 s2, s0",
+                    "vabs.f32 s3, s1",
+                    // a = min(|x|, clamp), NaN passing (unordered is not "gt")
+                    "vcmp.f32 s2, s16",
+                    "vmrs APSR_nzcv, fpscr",
+                    "it gt",
+                    "vmovgt.f32 s2, s16",
+                    "vcmp.f32 s3, s16",
+                    "vmrs APSR_nzcv, fpscr",
+                    "it gt",
+                    "vmovgt.f32 s3, s16",
+                    // y = a 2 log2 e, k = trunc(y) (NaN -> 0), f = y - k
+                    "vmul.f32 s4, s2, s17",
+                    "vmul.f32 s5, s3, s17",
+                    "vcvt.s32.f32 s6, s4",
+                    "vcvt.s32.f32 s7, s5",
+                    "vcvt.f32.s32 s8, s6",
+                    "vcvt.f32.s32 s9, s7",
+                    "vsub.f32 s8, s4, s8",
+                    "vsub.f32 s9, s5, s9",
+                    // p = ((((c5 f + c4) f + c3) f + c2) f + c1) f + 1
+                    "vmul.f32 s10, s18, s8",
+                    "vmul.f32 s11, s18, s9",
+                    "vadd.f32 s10, s10, s19",
+                    "vadd.f32 s11, s11, s19",
+                    "vmul.f32 s10, s10, s8",
+                    "vmul.f32 s11, s11, s9",
+                    "vadd.f32 s10, s10, s20",
+                    "vadd.f32 s11, s11, s20",
+                    "vmul.f32 s10, s10, s8",
+                    "vmul.f32 s11, s11, s9",
+                    "vadd.f32 s10, s10, s21",
+                    "vadd.f32 s11, s11, s21",
+                    "vmul.f32 s10, s10, s8",
+                    "vmul.f32 s11, s11, s9",
+                    "vadd.f32 s10, s10, s22",
+                    "vadd.f32 s11, s11, s22",
+                    "vmul.f32 s10, s10, s8",
+                    "vmul.f32 s11, s11, s9",
+                    "vadd.f32 s10, s10, s23",
+                    "vadd.f32 s11, s11, s23",
+                    // e = p 2^k: k added to the exponent bits
+                    "vmov {t0}, s10",
+                    "vmov {t1}, s6",
+                    "add {t0}, {t0}, {t1}, lsl #23",
+                    "vmov s10, {t0}",
+                    "vmov {t0}, s11",
+                    "vmov {t1}, s7",
+                    "add {t0}, {t0}, {t1}, lsl #23",
+                    "vmov s11, {t0}",
+                    // r = 1 - 2 / (1 + e)
+                    "vadd.f32 s10, s10, s23",
+                    "vadd.f32 s11, s11, s23",
+                    "vdiv.f32 s12, s24, s10",
+                    "vdiv.f32 s13, s24, s11",
+                    "vsub.f32 s12, s23, s12",
+                    "vsub.f32 s13, s23, s13",
+                    // the sign of x
+                    "vmov {t0}, s12",
+                    "vmov {t1}, s0",
+                    "and {t1}, {t1}, #0x80000000",
+                    "orr {t0}, {t0}, {t1}",
+                    "vmov s12, {t0}",
+                    "vmov {t0}, s13",
+                    "vmov {t1}, s1",
+                    "and {t1}, {t1}, #0x80000000",
+                    "orr {t0}, {t0}, {t1}",
+                    "vmov s13, {t0}",
+                    "vstmia {p}!, {{s12-s13}}",
+                    "subs {n}, {n}, #1",
+                    "bne 2b",
+                    k = in(reg) TANH_K.as_ptr(),
+                    p = inout(reg) pairs.as_mut_ptr() => _,
+                    n = inout(reg) pairs.len() => _,
+                    t0 = out(reg) _,
+                    t1 = out(reg) _,
+                    out("s0") _, out("s1") _, out("s2") _, out("s3") _, out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+                    out("s8") _, out("s9") _, out("s10") _, out("s11") _, out("s12") _, out("s13") _,
+                    out("s16") _, out("s17") _, out("s18") _, out("s19") _, out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+                    out("s24") _,
+                    options(nostack),
+                );
+            }
+        }
+        for h in last.iter_mut() {
+            *h = crate::nn::arith::tanh(*h);
+        }
     }
 
     /// [`crate::nn::arith::axpy2`], bit for bit: `w0 += k0 x`, `w1 += k1 x`.
@@ -336,6 +620,20 @@ pub(crate) fn dot2(a0: &[f32], a1: &[f32], x: &[f32]) -> [f32; 2] {
     }
 }
 
+/// [`crate::nn::arith::tanh`] of every element in place, as the network's forward pass runs
+/// it (the M4F kernel on the Cortex-M4F, same bits).
+#[inline(always)]
+pub fn tanh_in_place(v: &mut [f32]) {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
+    {
+        m4::tanh_in_place(v)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf", target_os = "none")))]
+    {
+        crate::nn::arith::tanh_in_place(v)
+    }
+}
+
 /// Two rows' updates ([`crate::nn::arith::axpy2`]; the M4F kernel on the Cortex-M4F).
 #[inline(always)]
 pub(crate) fn axpy2(w0: &mut [f32], w1: &mut [f32], k0: f32, k1: f32, x: &[f32]) {
@@ -372,5 +670,34 @@ mod tests {
                 assert_eq!(v.to_bits(), arith::dot(&a, &b).to_bits(), "n {n} scale {scale}");
             }
         }
+    }
+
+    #[test]
+    fn avx2_four_rows_give_the_bits_of_four_dots_plus_bias() {
+        if !super::uses_avx2() {
+            std::println!("no AVX2 on this machine: nothing to compare");
+            return;
+        }
+        let mut r = SplitMix64::new(32);
+        let mut v =
+            |n: usize, scale: f32| -> Vec<f32> { (0..n).map(|_| crate::nn::symmetric_f32(&mut r) * scale).collect() };
+        for n in 0..=150 {
+            for scale in [1.0f32, 1e-30, 1e30] {
+                let rows = [v(n, scale), v(n, 1.0), v(n, scale), v(n, 3.0)];
+                let x = v(n, 1.0);
+                let b = [0.25, -1.5, 0.0, 1e-3];
+                let r4 = [&rows[0][..], &rows[1][..], &rows[2][..], &rows[3][..]];
+                // SAFETY: AVX2 is available (checked above).
+                let got = unsafe { super::avx2::dot4_plus(r4, &x, b) }.unwrap();
+                for k in 0..4 {
+                    let want = arith::dot(&rows[k], &x) + b[k];
+                    assert_eq!(got[k].to_bits(), want.to_bits(), "n {n} scale {scale} row {k}");
+                }
+            }
+        }
+        // Rows of another length than x are refused, not read out of bounds.
+        let (a, x) = (v(9, 1.0), v(10, 1.0));
+        // SAFETY: AVX2 is available.
+        assert!(unsafe { super::avx2::dot4_plus([&x, &x, &a, &x], &x, [0.0; 4]) }.is_none());
     }
 }
