@@ -1,5 +1,7 @@
-//! One plant step (linear exact, nonlinear RK4, 2-DOF rig) and one conditioning +
-//! linear-controller step, at the reference configuration (2 kHz).
+//! One plant step (linear exact, nonlinear RK4, 2-DOF rig), one conditioning +
+//! linear-controller step, and one whole closed-loop period of the sweep (SIL rig: linear
+//! plant, two noisy accelerometers, ADC, DAC; with no controller and with the reference
+//! hybrid), at the reference configuration (2 kHz).
 
 use std::hint::black_box;
 
@@ -52,5 +54,31 @@ fn controller_step(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, plant_steps, controller_step);
+/// What a continuous hybrid sweep step costs besides the network: the rig alone (plant,
+/// noise, converters, the `Sample`), its sensor read, and the whole period with the hybrid.
+fn closed_loop_period(c: &mut Criterion) {
+    use havis_core::controller::hybrid::{HybridConfig, ReferenceHybrid};
+    use havis_core::controller::Uncontrolled;
+    use havis_core::sim::{ClosedLoop, SensorConfig, SilRig};
+    let p = PlantParams::REFERENCE;
+    let rig = || {
+        SilRig::new(LinearPlant::new(&p, 2000.0, Excitation::reference(10.0)).unwrap(), SensorConfig::REFERENCE)
+            .unwrap()
+    };
+    let mut r = rig();
+    c.bench_function("sil_period/read_adc (plant outputs, 2 Box-Muller draws, 2 ADC codes)", |b| {
+        b.iter(|| black_box(r.read_adc()))
+    });
+    let mut cl = ClosedLoop::new(rig(), Uncontrolled);
+    c.bench_function("sil_period/uncontrolled (rig + loop)", |b| b.iter(|| black_box(cl.step().dac)));
+    let coeffs = ConditionerConfig::REFERENCE.coefficients().unwrap();
+    let g = Gains { kv: 1000.0, ka: 10.0, ..Gains::ZERO };
+    let cfg = HybridConfig { hybrid_start_s: 0.0, ..HybridConfig::DEFAULT };
+    let mut cl = ClosedLoop::new(rig(), ReferenceHybrid::new(&cfg, coeffs, &g).unwrap());
+    c.bench_function("sil_period/reference hybrid (rig + loop + compute + learn)", |b| {
+        b.iter(|| black_box(cl.step().dac))
+    });
+}
+
+criterion_group!(benches, plant_steps, controller_step, closed_loop_period);
 criterion_main!(benches);

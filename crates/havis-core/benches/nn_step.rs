@@ -126,8 +126,8 @@ fn best_ns(batches: usize, per: usize, mut f: impl FnMut()) -> f64 {
 /// The figures of the README table as best-of-batches (printed before criterion's).
 fn best_of_batches() {
     let limits = MlpLimits::new(32.0, 20.0).unwrap();
-    fn net_step<const I: usize, const H: usize>(limits: MlpLimits) -> f64 {
-        let mut net = Mlp::<I, H>::seeded(1, limits);
+    fn net_step<const I: usize, const H: usize>(limits: MlpLimits, blocks: usize) -> f64 {
+        let mut net = Mlp::<I, H>::seeded(1, limits).with_update_blocks(blocks).unwrap();
         let xs: Vec<[f32; I]> = (0..64).map(input).collect();
         let mut k = 0usize;
         best_ns(40, 5000, || {
@@ -138,8 +138,11 @@ fn best_of_batches() {
             black_box(y);
         })
     }
-    let a = net_step::<70, 16>(limits);
-    let b = net_step::<140, 32>(limits);
+    let blocks = HybridConfig::DEFAULT.update_blocks;
+    let a = net_step::<70, 16>(limits, 1);
+    let a8 = net_step::<70, 16>(limits, blocks);
+    let b = net_step::<140, 32>(limits, 1);
+    let b8 = net_step::<140, 32>(limits, blocks);
     let coeffs = ConditionerConfig::REFERENCE.coefficients().unwrap();
     let gains = Gains { kp: 0.0, kv: 150.0, ka: 2.0, kj: 0.0, kpb: 0.0, kvb: 0.0, kab: 0.0 };
     let cfg = HybridConfig { hybrid_start_s: 0.0, ..HybridConfig::DEFAULT };
@@ -153,7 +156,7 @@ fn best_of_batches() {
         black_box(o);
     });
     println!(
-        "best of 40 batches: network 70x16 step {a:.0} ns, 140x32 {b:.0} ns, hybrid period (incl. one sinf) {c:.0} ns; AVX2 copy: {}",
+        "best of 40 batches: network 70x16 step {a:.0} ns ({a8:.0} ns with {blocks} update blocks), 140x32 {b:.0} ns ({b8:.0} ns), hybrid period (incl. one sinf) {c:.0} ns; AVX2 copy: {}",
         havis_core::nn::simd::uses_avx2()
     );
 }

@@ -61,7 +61,7 @@ impl ConverterScale {
         if !value.is_finite() {
             return 0;
         }
-        let c = round_half_away(value / self.units_per_lsb());
+        let c = libm::round(value / self.units_per_lsb());
         if c >= self.max_code() as f64 {
             self.max_code()
         } else if c <= self.min_code() as f64 {
@@ -87,44 +87,9 @@ impl ConverterScale {
     }
 }
 
-/// `libm::round(q)` (nearest, halves away from zero; `+0.0` where it gives `-0.0`), without the library call
-/// (it runs three times per simulated period): for `|q| < 2^31` the truncation `t` is exact
-/// in `i64` and `q - t` is exact (both in the same binade or below), so comparing that
-/// fraction with `+/- 0.5` rounds exactly; beyond, `q` is returned as it is (an integer
-/// already for `|q| >= 2^52`, and far beyond every converter's rails, which are below 2^23).
-#[inline]
-fn round_half_away(q: f64) -> f64 {
-    if q.abs() < 2_147_483_648.0 {
-        let t = q as i64;
-        let f = q - t as f64;
-        (t + i64::from(f >= 0.5) - i64::from(f <= -0.5)) as f64
-    } else {
-        q
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn rounding_equals_libm_round() {
-        // Halves, their neighbours, signed zeros, small and large values, random draws.
-        let mut vals = std::vec![0.0, -0.0, 0.5, -0.5, 1.5, -1.5, 2.5, -2.5, 0.49999999999999994, 1e-300, 2147483647.5];
-        for k in -40..40 {
-            let h = k as f64 + 0.5;
-            vals.extend([h, f64::from_bits(h.to_bits() + 1), f64::from_bits(h.to_bits() - 1)]);
-        }
-        let mut r = crate::rng::SplitMix64::new(5);
-        for _ in 0..100_000 {
-            let u = r.uniform() - 0.5;
-            vals.extend([u * 70_000.0, u * 3.0, u * 1e12]);
-        }
-        for v in vals {
-            // Equal as numbers (the sign of a zero may differ: the code is `c as i32` either way).
-            assert_eq!(round_half_away(v), libm::round(v), "{v:e}");
-        }
-    }
 
     #[test]
     fn default_lsb_sizes() {

@@ -6,7 +6,8 @@
 //! the last forward pass (hidden activations, unclamped output, optionally the input).
 //!
 //! Per sample: [`Mlp::forward`] (about `2 INPUTS HIDDEN` FLOPs and `HIDDEN` [`crate::nn::arith::tanh`]), then,
-//! after the command has left, [`Mlp::backward_update`] (about `2 INPUTS HIDDEN` FLOPs).
+//! after the command has left, [`Mlp::backward_update`] (about `2 INPUTS HIDDEN / B` FLOPs for
+//! `B` update blocks, plus `2 INPUTS + 8 HIDDEN`).
 //! Units: inputs are normalised (dimensionless, O(1)), the output is volts at the coil.
 //!
 //! ## Learning rule (feedback-error learning, paper section 3)
@@ -42,10 +43,20 @@
 //!
 //! Arithmetic order is fixed in [`crate::nn::arith`] (eight-lane dot products with a fixed
 //! combination tree, unfused multiply and add, the activation), and every target runs exactly
-//! that order ([`crate::nn::simd`]), so results are bit-identical across targets. Cost on a
-//! Cortex-M4F (70 x 16): about 8 700 instructions and 15 800 estimated cycles per hybrid step,
-//! mostly the 1 120 weights touched twice per sample (forward ~3.7 cycles, update ~5 cycles
-//! each: `VLDM`/`VSTM` + `VMUL` + `VADD`); see `firmware/README.md`.
+//! that order ([`crate::nn::simd`]), so results are bit-identical across targets.
+//!
+//! ## Update blocks
+//! [`Mlp::with_update_blocks`]: the input weights of one block of hidden units move per step,
+//! by `B` times the step, the blocks in turn; `w2` every step. `B = 1` (this type's default)
+//! moves every weight; the hybrid controller's default is 8 (two of the reference's 16 units
+//! per sample), which leaves the reference sweep's isolation unchanged (see
+//! `HybridConfig::update_blocks`).
+//!
+//! Cost on a Cortex-M4F (70 x 16, 8 update blocks): about 5 500 instructions and 9 100
+//! estimated cycles per hybrid step (every weight updated: 8 700 and 15 800 before the
+//! kernels of [`crate::nn::simd`] were finished), mostly the 1 120 input weights read by the
+//! forward pass (~4.4 cycles each with the lane trees: `VLDM` + `VMUL` + `VADD` and a share
+//! of the input load); see `firmware/README.md`.
 
 use crate::nn::arith::{axpy, dot};
 use crate::nn::simd::{axpy2, dot2};
@@ -476,9 +487,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         let j = self.leak_cursor % HIDDEN.max(1);
         let w = &mut self.weights;
         if let (Some(row), Some(b1), Some(w2)) = (w.w1.get_mut(j), w.b1.get_mut(j), w.w2.get_mut(j)) {
-            for wi in row.iter_mut() {
-                *wi *= keep;
-            }
+            crate::nn::simd::scale(row, keep);
             *b1 *= keep;
             *w2 *= keep;
         }
@@ -507,7 +516,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         for ((gj, hj), w2j) in g.iter_mut().zip(&self.h).zip(&self.weights.w2) {
             *gj = *w2j * (1.0 - hj * hj);
         }
-        let x2 = dot(x, x);
+        let x2 = crate::nn::simd::dot_self(x);
         let phi2 = 1.0 + dot(&self.h, &self.h) + (1.0 + x2) * dot(&g, &g); // ||dV_N/dw||^2 >= 1
         let k = lr * v_l / phi2;
         if !k.is_finite() {
@@ -535,43 +544,27 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         // is the same bits either way.
         let xnorm = (x2 * 0.25 + 4.0) * 0.5 * NORM_SLACK;
         let w = &mut self.weights;
-        let mut kg = [0.0f32; HIDDEN];
-        let mut fast = [false; HIDDEN];
-        let (Some(gb), Some(kg), Some(fast), Some(bounds), Some(w1), Some(b1)) = (
-            g.get(rows.clone()),
-            kg.get_mut(rows.clone()),
-            fast.get_mut(rows.clone()),
-            self.row_bound.get_mut(rows.clone()),
-            w.w1.get_mut(rows.clone()),
-            w.b1.get_mut(rows.clone()),
-        ) else {
+        let (Some(gb), Some(bounds), Some(w1), Some(b1)) =
+            (g.get(rows.clone()), self.row_bound.get_mut(rows.clone()), w.w1.get_mut(rows.clone()), w.b1.get_mut(rows))
+        else {
             return Ok(());
         };
-        for (((kgj, fj), gj), rb) in kg.iter_mut().zip(fast.iter_mut()).zip(gb).zip(bounds.iter_mut()) {
-            *kgj = kb * gj;
-            let grown = *rb * ROUNDING_SLACK + (*kgj * xnorm).abs() * ROUNDING_SLACK;
-            *fj = grown <= BOUND_MARGIN * m;
-            if *fj {
+        // Per row: its step factor, and whether it stays clear of the bound (its tracked
+        // bound then grows by the step's largest possible move).
+        let plan = |gj: f32, rb: &mut f32| -> (f32, bool) {
+            let kgj = kb * gj;
+            let grown = *rb * ROUNDING_SLACK + (kgj * xnorm).abs() * ROUNDING_SLACK;
+            let fast = grown <= BOUND_MARGIN * m;
+            if fast {
                 *rb = grown;
             }
-        }
-        // Unclamped rows two at a time (x read once per pair), the rest one by one.
-        let (pairs, last) = w1.as_chunks_mut::<2>();
-        for ((rows, kgp), fp) in pairs.iter_mut().zip(kg.as_chunks::<2>().0).zip(fast.as_chunks::<2>().0) {
-            let [r0, r1] = rows;
-            match (fp[0], fp[1]) {
-                (true, true) => axpy2(r0, r1, kgp[0], kgp[1], x),
-                (true, false) => axpy(r0, kgp[0], x),
-                (false, true) => axpy(r1, kgp[1], x),
-                (false, false) => {}
-            }
-        }
-        if let (Some(row), Some(kgj), Some(true)) = (last.first_mut(), kg.last(), fast.last()) {
-            axpy(row, *kgj, x);
-        }
-        for (((row, kgj), fj), rb) in w1.iter_mut().zip(kg.iter()).zip(fast.iter()).zip(bounds.iter_mut()) {
-            if *fj {
-                continue;
+            (kgj, fast)
+        };
+        // One row alone: unclamped, or clamped per weight and its bound measured again.
+        let one = |row: &mut [f32; INPUTS], kgj: f32, fast: bool, rb: &mut f32| {
+            if fast {
+                axpy(row, kgj, x);
+                return;
             }
             let mut top = 0.0f32;
             for (wi, xi) in row.iter_mut().zip(x) {
@@ -581,11 +574,40 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
                 }
             }
             *rb = top;
-        }
-        if self.learn_biases {
-            for (b1, kgj) in b1.iter_mut().zip(kg.iter()) {
-                *b1 = bound(*b1 + kgj, m);
+        };
+        let learn_biases = self.learn_biases;
+        let bias = |b: &mut f32, kgj: f32| {
+            if learn_biases {
+                *b = bound(*b + kgj, m);
             }
+        };
+        // Rows two at a time (x read once per pair when both are unclamped), then an odd one.
+        let (rp, rl) = w1.as_chunks_mut::<2>();
+        let (gp, gl) = gb.as_chunks::<2>();
+        let (bp, bl) = bounds.as_chunks_mut::<2>();
+        let (b1p, b1l) = b1.as_chunks_mut::<2>();
+        for (((rows, gj), rb), b1j) in rp.iter_mut().zip(gp).zip(bp.iter_mut()).zip(b1p.iter_mut()) {
+            let [r0, r1] = rows;
+            let [rb0, rb1] = rb;
+            let (k0, f0) = plan(gj[0], rb0);
+            let (k1, f1) = plan(gj[1], rb1);
+            if f0 && f1 {
+                axpy2(r0, r1, k0, k1, x);
+            } else {
+                one(r0, k0, f0, rb0);
+                one(r1, k1, f1, rb1);
+            }
+            bias(&mut b1j[0], k0);
+            bias(&mut b1j[1], k1);
+        }
+        if let (Some(row), Some(gj), Some(rb), Some(b1j)) =
+            (rl.first_mut(), gl.first(), bl.first_mut(), b1l.first_mut())
+        {
+            let (kgj, fast) = plan(*gj, rb);
+            one(row, kgj, fast, rb);
+            bias(b1j, kgj);
+        }
+        if learn_biases {
             w.b2 = bound(w.b2 + k, m);
         }
         for (w2, hj) in w.w2.iter_mut().zip(&self.h) {

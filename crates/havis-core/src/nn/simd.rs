@@ -7,13 +7,18 @@
 //! - The AVX2 copy is the same Rust code under `#[target_feature(enable = "avx2")]`: LLVM
 //!   vectorises the eight lanes into one 256-bit register instead of two 128-bit ones. The
 //!   operations, their order and their rounding are the source's, so both copies give the
-//!   same bits (tested in `mlp.rs`). FMA is not enabled: Rust never contracts `a * b + c`,
+//!   same bits (tested in `mlp.rs`). The pre-activations are AVX2 intrinsics, four rows per
+//!   pass over the input (four independent chains of additions in flight, the four trees'
+//!   last level one vector addition), tested against the definition for every length. FMA is not enabled: Rust never contracts `a * b + c`,
 //!   and the order is defined unfused for the Cortex-M4F anyway.
 //! - Detection without `std`: CPUID leaf 1 (OSXSAVE, AVX) and leaf 7 (AVX2), and XCR0 (the
 //!   OS saves the YMM state), once, cached in an atomic. Anything else (another
 //!   architecture, or a build that already targets AVX2) runs the one compiled copy.
-//! - This is the only module of the crate with `unsafe`: the XGETBV read and the calls into
-//!   the AVX2 copies, each with its `SAFETY` line.
+//! - On the Cortex-M4F the row-pair dot products, the row-pair update and the activation are
+//!   hand-scheduled `asm!` kernels with the same bits (`m4`; the QEMU digest equals the
+//!   host's, and the bench image checks the activation kernel value by value).
+//! - This is the only module of the crate with `unsafe`: the XGETBV read, the AVX2
+//!   intrinsics and the M4F `asm!`, each with its `SAFETY` line.
 #![allow(unsafe_code)]
 
 use crate::nn::mlp::{Mlp, StepError};
@@ -230,7 +235,10 @@ pub(crate) fn update<const I: usize, const H: usize>(
 /// `VMUL` + `VADD`) and interleaves single `VLDR`s with it, so no load pipelines with another
 /// (2 cycles each). Here each chunk of eight is one `VLDM` (1 + 8 cycles), eight `VMUL` and
 /// eight `VADD` into registers that the next instruction does not read (no result stall).
-/// The partial last chunk and the lane tree stay in Rust ([`crate::nn::arith`]).
+/// The forward kernel does a row pair whole (zeroed lanes, chunks, the partial last chunk
+/// with pipelined single `VLDR`s, both lane trees), so no lane sum goes through memory;
+/// the update kernel leaves the partial chunk to Rust. The activation has its own kernel
+/// (two elements at a time, `tanh_in_place`).
 #[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
 mod m4 {
     use crate::nn::arith::LANES;
@@ -413,6 +421,168 @@ mod m4 {
                 ]
             ),
             _ => [0.0; 2], // n % 8 < 8
+        }
+    }
+
+    /// `x . x` in the defined order: the row-pair kernel's template for one row against
+    /// itself (each chunk loaded once, eight `VMUL` of a register by itself, eight `VADD`),
+    /// one tree; `R` as there.
+    macro_rules! sumsq_kernel {
+        ($x:ident, $n8:ident, [$(($xr:literal, $p:literal, $off:literal, $l:literal)),*]) => {{
+            let r: u32;
+            // SAFETY: reads 8 n8 + R floats of x (the caller checks n8 >= 1 and 8 n8 + R =
+            // x.len()) and 8 of ZERO16; writes only registers, every one declared; the
+            // pointer and the counter are inout, the flags clobbered.
+            unsafe {
+                core::arch::asm!(
+                "vldmia {z}, {{s0-s7}}",
+                "2:",
+                "vldmia {x}!, {{s16-s23}}",
+                "vmul.f32 s24, s16, s16",
+                "vmul.f32 s25, s17, s17",
+                "vmul.f32 s26, s18, s18",
+                "vmul.f32 s27, s19, s19",
+                "vmul.f32 s28, s20, s20",
+                "vmul.f32 s29, s21, s21",
+                "vmul.f32 s30, s22, s22",
+                "vmul.f32 s31, s23, s23",
+                "vadd.f32 s0, s0, s24",
+                "vadd.f32 s1, s1, s25",
+                "vadd.f32 s2, s2, s26",
+                "vadd.f32 s3, s3, s27",
+                "vadd.f32 s4, s4, s28",
+                "vadd.f32 s5, s5, s29",
+                "vadd.f32 s6, s6, s30",
+                "vadd.f32 s7, s7, s31",
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                $(concat!("vldr ", $xr, ", [{x}, ", $off, "]"),)*
+                $(concat!("vmul.f32 ", $p, ", ", $xr, ", ", $xr),)*
+                $(concat!("vadd.f32 ", $l, ", ", $l, ", ", $p),)*
+                "vadd.f32 s0, s0, s4",
+                "vadd.f32 s1, s1, s5",
+                "vadd.f32 s2, s2, s6",
+                "vadd.f32 s3, s3, s7",
+                "vadd.f32 s0, s0, s2",
+                "vadd.f32 s1, s1, s3",
+                "vadd.f32 s0, s0, s1",
+                "vmov {r}, s0",
+                z = in(reg) ZERO16.as_ptr(),
+                r = out(reg) r,
+                x = inout(reg) $x => _,
+                n = inout(reg) $n8 => _,
+                out("s0") _, out("s1") _, out("s2") _, out("s3") _, out("s4") _, out("s5") _, out("s6") _, out("s7") _,
+                out("s16") _, out("s17") _, out("s18") _, out("s19") _, out("s20") _, out("s21") _, out("s22") _, out("s23") _,
+                out("s24") _, out("s25") _, out("s26") _, out("s27") _, out("s28") _, out("s29") _, out("s30") _, out("s31") _,
+                options(nostack, readonly),
+                );
+            }
+            f32::from_bits(r)
+        }};
+    }
+
+    /// `crate::nn::arith::dot(x, x)`, bit for bit.
+    #[inline(always)]
+    pub fn dot_self(x: &[f32]) -> f32 {
+        let n8 = x.len() / LANES;
+        if n8 == 0 {
+            return crate::nn::arith::dot(x, x);
+        }
+        let xp = x.as_ptr();
+        match x.len() % LANES {
+            0 => sumsq_kernel!(xp, n8, []),
+            1 => sumsq_kernel!(xp, n8, [("s16", "s24", "#0", "s0")]),
+            2 => sumsq_kernel!(xp, n8, [("s16", "s24", "#0", "s0"), ("s17", "s25", "#4", "s1")]),
+            3 => sumsq_kernel!(
+                xp,
+                n8,
+                [("s16", "s24", "#0", "s0"), ("s17", "s25", "#4", "s1"), ("s18", "s26", "#8", "s2")]
+            ),
+            4 => sumsq_kernel!(
+                xp,
+                n8,
+                [
+                    ("s16", "s24", "#0", "s0"),
+                    ("s17", "s25", "#4", "s1"),
+                    ("s18", "s26", "#8", "s2"),
+                    ("s19", "s27", "#12", "s3")
+                ]
+            ),
+            5 => sumsq_kernel!(
+                xp,
+                n8,
+                [
+                    ("s16", "s24", "#0", "s0"),
+                    ("s17", "s25", "#4", "s1"),
+                    ("s18", "s26", "#8", "s2"),
+                    ("s19", "s27", "#12", "s3"),
+                    ("s20", "s28", "#16", "s4")
+                ]
+            ),
+            6 => sumsq_kernel!(
+                xp,
+                n8,
+                [
+                    ("s16", "s24", "#0", "s0"),
+                    ("s17", "s25", "#4", "s1"),
+                    ("s18", "s26", "#8", "s2"),
+                    ("s19", "s27", "#12", "s3"),
+                    ("s20", "s28", "#16", "s4"),
+                    ("s21", "s29", "#20", "s5")
+                ]
+            ),
+            7 => sumsq_kernel!(
+                xp,
+                n8,
+                [
+                    ("s16", "s24", "#0", "s0"),
+                    ("s17", "s25", "#4", "s1"),
+                    ("s18", "s26", "#8", "s2"),
+                    ("s19", "s27", "#12", "s3"),
+                    ("s20", "s28", "#16", "s4"),
+                    ("s21", "s29", "#20", "s5"),
+                    ("s22", "s30", "#24", "s6")
+                ]
+            ),
+            _ => 0.0, // len % 8 < 8
+        }
+    }
+
+    /// `w *= k` element-wise, bit for bit: chunks of eight through `VLDM`, eight `VMUL`,
+    /// `VSTM`; the partial chunk in Rust.
+    #[inline(always)]
+    pub fn scale(w: &mut [f32], k: f32) {
+        let n8 = w.len() / LANES;
+        if n8 > 0 {
+            // SAFETY: reads and writes 8 n8 floats of w (n8 = len / 8); every FPU register
+            // used is declared clobbered; k arrives as bits in a core register.
+            unsafe {
+                core::arch::asm!(
+                    "vmov s0, {k}",
+                    "2:",
+                    "vldmia {p}, {{s8-s15}}",
+                    "vmul.f32 s8, s8, s0",
+                    "vmul.f32 s9, s9, s0",
+                    "vmul.f32 s10, s10, s0",
+                    "vmul.f32 s11, s11, s0",
+                    "vmul.f32 s12, s12, s0",
+                    "vmul.f32 s13, s13, s0",
+                    "vmul.f32 s14, s14, s0",
+                    "vmul.f32 s15, s15, s0",
+                    "subs {n}, {n}, #1",
+                    "vstmia {p}!, {{s8-s15}}",
+                    "bne 2b",
+                    p = inout(reg) w.as_mut_ptr() => _,
+                    n = inout(reg) n8 => _,
+                    k = in(reg) k.to_bits(),
+                    out("s0") _,
+                    out("s8") _, out("s9") _, out("s10") _, out("s11") _, out("s12") _, out("s13") _, out("s14") _, out("s15") _,
+                    options(nostack),
+                );
+            }
+        }
+        for v in w[LANES * n8..].iter_mut() {
+            *v *= k;
         }
     }
 
@@ -631,6 +801,34 @@ pub fn tanh_in_place(v: &mut [f32]) {
     #[cfg(not(all(target_arch = "arm", target_abi = "eabihf", target_os = "none")))]
     {
         crate::nn::arith::tanh_in_place(v)
+    }
+}
+
+/// `dot(x, x)` ([`crate::nn::arith::dot`]; the M4F kernel on the Cortex-M4F).
+#[inline(always)]
+pub(crate) fn dot_self(x: &[f32]) -> f32 {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
+    {
+        m4::dot_self(x)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf", target_os = "none")))]
+    {
+        crate::nn::arith::dot(x, x)
+    }
+}
+
+/// `w *= k` element-wise (the M4F kernel on the Cortex-M4F).
+#[inline(always)]
+pub(crate) fn scale(w: &mut [f32], k: f32) {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
+    {
+        m4::scale(w, k)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf", target_os = "none")))]
+    {
+        for v in w.iter_mut() {
+            *v *= k;
+        }
     }
 }
 
