@@ -50,9 +50,13 @@ impl ConverterScale {
         -(1i32 << (self.bits - 1))
     }
 
-    /// Physical units per LSB: `2 full_scale / 2^bits`.
+    /// Physical units per LSB: `2 full_scale / 2^bits`, computed as the product with
+    /// `2^-bits` built from its exponent bits: the same real number, so the same rounding as
+    /// the division (and the same value), without an `f64` division on every conversion (five
+    /// per simulated period). `bits` is at most 24 once validated; up to 1022 is exact.
     pub fn units_per_lsb(&self) -> f64 {
-        2.0 * self.full_scale / (1u64 << self.bits) as f64
+        let inv = f64::from_bits(1023u64.saturating_sub(self.bits as u64) << 52); // 2^-bits
+        2.0 * self.full_scale * inv
     }
 
     /// Quantise a physical value to the nearest code, saturating at the rails.
@@ -97,6 +101,17 @@ mod tests {
         assert!((a.units_per_lsb() - 40.0 / 65_536.0).abs() < 1e-15);
         assert_eq!(a.max_code(), 32_767);
         assert_eq!(a.min_code(), -32_768);
+    }
+
+    #[test]
+    fn lsb_is_the_division_bit_for_bit() {
+        for bits in 2..=24u32 {
+            for fs in [20.0, 10.0, 1.0, 3.7, 1e-300, 1e300, 0.1, 123.456] {
+                let c = ConverterScale { bits, full_scale: fs };
+                let want = 2.0 * fs / (1u64 << bits) as f64;
+                assert_eq!(c.units_per_lsb().to_bits(), want.to_bits(), "bits {bits} fs {fs:e}");
+            }
+        }
     }
 
     #[test]

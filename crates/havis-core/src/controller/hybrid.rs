@@ -28,8 +28,8 @@
 //! conditioner (its filter states stay clean) and that sample outputs 0 V; a non-finite
 //! `V_L` (poisoned filters) also clears the conditioner and outputs 0 V.
 //!
-//! Cost at the reference size (70 inputs, 16 hidden): about 4.6 kFLOP per period, see
-//! `benches/nn_step.rs`.
+//! Cost at the reference size (70 inputs, 16 hidden): about 2.9 kFLOP per period with the
+//! default 8 update blocks (4.9 k moving every weight), see `benches/nn_step.rs`.
 
 use crate::conditioning::{Conditioner, ConditionerCoeffs, SIGNALS};
 use crate::controller::gains::Gains;
