@@ -13,9 +13,11 @@
 //!   `0-1 s` is its mass feedback with the reference and the secondary-path replica running,
 //!   `1-3 s` adds the FIR and its update).
 //!
-//! Then a breakdown of the reference network alone (`Mlp<70, 16>`, seeded, inputs uniform in
-//! `[-1, 1)`, 64 forward/update pairs after 64 warm-up pairs): `forward_borrowed`,
-//! `backward_update_with`, and 16 `nn::arith::tanh` calls, each net of the SysTick-read overhead.
+//! Then a breakdown of the reference network alone (`Mlp<70, 16>`, seeded, the hybrid's
+//! default update blocks, inputs uniform in `[-1, 1)`, 64 forward/update pairs after 64 warm-up
+//! pairs): `forward_borrowed`, `backward_update_with`, and the activation of 16 units
+//! (`nn::simd::tanh_in_place`), each net of the SysTick-read overhead; then a check of that
+//! activation kernel against `nn::arith::tanh`, value by value (a difference fails the run).
 //!
 //! Trace mode (semihosting argument `trace`, `scripts/m4_cycles.py` runs it): a short run of
 //! the two hybrid sizes in the same rig and loop (20 linear steps, then 150 / 50 hybrid steps)
@@ -33,7 +35,8 @@
 //! SysTick x 5/4), not cycles, of steps 2-8 of the sampling loop; the simulated plant and the
 //! digest's own bookkeeping are outside the timed part. Overruns of the emulated 500 us
 //! deadline are reported, not fatal (the 140x32 network is expected to exceed it). Exit 0,
-//! or 2 on a controller fault / non-finite command, 101 panic, 102 hard fault.
+//! or 2 on a controller fault / non-finite command or a tanh kernel difference, 101 panic,
+//! 102 hard fault.
 //! Run: `cd firmware && cargo run --release --bin havis-qemu-bench`.
 #![cfg_attr(target_os = "none", no_std, no_main)]
 #![deny(unsafe_code)]
