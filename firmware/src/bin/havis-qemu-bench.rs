@@ -13,9 +13,11 @@
 //!   `0-1 s` is its mass feedback with the reference and the secondary-path replica running,
 //!   `1-3 s` adds the FIR and its update).
 //!
-//! Then a breakdown of the reference network alone (`Mlp<70, 16>`, seeded, inputs uniform in
-//! `[-1, 1)`, 64 forward/update pairs after 64 warm-up pairs): `forward_borrowed`,
-//! `backward_update_with`, and 16 `nn::arith::tanh` calls, each net of the SysTick-read overhead.
+//! Then a breakdown of the reference network alone (`Mlp<70, 16>`, seeded, the hybrid's
+//! default update blocks, inputs uniform in `[-1, 1)`, 64 forward/update pairs after 64 warm-up
+//! pairs): `forward_borrowed`, `backward_update_with`, and the activation of 16 units
+//! (`nn::simd::tanh_in_place`), each net of the SysTick-read overhead; then a check of that
+//! activation kernel against `nn::arith::tanh`, value by value (a difference fails the run).
 //!
 //! Trace mode (semihosting argument `trace`, `scripts/m4_cycles.py` runs it): a short run of
 //! the two hybrid sizes in the same rig and loop (20 linear steps, then 150 / 50 hybrid steps)
@@ -33,7 +35,8 @@
 //! SysTick x 5/4), not cycles, of steps 2-8 of the sampling loop; the simulated plant and the
 //! digest's own bookkeeping are outside the timed part. Overruns of the emulated 500 us
 //! deadline are reported, not fatal (the 140x32 network is expected to exceed it). Exit 0,
-//! or 2 on a controller fault / non-finite command, 101 panic, 102 hard fault.
+//! or 2 on a controller fault / non-finite command or a tanh kernel difference, 101 panic,
+//! 102 hard fault.
 //! Run: `cd firmware && cargo run --release --bin havis-qemu-bench`.
 #![cfg_attr(target_os = "none", no_std, no_main)]
 #![deny(unsafe_code)]
@@ -59,6 +62,20 @@ mod image {
 
     /// One 500 us sample period at 25 MHz.
     const DEADLINE_TICKS: u32 = MPS2_SYSTICK_HZ / 2_000;
+
+    /// A bare network as the hybrid controller builds it (seeded, biases held, the default
+    /// update blocks unless `blocks` says otherwise), with weight bound `wmax`.
+    fn bench_net<const INPUTS: usize, const HIDDEN: usize>(
+        wmax: f32,
+        biases: bool,
+        blocks: usize,
+    ) -> Option<Mlp<INPUTS, HIDDEN>> {
+        let lim = MlpLimits::new(wmax, 20.0).ok()?;
+        Mlp::seeded(0x0048_4156_4953, lim).with_bias_learning(biases).with_update_blocks(blocks).ok()
+    }
+
+    /// `HybridConfig::DEFAULT.update_blocks`, what the hybrid controllers run.
+    const BLOCKS: usize = havis_core::controller::hybrid::HybridConfig::DEFAULT.update_blocks;
 
     fn healthy(r: &DigestRun) -> bool {
         r.stats.controller_faults == 0 && r.stats.nonfinite_commands == 0 && r.stats.sensor_fault_events == 0
@@ -92,8 +109,7 @@ mod image {
     /// The reference network's parts, timed one by one (see the module doc).
     fn parts(t: &mut SysTickCounter) {
         const MASK: u32 = <SysTickCounter as TickSource>::MASK;
-        let Ok(lim) = MlpLimits::new(32.0, 20.0) else { return };
-        let mut net = Mlp::<70, 16>::seeded(0x0048_4156_4953, lim).with_bias_learning(false);
+        let Some(mut net) = bench_net::<70, 16>(32.0, false, BLOCKS) else { return };
         let mut rng = SplitMix64::new(3);
         let mut x = [0.0f32; 70];
         let (mut fwd, mut upd, mut tanh) = (Acc::default(), Acc::default(), Acc::default());
@@ -114,9 +130,7 @@ mod image {
                 *h = core::hint::black_box(*xv) * 1.5;
             }
             let d = t.ticks();
-            for h in hs.iter_mut() {
-                *h = tanh_under_test(core::hint::black_box(*h));
-            }
+            havis_core::nn::simd::tanh_in_place(core::hint::black_box(&mut hs));
             let e = t.ticks();
             core::hint::black_box(&hs);
             if n >= 64 {
@@ -126,8 +140,8 @@ mod image {
             }
         }
         fwd.print("forward_borrowed (1120 MACs + 16 tanh)", overhead);
-        upd.print("backward_update_with (1120 weight updates + bounds)", overhead);
-        tanh.print("16 x nn::arith::tanh", overhead);
+        upd.print("backward_update_with (70 x 16 / update_blocks weight updates + bounds)", overhead);
+        tanh.print("16 x tanh (nn::simd::tanh_in_place)", overhead);
     }
 
     /// Trace mode (`-semihosting-config ...,arg=trace`, used by `scripts/m4_cycles.py`): a
@@ -172,6 +186,7 @@ mod image {
             trace_mark_in_tanh32 = 12;
             trace_mark_in_update_biases_70x16 = 13;
             trace_mark_in_update_clamped_70x16 = 14;
+            trace_mark_in_update_full_70x16 = 15;
         }
 
         /// A tick source that marks the timed part of each loop step instead of reading a
@@ -227,8 +242,7 @@ mod image {
 
         /// The network's parts one by one, as `parts` times them.
         fn net_parts<const INPUTS: usize, const HIDDEN: usize>(marks: [fn(); 4], pairs: u32) {
-            let Ok(lim) = MlpLimits::new(32.0, 20.0) else { return };
-            let mut net = Mlp::<INPUTS, HIDDEN>::seeded(0x0048_4156_4953, lim).with_bias_learning(false);
+            let Some(mut net) = bench_net::<INPUTS, HIDDEN>(32.0, false, BLOCKS) else { return };
             let mut rng = SplitMix64::new(3);
             let mut x = [0.0f32; INPUTS];
             let mut hs = [0.0f32; HIDDEN];
@@ -250,23 +264,22 @@ mod image {
                 net.leak_next_unit(core::hint::black_box(0.9995));
                 trace_mark_out();
                 marks[3]();
-                for h in hs.iter_mut() {
-                    *h = super::tanh_under_test(core::hint::black_box(*h));
-                }
+                havis_core::nn::simd::tanh_in_place(core::hint::black_box(&mut hs));
                 trace_mark_out();
                 core::hint::black_box(&hs);
             }
         }
 
-        /// The update's optional parts at the reference size: with bias learning on, and with
-        /// every row on the clamped path (a weight bound below the initial weights).
+        /// The update's variants at the reference size: with bias learning on, with every row
+        /// on the clamped path (a weight bound below the initial weights), and with every
+        /// unit's input weights stepped (one update block).
         fn update_variants(pairs: u32) {
-            for (mark, wmax, biases) in [
-                (trace_mark_in_update_biases_70x16 as fn(), 32.0, true),
-                (trace_mark_in_update_clamped_70x16, 0.02, false),
+            for (mark, wmax, biases, blocks) in [
+                (trace_mark_in_update_biases_70x16 as fn(), 32.0, true, BLOCKS),
+                (trace_mark_in_update_clamped_70x16, 0.02, false, BLOCKS),
+                (trace_mark_in_update_full_70x16, 32.0, false, 1),
             ] {
-                let Ok(lim) = MlpLimits::new(wmax, 20.0) else { return };
-                let mut net = Mlp::<70, 16>::seeded(0x0048_4156_4953, lim).with_bias_learning(biases);
+                let Some(mut net) = bench_net::<70, 16>(wmax, biases, blocks) else { return };
                 let mut rng = SplitMix64::new(3);
                 let mut x = [0.0f32; 70];
                 for _ in 0..pairs {
@@ -308,13 +321,44 @@ mod image {
         }
     }
 
-    /// The activation timed by the `tanh` parts.
-    #[inline(always)]
-    fn tanh_under_test(x: f32) -> f32 {
-        havis_core::nn::arith::tanh(x)
+    /// Does the network's tanh kernel give the bits of `nn::arith::tanh`? Every 65 537th
+    /// `f32` bit pattern (65 536 values, every exponent and both signs) and the special
+    /// values, 16 at a time; NaN only has to stay NaN. Prints the count of differences.
+    fn tanh_kernel_matches() -> bool {
+        let mut bad = 0u32;
+        let mut total = 0u32;
+        let mut buf = [0.0f32; 16];
+        let specials =
+            [0.0f32, -0.0, 9.5, -9.5, 9.02, 1e-30, f32::INFINITY, f32::NEG_INFINITY, f32::NAN, 0.5, -0.5, 3.0];
+        let mut bits = 0u32;
+        let mut n = 0usize;
+        let check = |buf: &mut [f32; 16], len: usize, bad: &mut u32, total: &mut u32| {
+            let want = buf.map(havis_core::nn::arith::tanh);
+            havis_core::nn::simd::tanh_in_place(&mut buf[..len]);
+            for (g, w) in buf[..len].iter().zip(&want) {
+                *total += 1;
+                if !(g.to_bits() == w.to_bits() || (g.is_nan() && w.is_nan())) {
+                    *bad += 1;
+                }
+            }
+        };
+        loop {
+            buf[n] = f32::from_bits(bits);
+            n += 1;
+            if n == 16 {
+                check(&mut buf, 16, &mut bad, &mut total);
+                n = 0;
+            }
+            let Some(next) = bits.checked_add(65_537) else { break };
+            bits = next;
+        }
+        buf[..specials.len()].copy_from_slice(&specials);
+        check(&mut buf, specials.len(), &mut bad, &mut total); // 12: an even count
+        check(&mut buf, 11, &mut bad, &mut total); // odd: the last one through the Rust path
+        hprintln!("tanh kernel: {} of {} values differ from nn::arith::tanh", bad, total);
+        bad == 0
     }
 
-    /// `SYS_GET_CMDLINE` (0x15): does the semihosting command line contain `trace`?
     fn trace_requested() -> bool {
         let mut buf = [0u8; 64];
         let mut block = [buf.as_mut_ptr() as u32, buf.len() as u32];
@@ -381,6 +425,7 @@ mod image {
         let r = fxlms_controller::<128>(&cfg).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
         ok &= r.as_ref().map(|r| report("fxlms-64", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
         parts(&mut systick);
+        ok &= tanh_kernel_matches();
         // The controller state lives on the stack (no .bss/.data): its size is the RAM it takes.
         hprintln!(
             "ram: LinearLoop {} B, HybridController<10,70,16> {} B, HybridController<20,140,32> {} B, SamplingLoop<ref hybrid> {} B",

@@ -5,8 +5,9 @@
 //! and be flashed), copies of its bounds ([`MlpLimits`], validated once) and the cache of
 //! the last forward pass (hidden activations, unclamped output, optionally the input).
 //!
-//! Per sample: [`Mlp::forward`] (about `2 INPUTS HIDDEN` FLOPs and `HIDDEN` [`arith::tanh`]), then,
-//! after the command has left, [`Mlp::backward_update`] (about `2 INPUTS HIDDEN` FLOPs).
+//! Per sample: [`Mlp::forward`] (about `2 INPUTS HIDDEN` FLOPs and `HIDDEN` [`crate::nn::arith::tanh`]), then,
+//! after the command has left, [`Mlp::backward_update`] (about `2 INPUTS HIDDEN / B` FLOPs for
+//! `B` update blocks, plus `2 INPUTS + 8 HIDDEN`).
 //! Units: inputs are normalised (dimensionless, O(1)), the output is volts at the coil.
 //!
 //! ## Learning rule (feedback-error learning, paper section 3)
@@ -42,12 +43,22 @@
 //!
 //! Arithmetic order is fixed in [`crate::nn::arith`] (eight-lane dot products with a fixed
 //! combination tree, unfused multiply and add, the activation), and every target runs exactly
-//! that order ([`crate::nn::simd`]), so results are bit-identical across targets. Cost on a
-//! Cortex-M4F (70 x 16): about 8 700 instructions and 15 800 estimated cycles per hybrid step,
-//! mostly the 1 120 weights touched twice per sample (forward ~3.7 cycles, update ~5 cycles
-//! each: `VLDM`/`VSTM` + `VMUL` + `VADD`); see `firmware/README.md`.
+//! that order ([`crate::nn::simd`]), so results are bit-identical across targets.
+//!
+//! ## Update blocks
+//! [`Mlp::with_update_blocks`]: the input weights of one block of hidden units move per step,
+//! by `B` times the step, the blocks in turn; `w2` every step. `B = 1` (this type's default)
+//! moves every weight; the hybrid controller's default is 8 (two of the reference's 16 units
+//! per sample), which leaves the reference sweep's isolation unchanged (see
+//! `HybridConfig::update_blocks`).
+//!
+//! Cost on a Cortex-M4F (70 x 16, 8 update blocks): about 5 500 instructions and 9 100
+//! estimated cycles per hybrid step (every weight updated: 8 700 and 15 800 before the
+//! kernels of [`crate::nn::simd`] were finished), mostly the 1 120 input weights read by the
+//! forward pass (~4.4 cycles each with the lane trees: `VLDM` + `VMUL` + `VADD` and a share
+//! of the input load); see `firmware/README.md`.
 
-use crate::nn::arith::{self, axpy, dot};
+use crate::nn::arith::{axpy, dot};
 use crate::nn::simd::{axpy2, dot2};
 use crate::params::ParamError;
 use crate::rng::SplitMix64;
@@ -215,6 +226,11 @@ pub struct Mlp<const INPUTS: usize, const HIDDEN: usize> {
     learn_biases: bool,
     /// Hidden unit whose weights [`Mlp::leak_next_unit`] decays next.
     leak_cursor: usize,
+    /// Number of blocks of hidden units whose input weights are stepped in turn
+    /// ([`Mlp::with_update_blocks`]; 1: every unit every step).
+    update_blocks: usize,
+    /// Block whose input weights the next learning step moves.
+    update_block: usize,
     /// Upper bound of `max_i |w1[j][i]|` per hidden unit, so that a learning step only
     /// clamps a row that could reach `weight_max` (see the learning step).
     row_bound: [f32; HIDDEN],
@@ -249,6 +265,8 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             cache: Cache::Empty,
             learn_biases: true,
             leak_cursor: 0,
+            update_blocks: 1,
+            update_block: 0,
             row_bound: [0.0; HIDDEN],
             bounds_stale: true,
         }
@@ -265,6 +283,40 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     pub const fn with_bias_learning(mut self, on: bool) -> Self {
         self.learn_biases = on;
         self
+    }
+
+    /// Step the input weights (`w1`, and `b1` when biases learn) of one block of hidden
+    /// units per learning step, the blocks in a fixed round-robin order; the output weights
+    /// `w2` (and `b2`) are stepped every time. `blocks = 1` (the default) steps every weight.
+    ///
+    /// Block `p` of `B` is the units `p H / B .. (p + 1) H / B` (integer division; every unit
+    /// in exactly one block, consecutive units so that the row-pair kernels still apply),
+    /// block 0 first after construction and [`Mlp::reseed`], the next block after every
+    /// step that moves the weights. The NLMS factor `k = lr V_L / ||phi||^2` is that of the
+    /// whole network; the moved block's input weights take `B k g_j x` (`B` steps' worth,
+    /// since each block moves once every `B` steps), `w2` takes `k h` as before. Over a
+    /// cycle of `B` steps with a slowly varying input this is the full step on average; for
+    /// one input the output moves by at most `B lr V_L` (when one block carries all of
+    /// `||phi||^2`), so NLMS stability asks `B lr < 2` (checked by `HybridConfig`).
+    ///
+    /// It saves `1 - 1/B` of the per-weight update work, the largest part of a learning
+    /// step; the forward pass is unchanged. Refused unless `blocks` is in `1..=HIDDEN`.
+    pub const fn with_update_blocks(mut self, blocks: usize) -> Result<Self, ParamError> {
+        if blocks == 0 || blocks > HIDDEN {
+            return Err(ParamError {
+                field: "update_blocks",
+                value: blocks as f64,
+                allowed: "in 1..=HIDDEN (the network's hidden units)",
+            });
+        }
+        self.update_blocks = blocks;
+        self.update_block = 0;
+        Ok(self)
+    }
+
+    /// Blocks of [`Mlp::with_update_blocks`].
+    pub const fn update_blocks(&self) -> usize {
+        self.update_blocks
     }
 
     /// A freshly initialised network ([`MlpWeights::seeded`]): output 0 for every input.
@@ -288,6 +340,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         self.weights = MlpWeights::seeded(seed);
         self.cache = Cache::Empty;
         self.leak_cursor = 0;
+        self.update_block = 0;
         self.measure_row_bounds();
     }
 
@@ -360,39 +413,39 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         crate::nn::simd::forward(self, x)
     }
 
+    /// The pre-activations `h_j = dot(w1[j], x) + b1[j]` two rows per pass over `x` (each
+    /// row's sum is still `dot(row, x)`, the same bits): on the M4F it saves a load per MAC.
+    /// The portable and Cortex-M4F path of [`Mlp::forward_lanes`].
+    #[inline(always)]
+    pub(crate) fn pre_activations_paired(w: &MlpWeights<INPUTS, HIDDEN>, x: &[f32; INPUTS], h: &mut [f32; HIDDEN]) {
+        let (pairs, last) = w.w1.as_chunks::<2>();
+        let (hp, hl) = h.as_chunks_mut::<2>();
+        for ((rows, hj), bj) in pairs.iter().zip(hp.iter_mut()).zip(w.b1.as_chunks::<2>().0) {
+            let [a0, a1] = dot2(&rows[0], &rows[1], x);
+            *hj = [a0 + bj[0], a1 + bj[1]];
+        }
+        if let (Some(row), Some(hj), Some(bj)) = (last.first(), hl.first_mut(), w.b1.last()) {
+            *hj = dot(row, x) + *bj;
+        }
+    }
+
     /// The forward pass in the arithmetic of [`crate::nn::arith`] (every target; the host
     /// compiles it a second time for AVX2, see [`crate::nn::simd`]).
     ///
-    /// `PAIRED`: two rows per pass over `x` (each row's sum is still `dot(row, x)`, the same
-    /// bits): on the M4F it saves a load per MAC; the host's vectoriser does better with one
-    /// row at a time (it would pair the two rows' lanes in a register instead of a row's
-    /// eight lanes).
+    /// `pre` fills the pre-activations `dot(w1[j], x) + b1[j]` ([`Mlp::pre_activations_paired`]
+    /// or a kernel with the same bits: the host's AVX2 one takes four rows at a time), `dot`
+    /// is [`crate::nn::arith::dot`] or a kernel with the same bits.
     #[inline(always)]
-    /// `dot`: [`arith::dot`] or a kernel with the same bits (the host's AVX2 one).
-    pub(crate) fn forward_lanes<const PAIRED: bool, D: Fn(&[f32], &[f32]) -> f32>(
-        &mut self,
-        x: &[f32; INPUTS],
-        dot: D,
-    ) -> f32 {
+    pub(crate) fn forward_lanes<P, D>(&mut self, x: &[f32; INPUTS], pre: P, dot: D) -> f32
+    where
+        P: Fn(&MlpWeights<INPUTS, HIDDEN>, &[f32; INPUTS], &mut [f32; HIDDEN]),
+        D: Fn(&[f32], &[f32]) -> f32,
+    {
         let w = &self.weights;
-        if PAIRED {
-            let (pairs, last) = w.w1.as_chunks::<2>();
-            let (hp, hl) = self.h.as_chunks_mut::<2>();
-            for ((rows, hj), bj) in pairs.iter().zip(hp.iter_mut()).zip(w.b1.as_chunks::<2>().0) {
-                let [a0, a1] = dot2(&rows[0], &rows[1], x);
-                *hj = [a0 + bj[0], a1 + bj[1]];
-            }
-            if let (Some(row), Some(hj), Some(bj)) = (last.first(), hl.first_mut(), w.b1.last()) {
-                *hj = dot(row, x) + *bj;
-            }
-        } else {
-            for ((hj, row), bj) in self.h.iter_mut().zip(&w.w1).zip(&w.b1) {
-                *hj = dot(row, x) + *bj;
-            }
-        }
+        pre(w, x, &mut self.h);
         // Guard sum of the pre-activations (sequential, j increasing), then the activations.
         let a_sum = self.h.iter().fold(0.0f32, |s, a| s + a);
-        arith::tanh_in_place(&mut self.h);
+        crate::nn::simd::tanh_in_place(&mut self.h);
         let z = dot(&w.w2, &self.h) + w.b2;
         if !(a_sum + z).is_finite() {
             self.cache = Cache::Empty;
@@ -434,9 +487,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         let j = self.leak_cursor % HIDDEN.max(1);
         let w = &mut self.weights;
         if let (Some(row), Some(b1), Some(w2)) = (w.w1.get_mut(j), w.b1.get_mut(j), w.w2.get_mut(j)) {
-            for wi in row.iter_mut() {
-                *wi *= keep;
-            }
+            crate::nn::simd::scale(row, keep);
             *b1 *= keep;
             *w2 *= keep;
         }
@@ -465,12 +516,20 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         for ((gj, hj), w2j) in g.iter_mut().zip(&self.h).zip(&self.weights.w2) {
             *gj = *w2j * (1.0 - hj * hj);
         }
-        let x2 = dot(x, x);
+        let x2 = crate::nn::simd::dot_self(x);
         let phi2 = 1.0 + dot(&self.h, &self.h) + (1.0 + x2) * dot(&g, &g); // ||dV_N/dw||^2 >= 1
         let k = lr * v_l / phi2;
         if !k.is_finite() {
             return Err(StepError::NonFinite);
         }
+        // This step's block of units (all of them for one block) and its input weights' step
+        // factor: `blocks` steps' worth, since each block moves once every `blocks` steps
+        // (exactly `k` for one block: the product by 1.0 is exact).
+        let blocks = self.update_blocks.clamp(1, HIDDEN.max(1));
+        let block = self.update_block % blocks;
+        let rows = block * HIDDEN / blocks..(block + 1) * HIDDEN / blocks;
+        self.update_block = (block + 1) % blocks;
+        let kb = k * blocks as f32;
         let m = self.limits.weight_max;
         if self.bounds_stale {
             self.measure_row_bounds();
@@ -485,35 +544,27 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         // is the same bits either way.
         let xnorm = (x2 * 0.25 + 4.0) * 0.5 * NORM_SLACK;
         let w = &mut self.weights;
-        let mut kg = [0.0f32; HIDDEN];
-        let mut fast = [false; HIDDEN];
-        for (((kgj, fj), gj), rb) in kg.iter_mut().zip(fast.iter_mut()).zip(&g).zip(&mut self.row_bound) {
-            *kgj = k * gj;
-            let grown = *rb * ROUNDING_SLACK + (*kgj * xnorm).abs() * ROUNDING_SLACK;
-            *fj = grown <= BOUND_MARGIN * m;
-            if *fj {
+        let (Some(gb), Some(bounds), Some(w1), Some(b1)) =
+            (g.get(rows.clone()), self.row_bound.get_mut(rows.clone()), w.w1.get_mut(rows.clone()), w.b1.get_mut(rows))
+        else {
+            return Ok(());
+        };
+        // Per row: its step factor, and whether it stays clear of the bound (its tracked
+        // bound then grows by the step's largest possible move).
+        let plan = |gj: f32, rb: &mut f32| -> (f32, bool) {
+            let kgj = kb * gj;
+            let grown = *rb * ROUNDING_SLACK + (kgj * xnorm).abs() * ROUNDING_SLACK;
+            let fast = grown <= BOUND_MARGIN * m;
+            if fast {
                 *rb = grown;
             }
-        }
-        // Unclamped rows two at a time (x read once per pair), the rest one by one.
-        let (pairs, _) = w.w1.as_chunks_mut::<2>();
-        for ((rows, kgp), fp) in pairs.iter_mut().zip(kg.as_chunks::<2>().0).zip(fast.as_chunks::<2>().0) {
-            let [r0, r1] = rows;
-            match (fp[0], fp[1]) {
-                (true, true) => axpy2(r0, r1, kgp[0], kgp[1], x),
-                (true, false) => axpy(r0, kgp[0], x),
-                (false, true) => axpy(r1, kgp[1], x),
-                (false, false) => {}
-            }
-        }
-        if HIDDEN % 2 == 1 {
-            if let (Some(row), Some(kgj), Some(true)) = (w.w1.last_mut(), kg.last(), fast.last()) {
-                axpy(row, *kgj, x);
-            }
-        }
-        for (((row, kgj), fj), rb) in w.w1.iter_mut().zip(&kg).zip(&fast).zip(&mut self.row_bound) {
-            if *fj {
-                continue;
+            (kgj, fast)
+        };
+        // One row alone: unclamped, or clamped per weight and its bound measured again.
+        let one = |row: &mut [f32; INPUTS], kgj: f32, fast: bool, rb: &mut f32| {
+            if fast {
+                axpy(row, kgj, x);
+                return;
             }
             let mut top = 0.0f32;
             for (wi, xi) in row.iter_mut().zip(x) {
@@ -523,11 +574,40 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
                 }
             }
             *rb = top;
-        }
-        if self.learn_biases {
-            for (b1, kgj) in w.b1.iter_mut().zip(&kg) {
-                *b1 = bound(*b1 + kgj, m);
+        };
+        let learn_biases = self.learn_biases;
+        let bias = |b: &mut f32, kgj: f32| {
+            if learn_biases {
+                *b = bound(*b + kgj, m);
             }
+        };
+        // Rows two at a time (x read once per pair when both are unclamped), then an odd one.
+        let (rp, rl) = w1.as_chunks_mut::<2>();
+        let (gp, gl) = gb.as_chunks::<2>();
+        let (bp, bl) = bounds.as_chunks_mut::<2>();
+        let (b1p, b1l) = b1.as_chunks_mut::<2>();
+        for (((rows, gj), rb), b1j) in rp.iter_mut().zip(gp).zip(bp.iter_mut()).zip(b1p.iter_mut()) {
+            let [r0, r1] = rows;
+            let [rb0, rb1] = rb;
+            let (k0, f0) = plan(gj[0], rb0);
+            let (k1, f1) = plan(gj[1], rb1);
+            if f0 && f1 {
+                axpy2(r0, r1, k0, k1, x);
+            } else {
+                one(r0, k0, f0, rb0);
+                one(r1, k1, f1, rb1);
+            }
+            bias(&mut b1j[0], k0);
+            bias(&mut b1j[1], k1);
+        }
+        if let (Some(row), Some(gj), Some(rb), Some(b1j)) =
+            (rl.first_mut(), gl.first(), bl.first_mut(), b1l.first_mut())
+        {
+            let (kgj, fast) = plan(*gj, rb);
+            one(row, kgj, fast, rb);
+            bias(b1j, kgj);
+        }
+        if learn_biases {
             w.b2 = bound(w.b2 + k, m);
         }
         for (w2, hj) in w.w2.iter_mut().zip(&self.h) {
@@ -541,6 +621,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
 mod tests {
     extern crate std;
     use super::*;
+    use crate::nn::arith;
     use std::vec::Vec;
 
     const I: usize = 12;
@@ -567,7 +648,7 @@ mod tests {
         x
     }
 
-    /// The activation of the forward pass ([`arith::tanh`]) in exact (f64) arithmetic: the
+    /// The activation of the forward pass ([`crate::nn::arith::tanh`]) in exact (f64) arithmetic: the
     /// same formula without the f32 roundings, so that the finite differences below are taken
     /// of the function the network computes. It differs from tanh by < 1e-7, and its slope
     /// from 1 - tanh^2 (what back-propagation uses) by < 1e-5 relative.
@@ -677,14 +758,14 @@ mod tests {
         // `forward_borrowed` / `backward_update_with` dispatch (AVX2 on a host that has it);
         // `forward_lanes` / `update_lanes` inlined here are the baseline build of the same
         // source, the one the Cortex-M4F runs. Both sizes, clamps included (huge rate).
-        fn run<const NI: usize, const NH: usize>(lr: f32, wmax: f32) {
-            let mut a = Mlp::<NI, NH>::seeded(17, limits(wmax, 20.0));
+        fn run<const NI: usize, const NH: usize>(lr: f32, wmax: f32, blocks: usize) {
+            let mut a = Mlp::<NI, NH>::seeded(17, limits(wmax, 20.0)).with_update_blocks(blocks).unwrap();
             let mut b = a.clone();
             let mut r = SplitMix64::new(18);
             for n in 0..3000 {
                 let x: [f32; NI] = random_input(&mut r, 1.5);
                 let ya = a.forward_borrowed(&x);
-                let yb = b.forward_lanes::<true, _>(&x, dot);
+                let yb = b.forward_lanes(&x, Mlp::pre_activations_paired, dot);
                 assert_eq!(ya.to_bits(), yb.to_bits(), "step {n}");
                 let e = 20.0 * (2.0 * x[0] - x[NI - 1]) - ya;
                 assert_eq!(a.backward_update_with(&x, e, lr), b.update_lanes(&x, e, lr));
@@ -699,9 +780,103 @@ mod tests {
             }
         }
         std::println!("AVX2 copy in use: {}", crate::nn::simd::uses_avx2());
-        run::<70, 16>(0.5, 0.3);
-        run::<140, 32>(0.5, 0.3);
-        run::<12, 5>(0.02, 32.0);
+        run::<70, 16>(0.5, 0.3, 1);
+        run::<140, 32>(0.5, 0.3, 1);
+        run::<12, 5>(0.02, 32.0, 1);
+        run::<70, 16>(0.5, 0.3, 8);
+        run::<140, 32>(0.2, 0.3, 8);
+        run::<12, 5>(0.02, 32.0, 3); // uneven blocks (1, 2, 2 units)
+    }
+
+    /// The rows block `p` of `blocks` moves (the documented `p H / B .. (p + 1) H / B`).
+    fn block_rows(p: usize, blocks: usize, h: usize) -> std::ops::Range<usize> {
+        p * h / blocks..(p + 1) * h / blocks
+    }
+
+    #[test]
+    fn update_blocks_move_one_block_by_blocks_times_the_full_step() {
+        // From the same state, one step with B blocks against one with every weight: the
+        // moved block's input weights take B times the full step, every other row stays
+        // bit for bit, w2 (and b2) take exactly the full step; the blocks come in turn.
+        fn check<const NI: usize, const NH: usize>(blocks: usize, biases: bool) {
+            let mut r = SplitMix64::new(40 + blocks as u64);
+            let w = random_weights::<NI, NH>(blocks as u64, 0.5);
+            let full = Mlp::<NI, NH>::from_weights(w, limits(8.0, 20.0)).with_bias_learning(biases);
+            let mut part = full.clone().with_update_blocks(blocks).unwrap();
+            for p in 0..2 * blocks {
+                let mut one = Mlp::from_weights(*part.weights(), limits(8.0, 20.0)).with_bias_learning(biases);
+                let before = *part.weights();
+                let x: [f32; NI] = random_input(&mut r, 1.0);
+                assert_eq!(part.forward(&x).to_bits(), one.forward(&x).to_bits());
+                part.backward_update(0.3, 0.05).unwrap();
+                one.backward_update(0.3, 0.05).unwrap();
+                let (a, b) = (part.weights(), one.weights());
+                let moved = block_rows(p % blocks, blocks, NH);
+                for j in 0..NH {
+                    for i in 0..NI {
+                        let (dp, df) = (a.w1[j][i] - before.w1[j][i], b.w1[j][i] - before.w1[j][i]);
+                        if moved.contains(&j) {
+                            // Storing w + step rounds by half an ulp of |w| < 0.5 (1.5e-8): once
+                            // in dp, once in df, which B multiplies; plus the rounding of k B.
+                            let tol = (1 + blocks) as f32 * 1.5e-8 + 1e-6 * (blocks as f32 * df).abs();
+                            assert!(
+                                (dp - blocks as f32 * df).abs() <= tol,
+                                "B {blocks} step {p} w1[{j}][{i}]: {dp:e} vs {df:e}"
+                            );
+                        } else {
+                            assert_eq!(
+                                a.w1[j][i].to_bits(),
+                                before.w1[j][i].to_bits(),
+                                "B {blocks} step {p} row {j} moved"
+                            );
+                        }
+                    }
+                    let db = a.b1[j] - before.b1[j];
+                    if biases && moved.contains(&j) {
+                        assert!((db - blocks as f32 * (b.b1[j] - before.b1[j])).abs() <= 1e-6, "b1[{j}]");
+                    } else if !moved.contains(&j) {
+                        assert_eq!(db, 0.0, "b1[{j}]");
+                    }
+                }
+                assert_eq!(a.w2.map(f32::to_bits), b.w2.map(f32::to_bits));
+                assert_eq!(a.b2.to_bits(), b.b2.to_bits());
+                // The comparison bites: the full step moved every row.
+                assert!((0..NH).all(|j| b.w1[j] != before.w1[j]));
+            }
+        }
+        check::<70, 16>(8, false);
+        check::<12, 5>(5, true);
+        check::<12, 5>(2, true); // blocks of 2 and 3 units
+        check::<12, 5>(1, false);
+    }
+
+    #[test]
+    fn update_blocks_restart_at_block_0_and_bad_counts_are_refused() {
+        let mut net = Mlp::<12, 5>::seeded(3, limits(8.0, 20.0)).with_update_blocks(5).unwrap();
+        assert_eq!(net.update_blocks(), 5);
+        let mut r = SplitMix64::new(9);
+        let moved_row = |net: &mut Mlp<12, 5>, r: &mut SplitMix64| {
+            let before = *net.weights();
+            let x: [f32; 12] = random_input(r, 1.0);
+            net.forward(&x);
+            net.backward_update(0.5, 0.1).unwrap();
+            (0..5).filter(|&j| net.weights().w1[j] != before.w1[j]).collect::<Vec<_>>()
+        };
+        // A seeded network has w2 = 0 (so g = 0 and no w1 row would move): give w2 values.
+        let mut w = *net.weights();
+        w.w2 = [0.5, -0.4, 0.3, -0.2, 0.1];
+        net.set_weights_flat(&w.iter().copied().collect::<Vec<_>>()).unwrap();
+        let order: Vec<Vec<usize>> = (0..7).map(|_| moved_row(&mut net, &mut r)).collect();
+        assert_eq!(order, [vec![0], vec![1], vec![2], vec![3], vec![4], vec![0], vec![1]]);
+        // Reseeding starts again at block 0.
+        net.reseed(3);
+        net.set_weights_flat(&w.iter().copied().collect::<Vec<_>>()).unwrap();
+        assert_eq!(moved_row(&mut net, &mut r), [0]);
+        for bad in [0, 6] {
+            let e = Mlp::<12, 5>::seeded(3, limits(8.0, 20.0)).with_update_blocks(bad).unwrap_err();
+            assert_eq!(e.field, "update_blocks", "{bad}");
+            assert_eq!(e.value, bad as f64);
+        }
     }
 
     #[test]
