@@ -55,6 +55,7 @@ use havis_core::controller::fxlms::{FxlmsConfig, FxlmsController, ReferenceFxlms
 use havis_core::controller::gains::Gains;
 use havis_core::controller::hybrid::{HybridConfig, HybridController, ReferenceHybrid};
 use havis_core::controller::linear::LinearLoop;
+use havis_core::controller::residual::{ResidualConfig, ResidualHybrid};
 use havis_core::controller::skyhook::{Skyhook, SkyhookConfig};
 use havis_core::excitation::Excitation;
 use havis_core::params::{ParamError, PlantParams};
@@ -291,6 +292,15 @@ pub fn fxlms_controller<const MAX_TAPS: usize>(cfg: &LoopConfig) -> Result<Fxlms
     FxlmsController::new(&fx, coeffs, &REFERENCE_GAINS, &LoopPlant::OneDof(p))
 }
 
+/// `ResidualConfig::DEFAULT`: the feedforward law of [`REFERENCE_GAINS`]' mass terms on the
+/// reference plant model, the adaptive residual's path from the same 1-DOF model.
+pub fn residual_controller(cfg: &LoopConfig) -> Result<ResidualHybrid, ParamError> {
+    let coeffs = ConditionerConfig::at_rate(cfg.sample_rate_hz as f64).coefficients()?;
+    let p = PlantParams::REFERENCE;
+    let rc = ResidualConfig { voltage_limit_v: p.voltage_limit_v as f32, ..ResidualConfig::DEFAULT };
+    ResidualHybrid::new(&rc, coeffs, &REFERENCE_GAINS, &p, &LoopPlant::OneDof(p))
+}
+
 /// Any mode's controller with the scenario's settings (see the module doc).
 // No allocator on the MCU: the enum holds its controller inline, and its size is the
 // hybrid's, which the reference scenario holds anyway.
@@ -307,8 +317,10 @@ pub enum ModeController {
     Feedforward(Feedforward),
     /// [`fxlms_controller`] at the reference capacity.
     Fxlms(ReferenceFxlms),
-    /// [`reference_controller`].
-    Hybrid(ReferenceController),
+    /// [`reference_controller`]: the paper's hybrid.
+    HybridPaper(ReferenceController),
+    /// [`residual_controller`]: the default hybrid.
+    Hybrid(ResidualHybrid),
 }
 
 /// The controller of `mode` in the digest scenario.
@@ -319,7 +331,8 @@ pub fn mode_controller(mode: Mode, cfg: &LoopConfig) -> Result<ModeController, P
         Mode::Skyhook => ModeController::Skyhook(skyhook_controller(cfg)?),
         Mode::Feedforward => ModeController::Feedforward(feedforward_controller(cfg)?),
         Mode::Fxlms => ModeController::Fxlms(fxlms_controller(cfg)?),
-        Mode::Hybrid => ModeController::Hybrid(reference_controller(cfg)?),
+        Mode::HybridPaper => ModeController::HybridPaper(reference_controller(cfg)?),
+        Mode::Hybrid => ModeController::Hybrid(residual_controller(cfg)?),
     })
 }
 
@@ -331,12 +344,14 @@ impl Controller for ModeController {
             ModeController::Skyhook(c) => c.compute(a0, a1),
             ModeController::Feedforward(c) => c.compute(a0, a1),
             ModeController::Fxlms(c) => c.compute(a0, a1),
+            ModeController::HybridPaper(c) => c.compute(a0, a1),
             ModeController::Hybrid(c) => c.compute(a0, a1),
         }
     }
     fn learn(&mut self) {
         match self {
             ModeController::Fxlms(c) => c.learn(),
+            ModeController::HybridPaper(c) => c.learn(),
             ModeController::Hybrid(c) => c.learn(),
             _ => {}
         }
@@ -348,6 +363,7 @@ impl Controller for ModeController {
             ModeController::Skyhook(c) => c.reset(),
             ModeController::Feedforward(c) => c.reset(),
             ModeController::Fxlms(c) => c.reset(),
+            ModeController::HybridPaper(c) => c.reset(),
             ModeController::Hybrid(c) => c.reset(),
         }
     }
@@ -361,6 +377,7 @@ impl DigestState for ModeController {
             ModeController::Skyhook(c) => c.digest_state(h),
             ModeController::Feedforward(c) => c.digest_state(h),
             ModeController::Fxlms(c) => c.digest_state(h),
+            ModeController::HybridPaper(c) => c.digest_state(h),
             ModeController::Hybrid(c) => c.digest_state(h),
         }
     }
@@ -388,6 +405,15 @@ impl DigestState for Feedforward {
 
 /// The FIR's weights, newest tap first.
 impl<const MAX_TAPS: usize> DigestState for FxlmsController<MAX_TAPS> {
+    fn digest_state(&self, h: &mut Fnv1a64) {
+        for &w in self.weights() {
+            h.write_f32(w);
+        }
+    }
+}
+
+/// The default hybrid's learned state: its four weights.
+impl DigestState for ResidualHybrid {
     fn digest_state(&self, h: &mut Fnv1a64) {
         for &w in self.weights() {
             h.write_f32(w);

@@ -178,15 +178,24 @@ impl ConditionerCoeffs {
         v * v
     }
 
+    /// The integrators' corner `wc`, rad/s, recovered from the `f32` leaky-integrator
+    /// section (the bilinear map's `a1 = -(2 - wc T) / (2 + wc T)` inverted).
+    pub fn integrator_corner_rad_s(&self) -> f64 {
+        let a1 = self.integrator.a1 as f64;
+        2.0 * (1.0 + a1) / (1.0 - a1) * self.fs_hz
+    }
+
     /// Acceleration -> jerk, `H_j`.
     pub fn jerk_response(&self, f_hz: f64) -> Complex<f64> {
         self.differentiator.response(f_hz, self.fs_hz)
     }
 }
 
-/// Integrator chain state of one accelerometer channel.
+/// Integrator chain state of one accelerometer channel: acceleration in, `(displacement,
+/// velocity)` out through `H_x` and `H_v`. The conditioner runs one per accelerometer;
+/// adaptive controllers run one more on a filtered copy of the base acceleration.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
-struct Chain {
+pub struct Chain {
     hp_v: f32,
     int_v: f32,
     hp_x: f32,
@@ -194,8 +203,9 @@ struct Chain {
 }
 
 impl Chain {
+    /// One sample: `(x, v)` from the acceleration `a` with the coefficients `c`.
     #[inline]
-    fn step(&mut self, c: &ConditionerCoeffs, a: f32) -> (f32, f32) {
+    pub fn step(&mut self, c: &ConditionerCoeffs, a: f32) -> (f32, f32) {
         let v = c.integrator.step(&mut self.int_v, c.high_pass.step(&mut self.hp_v, a));
         let x = c.integrator.step(&mut self.int_x, c.high_pass.step(&mut self.hp_x, v));
         (x, v)

@@ -69,8 +69,9 @@ fn mode_colour(mode: &str) -> RGBColor {
         Some(Mode::Skyhook) => RGBColor(255, 127, 14),
         Some(Mode::Feedforward) => RGBColor(44, 160, 44),
         Some(Mode::Fxlms) => RGBColor(148, 103, 189),
+        Some(Mode::HybridPaper) => RGBColor(140, 86, 75),
         Some(Mode::Hybrid) => RGBColor(214, 39, 40),
-        _ => RGBColor(140, 86, 75),
+        _ => RGBColor(227, 119, 194),
     }
 }
 

@@ -17,6 +17,7 @@ use havis_core::controller::fxlms::{FxlmsConfig, ReferenceFxlms};
 use havis_core::controller::gains::Gains;
 use havis_core::controller::hybrid::{HybridConfig, ReferenceHybrid};
 use havis_core::controller::linear::LinearLoop;
+use havis_core::controller::residual::{ResidualConfig, ResidualHybrid};
 use havis_core::controller::skyhook::{Skyhook, SkyhookConfig};
 use havis_core::controller::{ControlOutput, Controller, Uncontrolled};
 use havis_core::excitation::{Excitation, START_PHASE_RAD};
@@ -49,8 +50,10 @@ pub enum AnyController {
     Feedforward(Feedforward),
     /// Mass feedback + filtered-x LMS FIR (boxed: about 2 kB of delay lines and weights).
     Fxlms(Box<ReferenceFxlms>),
-    /// Linear + network (boxed: the reference network is about 5 kB).
-    Hybrid(Box<ReferenceHybrid>),
+    /// The paper's linear + network (boxed: the reference network is about 5 kB).
+    HybridPaper(Box<ReferenceHybrid>),
+    /// Model feedforward + adaptive residual (boxed: the path replica and two chains).
+    Hybrid(Box<ResidualHybrid>),
 }
 
 impl Controller for AnyController {
@@ -61,12 +64,14 @@ impl Controller for AnyController {
             AnyController::Skyhook(c) => c.compute(a0, a1),
             AnyController::Feedforward(c) => c.compute(a0, a1),
             AnyController::Fxlms(c) => c.compute(a0, a1),
+            AnyController::HybridPaper(c) => c.compute(a0, a1),
             AnyController::Hybrid(c) => c.compute(a0, a1),
         }
     }
     fn learn(&mut self) {
         match self {
             AnyController::Fxlms(c) => c.learn(),
+            AnyController::HybridPaper(c) => c.learn(),
             AnyController::Hybrid(c) => c.learn(),
             _ => {}
         }
@@ -78,6 +83,7 @@ impl Controller for AnyController {
             AnyController::Skyhook(c) => c.reset(),
             AnyController::Feedforward(c) => c.reset(),
             AnyController::Fxlms(c) => c.reset(),
+            AnyController::HybridPaper(c) => c.reset(),
             AnyController::Hybrid(c) => c.reset(),
         }
     }
@@ -103,8 +109,11 @@ pub struct Setup {
     pub hybrid_gains: Gains,
     /// The tuning, when the gains were tuned.
     pub tuned: Option<TunedGains>,
-    /// Network configuration.
+    /// Network configuration of the paper's hybrid (`[controller.network]`).
     pub hybrid: HybridConfig,
+    /// The default hybrid's adaptive residual (`[controller.residual]`); its fixed law is the
+    /// feedforward mode's.
+    pub residual: ResidualConfig,
     /// The skyhook's gains (`[controller.skyhook]`).
     pub skyhook: SkyhookConfig,
     /// Gains of the feedforward mode: the linear gains' mass terms with the base gains of
@@ -143,6 +152,7 @@ impl Setup {
         let feedforward_gains =
             ModelFeedforward::for_plant(&nominal).map_err(|e| format!("plant.{e}"))?.with_mass_feedback(&mass);
         let fxlms = scenario.controller.fxlms.config(nominal.voltage_limit_v);
+        let residual = scenario.controller.residual.config(nominal.voltage_limit_v);
         Ok(Self {
             scenario: scenario.clone(),
             fs_hz: fs,
@@ -156,6 +166,7 @@ impl Setup {
             feedforward_gains,
             fxlms_gains: mass,
             fxlms,
+            residual,
             model: loop_plant(scenario, nominal),
         })
     }
@@ -201,9 +212,19 @@ impl Setup {
                 ReferenceFxlms::new(&self.fxlms, self.coeffs, &self.fxlms_gains, &self.model)
                     .map_err(|e| format!("controller.fxlms.{e}"))?,
             )),
-            Mode::Hybrid => AnyController::Hybrid(Box::new(
+            Mode::HybridPaper => AnyController::HybridPaper(Box::new(
                 ReferenceHybrid::new(&self.hybrid, self.coeffs, &self.hybrid_gains)
                     .map_err(|e| format!("controller.network.{e}"))?,
+            )),
+            Mode::Hybrid => AnyController::Hybrid(Box::new(
+                ResidualHybrid::new(
+                    &self.residual,
+                    self.coeffs,
+                    &self.fxlms_gains,
+                    &self.scenario.plant.params(),
+                    &self.model,
+                )
+                .map_err(|e| format!("controller.residual.{e}"))?,
             )),
         })
     }

@@ -113,7 +113,8 @@ impl Collector {
 
 /// The linear law a mode runs: none for `uncontrolled`, the linear gains, the skyhook's
 /// `Kv`/`Ka`, the feedforward's gains (mass feedback + the model's base gains), the mass
-/// feedback beside the fxlms FIR, or the hybrid's linear law. For the adaptive modes this is
+/// feedback beside the fxlms FIR, the paper's hybrid's linear law, or the default hybrid's
+/// (the feedforward's gains). For the adaptive modes this is
 /// the loop without its adaptive part (the FIR and the network start at zero output).
 pub fn mode_gains(setup: &Setup, mode: Mode) -> Gains {
     match mode {
@@ -122,7 +123,8 @@ pub fn mode_gains(setup: &Setup, mode: Mode) -> Gains {
         Mode::Skyhook => setup.skyhook.gains(),
         Mode::Feedforward => setup.feedforward_gains,
         Mode::Fxlms => setup.fxlms_gains,
-        Mode::Hybrid => setup.hybrid_gains,
+        Mode::HybridPaper => setup.hybrid_gains,
+        Mode::Hybrid => setup.feedforward_gains,
     }
 }
 

@@ -14,10 +14,13 @@
 //! [`fxlms`] (an adaptive FIR on the base acceleration, filtered-x LMS). [`Mode`] names them.
 
 pub mod feedforward;
+pub mod front_end;
 pub mod fxlms;
 pub mod gains;
 pub mod hybrid;
 pub mod linear;
+pub mod residual;
+pub mod secondary_path;
 pub mod skyhook;
 
 /// What a controller produced in one period, volts at the coil.
@@ -75,14 +78,26 @@ pub enum Mode {
     /// The linear law's mass feedback plus an adaptive FIR on the base acceleration
     /// (filtered-x LMS).
     Fxlms,
-    /// Linear plus the online-trained network (paper section 3).
+    /// The paper's hybrid (section 3): the linear law plus the tanh network on the delay line,
+    /// trained online from the law's output.
+    HybridPaper,
+    /// The default hybrid: the model's feedforward law plus an adaptive network on the base
+    /// references that learns what the model misses (filtered-x NLMS on the payload's
+    /// acceleration).
     Hybrid,
 }
 
 impl Mode {
     /// Every mode, in the order reports list them.
-    pub const ALL: [Mode; 6] =
-        [Mode::Uncontrolled, Mode::Linear, Mode::Skyhook, Mode::Feedforward, Mode::Fxlms, Mode::Hybrid];
+    pub const ALL: [Mode; 7] = [
+        Mode::Uncontrolled,
+        Mode::Linear,
+        Mode::Skyhook,
+        Mode::Feedforward,
+        Mode::Fxlms,
+        Mode::HybridPaper,
+        Mode::Hybrid,
+    ];
 
     /// The name in scenarios, on the command line, in Python and in logs (`"hybrid"`).
     pub const fn as_str(&self) -> &'static str {
@@ -92,6 +107,7 @@ impl Mode {
             Mode::Skyhook => "skyhook",
             Mode::Feedforward => "feedforward",
             Mode::Fxlms => "fxlms",
+            Mode::HybridPaper => "hybrid-paper",
             Mode::Hybrid => "hybrid",
         }
     }
@@ -104,7 +120,8 @@ impl Mode {
             Mode::Skyhook => "skyhook: mass absolute-velocity feedback (Kv, optionally Ka) alone",
             Mode::Feedforward => "mass feedback plus the model's base feedforward nulling eq. (24)'s numerator",
             Mode::Fxlms => "mass feedback plus an adaptive FIR on the base acceleration (filtered-x LMS)",
-            Mode::Hybrid => "linear law plus the network trained online from its output",
+            Mode::HybridPaper => "the paper's hybrid: linear law plus the tanh network trained online from its output",
+            Mode::Hybrid => "model feedforward plus an adaptive network learning what the model misses",
         }
     }
 
@@ -115,7 +132,7 @@ impl Mode {
 
     /// Whether the mode adapts (learns) online: its first seconds are a transient.
     pub const fn adapts(&self) -> bool {
-        matches!(self, Mode::Hybrid | Mode::Fxlms)
+        matches!(self, Mode::Hybrid | Mode::HybridPaper | Mode::Fxlms)
     }
 }
 

@@ -156,6 +156,15 @@ pub struct DrivenPlant<S: AccelSource> {
     steps: u64,
 }
 
+/// The 1-DOF model with its base states, discretised at `substeps` nodes per period.
+fn linear_model(p: &PlantParams, fs: f64, substeps: u32) -> Result<FohDiscrete<5>, ParamError> {
+    let (mut a, b) = linear::base_augmented(p)?;
+    a[(3, 4)] = 1.0; // x0' is the derivative of x0; x0'' = a0 enters through b_u.
+    let mut bu = SVector::<f64, 5>::zeros();
+    bu[4] = 1.0;
+    Ok(FohDiscrete::new(a, b, bu, 1.0 / (fs * substeps as f64)))
+}
+
 fn validate_substeps(substeps: u32) -> Result<u32, ParamError> {
     in_range("substeps", substeps as f64, SUBSTEPS_RANGE.0 as f64, SUBSTEPS_RANGE.1 as f64, "an integer in [1, 64]")?;
     Ok(substeps)
@@ -172,11 +181,7 @@ impl<S: AccelSource> DrivenPlant<S> {
     pub fn linear(p: &PlantParams, fs_hz: f64, substeps: u32, source: S) -> Result<Self, ParamError> {
         let fs = validate_fs(fs_hz)?;
         let n = validate_substeps(substeps)?;
-        let (mut a, b) = linear::base_augmented(p)?;
-        a[(3, 4)] = 1.0; // x0' is the derivative of x0; x0'' = a0 enters through b_u.
-        let mut bu = SVector::<f64, 5>::zeros();
-        bu[4] = 1.0;
-        let m = FohDiscrete::new(a, b, bu, 1.0 / (fs * n as f64));
+        let m = linear_model(p, fs, n)?;
         Ok(Self::build(Model::Linear(m), source, fs, n, p.voltage_limit_v))
     }
 
@@ -198,6 +203,20 @@ impl<S: AccelSource> DrivenPlant<S> {
         let n = validate_substeps(substeps)?;
         let spring = NonlinearPlant::new(p, fs, Excitation::NONE)?;
         Ok(Self::build(Model::Nonlinear { spring, x: [0.0; 5] }, source, fs, n, p.voltage_limit_v))
+    }
+
+    /// Change the linear 1-DOF model's parameters from the next node on, keeping its motion
+    /// (positions, velocities, current): a payload put on or taken off mid-run. The other
+    /// models are refused.
+    pub fn change_linear_params(&mut self, p: &PlantParams) -> Result<(), ParamError> {
+        let Model::Linear(old) = &self.model else {
+            return Err(ParamError { field: "model", value: f64::NAN, allowed: "the linear 1-DOF model" });
+        };
+        let mut m = linear_model(p, 1.0 / self.period_s, self.substeps)?;
+        m.z = *old.state();
+        self.model = Model::Linear(m);
+        self.voltage_limit_v = p.voltage_limit_v;
+        Ok(())
     }
 
     /// The node rate the source must be built for, Hz (`substeps x fs`).

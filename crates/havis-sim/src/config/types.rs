@@ -12,6 +12,7 @@ use havis_core::conditioning::ConditionerConfig;
 use havis_core::controller::fxlms::FxlmsConfig;
 use havis_core::controller::gains::Gains;
 use havis_core::controller::hybrid::HybridConfig;
+use havis_core::controller::residual::ResidualConfig;
 use havis_core::controller::skyhook::SkyhookConfig;
 pub use havis_core::controller::Mode;
 use havis_core::io::ConverterScale;
@@ -382,6 +383,8 @@ pub struct Controller {
     pub skyhook: SkyhookSection,
     /// `[controller.fxlms]`: the adaptive FIR of the `fxlms` mode.
     pub fxlms: FxlmsSection,
+    /// `[controller.residual]`: the adaptive part of the default `hybrid` mode.
+    pub residual: ResidualSection,
 }
 
 /// `[controller.gains]`: `tune_at_hz`, or the seven gains by name (a missing gain is 0).
@@ -648,6 +651,72 @@ impl FxlmsSection {
             divergence_s: self.divergence_s as f32,
             max_divergences: self.max_divergences,
             step_corner_hz: self.step_corner_hz as f32,
+        }
+    }
+}
+
+/// `[controller.residual]`: the adaptive residual of the default `hybrid` mode, whose fixed
+/// law is the `feedforward` mode's (mass gains of `[controller.gains]`, base gains from the
+/// nominal `[plant]`). The fields mirror `havis_core::controller::residual::ResidualConfig`
+/// (defaults from its `DEFAULT`); the voltage limit is the plant's.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ResidualSection {
+    /// Normalised step per reference, (0, 0.1].
+    pub step_size: f64,
+    /// Time constant of the reference power estimates, s, [0.001, 60].
+    pub power_time_s: f64,
+    /// Bound on every weight, volts per reference amplitude, (0, 1000].
+    pub weight_max_v: f64,
+    /// Time at which the adaptive part is switched on, s.
+    pub start_s: f64,
+    /// Fixed-law-only time after a fault, s.
+    pub hold_off_s: f64,
+    /// Leaky learning: fraction of every weight lost per second, [0, 10] 1/s.
+    pub weight_leak_per_s: f64,
+    /// Base acceleration below which the step is scaled down, m/s^2, [1e-9, 1].
+    pub reference_floor_mps2: f64,
+    /// Time constant of the divergence guard, s, [0.01, 60].
+    pub divergence_s: f64,
+    /// Divergences after which the adaptive part stays off, [1, 1000].
+    pub max_divergences: u32,
+    /// Corner of the error's weighting (velocity below, acceleration above), Hz.
+    pub error_corner_hz: f64,
+}
+
+impl Default for ResidualSection {
+    fn default() -> Self {
+        let d = ResidualConfig::DEFAULT;
+        Self {
+            step_size: decimal(d.step_size),
+            power_time_s: decimal(d.power_time_s),
+            weight_max_v: decimal(d.weight_max_v),
+            start_s: decimal(d.start_s),
+            hold_off_s: decimal(d.hold_off_s),
+            weight_leak_per_s: decimal(d.weight_leak_per_s),
+            reference_floor_mps2: decimal(d.reference_floor_mps2),
+            divergence_s: decimal(d.divergence_s),
+            max_divergences: d.max_divergences,
+            error_corner_hz: decimal(d.error_corner_hz),
+        }
+    }
+}
+
+impl ResidualSection {
+    /// The core's configuration with the plant's voltage limit.
+    pub fn config(&self, voltage_limit_v: f64) -> ResidualConfig {
+        ResidualConfig {
+            step_size: self.step_size as f32,
+            power_time_s: self.power_time_s as f32,
+            weight_max_v: self.weight_max_v as f32,
+            start_s: self.start_s as f32,
+            hold_off_s: self.hold_off_s as f32,
+            voltage_limit_v: voltage_limit_v as f32,
+            weight_leak_per_s: self.weight_leak_per_s as f32,
+            reference_floor_mps2: self.reference_floor_mps2 as f32,
+            divergence_s: self.divergence_s as f32,
+            max_divergences: self.max_divergences,
+            error_corner_hz: self.error_corner_hz as f32,
         }
     }
 }

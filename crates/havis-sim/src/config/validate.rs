@@ -186,6 +186,17 @@ impl Scenario {
             let section = if e.field == "voltage_limit_v" { "plant." } else { "controller.fxlms." };
             ConfigError::param(section, e)
         })?;
+        let rs = &self.controller.residual;
+        check(
+            rs.start_s.is_finite() && rs.start_s >= 0.0 && rs.start_s <= s.settle_s,
+            "controller.residual.start_s",
+            rs.start_s,
+            &format!(">= 0 and <= sweep.settle_s ({} s), so adaptation starts before the window", s.settle_s),
+        )?;
+        rs.config(self.plant.voltage_limit_v).validate(fs).map_err(|e| {
+            let section = if e.field == "voltage_limit_v" { "plant." } else { "controller.residual." };
+            ConfigError::param(section, e)
+        })?;
         // Decimation::Every(0) cannot be deserialised; a value built in code is checked here.
         if self.logging.decimation == super::Decimation::Every(0) {
             return Err(ConfigError::at("logging.decimation", "= 0: must be an integer >= 1 or \"full\""));
@@ -193,14 +204,18 @@ impl Scenario {
         self.validate_base_motion()?;
         // [evaluate] after the checks of its own section: the FIR must be on before the
         // estimators start (the network's start is checked with the section).
-        let start = self.controller.fxlms.start_s;
-        if self.evaluate.modes.contains(&Mode::Fxlms) {
-            check(
-                start <= self.evaluate.settle_s,
-                "evaluate.settle_s",
-                self.evaluate.settle_s,
-                &format!(">= controller.fxlms.start_s ({start} s), so the estimate sees the adapted loop"),
-            )?;
+        for (mode, key, start) in [
+            (Mode::Fxlms, "controller.fxlms.start_s", self.controller.fxlms.start_s),
+            (Mode::Hybrid, "controller.residual.start_s", self.controller.residual.start_s),
+        ] {
+            if self.evaluate.modes.contains(&mode) {
+                check(
+                    start <= self.evaluate.settle_s,
+                    "evaluate.settle_s",
+                    self.evaluate.settle_s,
+                    &format!(">= {key} ({start} s), so the estimate sees the adapted loop"),
+                )?;
+            }
         }
         self.validate_uncertainty()
     }

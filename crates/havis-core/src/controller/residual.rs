@@ -1,0 +1,512 @@
+//! The default hybrid: the model-based feedforward law plus an adaptive network that learns
+//! what the model misses, trained by filtered-x NLMS on the payload's acceleration.
+//!
+//! # Design
+//! `V = sat(V_L + V_N)`, volts at the coil:
+//! - `V_L` is eq. (23) with the mass gains of the scenario and the base gains of
+//!   [`ModelFeedforward`] on the controller's nominal model: the "feedforward" mode's law,
+//!   from the first sample on. Under broadband floor motion it is the best fixed controller
+//!   by far (median |H1| 0.003 at 3-10 Hz on the nominal plant), so the hybrid starts from it
+//!   and can only add what the error says is missing.
+//! - `V_N = sum_j w_j r_j` over [`REFERENCES`] base signals, each normalised by its
+//!   [`RESIDUAL_SCALES`] entry: the conditioned base displacement, velocity and acceleration
+//!   and the leaky integral of the displacement. The first three span the feedforward of any
+//!   1-DOF plant (`Kpb x0 + Kvb x0' + Kab x0''`): on a drifted plant the weights learn the
+//!   difference between its gains and the model's. The fourth spans the first-order
+//!   correction of the conditioner's high-passed integrators: their displacement leads the
+//!   true one by `4 wc / w` rad (11.4 deg at 1 Hz), which is what leaves the fixed feedforward
+//!   at |T| 0.16 near 1 Hz; `x0 (1 - 4 wc / s) + 4 wc x0 / s` restores it to second order.
+//! - Learning: the error is the measured mass acceleration `e`; each reference is filtered
+//!   by the secondary path `S^` (the nominal plant with the mass feedback closed, the command
+//!   delay and the hold: [`SecondaryPath`]) and the weights follow
+//!   `w_j <- w_j - mu e r'_j / (P_j + d_j)`, `P_j` an exponential average of `r'_j^2` over
+//!   `power_time_s` and `d_j` the power of `r'_j` for a base acceleration at
+//!   `reference_floor_mps2`: a step normalised per reference, so that the displacement-like
+//!   references (strong at low frequencies) and the acceleration (strong at high ones)
+//!   converge alike. The filtered references cost one path replica, not four: every block is
+//!   linear and time-invariant, so `S^ H_j a0 = H_j S^ a0`; the filtered base acceleration
+//!   `S^ a0` goes through a second copy of the base integrator chain.
+//!
+//! Why not the paper's tanh network on the delay line (`hybrid-paper`,
+//! [`crate::controller::hybrid`]): under broadband motion it was 2-70x worse than the fixed
+//! feedforward between 3 and 30 Hz; its error `V_L` has the right fixed point only where the
+//! mass feedback is stiff (below about 2 Hz), and its 70 x 16 weights learn from sensor noise
+//! what the fixed law already does. Four weights with the exact gradient do not (the
+//! measurements are in the README and in `docs/adding-a-controller.md`).
+//!
+//! Timing, hold-off, input guard and conditioning are the shared
+//! [`crate::controller::front_end`]; the adaptive part starts at `start_s` (1 s, as the
+//! paper's hybrid). Health as in fxlms: a non-finite filtered reference, output or update is a
+//! fault (weights cleared, filters at rest, hold-off); the adaptive output is clamped to the
+//! voltage limit, each weight to `weight_max_v`, and no step is taken in a period where it or
+//! the command is clipped (anti-windup); a [`DivergenceGuard`] turns a path stuck at the
+//! limit into a fault, and after `max_divergences` the adaptive part stays off until reset.
+//!
+//! Cost: the path replica (about 60 multiply-adds), a second integrator chain, 4 x 6
+//! operations for output, powers and update; about a tenth of the paper's network.
+
+use crate::analysis::digital::LoopPlant;
+use crate::conditioning::{idx, Chain, ConditionerCoeffs, Section};
+use crate::controller::feedforward::ModelFeedforward;
+use crate::controller::front_end::{Conditioned, DivergenceGuard, FrontEnd};
+use crate::controller::gains::Gains;
+use crate::controller::linear::saturate;
+use crate::controller::secondary_path::SecondaryPath;
+use crate::controller::{ControlOutput, Controller};
+use crate::params::{in_range, ParamError, PlantParams};
+
+/// Number of adaptive references.
+pub const REFERENCES: usize = 4;
+
+/// Names of the references (logs, tests).
+pub const REFERENCE_NAMES: [&str; REFERENCES] = ["x0", "x0_dot", "x0_ddot", "x0_dddot"];
+
+/// Reference amplitude of each reference, SI units (`m, m/s, m/s^2, m s`): the base's
+/// amplitudes over the reference sweep (`crate::nn::normalise`: 1 mm, 22.4 mm/s, 0.5 m/s^2),
+/// and for the integral of the displacement 1 mm over `2 pi 0.5 Hz` (the sweep's lowest
+/// frequency, where it is largest). A weight is then in volts per reference amplitude.
+pub const RESIDUAL_SCALES: [f32; REFERENCES] = [1.0e-3, 22.4e-3, 0.5, 157.0];
+
+/// Delay from the sample instant to the command's effect, samples: one period of
+/// computation (the command leaves at the next sample) plus half a period of the
+/// zero-order hold.
+pub const COMMAND_DELAY_SAMPLES: f64 = 1.5;
+
+/// Corner of the error weighting, Hz: the gradient is that of the mass acceleration
+/// high-passed twice at this corner (both the error and the filtered references pass the same
+/// two sections), so that what the conditioner's 0.05 Hz integrators do below the band (their
+/// start-up transient, the drift of the displacement estimate), where the path's group delay
+/// is seconds and a filtered-x step would not be stable, does not steer the weights. At
+/// 0.5 Hz, the sweep's lowest point, the weighting is still 0.54.
+pub const WEIGHTING_CORNER_HZ: f64 = 0.1;
+
+/// Configuration of the adaptive part and its timing (the fixed law has its mass gains and
+/// the plant model; the conditioning its coefficients).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ResidualConfig {
+    /// Normalised step `mu` per reference, `(0, 0.1]`.
+    pub step_size: f32,
+    /// Time constant of the reference power estimates `P_j`, s, `[0.001, 60]`.
+    pub power_time_s: f32,
+    /// Bound on every weight, volts per reference amplitude, `(0, 1000]`.
+    pub weight_max_v: f32,
+    /// Time from start (or reset) to the switch-on of the adaptive part, s, `[0, 3600]`.
+    pub start_s: f32,
+    /// Fixed-law-only time after a fault, s, `[0, 60]`.
+    pub hold_off_s: f32,
+    /// Coil voltage limit, V, `(0, 1000]`.
+    pub voltage_limit_v: f32,
+    /// Leaky learning: fraction of every weight lost per second, `[0, 10]` 1/s.
+    pub weight_leak_per_s: f32,
+    /// Base acceleration below which the step is scaled down (the regularisation `d_j`),
+    /// m/s^2, `[1e-9, 1]`.
+    pub reference_floor_mps2: f32,
+    /// Time constant of the divergence guard, s, `[0.01, 60]`.
+    pub divergence_s: f32,
+    /// Divergence faults after which the adaptive part stays off until reset, `[1, 1000]`.
+    pub max_divergences: u32,
+    /// Corner of the error's weighting, Hz, `[0, 0.45 fs]`: the error is the mass velocity
+    /// plus its acceleration over `2 pi error_corner_hz` (velocity below the corner,
+    /// acceleration above; 0: velocity alone).
+    pub error_corner_hz: f32,
+}
+
+impl ResidualConfig {
+    /// Defaults.
+    /// - `step_size = 0.0005`: each weight's mode has a time constant of about
+    ///   1 / (4 mu) = 500 samples (0.25 s at 2 kHz) where its reference is strong; the
+    ///   filtered-x step must stay small against one over the path's delay, which grows to
+    ///   about 220 samples at 0.5 Hz (the overdamped mass-feedback pole): 4 mu x 220 = 0.44.
+    ///   Measured in the stepped-sine sweep (max |T| nominal / drifted, at 0.5 Hz): 0.0003
+    ///   gives 0.092 / 0.108, 0.0005 0.092 / 0.107, 0.001 0.172 / 0.349, 0.003 0.32 / 1.14;
+    ///   under broadband floors 0.0003-0.001 differ by less than 10 % in every band.
+    /// - `power_time_s = 0.5`: a few periods of the lowest band (1 Hz), short against the
+    ///   settling of an evaluation (30 s).
+    /// - `weight_max_v = 100`: five times the voltage limit at the reference amplitude; the
+    ///   model's own feedforward is 10.3 V at 1 mm (Kpb), so a 100 % model error is 10 V.
+    /// - `start_s = 1`, `hold_off_s = 0.5`: as the paper's hybrid.
+    /// - `weight_leak_per_s = 0`: four weights with the exact gradient do not random-walk
+    ///   (the paper's network needs its leak for its 1 136).
+    /// - `reference_floor_mps2 = 1e-5`, `divergence_s = 0.25`, `max_divergences = 3`: as fxlms.
+    pub const DEFAULT: Self = Self {
+        step_size: 0.0005,
+        power_time_s: 0.5,
+        weight_max_v: 100.0,
+        start_s: 1.0,
+        hold_off_s: 0.5,
+        voltage_limit_v: 20.0,
+        weight_leak_per_s: 0.0,
+        reference_floor_mps2: 1.0e-5,
+        divergence_s: 0.25,
+        max_divergences: 3,
+        error_corner_hz: 5.0,
+    };
+
+    /// Validate against the sampling rate; times to samples. The first bad field is named
+    /// with its allowed range.
+    pub fn validate(&self, fs_hz: f64) -> Result<ResidualParams, ParamError> {
+        in_range("fs_hz", fs_hz, 1.0, 1.0e6, "finite and in [1, 1e6] Hz")?;
+        in_range("step_size", self.step_size as f64, f64::MIN_POSITIVE, 0.1, "finite and in (0, 0.1]")?;
+        in_range("power_time_s", self.power_time_s as f64, 0.001, 60.0, "finite and in [0.001, 60] s")?;
+        in_range("weight_max_v", self.weight_max_v as f64, f64::MIN_POSITIVE, 1000.0, "finite and in (0, 1000] V")?;
+        in_range("start_s", self.start_s as f64, 0.0, 3600.0, "finite and in [0, 3600] s")?;
+        in_range("hold_off_s", self.hold_off_s as f64, 0.0, 60.0, "finite and in [0, 60] s")?;
+        in_range(
+            "voltage_limit_v",
+            self.voltage_limit_v as f64,
+            f64::MIN_POSITIVE,
+            1000.0,
+            "finite and in (0, 1000] V",
+        )?;
+        in_range("weight_leak_per_s", self.weight_leak_per_s as f64, 0.0, 10.0, "finite and in [0, 10] 1/s")?;
+        in_range("reference_floor_mps2", self.reference_floor_mps2 as f64, 1e-9, 1.0, "finite and in [1e-9, 1] m/s^2")?;
+        in_range("divergence_s", self.divergence_s as f64, 0.01, 60.0, "finite and in [0.01, 60] s")?;
+        in_range("max_divergences", self.max_divergences as f64, 1.0, 1000.0, "in [1, 1000]")?;
+        let corner = in_range(
+            "error_corner_hz",
+            self.error_corner_hz as f64,
+            0.0,
+            0.45 * fs_hz,
+            "finite and in [0, 0.45 fs] Hz",
+        )?;
+        // <= 3600 s * 1e6 Hz = 3.6e9 < u32::MAX: the casts cannot saturate.
+        let samples = |s: f32| libm::round(s as f64 * fs_hz) as u32;
+        Ok(ResidualParams {
+            step_size: self.step_size,
+            power_alpha: (1.0 - libm::exp(-1.0 / (self.power_time_s as f64 * fs_hz))) as f32,
+            weight_max_v: self.weight_max_v,
+            start_samples: samples(self.start_s),
+            hold_off_samples: samples(self.hold_off_s),
+            voltage_limit_v: self.voltage_limit_v,
+            keep: (1.0 - self.weight_leak_per_s as f64 / fs_hz) as f32,
+            floor_mps2: self.reference_floor_mps2,
+            divergence_s: self.divergence_s,
+            max_divergences: self.max_divergences,
+            lead_s: if corner > 0.0 { 1.0 / (2.0 * core::f64::consts::PI * corner) } else { 0.0 },
+            fs_hz,
+        })
+    }
+}
+
+impl Default for ResidualConfig {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+/// A validated [`ResidualConfig`], times in samples; only [`ResidualConfig::validate`] makes
+/// one.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ResidualParams {
+    step_size: f32,
+    power_alpha: f32,
+    weight_max_v: f32,
+    start_samples: u32,
+    hold_off_samples: u32,
+    voltage_limit_v: f32,
+    keep: f32,
+    floor_mps2: f32,
+    divergence_s: f32,
+    max_divergences: u32,
+    /// `1 / (2 pi error_corner_hz)` (0 for none), s.
+    lead_s: f64,
+    fs_hz: f64,
+}
+
+impl ResidualParams {
+    /// First sample index with the adaptive part on.
+    pub fn start_samples(&self) -> u32 {
+        self.start_samples
+    }
+    /// Fixed-law-only samples after a fault.
+    pub fn hold_off_samples(&self) -> u32 {
+        self.hold_off_samples
+    }
+}
+
+/// The three references of one (weighted) base acceleration: the integrator chain's `(x, v)`
+/// and the acceleration itself, normalised.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct References {
+    chain: Chain,
+    jerk: f32,
+}
+
+impl References {
+    #[inline]
+    fn step(&mut self, c: &ConditionerCoeffs, a: f32) -> [f32; REFERENCES] {
+        let (x, v) = self.chain.step(c, a);
+        let j = c.differentiator.step(&mut self.jerk, a);
+        let s = [x, v, a, j];
+        core::array::from_fn(|j| s[j] * (1.0 / RESIDUAL_SCALES[j]))
+    }
+}
+
+/// The two weighting sections in series.
+#[inline]
+fn weigh(w: &Section, state: &mut [f32; 2], x: f32) -> f32 {
+    let [s0, s1] = state;
+    w.step(s1, w.step(s0, x))
+}
+
+/// Feedforward law + the adaptive residual on the base references.
+#[derive(Clone, Debug)]
+pub struct ResidualHybrid {
+    params: ResidualParams,
+    coeffs: ConditionerCoeffs,
+    front: FrontEnd,
+    gains: Gains,
+    /// The integral of the conditioned displacement (the chain itself is the conditioner's).
+    reference: References,
+    /// `S^ a0` and its references.
+    path: SecondaryPath,
+    filtered: References,
+    /// The error weighting: two high-pass sections at [`WEIGHTING_CORNER_HZ`].
+    weighting: Section,
+    /// Their states on the error and on `S^ a0`.
+    error_hp: [f32; 2],
+    path_hp: [f32; 2],
+    base_hp: [f32; 2],
+    /// `H_v` on the path's output: the error is the mass velocity.
+    velocity: Chain,
+    /// `1 / (2 pi ERROR_LEAD_HZ)`, s: the acceleration's share of the error.
+    lead_s: f32,
+    /// The leaky integral of the conditioned displacement (the fixed correction), m s.
+    x_integral: f32,
+    /// The filtered references of this period (the gradient).
+    filtered_now: [f32; REFERENCES],
+    power: [f32; REFERENCES],
+    /// The fixed correction of the conditioner's integrator corners, volts per `[x0 m, X m s]`.
+    correction: [f32; 3],
+    /// The differentiator's state on the base acceleration (the jerk of the delay term).
+    base_jerk: f32,
+    /// `d_j`: the power of `r'_j` for a base acceleration at the floor.
+    floor_power: [f32; REFERENCES],
+    weights: [f32; REFERENCES],
+    guard: DivergenceGuard,
+    divergences: u32,
+    pending_error: Option<f32>,
+}
+
+impl ResidualHybrid {
+    /// Build from the configuration, the conditioning coefficients (whose `fs_hz` is the
+    /// sampling rate), the mass-feedback gains (their base gains are replaced by the model's
+    /// feedforward), the controller's plant model (its parameters give the feedforward, the
+    /// loop model the secondary path).
+    pub fn new(
+        cfg: &ResidualConfig,
+        coeffs: ConditionerCoeffs,
+        mass_feedback: &Gains,
+        model: &PlantParams,
+        loop_model: &LoopPlant,
+    ) -> Result<Self, ParamError> {
+        let params = cfg.validate(coeffs.fs_hz)?;
+        let model_gains = ModelFeedforward::for_plant(model)?.with_mass_feedback(mass_feedback);
+        let path = SecondaryPath::new(loop_model, coeffs, &model_gains)?;
+        // The command acts COMMAND_DELAY_SAMPLES late: V(t) = V*(t + d) ~ V* + d V*'.
+        let d = COMMAND_DELAY_SAMPLES / coeffs.fs_hz;
+        let g = model_gains;
+        let gains = Gains { kvb: g.kvb + d * g.kpb, kab: g.kab + d * g.kvb, ..g };
+        // d_j at 10 Hz, mid-band: |S^| |H_j| floor / scale, squared, halved (a sine's power).
+        // 4096 samples resolve |S^(10 Hz)| to well under 1 % (see fxlms).
+        let fs = coeffs.fs_hz;
+        let s = path.gain_at(10.0, fs, 4096);
+        let h = [
+            {
+                let x = coeffs.displacement_response(10.0);
+                libm::hypot(x.re, x.im)
+            },
+            {
+                let v = coeffs.velocity_response(10.0);
+                libm::hypot(v.re, v.im)
+            },
+            1.0,
+            {
+                let j = coeffs.jerk_response(10.0);
+                libm::hypot(j.re, j.im)
+            },
+        ];
+        let hv = {
+            let v = coeffs.velocity_response(10.0);
+            libm::hypot(v.re, v.im) + params.lead_s
+        };
+        let floor_power: [f32; REFERENCES] = core::array::from_fn(|j| {
+            let a = s * hv * h[j] * params.floor_mps2 as f64 / RESIDUAL_SCALES[j] as f64;
+            (0.5 * a * a) as f32
+        });
+        if !floor_power.iter().all(|d| d.is_finite() && *d > 0.0) {
+            return Err(ParamError {
+                field: "secondary_path",
+                value: s,
+                allowed: "a model whose response at 10 Hz is finite and not zero",
+            });
+        }
+        let weighting = Section::high_pass(2.0 * core::f64::consts::PI * WEIGHTING_CORNER_HZ, 1.0 / fs);
+        let wc = coeffs.integrator_corner_rad_s();
+        let correction =
+            [(-2.0 * wc * model_gains.kvb) as f32, (-4.0 * wc * model_gains.kpb) as f32, (-d * model_gains.kab) as f32];
+        Ok(Self {
+            correction,
+            weighting,
+            error_hp: [0.0; 2],
+            path_hp: [0.0; 2],
+            base_hp: [0.0; 2],
+            velocity: Chain::default(),
+            lead_s: params.lead_s as f32,
+            x_integral: 0.0,
+            base_jerk: 0.0,
+            front: FrontEnd::new(coeffs, &gains, params.start_samples, params.hold_off_samples)?,
+            guard: DivergenceGuard::new(params.divergence_s as f64, params.fs_hz),
+            params,
+            coeffs,
+            gains,
+            reference: References::default(),
+            path,
+            filtered: References::default(),
+            filtered_now: [0.0; REFERENCES],
+            power: [0.0; REFERENCES],
+            floor_power,
+            weights: [0.0; REFERENCES],
+            divergences: 0,
+            pending_error: None,
+        })
+    }
+
+    /// The fixed law's seven gains (mass feedback + the model's feedforward).
+    pub fn gains(&self) -> &Gains {
+        &self.gains
+    }
+
+    /// The validated parameters.
+    pub fn params(&self) -> &ResidualParams {
+        &self.params
+    }
+
+    /// The adaptive weights, volts per reference amplitude, [`REFERENCE_NAMES`] order.
+    pub fn weights(&self) -> &[f32; REFERENCES] {
+        &self.weights
+    }
+
+    /// The weights, mutable (fault injection in tests).
+    pub fn weights_mut(&mut self) -> &mut [f32; REFERENCES] {
+        &mut self.weights
+    }
+
+    /// Faults handled since construction or reset.
+    pub fn faults(&self) -> u32 {
+        self.front.faults()
+    }
+
+    /// Divergence faults since construction or reset.
+    pub fn divergences(&self) -> u32 {
+        self.divergences
+    }
+
+    /// Is the adaptive part in the loop for the next period?
+    pub fn adaptive_active(&self) -> bool {
+        self.front.active() && self.divergences < self.params.max_divergences
+    }
+
+    /// Clear the adaptive state (weights, filters, powers); the front end counts the fault.
+    fn restart(&mut self) {
+        self.weights = [0.0; REFERENCES];
+        self.reference = References::default();
+        self.filtered = References::default();
+        self.path.reset();
+        self.error_hp = [0.0; 2];
+        self.path_hp = [0.0; 2];
+        self.base_hp = [0.0; 2];
+        self.velocity = Chain::default();
+        self.filtered_now = [0.0; REFERENCES];
+        self.power = [0.0; REFERENCES];
+        self.guard.clear();
+        self.pending_error = None;
+    }
+
+    fn fault(&mut self) {
+        self.front.fault();
+        self.restart();
+    }
+}
+
+impl Controller for ResidualHybrid {
+    fn compute(&mut self, acc_base_mps2: f32, acc_mass_mps2: f32) -> ControlOutput {
+        self.pending_error = None;
+        let adaptive = self.divergences < self.params.max_divergences;
+        let Some(c) = self.front.step(acc_base_mps2, acc_mass_mps2) else {
+            self.restart();
+            return self.front.zero_output();
+        };
+        let s = c.signals;
+        let lim = self.params.voltage_limit_v;
+        let x_int = self.coeffs.integrator.step(&mut self.x_integral, s[idx::X0]);
+        let jerk = self.coeffs.differentiator.step(&mut self.base_jerk, acc_base_mps2);
+        let v_l = c.v_l + self.correction[0] * s[idx::X0] + self.correction[1] * x_int + self.correction[2] * jerk;
+        let ah = weigh(&self.weighting, &mut self.base_hp, acc_base_mps2);
+        let r = self.reference.step(&self.coeffs, ah);
+        let c = Conditioned { v_l, ..c };
+        let fixed = ControlOutput { v_l: c.v_l, v_n: 0.0, v: saturate(c.v_l, lim), faults: self.front.faults() };
+        let sa = self.path.step(acc_base_mps2);
+        let (_, sv) = self.velocity.step(&self.coeffs, sa);
+        let lead = self.lead_s;
+        let sa = weigh(&self.weighting, &mut self.path_hp, sv + lead * sa);
+        let e = weigh(&self.weighting, &mut self.error_hp, s[idx::X1_DOT] + lead * acc_mass_mps2);
+        let rf = self.filtered.step(&self.coeffs, sa);
+        if !rf.iter().all(|x| x.is_finite()) {
+            self.fault();
+            return ControlOutput { faults: self.front.faults(), ..fixed };
+        }
+        let a = self.params.power_alpha;
+        for (p, x) in self.power.iter_mut().zip(&rf) {
+            *p += a * (x * x - *p);
+        }
+        self.filtered_now = rf;
+        if !(c.active && adaptive) {
+            return fixed;
+        }
+        let mut y = 0.0f32;
+        for (w, x) in self.weights.iter().zip(&r) {
+            y += w * x;
+        }
+        if !y.is_finite() {
+            self.fault();
+            return ControlOutput { faults: self.front.faults(), ..fixed };
+        }
+        let clipped = !(-lim..=lim).contains(&y);
+        let y = y.clamp(-lim, lim);
+        let sum = c.v_l + y;
+        let saturated = clipped || !(-lim..=lim).contains(&sum);
+        if self.guard.diverged(saturated) {
+            self.divergences = self.divergences.saturating_add(1);
+            self.fault();
+            return ControlOutput { faults: self.front.faults(), ..fixed };
+        }
+        if !saturated {
+            self.pending_error = Some(e);
+        }
+        ControlOutput { v_l: c.v_l, v_n: y, v: saturate(sum, lim), faults: self.front.faults() }
+    }
+
+    fn learn(&mut self) {
+        let Some(e) = self.pending_error.take() else { return };
+        let p = self.params;
+        let mut next = self.weights;
+        for (j, w) in next.iter_mut().enumerate() {
+            let g = p.step_size * e * self.filtered_now[j] / (self.power[j] + self.floor_power[j]);
+            *w = (p.keep * *w - g).clamp(-p.weight_max_v, p.weight_max_v);
+        }
+        if !next.iter().all(|w| w.is_finite()) {
+            self.fault();
+            return;
+        }
+        self.weights = next;
+    }
+
+    fn reset(&mut self) {
+        self.front.reset();
+        self.restart();
+        self.x_integral = 0.0;
+        self.base_jerk = 0.0;
+        self.divergences = 0;
+    }
+}
