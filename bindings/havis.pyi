@@ -8,7 +8,7 @@ import numpy.typing as npt
 
 __version__: str
 
-Mode = Literal["uncontrolled", "linear", "skyhook", "feedforward", "fxlms", "hybrid"]
+Mode = Literal["uncontrolled", "linear", "skyhook", "feedforward", "fxlms", "hybrid-paper", "hybrid"]
 Variant = Literal["nominal", "drifted"]
 Config = str | os.PathLike[str] | None
 

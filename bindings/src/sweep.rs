@@ -28,7 +28,7 @@ use crate::args;
 ///   form: override sweep.form: "continuous" (one run per mode and plant, the network
 ///     learning on from step to step; the paper's experiment) or "independent".
 ///   modes: override sweep.modes, a list of mode names ("uncontrolled", "linear",
-///     "skyhook", "feedforward", "fxlms", "hybrid").
+///     "skyhook", "feedforward", "fxlms", "hybrid-paper", "hybrid").
 ///   plants: override sweep.plants, a list of "nominal", "drifted".
 ///
 /// Returns a dict: "freq_hz" (array, Hz), "curves" (dict "<mode>_<plant>" -> |X1/X0|

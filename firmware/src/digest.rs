@@ -574,7 +574,7 @@ mod tests {
     }
 
     #[test]
-    fn every_mode_runs_healthy_and_hybrid_is_the_reference() {
+    fn every_mode_runs_healthy_and_hybrid_paper_is_the_reference() {
         extern crate std;
         let mut seen = std::vec::Vec::new();
         for mode in Mode::ALL {
@@ -587,7 +587,7 @@ mod tests {
             seen.push(r.digest);
         }
         assert_eq!(
-            run_mode(Mode::Hybrid, crate::timing::NoTicks, u32::MAX).digest,
+            run_mode(Mode::HybridPaper, crate::timing::NoTicks, u32::MAX).digest,
             run_reference(crate::timing::NoTicks, u32::MAX).digest
         );
         // The FIR takes over the base feedforward from 1 s on: by 1.5-3 s it carries the

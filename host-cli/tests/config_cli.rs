@@ -27,7 +27,9 @@ fn printed_default_checks_ok() {
     let p = tmp_file("default.toml", &toml);
     let (code, out, err) = havis(&["config", "--check", p.to_str().unwrap()]);
     assert_eq!(code, 0, "{err}");
-    assert!(out.contains("ok (100 points 0.5..50 Hz x 6 modes x 2 plants, fs 2000 Hz)"), "{out}");
+    // The default sweep runs every mode.
+    let modes = havis_core::controller::Mode::ALL.len();
+    assert!(out.contains(&format!("ok (100 points 0.5..50 Hz x {modes} modes x 2 plants, fs 2000 Hz)")), "{out}");
 }
 
 #[test]

@@ -128,10 +128,11 @@ fn qemu_bench_digests_match_host_for_every_mode() {
     for (label, mode) in [
         ("uncontrolled", Mode::Uncontrolled),
         ("linear", Mode::Linear),
-        ("hybrid-70x16", Mode::Hybrid),
+        ("hybrid-70x16", Mode::HybridPaper),
         ("skyhook", Mode::Skyhook),
         ("feedforward", Mode::Feedforward),
         ("fxlms-64", Mode::Fxlms),
+        ("hybrid", Mode::Hybrid),
     ] {
         let prefix = format!("{label} digest: ");
         let img = all.lines().find(|l| l.starts_with(&prefix)).unwrap_or_else(|| panic!("a {prefix} line"));

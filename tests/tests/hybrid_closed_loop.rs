@@ -40,7 +40,7 @@ fn linear_law_alone(setup: &Setup, f: f64, secs: f64, t0: f64, t1: f64) -> f64 {
 #[test]
 fn network_takes_over_within_half_a_second_and_isolates_better() {
     let setup = reference();
-    let t = trace(&setup, Mode::Hybrid, 10.0, 3.0, vec![]);
+    let t = trace(&setup, Mode::HybridPaper, 10.0, 3.0, vec![]);
     let (vn, vl) = (t.rms("v_n", 1.5, 3.0), t.rms("v_l", 1.5, 3.0));
     println!("1.5-3.0 s: V_N rms {vn:.4} V, V_L rms {vl:.4} V (ratio {:.1})", vn / vl);
     assert!(vn >= 4.0 * vl, "V_N {vn} vs V_L {vl}");
@@ -59,7 +59,7 @@ fn network_takes_over_within_half_a_second_and_isolates_better() {
 #[test]
 fn a_sudden_change_of_frequency_brings_v_l_back_until_relearned() {
     let setup = reference();
-    let t = trace(&setup, Mode::Hybrid, 10.0, 5.0, vec![(3.0, 6.0)]);
+    let t = trace(&setup, Mode::HybridPaper, 10.0, 5.0, vec![(3.0, 6.0)]);
     // The step happens at the first upper turning point after 3 s (within one 10 Hz period).
     let f = t.column("freq_hz").unwrap();
     let time = t.column("t").unwrap();
@@ -81,7 +81,7 @@ fn robust_start_with_a_huge_learning_rate_and_ten_times_the_excitation() {
     s.sweep.max_accel_mps2 *= 10.0;
     let setup = Setup::new(&s).unwrap();
     for f in [2.0, 5.5, 10.0, 40.0] {
-        let t = trace(&setup, Mode::Hybrid, f, 3.0, vec![]);
+        let t = trace(&setup, Mode::HybridPaper, f, 3.0, vec![]);
         for name in ["v", "v_n", "v_l", "x1"] {
             assert!(t.column(name).unwrap().iter().all(|x| x.is_finite()), "{name} at {f} Hz");
         }
@@ -130,12 +130,12 @@ fn nan_in_a_weight_mid_run_resets_counts_and_learning_resumes() {
 #[test]
 fn hybrid_is_deterministic() {
     let setup = reference();
-    let a = trace(&setup, Mode::Hybrid, 7.5, 2.0, vec![]);
-    let b = trace(&setup, Mode::Hybrid, 7.5, 2.0, vec![]);
+    let a = trace(&setup, Mode::HybridPaper, 7.5, 2.0, vec![]);
+    let b = trace(&setup, Mode::HybridPaper, 7.5, 2.0, vec![]);
     assert_eq!(a.column("v").unwrap(), b.column("v").unwrap());
     // And the noise seed matters.
     let mut s = Scenario::reference();
     s.seed = 2;
-    let c = trace(&Setup::new(&s).unwrap(), Mode::Hybrid, 7.5, 2.0, vec![]);
+    let c = trace(&Setup::new(&s).unwrap(), Mode::HybridPaper, 7.5, 2.0, vec![]);
     assert_ne!(a.column("v").unwrap(), c.column("v").unwrap());
 }

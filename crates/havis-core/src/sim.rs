@@ -126,6 +126,12 @@ impl<P: Plant> SilRig<P> {
         &self.plant
     }
 
+    /// The plant, mutable: a change of the plant mid-run (e.g.
+    /// [`crate::plant::driven::DrivenPlant::change_linear_params`]).
+    pub fn plant_mut(&mut self) -> &mut P {
+        &mut self.plant
+    }
+
     /// Back to rest at t = 0 (plant, noise sequence and converters).
     pub fn reset(&mut self) {
         self.plant.reset();

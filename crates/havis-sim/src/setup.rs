@@ -105,7 +105,7 @@ pub struct Setup {
     pub coeffs: ConditionerCoeffs,
     /// Gains of the linear mode.
     pub linear_gains: Gains,
-    /// Gains of the hybrid's linear law.
+    /// Gains of the paper's hybrid's linear law (`hybrid-paper`).
     pub hybrid_gains: Gains,
     /// The tuning, when the gains were tuned.
     pub tuned: Option<TunedGains>,
@@ -273,7 +273,8 @@ impl Setup {
 
     /// A line for every (controller, plant variant) whose linear loop is unstable at the
     /// sample instants ([`DigitalLoop::stability`]; the linear gains, the skyhook's and the
-    /// feedforward's gains, and the mass feedback of fxlms and of the hybrid's linear law, on
+    /// feedforward's gains (also the default hybrid's fixed law, whose compensations do not
+    /// move a pole), and the mass feedback of fxlms and of the paper's hybrid's linear law, on
     /// the configured plant model). Empty when every loop is stable. A sweep of
     /// an unstable loop still runs (it saturates), but its |T| is not a steady state.
     pub fn instability_warnings(&self) -> Vec<String> {
@@ -286,7 +287,7 @@ impl Setup {
                 ("skyhook", &skyhook),
                 ("feedforward", &self.feedforward_gains),
                 ("fxlms's mass feedback", &self.fxlms_gains),
-                ("hybrid's linear law", &self.hybrid_gains),
+                ("hybrid-paper's linear law", &self.hybrid_gains),
             ] {
                 match DigitalLoop::new(&model, &self.coeffs, g) {
                     Ok(l) => {

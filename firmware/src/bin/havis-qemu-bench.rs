@@ -48,8 +48,8 @@ mod image {
     use havis_core::nn::{symmetric_f32, Mlp, MlpLimits};
     use havis_core::rng::SplitMix64;
     use havis_firmware::digest::{
-        feedforward_controller, fxlms_controller, hybrid_controller, linear_controller, run_scenario,
-        skyhook_controller, DigestRun,
+        feedforward_controller, fxlms_controller, hybrid_controller, linear_controller, residual_controller,
+        run_scenario, skyhook_controller, DigestRun,
     };
     use havis_firmware::mps2::{report, SysTickCounter};
     use havis_firmware::sampling::LoopConfig;
@@ -380,6 +380,8 @@ mod image {
         ok &= r.as_ref().map(|r| report("feedforward", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
         let r = fxlms_controller::<128>(&cfg).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
         ok &= r.as_ref().map(|r| report("fxlms-64", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
+        let r = residual_controller(&cfg).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
+        ok &= r.as_ref().map(|r| report("hybrid", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
         parts(&mut systick);
         // The controller state lives on the stack (no .bss/.data): its size is the RAM it takes.
         hprintln!(
@@ -390,10 +392,11 @@ mod image {
             core::mem::size_of::<havis_firmware::sampling::SamplingLoop<HybridController<10, 70, 16>>>()
         );
         hprintln!(
-            "ram: Skyhook {} B, Feedforward {} B, FxlmsController<128> {} B",
+            "ram: Skyhook {} B, Feedforward {} B, FxlmsController<128> {} B, ResidualHybrid {} B",
             core::mem::size_of::<havis_core::controller::skyhook::Skyhook>(),
             core::mem::size_of::<havis_core::controller::feedforward::Feedforward>(),
-            core::mem::size_of::<havis_core::controller::fxlms::ReferenceFxlms>()
+            core::mem::size_of::<havis_core::controller::fxlms::ReferenceFxlms>(),
+            core::mem::size_of::<havis_core::controller::residual::ResidualHybrid>()
         );
         semihosting::exit(if ok { 0 } else { 2 })
     }

@@ -510,3 +510,151 @@ impl Controller for ResidualHybrid {
         self.divergences = 0;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+    use crate::analysis::lockin::{whole_periods_len, LockIn};
+    use crate::conditioning::ConditionerConfig;
+    use crate::Complex;
+    use core::f64::consts::PI;
+
+    const FS: f64 = 2000.0;
+
+    fn mass() -> Gains {
+        Gains { kv: 1000.0, ka: 10.0, ..Gains::ZERO }
+    }
+
+    fn controller(cfg: &ResidualConfig) -> ResidualHybrid {
+        let c = ConditionerConfig::REFERENCE.coefficients().unwrap();
+        let p = PlantParams::REFERENCE;
+        ResidualHybrid::new(cfg, c, &mass(), &p, &LoopPlant::OneDof(p)).unwrap()
+    }
+
+    #[test]
+    fn config_errors_name_the_field() {
+        let d = ResidualConfig::DEFAULT;
+        let cases: [(ResidualConfig, &str); 8] = [
+            (ResidualConfig { step_size: 0.0, ..d }, "step_size"),
+            (ResidualConfig { step_size: f32::NAN, ..d }, "step_size"),
+            (ResidualConfig { power_time_s: 0.0, ..d }, "power_time_s"),
+            (ResidualConfig { weight_max_v: -1.0, ..d }, "weight_max_v"),
+            (ResidualConfig { hold_off_s: 61.0, ..d }, "hold_off_s"),
+            (ResidualConfig { reference_floor_mps2: 2.0, ..d }, "reference_floor_mps2"),
+            (ResidualConfig { max_divergences: 0, ..d }, "max_divergences"),
+            (ResidualConfig { error_corner_hz: 1000.0, ..d }, "error_corner_hz"),
+        ];
+        for (cfg, field) in cases {
+            assert_eq!(cfg.validate(FS).unwrap_err().field, field);
+        }
+        assert!(d.validate(FS).is_ok());
+    }
+
+    /// `V_L / a0` of the fixed law at `f_hz` (mass at rest), by lock-in after settling.
+    fn fixed_response(mut c: impl Controller, f_hz: f64) -> Complex<f64> {
+        let w = 2.0 * PI * f_hz;
+        let a0 = |k: u64| libm::sin(w * k as f64 / FS);
+        let settle = (40.0 * FS) as u64; // >> 1 / wc = 3.2 s
+        for k in 0..settle {
+            c.compute(a0(k) as f32, 0.0);
+        }
+        let n = whole_periods_len(f_hz, FS, (4.0 * FS) as u64, (40.0 * FS) as u64).unwrap();
+        let (mut la, mut lv) = (LockIn::new(f_hz, FS), LockIn::new(f_hz, FS));
+        for k in settle..settle + n {
+            la.push(a0(k));
+            lv.push(c.compute(a0(k) as f32, 0.0).v_l as f64);
+        }
+        lv.amplitude() / la.amplitude()
+    }
+
+    #[test]
+    fn the_fixed_law_is_the_models_feedforward_with_the_corners_and_the_delay_compensated() {
+        // Start never reached: the fixed law alone.
+        let cfg = ResidualConfig { start_s: 3600.0, ..ResidualConfig::DEFAULT };
+        let p = PlantParams::REFERENCE;
+        let ff = ModelFeedforward::for_plant(&p).unwrap();
+        let coeffs = ConditionerConfig::REFERENCE.coefficients().unwrap();
+        let plain = crate::controller::feedforward::Feedforward::new(&p, &mass(), coeffs, 20.0).unwrap();
+        for (f, bound) in [(1.0, 0.03), (3.0, 0.006), (10.0, 0.008), (40.0, 0.05)] {
+            let s = Complex::new(0.0, 2.0 * PI * f);
+            // The ideal command for a0, acting 1.5 samples later: -(Kpb/s^2 + Kvb/s + Kab) e^{s d}.
+            let th = s.im * COMMAND_DELAY_SAMPLES / FS;
+            let ideal = -(Complex::new(ff.kpb, 0.0) / (s * s) + Complex::new(ff.kvb, 0.0) / s + ff.kab)
+                * Complex::new(libm::cos(th), libm::sin(th));
+            let norm = |z: Complex<f64>| libm::hypot(z.re, z.im);
+            let err = |h: Complex<f64>| norm(h - ideal) / norm(ideal);
+            let (ours, theirs) = (err(fixed_response(controller(&cfg), f)), err(fixed_response(plain, f)));
+            std::println!("{f} Hz: relative error {ours:.5} (plain feedforward {theirs:.5})");
+            // Second order in wc / w for the corners (10 (wc/w)^2: 2.5 % at 1 Hz), (w d)^2 / 2
+            // for the delay (2.8 % at 40 Hz), the bilinear map's warping in between.
+            assert!(ours < bound, "{f} Hz: {ours}");
+            assert!(ours < theirs, "{f} Hz: {ours} vs the plain feedforward's {theirs}");
+        }
+    }
+
+    #[test]
+    fn fixed_law_alone_until_the_start_then_the_weights_move() {
+        let cfg = ResidualConfig { start_s: 0.5, ..ResidualConfig::DEFAULT };
+        let mut c = controller(&cfg);
+        let start = c.params().start_samples() as u64;
+        for k in 0..2 * start {
+            // 0.1 m/s^2 at 5 Hz from the top of the stroke (the base at rest, as the sweep
+            // starts: a sine from zero would start with a velocity step the 3.2 s
+            // integrators turn into a ramp of the displacement estimate): 0.1 mm, about
+            // 1.3 V of feedforward.
+            let a0 = -0.1 * libm::cos(2.0 * PI * 5.0 * k as f64 / FS) as f32;
+            let out = c.compute(a0, 0.01 * a0);
+            c.learn();
+            if k < start {
+                assert_eq!(out.v_n, 0.0, "sample {k}");
+            }
+        }
+        assert_eq!((c.faults(), c.divergences()), (0, 0));
+        assert!(c.weights().iter().any(|w| *w != 0.0), "{:?}", c.weights());
+    }
+
+    #[test]
+    fn non_finite_inputs_are_faults_with_a_hold_off_and_cleared_weights() {
+        let cfg = ResidualConfig { start_s: 0.0, hold_off_s: 0.01, ..ResidualConfig::DEFAULT };
+        let mut c = controller(&cfg);
+        for k in 0..200 {
+            let a0 = -0.1 * libm::cos(2.0 * PI * 5.0 * k as f64 / FS) as f32;
+            c.compute(a0, 0.01 * a0);
+            c.learn();
+        }
+        assert!(c.weights().iter().any(|w| *w != 0.0));
+        let out = c.compute(f32::NAN, 0.0);
+        assert_eq!((out.v, out.faults), (0.0, 1));
+        assert_eq!(c.weights(), &[0.0; REFERENCES]);
+        assert!(!c.adaptive_active());
+        // 0.01 s = 20 samples of the fixed law, then adaptive again.
+        for _ in 0..20 {
+            assert_eq!(c.compute(0.1, 0.0).v_n, 0.0);
+        }
+        assert!(c.adaptive_active());
+        // A weight poisoned from outside is caught at the next output.
+        c.weights_mut()[0] = f32::INFINITY;
+        let out = c.compute(0.1, 0.0);
+        assert!(out.v.is_finite() && out.faults == 2, "{out:?}");
+    }
+
+    #[test]
+    fn deterministic_and_reset_restarts() {
+        let run = |c: &mut ResidualHybrid| -> std::vec::Vec<u32> {
+            (0..4000)
+                .map(|k| {
+                    let a0 = libm::sin(2.0 * PI * 7.0 * k as f64 / FS) as f32;
+                    let v = c.compute(a0, 0.02 * libm::cos(2.0 * PI * 7.0 * k as f64 / FS) as f32).v;
+                    c.learn();
+                    v.to_bits()
+                })
+                .collect()
+        };
+        let mut c = controller(&ResidualConfig::DEFAULT);
+        let first = run(&mut c);
+        c.reset();
+        assert_eq!(run(&mut c), first);
+        assert_eq!(run(&mut controller(&ResidualConfig::DEFAULT)), first);
+    }
+}
