@@ -4,46 +4,21 @@
 //! An immutable value (frozen pyclass) around `PlantParams`: built from keyword arguments
 //! or a dict over the reference plant, validated by `PlantParams::validate` (the error names
 //! the field and its range), changed only by `replace(**kw)` into a new value. Field names
-//! come from one list ([`FIELDS`]) so kwargs, dicts and `to_dict` cannot drift apart.
+//! are the core type's serde names (havis-core's `serde` feature, through `pythonize`):
+//! kwargs and dicts are laid over the base plant's serde dict and read back by
+//! `PlantParams`' derived `Deserialize`, and `to_dict` is its serde form, so no field list
+//! is kept here.
 
 use havis_core::params::PlantParams;
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-macro_rules! plant_fields {
-    ($($f:ident),* $(,)?) => {
-        /// Field names of `PlantParams`, in declaration order.
-        pub const FIELDS: [&str; 13] = [$(stringify!($f)),*];
-
-        fn field_mut<'a>(p: &'a mut PlantParams, name: &str) -> Option<&'a mut f64> {
-            match name {
-                $(stringify!($f) => Some(&mut p.$f),)*
-                _ => None,
-            }
-        }
-
-        fn values(p: &PlantParams) -> [f64; 13] {
-            [$(p.$f),*]
-        }
-    };
+/// `p` as a dict in the core's serde form: one key per field, in declaration order.
+fn as_dict<'py>(py: Python<'py>, p: &PlantParams) -> PyResult<Bound<'py, PyDict>> {
+    let d = pythonize::pythonize(py, p).map_err(|e| PyValueError::new_err(format!("Plant: {e}")))?;
+    Ok(d.cast_into::<PyDict>()?)
 }
-
-plant_fields!(
-    mass_kg,
-    spring_area_m2,
-    spring_count,
-    pressure_pa,
-    heat_ratio,
-    bellows_stiffness_n_per_m,
-    actuator_stiffness_n_per_m,
-    volume_m3,
-    damping_n_s_per_m,
-    force_constant_n_per_a,
-    resistance_ohm,
-    inductance_h,
-    voltage_limit_v,
-);
 
 /// Plant(**params): the 1-DOF isolator's parameters, SI units.
 ///
@@ -61,19 +36,23 @@ pub struct Plant(pub PlantParams);
 
 /// `base` with the `(name, value)` pairs applied, validated.
 fn build(base: PlantParams, items: Option<&Bound<'_, PyDict>>, unknown_is_type_error: bool) -> PyResult<PlantParams> {
-    let mut p = base;
-    if let Some(d) = items {
-        for (k, v) in d.iter() {
-            let name: String =
-                k.extract().map_err(|_| PyTypeError::new_err(format!("Plant field {k}: must be a str")))?;
-            let Some(slot) = field_mut(&mut p, &name) else {
-                let msg = format!("unknown Plant field '{name}': expected one of {}", FIELDS.join(", "));
-                return Err(if unknown_is_type_error { PyTypeError::new_err(msg) } else { PyValueError::new_err(msg) });
-            };
-            *slot =
-                v.extract().map_err(|_| PyTypeError::new_err(format!("Plant field {name} = {v}: must be a number")))?;
+    let Some(items) = items else {
+        base.validate().map_err(|e| PyValueError::new_err(format!("Plant: {e}")))?;
+        return Ok(base);
+    };
+    let fields = as_dict(items.py(), &base)?;
+    for (k, v) in items.iter() {
+        let name: String = k.extract().map_err(|_| PyTypeError::new_err(format!("Plant field {k}: must be a str")))?;
+        if !fields.contains(&name)? {
+            let known: Vec<String> = fields.keys().iter().map(|k| k.to_string()).collect();
+            let msg = format!("unknown Plant field '{name}': expected one of {}", known.join(", "));
+            return Err(if unknown_is_type_error { PyTypeError::new_err(msg) } else { PyValueError::new_err(msg) });
         }
+        let value: f64 =
+            v.extract().map_err(|_| PyTypeError::new_err(format!("Plant field {name} = {v}: must be a number")))?;
+        fields.set_item(name, value)?;
     }
+    let p: PlantParams = pythonize::depythonize(&fields).map_err(|e| PyValueError::new_err(format!("Plant: {e}")))?;
     p.validate().map_err(|e| PyValueError::new_err(format!("Plant: {e}")))?;
     Ok(p)
 }
@@ -114,16 +93,15 @@ impl Plant {
     /// to_dict(): every field by name (Plant.from_dict(p.to_dict()) == p).
     #[allow(clippy::wrong_self_convention)] // pyo3 methods take &self
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let d = PyDict::new(py);
-        for (k, v) in FIELDS.iter().zip(values(&self.0)) {
-            d.set_item(k, v)?;
-        }
-        Ok(d)
+        as_dict(py, &self.0)
     }
 
-    fn __repr__(&self) -> String {
-        let f: Vec<String> = FIELDS.iter().zip(values(&self.0)).map(|(k, v)| format!("{k}={v:?}")).collect();
-        format!("havis.Plant({})", f.join(", "))
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        let mut f = Vec::new();
+        for (k, v) in as_dict(py, &self.0)?.iter() {
+            f.push(format!("{k}={:?}", v.extract::<f64>()?));
+        }
+        Ok(format!("havis.Plant({})", f.join(", ")))
     }
 
     /// Total stiffness K = Keq + Ky (eqs. 16, 18), N/m.

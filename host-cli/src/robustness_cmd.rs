@@ -205,12 +205,12 @@ fn print_summary(out: &mut impl Write, r: &RobustnessReport) -> std::io::Result<
                 w.index,
                 w.max_t,
                 w.at_hz,
-                w.params.mass_kg,
+                w.params.plant.mass_kg,
                 w.params.stiffness_n_per_m,
-                w.params.damping_n_s_per_m,
-                w.params.force_constant_n_per_a,
-                w.params.resistance_ohm,
-                w.params.inductance_h * 1e3,
+                w.params.plant.damping_n_s_per_m,
+                w.params.plant.force_constant_n_per_a,
+                w.params.plant.resistance_ohm,
+                w.params.plant.inductance_h * 1e3,
                 w.index
             )?;
         }

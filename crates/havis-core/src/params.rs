@@ -67,7 +67,12 @@ pub fn in_range(field: &'static str, value: f64, lo: f64, hi: f64, allowed: &'st
 }
 
 /// The 1-DOF isolator: payload on three air springs plus one electromagnetic actuator.
+///
+/// With the `serde` feature this is the scenario's `[plant]` table and the bindings' plant
+/// input: the field names are the keys, a missing key takes its [`PlantParams::REFERENCE`]
+/// value, an unknown key is refused. Ranges are checked by [`PlantParams::validate`].
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 pub struct PlantParams {
     /// Payload mass M, kg.
     pub mass_kg: f64,
@@ -205,7 +210,11 @@ impl Default for PlantParams {
 
 /// The experimental rig's base (paper section 6): a mass on its own air springs, moved at
 /// its lower end by the exciter. The actuator's reaction pushes the base down.
+///
+/// With the `serde` feature this is the scenario's `[plant.base]` table (missing keys take
+/// [`BaseParams::REFERENCE`], unknown keys are refused).
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 pub struct BaseParams {
     /// Base mass Mb, kg.
     pub mass_kg: f64,

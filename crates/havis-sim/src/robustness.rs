@@ -191,7 +191,7 @@ pub struct PlantRun {
 /// The loop-analysis plant: the rig when the scenario simulates the rig, else the 1-DOF model.
 fn loop_plant(scenario: &Scenario, p: PlantParams) -> LoopPlant {
     match scenario.plant.model {
-        PlantModel::Rig => LoopPlant::Rig(p, scenario.plant.base.params()),
+        PlantModel::Rig => LoopPlant::Rig(p, scenario.plant.base),
         _ => LoopPlant::OneDof(p),
     }
 }
@@ -203,9 +203,7 @@ fn plant(setup: &Setup, p: &PlantParams, e: Excitation) -> Result<AnyPlant, Stri
     Ok(match s.plant.model {
         PlantModel::Linear => AnyPlant::Linear(LinearPlant::new(p, fs, e).map_err(|e| format!("plant.{e}"))?),
         PlantModel::Nonlinear => AnyPlant::Nonlinear(NonlinearPlant::new(p, fs, e).map_err(|e| format!("plant.{e}"))?),
-        PlantModel::Rig => {
-            AnyPlant::Rig(RigPlant::new(p, &s.plant.base.params(), fs, e).map_err(|e| format!("plant.{e}"))?)
-        }
+        PlantModel::Rig => AnyPlant::Rig(RigPlant::new(p, &s.plant.base, fs, e).map_err(|e| format!("plant.{e}"))?),
     })
 }
 
@@ -414,24 +412,14 @@ pub fn run_plants(setup: &Setup, indices: Range<u64>, opts: RunOptions<'_>) -> R
     Ok(RunOutcome { completed: done.len() == total, runs: done, steps })
 }
 
-/// A plant's full parameters, as the scenario names them (`[plant]` keys and
-/// `noise_rms_mps2`): enough to re-run it.
+/// A plant's full parameters, as the scenario names them (the `[plant]` keys, i.e. the
+/// core's `PlantParams` flattened, and `noise_rms_mps2`): enough to re-run it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[allow(missing_docs)] // PlantParams' fields, then the accelerometer noise.
 pub struct PlantRecord {
-    pub mass_kg: f64,
-    pub spring_area_m2: f64,
-    pub spring_count: f64,
-    pub pressure_pa: f64,
-    pub heat_ratio: f64,
-    pub bellows_stiffness_n_per_m: f64,
-    pub actuator_stiffness_n_per_m: f64,
-    pub volume_m3: f64,
-    pub damping_n_s_per_m: f64,
-    pub force_constant_n_per_a: f64,
-    pub resistance_ohm: f64,
-    pub inductance_h: f64,
-    pub voltage_limit_v: f64,
+    /// The plant's parameters (flattened: one JSON key per field).
+    #[serde(flatten)]
+    pub plant: PlantParams,
+    /// Accelerometer noise, m/s^2 rms.
     pub noise_rms_mps2: f64,
     /// Total stiffness K = Keq + Ky, N/m (derived).
     pub stiffness_n_per_m: f64,
@@ -444,19 +432,7 @@ impl PlantRecord {
     pub fn of(scenario: &Scenario, d: &Draw) -> Self {
         let (p, noise) = d.apply(scenario);
         Self {
-            mass_kg: p.mass_kg,
-            spring_area_m2: p.spring_area_m2,
-            spring_count: p.spring_count,
-            pressure_pa: p.pressure_pa,
-            heat_ratio: p.heat_ratio,
-            bellows_stiffness_n_per_m: p.bellows_stiffness_n_per_m,
-            actuator_stiffness_n_per_m: p.actuator_stiffness_n_per_m,
-            volume_m3: p.volume_m3,
-            damping_n_s_per_m: p.damping_n_s_per_m,
-            force_constant_n_per_a: p.force_constant_n_per_a,
-            resistance_ohm: p.resistance_ohm,
-            inductance_h: p.inductance_h,
-            voltage_limit_v: p.voltage_limit_v,
+            plant: p,
             noise_rms_mps2: noise,
             stiffness_n_per_m: p.stiffness_n_per_m(),
             natural_frequency_hz: p.natural_frequency_hz(),
@@ -1106,5 +1082,25 @@ noise_rms_mps2 = { dist = "uniform", low = 0.0, high = 0.0 }
         assert!((percentile(&x, 95.0) - 14.4).abs() < 1e-12);
         assert_eq!(percentile(&[3.0], 5.0), 3.0);
         assert!(percentile(&[], 5.0).is_nan());
+    }
+
+    /// The JSON of a plant record keeps one key per `[plant]` key (what the Python tests
+    /// feed back into `havis.Plant.from_dict`), plus the noise and the two derived values,
+    /// and reads back to the same record.
+    #[test]
+    fn plant_record_json_has_the_plant_keys() {
+        let s = scenario("mass_kg = { dist = \"uniform\", low = 10.0, high = 20.0 }\n");
+        let rec = PlantRecord::of(&s, &draw(&s, 3));
+        assert!(rec.plant.mass_kg >= 1.1 * 72.0 - 1e-9 && rec.plant.mass_kg <= 1.2 * 72.0 + 1e-9, "{rec:?}");
+        let v = serde_json::to_value(&rec).unwrap();
+        let keys: Vec<&str> = v.as_object().unwrap().keys().map(String::as_str).collect();
+        let plant = serde_json::to_value(PlantParams::REFERENCE).unwrap();
+        let mut want: Vec<&str> = plant.as_object().unwrap().keys().map(String::as_str).collect();
+        want.extend(["natural_frequency_hz", "noise_rms_mps2", "stiffness_n_per_m"]);
+        want.sort_unstable();
+        assert_eq!(keys, want);
+        assert_eq!(keys.len(), 16);
+        assert_eq!(v["mass_kg"], rec.plant.mass_kg);
+        assert_eq!(serde_json::from_value::<PlantRecord>(v).unwrap(), rec);
     }
 }

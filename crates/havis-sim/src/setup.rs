@@ -31,7 +31,7 @@ use crate::tuning::{tune, TunedGains};
 /// simulates the rig, else the 1-DOF model (the nonlinear plant's linearisation).
 fn loop_plant(scenario: &Scenario, p: havis_core::params::PlantParams) -> LoopPlant {
     match scenario.plant.model {
-        PlantModel::Rig => LoopPlant::Rig(p, scenario.plant.base.params()),
+        PlantModel::Rig => LoopPlant::Rig(p, scenario.plant.base),
         _ => LoopPlant::OneDof(p),
     }
 }
@@ -175,9 +175,9 @@ impl Setup {
             PlantModel::Nonlinear => {
                 AnyPlant::Nonlinear(NonlinearPlant::new(&p, fs, e).map_err(|e| format!("plant.{e}"))?)
             }
-            PlantModel::Rig => AnyPlant::Rig(
-                RigPlant::new(&p, &self.scenario.plant.base.params(), fs, e).map_err(|e| format!("plant.{e}"))?,
-            ),
+            PlantModel::Rig => {
+                AnyPlant::Rig(RigPlant::new(&p, &self.scenario.plant.base, fs, e).map_err(|e| format!("plant.{e}"))?)
+            }
         };
         Ok(plant)
     }
@@ -222,7 +222,7 @@ impl Setup {
         match self.scenario.plant.model {
             PlantModel::Linear => DrivenPlant::linear(&p, fs, n, source),
             PlantModel::Nonlinear => DrivenPlant::nonlinear(&p, fs, n, source),
-            PlantModel::Rig => DrivenPlant::rig(&p, &self.scenario.plant.base.params(), fs, n, source),
+            PlantModel::Rig => DrivenPlant::rig(&p, &self.scenario.plant.base, fs, n, source),
         }
         .map_err(|e| format!("plant.{e}"))
     }

@@ -132,7 +132,7 @@ pub fn mode_gains(setup: &Setup, mode: Mode) -> Gains {
 pub fn run_verdict(setup: &Setup, mode: Mode, variant: PlantVariant) -> Result<Stability, String> {
     let p = setup.scenario.plant.params_for(variant);
     let plant = match setup.scenario.plant.model {
-        PlantModel::Rig => LoopPlant::Rig(p, setup.scenario.plant.base.params()),
+        PlantModel::Rig => LoopPlant::Rig(p, setup.scenario.plant.base),
         _ => LoopPlant::OneDof(p),
     };
     let what = || format!("stability of the {} loop on the {} plant", mode.as_str(), variant.as_str());

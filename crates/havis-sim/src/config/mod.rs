@@ -15,6 +15,7 @@
 mod base_motion;
 mod error;
 mod locate;
+mod plant;
 mod types;
 mod uncertainty;
 mod validate;
@@ -22,6 +23,7 @@ mod validate;
 pub use base_motion::{vc_level_mps, Evaluate, Excitation, SensorPreset, Tone, VC_CLASSES};
 pub use error::ConfigError;
 pub use locate::{key_path_at, span_of_key};
+pub use plant::Plant;
 pub use types::*;
 pub use uncertainty::{nominal_param, set_param, Dist, Uncertainty, Unit, UNCERTAIN_PARAMS};
 

@@ -12,7 +12,7 @@ fn default_toml_is_the_default() {
     assert_eq!(parsed, Scenario::default());
     assert_eq!(Scenario::reference(), Scenario::default());
     assert_eq!(parsed.plant.params(), havis_core::params::PlantParams::REFERENCE);
-    assert_eq!(parsed.plant.base.params(), havis_core::params::BaseParams::REFERENCE);
+    assert_eq!(parsed.plant.base, havis_core::params::BaseParams::REFERENCE);
     assert_eq!(parsed.sweep.point_count(), 100);
     let f = parsed.sweep.frequencies_hz();
     assert_eq!((f[0], f[99]), (0.5, 50.0));
@@ -27,8 +27,8 @@ fn default_toml_is_the_default() {
 fn empty_file_is_the_default_and_partial_files_override() {
     assert_eq!(Scenario::from_toml("", None).unwrap(), Scenario::default());
     let s = Scenario::from_toml("[plant]\nmass_kg = 80.0\n[logging]\ndecimation = \"full\"\n", None).unwrap();
-    assert_eq!(s.plant.mass_kg, 80.0);
-    assert_eq!(s.plant.resistance_ohm, 3.0);
+    assert_eq!(s.plant.params.mass_kg, 80.0);
+    assert_eq!(s.plant.params.resistance_ohm, 3.0);
     assert_eq!(s.logging.decimation, Decimation::Full);
 }
 
@@ -150,4 +150,47 @@ fn repeated_mode_is_refused() {
     let e = err("[sweep]\nmodes = [\"linear\", \"linear\"]\n");
     assert_eq!(e.key.as_deref(), Some("sweep.modes[1]"));
     assert_eq!(e.line, Some(2));
+}
+
+/// `[plant]` is the core's `PlantParams` plus `model` and `[plant.base]` (`plant.rs`): the
+/// three kinds of key in any order, each error at its own line, the written table unchanged.
+#[test]
+fn plant_table_reads_the_core_type_in_any_key_order() {
+    let s = Scenario::from_toml(
+        "[plant]\nmass_kg = 80.0\nmodel = \"rig\"\nheat_ratio = 1.3\n[plant.base]\nmass_kg = 50.0\n",
+        None,
+    )
+    .unwrap();
+    assert_eq!(s.plant.model, PlantModel::Rig);
+    let p = havis_core::params::PlantParams {
+        mass_kg: 80.0,
+        heat_ratio: 1.3,
+        ..havis_core::params::PlantParams::REFERENCE
+    };
+    assert_eq!(s.plant.params, p);
+    assert_eq!(
+        s.plant.base,
+        havis_core::params::BaseParams { mass_kg: 50.0, ..havis_core::params::BaseParams::REFERENCE }
+    );
+    // An unknown key after `model`: its own line, and the list offers `model` and `base` too.
+    let e = err("[plant]\nmodel = \"rig\"\nmass_kg = 70.0\nvolume = 1e-4\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("plant.volume"), Some(4)), "{e}");
+    assert!(e.message.contains("`volume_m3`") && e.message.contains("`model` or `base`"), "{e}");
+    // A wrong type inside the core type keeps the value's span.
+    let e = err("[plant]\nmodel = \"linear\"\n\ninductance_h = \"6 mH\"\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("plant.inductance_h"), Some(4)), "{e}");
+    // An unknown model and an unknown base key.
+    let e = err("[plant]\nmass_kg = 70.0\nmodel = \"rigid\"\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("plant.model"), Some(3)), "{e}");
+    let e = err("[plant.base]\nmass = 40.0\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("plant.base.mass"), Some(2)), "{e}");
+    // Written: `model`, the 13 parameters in declaration order, then `[plant.base]`.
+    let text = toml::to_string(&Scenario::default()).unwrap();
+    let plant = &text[text.find("[plant]\n").unwrap()..];
+    let keys: Vec<&str> = plant.lines().skip(1).take(15).map(|l| l.split(" = ").next().unwrap()).collect();
+    assert_eq!(keys[0], "model");
+    assert_eq!(&keys[1..3], ["mass_kg", "spring_area_m2"]);
+    assert_eq!(keys[13], "voltage_limit_v");
+    assert_eq!(keys[14], "");
+    assert!(plant.contains("\n[plant.base]\nmass_kg = 40.0\n"), "{plant}");
 }

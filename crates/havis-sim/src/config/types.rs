@@ -1,10 +1,10 @@
 //! The scenario's tables, one struct each, with the reference experiment as default.
 //!
 //! # Design
-//! Field names are the TOML keys and carry their units. Sections that mirror a `havis-core`
-//! type (`PlantParams`, `BaseParams`, `ConverterScale`, `Gains`) convert to it with a method,
-//! so the core types stay free of `serde`. Defaults come from the core's `REFERENCE`
-//! constants wherever one exists, so there is one source of truth for the plant.
+//! Field names are the TOML keys and carry their units. The plant's tables are the core's
+//! own `PlantParams` and `BaseParams` (through havis-core's `serde` feature, `plant.rs`);
+//! the other sections that mirror a `havis-core` type (`ConverterScale`, `Gains`) convert to
+//! it with a method. Defaults come from the core's `REFERENCE` constants wherever one exists.
 
 use core::fmt;
 
@@ -15,7 +15,6 @@ use havis_core::controller::hybrid::HybridConfig;
 use havis_core::controller::skyhook::SkyhookConfig;
 pub use havis_core::controller::Mode;
 use havis_core::io::ConverterScale;
-use havis_core::params::{BaseParams, PlantParams};
 use havis_core::sim::SensorConfig;
 use serde::de::{self, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
@@ -31,7 +30,7 @@ pub struct Scenario {
     /// `[sweep]`.
     pub sweep: Sweep,
     /// `[plant]` (and `[plant.base]`).
-    pub plant: Plant,
+    pub plant: super::Plant,
     /// `[sensors]`.
     pub sensors: Sensors,
     /// `[controller]` (`.gains`, `.conditioning`, `.network`).
@@ -55,7 +54,7 @@ impl Default for Scenario {
             seed: DEFAULT_SEED,
             sampling: Sampling::default(),
             sweep: Sweep::default(),
-            plant: Plant::default(),
+            plant: super::Plant::default(),
             sensors: Sensors::default(),
             controller: Controller::default(),
             logging: Logging::default(),
@@ -205,112 +204,6 @@ pub enum PlantModel {
     Nonlinear,
     /// The experimental rig: 2-DOF with the base on its own springs.
     Rig,
-}
-
-/// `[plant]`: model choice and the fields of `havis_core::params::PlantParams`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-#[allow(missing_docs)] // The fields are PlantParams' fields; see there.
-pub struct Plant {
-    /// Which model to simulate.
-    pub model: PlantModel,
-    pub mass_kg: f64,
-    pub spring_area_m2: f64,
-    pub spring_count: f64,
-    pub pressure_pa: f64,
-    pub heat_ratio: f64,
-    pub bellows_stiffness_n_per_m: f64,
-    pub actuator_stiffness_n_per_m: f64,
-    pub volume_m3: f64,
-    pub damping_n_s_per_m: f64,
-    pub force_constant_n_per_a: f64,
-    pub resistance_ohm: f64,
-    pub inductance_h: f64,
-    pub voltage_limit_v: f64,
-    /// `[plant.base]`: the rig's base (used by `model = "rig"`).
-    pub base: Base,
-}
-
-impl Default for Plant {
-    fn default() -> Self {
-        let p = PlantParams::REFERENCE;
-        Self {
-            model: PlantModel::Linear,
-            mass_kg: p.mass_kg,
-            spring_area_m2: p.spring_area_m2,
-            spring_count: p.spring_count,
-            pressure_pa: p.pressure_pa,
-            heat_ratio: p.heat_ratio,
-            bellows_stiffness_n_per_m: p.bellows_stiffness_n_per_m,
-            actuator_stiffness_n_per_m: p.actuator_stiffness_n_per_m,
-            volume_m3: p.volume_m3,
-            damping_n_s_per_m: p.damping_n_s_per_m,
-            force_constant_n_per_a: p.force_constant_n_per_a,
-            resistance_ohm: p.resistance_ohm,
-            inductance_h: p.inductance_h,
-            voltage_limit_v: p.voltage_limit_v,
-            base: Base::default(),
-        }
-    }
-}
-
-impl Plant {
-    /// The nominal plant as the core's parameter type.
-    pub fn params(&self) -> PlantParams {
-        PlantParams {
-            mass_kg: self.mass_kg,
-            spring_area_m2: self.spring_area_m2,
-            spring_count: self.spring_count,
-            pressure_pa: self.pressure_pa,
-            heat_ratio: self.heat_ratio,
-            bellows_stiffness_n_per_m: self.bellows_stiffness_n_per_m,
-            actuator_stiffness_n_per_m: self.actuator_stiffness_n_per_m,
-            volume_m3: self.volume_m3,
-            damping_n_s_per_m: self.damping_n_s_per_m,
-            force_constant_n_per_a: self.force_constant_n_per_a,
-            resistance_ohm: self.resistance_ohm,
-            inductance_h: self.inductance_h,
-            voltage_limit_v: self.voltage_limit_v,
-        }
-    }
-
-    /// The plant a run simulates: nominal, or `PlantParams::drifted()` of it.
-    pub fn params_for(&self, variant: PlantVariant) -> PlantParams {
-        match variant {
-            PlantVariant::Nominal => self.params(),
-            PlantVariant::Drifted => self.params().drifted(),
-        }
-    }
-}
-
-/// `[plant.base]`: the fields of `havis_core::params::BaseParams`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct Base {
-    /// Base mass Mb, kg.
-    pub mass_kg: f64,
-    /// Natural frequency of the base on its springs, Hz.
-    pub natural_frequency_hz: f64,
-    /// Damping ratio of the base suspension.
-    pub damping_ratio: f64,
-}
-
-impl Default for Base {
-    fn default() -> Self {
-        let b = BaseParams::REFERENCE;
-        Self { mass_kg: b.mass_kg, natural_frequency_hz: b.natural_frequency_hz, damping_ratio: b.damping_ratio }
-    }
-}
-
-impl Base {
-    /// As the core's parameter type.
-    pub fn params(&self) -> BaseParams {
-        BaseParams {
-            mass_kg: self.mass_kg,
-            natural_frequency_hz: self.natural_frequency_hz,
-            damping_ratio: self.damping_ratio,
-        }
-    }
 }
 
 /// `[sensors]`: accelerometers, converters and amplifier.

@@ -112,7 +112,7 @@ impl Scenario {
 
         self.plant.params().validate().map_err(|e| ConfigError::param("plant.", e))?;
         // BaseParams already names its fields `base.*`.
-        self.plant.base.params().validate().map_err(|e| ConfigError::param("plant.", e))?;
+        self.plant.base.validate().map_err(|e| ConfigError::param("plant.", e))?;
 
         // SensorConfig names its fields as the `[sensors]` keys.
         self.sensors.config(self.seed).validate().map_err(|e| ConfigError::param("sensors.", e))?;
@@ -159,7 +159,7 @@ impl Scenario {
             nw.hybrid_start_s,
             &format!(">= 0 and <= sweep.settle_s ({} s), so learning starts before the window", s.settle_s),
         )?;
-        nw.config(self.seed, self.plant.voltage_limit_v).validate(fs).map_err(|e| {
+        nw.config(self.seed, self.plant.params.voltage_limit_v).validate(fs).map_err(|e| {
             // The voltage limit is the plant's key; every other field is a `[controller.network]` key.
             let section = if e.field == "voltage_limit_v" { "plant." } else { "controller.network." };
             ConfigError::param(section, e)
@@ -182,7 +182,7 @@ impl Scenario {
             fx.start_s,
             &format!(">= 0 and <= sweep.settle_s ({} s), so adaptation starts before the window", s.settle_s),
         )?;
-        fx.config(self.plant.voltage_limit_v).validate(fs, REFERENCE_MAX_TAPS).map_err(|e| {
+        fx.config(self.plant.params.voltage_limit_v).validate(fs, REFERENCE_MAX_TAPS).map_err(|e| {
             let section = if e.field == "voltage_limit_v" { "plant." } else { "controller.fxlms." };
             ConfigError::param(section, e)
         })?;
