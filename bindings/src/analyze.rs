@@ -6,6 +6,7 @@
 //! (finite, >= 0, below Nyquist for the digital loop), and so are the gains' plant-scaled
 //! ranges and the digital loop's sampling-rate range: the rules and messages are the CLI's.
 
+use crate::args::sim_err;
 use havis_core::params::PlantParams;
 use havis_sim::analysis_report::{analyze as report, digital_config, parse_freq_grid, LoopKind};
 use numpy::{Complex64, PyArray1};
@@ -22,7 +23,7 @@ const DEFAULT_GRID: &str = "0.5:50:0.5";
 fn frequencies(freq_hz: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<f64>> {
     let f: Vec<f64> = match freq_hz {
         Some(a) => args::vector(a, "freq_hz")?,
-        None => parse_freq_grid(DEFAULT_GRID).map_err(PyValueError::new_err)?.points(),
+        None => parse_freq_grid(DEFAULT_GRID).map_err(sim_err)?.points(),
     };
     Ok(f)
 }
@@ -63,10 +64,10 @@ pub fn analyze<'py>(
     let p = plant.map_or(PlantParams::REFERENCE, |p| p.0);
     let kind = match r#loop {
         "analog" => LoopKind::Analog,
-        "digital" => LoopKind::Digital(digital_config(fs, "fs").map_err(PyValueError::new_err)?),
+        "digital" => LoopKind::Digital(digital_config(fs, "fs").map_err(sim_err)?),
         other => return Err(PyValueError::new_err(format!("loop = '{other}': expected 'analog' or 'digital'"))),
     };
-    let r = report(&p, &g, &f, kind).map_err(PyValueError::new_err)?;
+    let r = report(&p, &g, &f, kind).map_err(sim_err)?;
     let d = PyDict::new(py);
     d.set_item("loop", r.loop_kind)?;
     d.set_item("stable", r.stable)?;

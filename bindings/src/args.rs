@@ -13,6 +13,11 @@ use pyo3::exceptions::{PyOSError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 
+/// A havis-sim error as a Python `ValueError`, with its cause chain (`context: cause`).
+pub fn sim_err(e: havis_sim::Error) -> PyErr {
+    PyValueError::new_err(havis_sim::error::chain(&e))
+}
+
 /// Every sweep form.
 pub const FORMS: [SweepForm; 2] = [SweepForm::Continuous, SweepForm::Independent];
 

@@ -6,6 +6,7 @@
 //! as the CLI. A `base_acceleration` array is borrowed for the run (no copy) and checked as a
 //! record file is. Arrays come back as float64 numpy arrays.
 
+use crate::args::sim_err;
 use std::sync::atomic::{AtomicBool, AtomicU64};
 
 use havis_sim::evaluate::{evaluate as run_evaluate, EvalOptions, Evaluation};
@@ -68,12 +69,12 @@ pub fn evaluate<'py>(
         _ => return Err(PyValueError::new_err("base_acceleration and fs_hz go together: give both or neither")),
     };
     let ev = py
-        .detach(move || -> Result<Evaluation, String> {
+        .detach(move || -> Result<Evaluation, havis_sim::Error> {
             let setup = Setup::new(&scenario)?;
             let (p, stop) = (AtomicU64::new(0), AtomicBool::new(false));
             run_evaluate(&setup, view.map(RecordInput::Samples), &EvalOptions { progress: &p, stop: &stop, log: None })
         })
-        .map_err(PyValueError::new_err)?;
+        .map_err(sim_err)?;
     to_dict(py, ev)
 }
 

@@ -16,6 +16,7 @@
 //! text and run the very same Rust function; Python does no arithmetic. The report is the
 //! content of `robustness.json`, with every list of numbers as a numpy array.
 
+use crate::args::sim_err;
 use std::ops::Range;
 use std::sync::atomic::AtomicBool;
 
@@ -52,7 +53,7 @@ fn threads_arg(threads: Option<i64>) -> PyResult<Option<usize>> {
     }
 }
 
-fn run_local(setup: &Setup, indices: Range<u64>, threads: Option<usize>) -> Result<Vec<PlantRun>, String> {
+fn run_local(setup: &Setup, indices: Range<u64>, threads: Option<usize>) -> Result<Vec<PlantRun>, havis_sim::Error> {
     let cancel = AtomicBool::new(false);
     let mut progress = |_: usize, _: usize| {};
     Ok(run_plants(setup, indices, RunOptions { cancel: &cancel, progress: &mut progress, threads })?.runs)
@@ -138,14 +139,14 @@ pub fn robustness<'py>(
     let n = scenario.uncertainty.samples;
     let report = match client {
         None => py
-            .detach(move || -> Result<RobustnessReport, String> {
+            .detach(move || -> Result<RobustnessReport, havis_sim::Error> {
                 let setup = Setup::new(&scenario)?;
                 let runs = run_local(&setup, 0..n, threads)?;
                 aggregate(&setup, &runs, 0..n)
             })
-            .map_err(PyValueError::new_err)?,
+            .map_err(sim_err)?,
         Some(client) => {
-            let text = scenario_toml(&scenario).map_err(PyValueError::new_err)?;
+            let text = scenario_toml(&scenario).map_err(sim_err)?;
             let chunk = match chunk_size {
                 Some(0) => return Err(PyValueError::new_err("chunk_size = 0: must be >= 1 (or None)")),
                 Some(c) => c,
@@ -177,7 +178,7 @@ pub fn robustness<'py>(
                 let b: &[u8] = item.extract()?;
                 chunks.push(b.to_vec());
             }
-            py.detach(move || -> Result<RobustnessReport, String> {
+            py.detach(move || -> Result<RobustnessReport, havis_sim::Error> {
                 let setup = Setup::new(&scenario)?;
                 let mut runs = Vec::new();
                 for c in &chunks {
@@ -185,7 +186,7 @@ pub fn robustness<'py>(
                 }
                 aggregate(&setup, &runs, 0..n)
             })
-            .map_err(PyValueError::new_err)?
+            .map_err(sim_err)?
         }
     };
     report_dict(py, &report)
@@ -215,12 +216,12 @@ pub fn robustness_run<'py>(
     let scenario = resolve(config, None)?;
     let threads = threads_arg(threads)?;
     let bytes = py
-        .detach(move || -> Result<Vec<u8>, String> {
+        .detach(move || -> Result<Vec<u8>, havis_sim::Error> {
             let setup = Setup::new(&scenario)?;
             let runs = run_local(&setup, start..stop, threads)?;
             Ok(encode_runs(&scenario, &runs))
         })
-        .map_err(PyValueError::new_err)?;
+        .map_err(sim_err)?;
     Ok(PyBytes::new(py, &bytes))
 }
 
@@ -253,7 +254,7 @@ pub fn robustness_aggregate<'py>(
     }
     let n = scenario.uncertainty.samples;
     let report = py
-        .detach(move || -> Result<RobustnessReport, String> {
+        .detach(move || -> Result<RobustnessReport, havis_sim::Error> {
             let setup = Setup::new(&scenario)?;
             let mut runs = Vec::new();
             for c in &chunks {
@@ -261,6 +262,6 @@ pub fn robustness_aggregate<'py>(
             }
             aggregate(&setup, &runs, 0..n)
         })
-        .map_err(PyValueError::new_err)?;
+        .map_err(sim_err)?;
     report_dict(py, &report)
 }

@@ -7,6 +7,7 @@
 //! (`PyArray1::from_vec` takes the `Vec`). `_simulate_bench` runs the same call and also
 //! returns the time spent inside the Rust simulation alone, to measure the binding overhead.
 
+use crate::args::sim_err;
 use std::time::Instant;
 
 use havis_sim::record::RecordView;
@@ -41,13 +42,13 @@ fn request(
 
 /// Setup and trace with the GIL released: `(trace, seconds inside trace::simulate)`.
 fn run(py: Python<'_>, scenario: havis_sim::config::Scenario, spec: TraceSpec) -> PyResult<(Trace, f64)> {
-    py.detach(move || -> Result<(Trace, f64), String> {
+    py.detach(move || -> Result<(Trace, f64), havis_sim::Error> {
         let setup = Setup::new(&scenario)?;
         let t0 = Instant::now();
         let trace = run_trace(&setup, &spec, |_| {})?;
         Ok((trace, t0.elapsed().as_secs_f64()))
     })
-    .map_err(PyValueError::new_err)
+    .map_err(sim_err)
 }
 
 fn columns<'py>(py: Python<'py>, trace: Trace) -> PyResult<Bound<'py, PyDict>> {
@@ -115,11 +116,11 @@ pub fn simulate<'py>(
     let (scenario, _) = args::scenario(config)?;
     let view = record_view(&acc, fs, 0.0)?;
     let trace = py
-        .detach(move || -> Result<Trace, String> {
+        .detach(move || -> Result<Trace, havis_sim::Error> {
             let setup = Setup::new(&scenario)?;
             simulate_record(&setup, mode, plant, view, |_| {})
         })
-        .map_err(PyValueError::new_err)?;
+        .map_err(sim_err)?;
     columns(py, trace)
 }
 
@@ -131,7 +132,7 @@ pub fn record_view<'a>(acc: &'a PyReadonlyArray1<'_, f64>, fs_hz: f64, band_top_
         )
     })?;
     let view = RecordView { accel_mps2: samples, rate_hz: fs_hz };
-    view.check("base_acceleration", band_top_hz).map_err(PyValueError::new_err)?;
+    view.check("base_acceleration", band_top_hz).map_err(sim_err)?;
     Ok(view)
 }
 

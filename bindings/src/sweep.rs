@@ -7,6 +7,7 @@
 //! No cancellation from Python: the cancel flag stays clear (a KeyboardInterrupt is seen when
 //! the call returns).
 
+use crate::args::sim_err;
 use std::sync::atomic::AtomicBool;
 
 use havis_sim::mcap_log::LogWriter;
@@ -56,7 +57,7 @@ pub fn sweep<'py>(
     }
     scenario.validate().map_err(|e| PyValueError::new_err(e.to_string()))?;
     let (setup, outcome) = py
-        .detach(move || -> Result<(Setup, SweepOutcome), String> {
+        .detach(move || -> Result<(Setup, SweepOutcome), havis_sim::Error> {
             let setup = Setup::new(&scenario)?;
             let cancel = AtomicBool::new(false);
             let mut progress = |_: usize, _: usize| {};
@@ -64,7 +65,7 @@ pub fn sweep<'py>(
             let outcome = run_sweep(&setup, opts, None::<&mut LogWriter<std::fs::File>>)?;
             Ok((setup, outcome))
         })
-        .map_err(PyValueError::new_err)?;
+        .map_err(sim_err)?;
     let d = PyDict::new(py);
     d.set_item("freq_hz", PyArray1::from_vec(py, outcome.result.freq_hz.clone()))?;
     let curves = PyDict::new(py);

@@ -146,7 +146,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
     // The log is finished whatever happened, so the file has its summary and `run` record.
     if let Some(l) = log {
-        l.finish(&status).map_err(|e| anyhow!("evaluate.mcap: {e}"))?;
+        l.finish(&status).context("evaluate.mcap")?;
     }
     let ev = match result {
         Ok(ev) => ev,

@@ -98,7 +98,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let log =
         LogWriter::create(&mcap_path, &text, Decimation::Full).map_err(|e| anyhow!("{}: {e}", mcap_path.display()))?;
     let shared = Arc::new(Mutex::new(Shared { log: Some(log), error: None, t_s: 0.0 }));
-    let (tx, rx) = mpsc::channel::<Result<Trace, String>>();
+    let (tx, rx) = mpsc::channel::<Result<Trace, havis_sim::Error>>();
     {
         let (shared, setup, spec) = (shared.clone(), setup.clone(), spec.clone());
         let per_chunk = setup.samples(1.0).max(1);

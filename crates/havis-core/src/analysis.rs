@@ -102,6 +102,8 @@ impl fmt::Display for AnalysisError {
     }
 }
 
+impl core::error::Error for AnalysisError {}
+
 impl From<ParamError> for AnalysisError {
     fn from(e: ParamError) -> Self {
         Self::Param(e)

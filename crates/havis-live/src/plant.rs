@@ -30,8 +30,8 @@ use havis_core::params::PlantParams;
 use havis_core::plant::driven::{DrivenPlant, DEFAULT_SUBSTEPS};
 use havis_core::plant::linear::LinearPlant;
 use havis_core::plant::{Plant, PlantOutputs};
-use havis_core::sim::{SensorConfig, SilRig};
 use havis_firmware::digest::reference_plant;
+use havis_core::sim::{SensorConfig, SilRig};
 use havis_firmware::hal::DacCode;
 use havis_firmware::sampling::LoopConfig;
 use havis_sim::config::{Excitation, Scenario};
@@ -125,7 +125,8 @@ pub fn live_plant(cfg: &LoopConfig, base: Option<&Excitation>) -> Result<LivePla
     scn.excitation = x.clone();
     scn.validate().map_err(|e| e.to_string())?;
     let fs = cfg.sample_rate_hz as f64;
-    let src = havis_sim::source::build(&scn, fs * DEFAULT_SUBSTEPS as f64, None)?;
+    let src =
+        havis_sim::source::build(&scn, fs * DEFAULT_SUBSTEPS as f64, None).map_err(|e| havis_sim::error::chain(&e))?;
     DrivenPlant::linear(&PlantParams::REFERENCE, fs, DEFAULT_SUBSTEPS, src)
         .map(|p| LivePlant::Driven(Box::new(p)))
         .map_err(|e| format!("plant.{e}"))

@@ -25,6 +25,8 @@ use havis_core::params::PlantParams;
 use havis_core::plant::FS_RANGE_HZ;
 use serde::Serialize;
 
+use crate::Error;
+
 /// The highest jerk-differentiator bandwidth the conditioning accepts, as a fraction of the
 /// sampling rate (the upper end of `ConditionerConfig::validate`'s `jerk_bandwidth_hz`
 /// range, `0.45 fs`; a test keeps the two equal).
@@ -41,17 +43,20 @@ pub fn digital_fs_range() -> (f64, f64) {
 /// The reference conditioning at sampling rate `fs_hz`, for the digital loop. `option` is
 /// how the caller spells the rate (`--fs`, `fs`): a refused rate is reported under that
 /// name with [`digital_fs_range`] (rounded inwards to 0.1 Hz) and why.
-pub fn digital_config(fs_hz: f64, option: &str) -> Result<ConditionerConfig, String> {
+pub fn digital_config(fs_hz: f64, option: &str) -> Result<ConditionerConfig, Error> {
     let (lo, hi) = digital_fs_range();
     let cfg = ConditionerConfig::at_rate(fs_hz);
     if fs_hz.is_finite() && fs_hz >= lo && fs_hz <= hi && cfg.validate().is_ok() {
         return Ok(cfg);
     }
-    Err(format!(
-        "{option} = {fs_hz}: the digital loop needs a sampling rate in [{:.1}, {hi}] Hz (its conditioning's \
+    Err(Error::invalid(
+        option,
+        format!(
+            "{option} = {fs_hz}: the digital loop needs a sampling rate in [{:.1}, {hi}] Hz (its conditioning's \
          {} Hz jerk differentiator must stay below {JERK_BANDWIDTH_MAX_FRACTION} x the sampling rate)",
-        (lo * 10.0).ceil() / 10.0,
-        ConditionerConfig::REFERENCE.jerk_bandwidth_hz
+            (lo * 10.0).ceil() / 10.0,
+            ConditionerConfig::REFERENCE.jerk_bandwidth_hz
+        ),
     ))
 }
 
@@ -103,23 +108,26 @@ pub const MAX_GRID_POINTS: usize = 1_000_000;
 impl FreqGrid {
     /// Check the grid: finite, `0 <= start <= stop`, `step > 0`, at most
     /// [`MAX_GRID_POINTS`] points. The message names the offending part.
-    pub fn new(start: f64, stop: f64, step: f64) -> Result<Self, String> {
+    pub fn new(start: f64, stop: f64, step: f64) -> Result<Self, Error> {
         for (name, v) in [("start", start), ("stop", stop), ("step", step)] {
             if !v.is_finite() {
-                return Err(format!("{name} = {v}: must be a finite number"));
+                return Err(Error::invalid(name, format!("{name} = {v}: must be a finite number")));
             }
         }
         if start < 0.0 {
-            return Err(format!("start = {start}: must be >= 0 Hz"));
+            return Err(Error::invalid("start", format!("start = {start}: must be >= 0 Hz")));
         }
         if step <= 0.0 {
-            return Err(format!("step = {step}: must be > 0 Hz"));
+            return Err(Error::invalid("step", format!("step = {step}: must be > 0 Hz")));
         }
         if stop < start {
-            return Err(format!("stop = {stop} is below start = {start}: need start <= stop"));
+            return Err(Error::invalid("stop", format!("stop = {stop} is below start = {start}: need start <= stop")));
         }
         if (stop - start) / step + 1.0 > MAX_GRID_POINTS as f64 {
-            return Err(format!("{start}:{stop}:{step} has more than {MAX_GRID_POINTS} points"));
+            return Err(Error::invalid(
+                "step",
+                format!("{start}:{stop}:{step} has more than {MAX_GRID_POINTS} points"),
+            ));
         }
         Ok(Self { start, stop, step })
     }
@@ -131,38 +139,49 @@ impl FreqGrid {
 }
 
 /// Parse `start:stop:step` (Hz).
-pub fn parse_freq_grid(s: &str) -> Result<FreqGrid, String> {
+pub fn parse_freq_grid(s: &str) -> Result<FreqGrid, Error> {
     let parts: Vec<&str> = s.split(':').collect();
     if parts.len() != 3 {
-        return Err(format!("'{s}': expected start:stop:step in Hz, e.g. 0.5:50:0.5"));
+        return Err(Error::invalid("grid", format!("'{s}': expected start:stop:step in Hz, e.g. 0.5:50:0.5")));
     }
     let mut v = [0.0; 3];
     for (i, (p, name)) in parts.iter().zip(["start", "stop", "step"]).enumerate() {
-        v[i] = p.trim().parse::<f64>().map_err(|_| format!("'{s}': {name} '{p}' is not a number"))?;
+        v[i] = p
+            .trim()
+            .parse::<f64>()
+            .map_err(|_| Error::invalid(name, format!("'{s}': {name} '{p}' is not a number")))?;
     }
-    FreqGrid::new(v[0], v[1], v[2]).map_err(|e| format!("'{s}': {e}"))
+    FreqGrid::new(v[0], v[1], v[2]).map_err(|e| match e {
+        Error::Invalid { key, message } => Error::Invalid { key, message: format!("'{s}': {message}") },
+        e => e,
+    })
 }
 
 /// Parse `Kp=1,Kv=1000,...`: any subset of the 7 names (case-insensitive), each at most
 /// once, finite values; missing gains are 0.
-pub fn parse_gains(s: &str) -> Result<Gains, String> {
+pub fn parse_gains(s: &str) -> Result<Gains, Error> {
     let mut g = Gains::ZERO;
     let mut seen = [false; 7];
     for item in s.split(',').map(str::trim).filter(|x| !x.is_empty()) {
         let Some((name, value)) = item.split_once('=') else {
-            return Err(format!("'{item}': expected NAME=VALUE, e.g. Kv=1000"));
+            return Err(Error::invalid("gains", format!("'{item}': expected NAME=VALUE, e.g. Kv=1000")));
         };
         let (name, value) = (name.trim(), value.trim());
         let Some(i) = Gains::NAMES.iter().position(|n| n.eq_ignore_ascii_case(name)) else {
-            return Err(format!("unknown gain '{name}': expected one of {}", Gains::NAMES.join(", ")));
+            return Err(Error::invalid(
+                "gains",
+                format!("unknown gain '{name}': expected one of {}", Gains::NAMES.join(", ")),
+            ));
         };
         let canonical = Gains::NAMES[i];
-        let v: f64 = value.parse().map_err(|_| format!("gain {canonical} = '{value}' is not a number"))?;
+        let v: f64 = value
+            .parse()
+            .map_err(|_| Error::invalid(canonical, format!("gain {canonical} = '{value}' is not a number")))?;
         if !v.is_finite() {
-            return Err(format!("gain {canonical} = {value}: must be a finite number"));
+            return Err(Error::invalid(canonical, format!("gain {canonical} = {value}: must be a finite number")));
         }
         if seen[i] {
-            return Err(format!("gain {canonical} is given twice"));
+            return Err(Error::invalid(canonical, format!("gain {canonical} is given twice")));
         }
         seen[i] = true;
         g.set(canonical, v);
@@ -175,26 +194,33 @@ pub fn parse_gains(s: &str) -> Result<Gains, String> {
 /// The analog verdict is Routh-Hurwitz on eq. (24)'s full denominator, cross-checked with
 /// the companion-matrix and state-space eigenvalues; the digital one is the spectral radius
 /// of the closed-loop transition matrix. Any failure or non-finite result is an error.
-pub fn analyze(p: &PlantParams, gains: &Gains, freqs: &[f64], kind: LoopKind) -> Result<AnalysisReport, String> {
+pub fn analyze(p: &PlantParams, gains: &Gains, freqs: &[f64], kind: LoopKind) -> Result<AnalysisReport, Error> {
     if let Some((i, v)) = freqs.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
-        return Err(format!("freq_hz[{i}] = {v}: frequencies must be finite and >= 0 Hz"));
+        return Err(Error::invalid(
+            format!("freq_hz[{i}]"),
+            format!("freq_hz[{i}] = {v}: frequencies must be finite and >= 0 Hz"),
+        ));
     }
-    p.validate().map_err(|e| e.to_string())?;
-    gains.check_range(p).map_err(|e| e.to_string())?;
+    p.validate().map_err(Error::param(""))?;
+    gains.check_range(p).map_err(|e| Error::invalid(e.gain, e.to_string()))?;
     let (stable, poles, t): (bool, Vec<[f64; 2]>, Vec<f64>) = match kind {
         LoopKind::Analog => {
-            let l = ContinuousLoop::new(p, gains).map_err(|e| e.to_string())?;
-            let v = l.verdict().map_err(|e| e.to_string())?;
+            let l = ContinuousLoop::new(p, gains).map_err(Error::analysis("the analog loop"))?;
+            let v = l.verdict().map_err(Error::analysis("the analog loop's verdict"))?;
             let poles = v.poles.as_slice().iter().map(|z| [z.re, z.im]).collect();
             (v.stable, poles, freqs.iter().map(|&f| l.transmissibility(f)).collect())
         }
         LoopKind::Digital(cfg) => {
-            let coeffs = cfg.coefficients().map_err(|e| e.to_string())?;
+            let coeffs = cfg.coefficients().map_err(Error::param(""))?;
             if let Some(f) = freqs.iter().find(|&&f| f >= cfg.fs_hz / 2.0) {
-                return Err(format!("frequency {f} Hz is at or above the Nyquist frequency {} Hz", cfg.fs_hz / 2.0));
+                return Err(Error::invalid(
+                    "freq_hz",
+                    format!("frequency {f} Hz is at or above the Nyquist frequency {} Hz", cfg.fs_hz / 2.0),
+                ));
             }
-            let l = DigitalLoop::new(&LoopPlant::OneDof(*p), &coeffs, gains).map_err(|e| e.to_string())?;
-            let ev = l.eigenvalues().map_err(|e| e.to_string())?;
+            let l = DigitalLoop::new(&LoopPlant::OneDof(*p), &coeffs, gains)
+                .map_err(Error::analysis("the digital loop"))?;
+            let ev = l.eigenvalues().map_err(Error::analysis("the digital loop's eigenvalues"))?;
             let mut poles: Vec<[f64; 2]> = ev
                 .iter()
                 .filter(|z| abs(**z) > 1e-12)
@@ -206,10 +232,16 @@ pub fn analyze(p: &PlantParams, gains: &Gains, freqs: &[f64], kind: LoopKind) ->
         }
     };
     if let Some(z) = poles.iter().find(|z| !(z[0].is_finite() && z[1].is_finite())) {
-        return Err(format!("a closed-loop pole is not finite ({} {:+}j): no result", z[0], z[1]));
+        return Err(Error::invalid(
+            "poles",
+            format!("a closed-loop pole is not finite ({} {:+}j): no result", z[0], z[1]),
+        ));
     }
     if let Some((f, v)) = freqs.iter().zip(&t).find(|(_, v)| !v.is_finite()) {
-        return Err(format!("|T| at {f} Hz is not finite ({v}): the loop's response overflowed, no result"));
+        return Err(Error::invalid(
+            "transmissibility",
+            format!("|T| at {f} Hz is not finite ({v}): the loop's response overflowed, no result"),
+        ));
     }
     let (peak_hz, peak_transmissibility) = freqs
         .iter()
@@ -239,12 +271,12 @@ mod tests {
         let g = parse_gains("Kp=1,Kv=1000,Ka=10,Kj=50,Kpb=10285,Kvb=10,Kab=-10").unwrap();
         assert_eq!(g, Gains::PAPER_FIG5);
         assert_eq!(parse_gains("kv=5").unwrap(), Gains { kv: 5.0, ..Gains::ZERO });
-        assert!(parse_gains("Kv=abc").unwrap_err().contains("Kv"));
-        assert!(parse_gains("Kq=3").unwrap_err().contains("Kq"));
-        assert!(parse_gains("Kv=nan").unwrap_err().contains("finite"));
-        assert!(parse_gains("Kv=inf").unwrap_err().contains("Kv"));
-        assert!(parse_gains("Kv=1,kv=2").unwrap_err().contains("twice"));
-        assert!(parse_gains("Kv").unwrap_err().contains("NAME=VALUE"));
+        assert!(parse_gains("Kv=abc").unwrap_err().to_string().contains("Kv"));
+        assert!(parse_gains("Kq=3").unwrap_err().to_string().contains("Kq"));
+        assert!(parse_gains("Kv=nan").unwrap_err().to_string().contains("finite"));
+        assert!(parse_gains("Kv=inf").unwrap_err().to_string().contains("Kv"));
+        assert!(parse_gains("Kv=1,kv=2").unwrap_err().to_string().contains("twice"));
+        assert!(parse_gains("Kv").unwrap_err().to_string().contains("NAME=VALUE"));
     }
 
     #[test]
@@ -253,11 +285,11 @@ mod tests {
         let p = g.points();
         assert_eq!(p.len(), 100);
         assert_eq!((p[0], p[99]), (0.5, 50.0));
-        assert!(parse_freq_grid("5:1:0.5").unwrap_err().contains("stop"));
-        assert!(parse_freq_grid("1:5:0").unwrap_err().contains("step"));
-        assert!(parse_freq_grid("1:5").unwrap_err().contains("start:stop:step"));
-        assert!(parse_freq_grid("a:5:1").unwrap_err().contains("start 'a'"));
-        assert!(parse_freq_grid("-1:5:1").unwrap_err().contains("start"));
+        assert!(parse_freq_grid("5:1:0.5").unwrap_err().to_string().contains("stop"));
+        assert!(parse_freq_grid("1:5:0").unwrap_err().to_string().contains("step"));
+        assert!(parse_freq_grid("1:5").unwrap_err().to_string().contains("start:stop:step"));
+        assert!(parse_freq_grid("a:5:1").unwrap_err().to_string().contains("start 'a'"));
+        assert!(parse_freq_grid("-1:5:1").unwrap_err().to_string().contains("start"));
     }
 
     #[test]
@@ -276,8 +308,11 @@ mod tests {
         }
         assert!(d.stable);
         assert!(analyze(&p, &Gains::ZERO, &[1500.0], LoopKind::Digital(ConditionerConfig::REFERENCE)).is_err());
-        assert!(analyze(&p, &Gains::ZERO, &[1.0, f64::NAN], LoopKind::Analog).unwrap_err().contains("freq_hz[1]"));
-        assert!(analyze(&p, &Gains::ZERO, &[-2.0], LoopKind::Analog).unwrap_err().contains("freq_hz[0]"));
+        assert!(analyze(&p, &Gains::ZERO, &[1.0, f64::NAN], LoopKind::Analog)
+            .unwrap_err()
+            .to_string()
+            .contains("freq_hz[1]"));
+        assert!(analyze(&p, &Gains::ZERO, &[-2.0], LoopKind::Analog).unwrap_err().to_string().contains("freq_hz[0]"));
     }
 
     #[test]
@@ -289,6 +324,8 @@ mod tests {
                 let mut g = Gains::ZERO;
                 g.set(name, 1e305);
                 let e = analyze(&p, &g, &[1.0], kind).unwrap_err();
+                assert_eq!(e.key().as_deref(), Some(*name));
+                let e = e.to_string();
                 assert!(e.contains(&format!("gain {name} = 1e305")), "{e}");
                 assert!(e.contains(&format!("{:.4e}", b[i])), "{e}");
             }
@@ -325,6 +362,8 @@ mod tests {
         assert!(digital_config(lo, "--fs").is_ok() && digital_config(hi, "--fs").is_ok());
         for fs in [lo * (1.0 - 1e-9), hi * (1.0 + 1e-9), 100.0, f64::NAN, -5.0] {
             let e = digital_config(fs, "--fs").unwrap_err();
+            assert_eq!(e.key().as_deref(), Some("--fs"));
+            let e = e.to_string();
             assert!(e.starts_with(&format!("--fs = {fs}:")) && e.contains("[444.5, 100000] Hz"), "{e}");
             assert!(!e.contains("jerk_bandwidth_hz"), "names a setting the caller cannot change: {e}");
         }

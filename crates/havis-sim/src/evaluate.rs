@@ -33,6 +33,7 @@ use crate::setup::Setup;
 use crate::source;
 use crate::source::RecordInput;
 use crate::sweep::log_messages;
+use crate::Error;
 
 /// One (mode, plant) curve of an evaluation.
 #[derive(Clone, Debug, Serialize)]
@@ -116,7 +117,7 @@ pub struct EvalOptions<'a> {
 pub struct EvalLog {
     writer: Mutex<LogWriter<BufWriter<File>>>,
     channel: u16,
-    error: Mutex<Option<String>>,
+    error: Mutex<Option<Error>>,
 }
 
 /// Logged samples a run buffers before it takes the log's lock.
@@ -140,8 +141,8 @@ struct EvalPoint<'a> {
 
 impl EvalLog {
     /// Create `path` with the scenario as metadata and the `/evaluate` topic.
-    pub fn create(path: &std::path::Path, scenario_toml: &str, decimation: Decimation) -> Result<Self, String> {
-        let e = |e: crate::mcap_log::LogError| format!("{}: {e}", path.display());
+    pub fn create(path: &std::path::Path, scenario_toml: &str, decimation: Decimation) -> Result<Self, Error> {
+        let e = |source| Error::Log { path: Some(path.to_path_buf()), source };
         let mut w = LogWriter::create(path, scenario_toml, decimation).map_err(e)?;
         let s = |d: &str| serde_json::json!({ "type": "number", "description": d });
         let text = |d: &str| serde_json::json!({ "type": ["string", "null"], "description": d });
@@ -169,7 +170,7 @@ impl EvalLog {
     fn write(&self, f: impl FnOnce(&mut LogWriter<BufWriter<File>>) -> Result<(), crate::mcap_log::LogError>) {
         let mut w = self.writer.lock().unwrap_or_else(|p| p.into_inner());
         if let Err(e) = f(&mut w) {
-            self.error.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(format!("MCAP log: {e}"));
+            self.error.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(Error::Log { path: None, source: e });
         }
     }
 
@@ -187,25 +188,28 @@ impl EvalLog {
 
     /// Write the `run` record (complete or interrupted), summary and footer; the first write
     /// error, if any, is reported here.
-    pub fn finish(self, status: &RunStatus) -> Result<(), String> {
+    pub fn finish(self, status: &RunStatus) -> Result<(), Error> {
         let w = self.writer.into_inner().unwrap_or_else(|p| p.into_inner());
         let first = self.error.into_inner().unwrap_or_else(|p| p.into_inner());
-        w.finish_run(status).map_err(|e| format!("MCAP log: {e}"))?;
+        w.finish_run(status).map_err(Error::log(None))?;
         first.map_or(Ok(()), Err)
     }
 }
 
 /// Samples to settle and to measure for a source of `len_periods` (records) or the
 /// configured duration.
-pub fn run_lengths(setup: &Setup, len_periods: Option<u64>) -> Result<(u64, u64), String> {
+pub fn run_lengths(setup: &Setup, len_periods: Option<u64>) -> Result<(u64, u64), Error> {
     let e = &setup.scenario.evaluate;
     let settle = setup.samples(e.settle_s);
     let measure = match len_periods {
         Some(n) => n.checked_sub(settle).filter(|&m| m > 0).ok_or_else(|| {
-            format!(
-                "the record lasts {:.3} s: must be longer than evaluate.settle_s ({} s)",
-                n as f64 / setup.fs_hz,
-                e.settle_s
+            Error::invalid(
+                "evaluate.settle_s",
+                format!(
+                    "the record lasts {:.3} s: must be longer than evaluate.settle_s ({} s)",
+                    n as f64 / setup.fs_hz,
+                    e.settle_s
+                ),
             )
         })?,
         None => setup.samples(e.duration_s),
@@ -214,7 +218,7 @@ pub fn run_lengths(setup: &Setup, len_periods: Option<u64>) -> Result<(u64, u64)
 }
 
 /// Total samples an evaluation runs (for a progress bar).
-pub fn total_samples(setup: &Setup, record: Option<RecordInput<'_>>) -> Result<u64, String> {
+pub fn total_samples(setup: &Setup, record: Option<RecordInput<'_>>) -> Result<u64, Error> {
     let src = source::build(&setup.scenario, setup.node_rate_hz(), record)?;
     let plant = setup.driven_plant(PlantVariant::Nominal, src)?;
     let (a, b) = run_lengths(setup, plant.len_periods())?;
@@ -250,14 +254,15 @@ pub fn run_curve(
     (run, mode, plant): (usize, Mode, PlantVariant),
     record: Option<RecordInput<'_>>,
     opts: &EvalOptions<'_>,
-) -> Result<EvalCurve, String> {
+) -> Result<EvalCurve, Error> {
     let src = source::build(&setup.scenario, setup.node_rate_hz(), record)?;
     let mut cl = setup.driven_loop(mode, plant, src, setup.evaluation_sensors())?;
     let (settle, measure) = run_lengths(setup, cl.rig.plant().len_periods())?;
     let sensors = setup.evaluation_sensors();
-    let mut welch = Welch::new(segment_len(setup), setup.fs_hz).map_err(|e| format!("evaluate.resolution_hz: {e}"))?;
-    let mut fine =
-        Welch::new(band_segment_len(setup, measure), setup.fs_hz).map_err(|e| format!("1/3 octaves: {e}"))?;
+    let mut welch = Welch::new(segment_len(setup), setup.fs_hz)
+        .map_err(|source| Error::Welch { context: "evaluate.resolution_hz".into(), source })?;
+    let mut fine = Welch::new(band_segment_len(setup, measure), setup.fs_hz)
+        .map_err(|source| Error::Welch { context: "1/3 octaves".into(), source })?;
     let (mut v2, mut faults, mut done) = (0.0, 0u32, 0u64);
     let slot_s = run as f64 * (settle + measure) as f64 / setup.fs_hz;
     let keep = setup.scenario.logging.decimation;
@@ -290,7 +295,7 @@ pub fn run_curve(
         }
     }
     opts.progress.fetch_add((settle + measure) % 4096, Ordering::Relaxed);
-    let what = |e| format!("{} on the {} plant: {e}", mode, plant.as_str());
+    let what = |source| Error::Welch { context: format!("{} on the {} plant", mode, plant.as_str()), source };
     let (w, wf) = (welch.result().map_err(what)?, fine.result().map_err(what)?);
     let curve = curve_from(setup, mode, plant, w, wf, v2, faults, done)?;
     if let Some(log) = opts.log {
@@ -321,7 +326,7 @@ fn curve_from(
     v2: f64,
     faults: u32,
     samples: u64,
-) -> Result<EvalCurve, String> {
+) -> Result<EvalCurve, Error> {
     let (freq_hz, h1_abs, coherence) = (w.freqs_hz, w.h1_mag, w.coherence);
     let [lo, hi] = setup.scenario.evaluate.h1_band_hz;
     let (mut max_h1, mut max_h1_hz) = (0.0, f64::NAN);
@@ -330,7 +335,7 @@ fn curve_from(
             (max_h1, max_h1_hz) = (*h, *f);
         }
     }
-    let to = |psd: &[f64]| ThirdOctave::from_psd(psd, fine.resolution_hz).map_err(|e| format!("1/3 octaves: {e}"));
+    let to = |psd: &[f64]| ThirdOctave::from_psd(psd, fine.resolution_hz).map_err(Error::ThirdOctave);
     let (floor, payload) = (to(&fine.sxx)?, to(&fine.syy)?);
     Ok(EvalCurve {
         mode,
@@ -368,7 +373,7 @@ pub fn sensor_floor(setup: &Setup) -> Vec<f64> {
 }
 
 /// Run every configured (mode, plant) in parallel.
-pub fn evaluate(setup: &Setup, record: Option<RecordInput<'_>>, opts: &EvalOptions<'_>) -> Result<Evaluation, String> {
+pub fn evaluate(setup: &Setup, record: Option<RecordInput<'_>>, opts: &EvalOptions<'_>) -> Result<Evaluation, Error> {
     let e = &setup.scenario.evaluate;
     let jobs: Vec<(usize, Mode, PlantVariant)> = e
         .modes
@@ -377,10 +382,10 @@ pub fn evaluate(setup: &Setup, record: Option<RecordInput<'_>>, opts: &EvalOptio
         .enumerate()
         .map(|(i, (m, p))| (i, m, p))
         .collect();
-    let curves: Result<Vec<EvalCurve>, String> =
+    let curves: Result<Vec<EvalCurve>, Error> =
         jobs.par_iter().map(|&job| run_curve(setup, job, record, opts)).collect();
     let curves = curves?;
-    let bands = ThirdOctave::from_psd(&[0.0; 2001], 0.05).map_err(|e| e.to_string())?;
+    let bands = ThirdOctave::from_psd(&[0.0; 2001], 0.05).map_err(Error::ThirdOctave)?;
     let measured = curves.first().map_or(0, |c| c.samples);
     Ok(Evaluation {
         excitation: if record.is_some() { "record" } else { setup.scenario.excitation.kind() }.to_string(),

@@ -7,6 +7,7 @@
 //! # Design
 //! - [`analysis_report`]: the closed-form report shared by `havis analyze` and the bindings.
 //! - [`config`]: a scenario is TOML, read and validated completely before any work starts.
+//! - [`error`]: the crate's one error enum, [`Error`], with the file, key path and line.
 //! - [`estimate`]: Welch spectra (H1, coherence), 1/3-octave bands and vibration criteria.
 //! - [`lockin`]: |X1/X0| by a single-bin DFT over an integer number of periods.
 //! - [`mcap_log`]: per-sample traces and sweep results as JSON messages in MCAP.
@@ -23,6 +24,7 @@
 
 pub mod analysis_report;
 pub mod config;
+pub mod error;
 pub mod estimate;
 pub mod evaluate;
 pub mod lockin;
@@ -36,3 +38,5 @@ pub mod source;
 pub mod sweep;
 pub mod trace;
 pub mod tuning;
+
+pub use error::Error;

@@ -69,17 +69,21 @@ impl RecordView<'_> {
     /// The checks a file gets, for samples from elsewhere (Python): at least two samples,
     /// every one finite (the first bad index named), a rate within the accepted range and at
     /// least [`MIN_RATE_FACTOR`] x `band_top_hz`. `what` names the argument in messages.
-    pub fn check(&self, what: &str, band_top_hz: f64) -> Result<(), String> {
+    pub fn check(&self, what: &str, band_top_hz: f64) -> Result<(), crate::Error> {
+        use crate::Error;
         if self.accel_mps2.len() < 2 {
-            return Err(format!("{what}: {} samples, needs at least 2", self.accel_mps2.len()));
+            return Err(Error::invalid(what, format!("{what}: {} samples, needs at least 2", self.accel_mps2.len())));
         }
         if let Some(i) = self.accel_mps2.iter().position(|x| !x.is_finite()) {
-            return Err(format!("{what}[{i}] = {}: every sample must be finite", self.accel_mps2[i]));
+            return Err(Error::invalid(
+                format!("{what}[{i}]"),
+                format!("{what}[{i}] = {}: every sample must be finite", self.accel_mps2[i]),
+            ));
         }
         let (lo, hi) = havis_core::base_motion::record::RATE_RANGE_HZ;
         let need = (MIN_RATE_FACTOR * band_top_hz).max(lo);
         if !(self.rate_hz.is_finite() && self.rate_hz >= need && self.rate_hz <= hi) {
-            return Err(format!("fs_hz = {}: must be in [{need}, {hi}] Hz", self.rate_hz));
+            return Err(Error::invalid("fs_hz", format!("fs_hz = {}: must be in [{need}, {hi}] Hz", self.rate_hz)));
         }
         Ok(())
     }

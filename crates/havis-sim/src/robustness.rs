@@ -50,6 +50,7 @@ use crate::lockin::window_len;
 use crate::output::OutputError;
 use crate::setup::{AnyLoop, Setup};
 use crate::sweep::mode_gains;
+use crate::Error;
 
 /// Number of uncertain parameters.
 pub const N_PARAMS: usize = UNCERTAIN_PARAMS.len();
@@ -197,13 +198,13 @@ fn loop_plant(scenario: &Scenario, p: PlantParams) -> LoopPlant {
 }
 
 /// A fresh plant of the configured model with parameters `p`.
-fn plant(setup: &Setup, p: &PlantParams, e: Excitation) -> Result<AnyPlant, String> {
+fn plant(setup: &Setup, p: &PlantParams, e: Excitation) -> Result<AnyPlant, Error> {
     let fs = setup.fs_hz;
     let s = &setup.scenario;
     Ok(match s.plant.model {
-        PlantModel::Linear => AnyPlant::Linear(LinearPlant::new(p, fs, e).map_err(|e| format!("plant.{e}"))?),
-        PlantModel::Nonlinear => AnyPlant::Nonlinear(NonlinearPlant::new(p, fs, e).map_err(|e| format!("plant.{e}"))?),
-        PlantModel::Rig => AnyPlant::Rig(RigPlant::new(p, &s.plant.base, fs, e).map_err(|e| format!("plant.{e}"))?),
+        PlantModel::Linear => AnyPlant::Linear(LinearPlant::new(p, fs, e).map_err(Error::param("plant."))?),
+        PlantModel::Nonlinear => AnyPlant::Nonlinear(NonlinearPlant::new(p, fs, e).map_err(Error::param("plant."))?),
+        PlantModel::Rig => AnyPlant::Rig(RigPlant::new(p, &s.plant.base, fs, e).map_err(Error::param("plant."))?),
     })
 }
 
@@ -214,17 +215,18 @@ fn closed_loop(
     p: &PlantParams,
     sensors: SensorConfig,
     e: Excitation,
-) -> Result<AnyLoop, String> {
-    let rig = SilRig::new(plant(setup, p, e)?, sensors).map_err(|e| format!("sensors.{e}"))?;
+) -> Result<AnyLoop, Error> {
+    let rig = SilRig::new(plant(setup, p, e)?, sensors).map_err(Error::param("sensors."))?;
     Ok(ClosedLoop::new(rig, setup.controller(mode)?))
 }
 
 /// Settle, then lock in over whole periods (as the sweep does): `(|T|, steps)`.
-fn measure(setup: &Setup, cl: &mut AnyLoop, f_hz: f64, sink: &mut impl FnMut(&Sample)) -> Result<(f64, u64), String> {
+fn measure(setup: &Setup, cl: &mut AnyLoop, f_hz: f64, sink: &mut impl FnMut(&Sample)) -> Result<(f64, u64), Error> {
     let sw = &setup.scenario.sweep;
     let settle = setup.samples(sw.settle_s);
     cl.run(settle, &mut *sink);
-    let n = window_len(setup.samples(sw.window_s) as usize, f_hz, setup.fs_hz).map_err(|e| e.to_string())?;
+    let n = window_len(setup.samples(sw.window_s) as usize, f_hz, setup.fs_hz)
+        .map_err(|source| Error::LockIn { freq_hz: f_hz, source })?;
     let (mut l0, mut l1) = (LockIn::new(f_hz, setup.fs_hz), LockIn::new(f_hz, setup.fs_hz));
     cl.run(n as u64, |s| {
         sink(s);
@@ -236,7 +238,7 @@ fn measure(setup: &Setup, cl: &mut AnyLoop, f_hz: f64, sink: &mut impl FnMut(&Sa
 
 /// One mode on one drawn plant. `Err` only for what no plant could change (a controller
 /// that cannot be built, a window that cannot be found): the run stops.
-pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, String> {
+pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Error> {
     let scn = &setup.scenario;
     let (p, noise) = draw.apply(scn);
     let mut run = ModeRun {
@@ -275,7 +277,7 @@ pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Strin
         SweepForm::Continuous => {
             let mut cl = match built(freqs[0]) {
                 Ok(cl) => cl,
-                Err(e) => return Ok(refused(run, e)),
+                Err(e) => return Ok(refused(run, crate::error::chain(&e))),
             };
             let mut sink = |s: &Sample| faults = faults.max(s.control.faults);
             for (i, &f) in freqs.iter().enumerate() {
@@ -291,7 +293,7 @@ pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Strin
             for &f in freqs {
                 let mut cl = match built(f) {
                     Ok(cl) => cl,
-                    Err(e) => return Ok(refused(run, e)),
+                    Err(e) => return Ok(refused(run, crate::error::chain(&e))),
                 };
                 let mut point_faults = 0u32;
                 let (t, n) =
@@ -321,7 +323,7 @@ fn refused(mut run: ModeRun, e: String) -> ModeRun {
 }
 
 /// Every mode on plant `index`.
-pub fn run_plant(setup: &Setup, index: u64) -> Result<PlantRun, String> {
+pub fn run_plant(setup: &Setup, index: u64) -> Result<PlantRun, Error> {
     let d = draw(&setup.scenario, index);
     let modes = setup.scenario.sweep.modes.iter().map(|&m| run_mode(setup, &d, m)).collect::<Result<_, _>>()?;
     Ok(PlantRun { index, draw: d, modes })
@@ -349,7 +351,7 @@ pub struct RunOutcome {
 }
 
 /// Plants `indices` (every mode of each), in parallel.
-pub fn run_plants(setup: &Setup, indices: Range<u64>, opts: RunOptions<'_>) -> Result<RunOutcome, String> {
+pub fn run_plants(setup: &Setup, indices: Range<u64>, opts: RunOptions<'_>) -> Result<RunOutcome, Error> {
     let modes = setup.scenario.sweep.modes.clone();
     let jobs: Vec<(u64, usize)> = indices.clone().flat_map(|i| (0..modes.len()).map(move |m| (i, m))).collect();
     let total = (indices.end.saturating_sub(indices.start)) as usize;
@@ -358,12 +360,12 @@ pub fn run_plants(setup: &Setup, indices: Range<u64>, opts: RunOptions<'_>) -> R
             rayon::ThreadPoolBuilder::new()
                 .num_threads(n.max(1))
                 .build()
-                .map_err(|e| format!("cannot start {n} threads: {e}"))?,
+                .map_err(|e| Error::Threads(format!("cannot start {n} threads: {e}")))?,
         ),
         None => None,
     };
     let cancel = opts.cancel;
-    let (tx, rx) = mpsc::channel::<Result<(u64, usize, Draw, ModeRun), String>>();
+    let (tx, rx) = mpsc::channel::<Result<(u64, usize, Draw, ModeRun), Error>>();
     let mut pending: BTreeMap<u64, (Draw, Vec<Option<ModeRun>>)> = BTreeMap::new();
     let mut done: Vec<PlantRun> = Vec::new();
     let mut first_error = None;
@@ -590,20 +592,28 @@ fn band_max(t: &[f64], band: &[usize]) -> (f64, usize) {
 
 /// Aggregate per-plant results of plants `indices` (any order, each at most once) into the
 /// report. Runs the nominal plant itself (the curve drawn on top of the bands).
-pub fn aggregate(setup: &Setup, runs: &[PlantRun], indices: Range<u64>) -> Result<RobustnessReport, String> {
+pub fn aggregate(setup: &Setup, runs: &[PlantRun], indices: Range<u64>) -> Result<RobustnessReport, Error> {
     let scn = &setup.scenario;
     let u = &scn.uncertainty;
     let mut runs: Vec<&PlantRun> = runs.iter().collect();
     runs.sort_by_key(|r| r.index);
     if let Some(w) = runs.windows(2).find(|w| w[0].index == w[1].index) {
-        return Err(format!("plant {} is in the results twice", w[0].index));
+        return Err(Error::Transport(format!("plant {} is in the results twice", w[0].index)));
     }
     if let Some(r) = runs.iter().find(|r| !indices.contains(&r.index)) {
-        return Err(format!("plant {} is outside the indices {}..{}", r.index, indices.start, indices.end));
+        return Err(Error::Transport(format!(
+            "plant {} is outside the indices {}..{}",
+            r.index, indices.start, indices.end
+        )));
     }
     let modes = &scn.sweep.modes;
     if let Some(r) = runs.iter().find(|r| r.modes.len() != modes.len()) {
-        return Err(format!("plant {} has {} modes, the scenario {}", r.index, r.modes.len(), modes.len()));
+        return Err(Error::Transport(format!(
+            "plant {} has {} modes, the scenario {}",
+            r.index,
+            r.modes.len(),
+            modes.len()
+        )));
     }
     let nf = u.freq_hz.len();
     let [lo, hi] = u.spec_band_hz;
@@ -722,8 +732,9 @@ impl RobustnessReport {
     }
 
     /// Pretty JSON (NaN, which only a nominal loop that could not be simulated gives, is `null`).
-    pub fn to_json(&self) -> Result<String, String> {
-        serde_json::to_string_pretty(self).map_err(|e| e.to_string())
+    pub fn to_json(&self) -> Result<String, Error> {
+        serde_json::to_string_pretty(self)
+            .map_err(|e| Error::Encode { what: "the robustness report", source: e.into() })
     }
 
     /// The CSV: one row per frequency; per mode `p5_<mode>`, `p50_<mode>`, `p95_<mode>`,
@@ -779,8 +790,8 @@ pub fn fingerprint(scenario: &Scenario) -> u64 {
 }
 
 /// The scenario as TOML text (what a Dask worker receives).
-pub fn scenario_toml(scenario: &Scenario) -> Result<String, String> {
-    toml::to_string(scenario).map_err(|e| e.to_string())
+pub fn scenario_toml(scenario: &Scenario) -> Result<String, Error> {
+    toml::to_string(scenario).map_err(|e| Error::Encode { what: "the scenario", source: e.into() })
 }
 
 #[derive(Serialize, Deserialize)]
@@ -838,26 +849,24 @@ pub fn encode_runs(scenario: &Scenario, runs: &[PlantRun]) -> Vec<u8> {
 }
 
 /// [`encode_runs`] back; refuses bytes of another format or another scenario.
-pub fn decode_runs(scenario: &Scenario, bytes: &[u8]) -> Result<Vec<PlantRun>, String> {
-    let wire: Wire = serde_json::from_slice(bytes).map_err(|e| format!("not robustness results: {e}"))?;
+pub fn decode_runs(scenario: &Scenario, bytes: &[u8]) -> Result<Vec<PlantRun>, Error> {
+    let wire: Wire =
+        serde_json::from_slice(bytes).map_err(|e| Error::Transport(format!("not robustness results: {e}")))?;
     if wire.format != WIRE_FORMAT {
-        return Err(format!("results in format {:?}, expected {WIRE_FORMAT:?}", wire.format));
+        return Err(Error::Transport(format!("results in format {:?}, expected {WIRE_FORMAT:?}", wire.format)));
     }
     if wire.fingerprint != fingerprint(scenario) {
-        return Err(
-            "results of a different scenario (fingerprint differs): run and aggregate with the same config".into()
-        );
+        return Err(Error::Transport(
+            "results of a different scenario (fingerprint differs): run and aggregate with the same config".into(),
+        ));
     }
     wire.plants
         .into_iter()
         .map(|p| {
-            let draw: [f64; N_PARAMS] = p
-                .draw
-                .iter()
-                .map(|b| f64::from_bits(*b))
-                .collect::<Vec<_>>()
-                .try_into()
-                .map_err(|_| format!("plant {}: {} parameters, expected {N_PARAMS}", p.index, p.draw.len()))?;
+            let draw: [f64; N_PARAMS] =
+                p.draw.iter().map(|b| f64::from_bits(*b)).collect::<Vec<_>>().try_into().map_err(|_| {
+                    Error::Transport(format!("plant {}: {} parameters, expected {N_PARAMS}", p.index, p.draw.len()))
+                })?;
             Ok(PlantRun {
                 index: p.index,
                 draw: Draw(draw),
@@ -1010,9 +1019,12 @@ noise_rms_mps2 = { dist = "uniform", low = 0.0, high = 0.0 }
         // Results of another scenario, or twice the same plant, are refused.
         let mut other = scn.clone();
         other.uncertainty.seed = 9;
-        assert!(decode_runs(&other, &encode_runs(&scn, &one.runs)).unwrap_err().contains("different scenario"));
+        assert!(decode_runs(&other, &encode_runs(&scn, &one.runs))
+            .unwrap_err()
+            .to_string()
+            .contains("different scenario"));
         let twice: Vec<PlantRun> = one.runs.iter().chain(&one.runs[..1]).cloned().collect();
-        assert!(aggregate(&setup, &twice, 0..6).unwrap_err().contains("twice"));
+        assert!(aggregate(&setup, &twice, 0..6).unwrap_err().to_string().contains("twice"));
         // Another spec aggregates the same results (nothing to run again).
         let mut strict = scn.clone();
         strict.uncertainty.spec_max_t = 1e-3;

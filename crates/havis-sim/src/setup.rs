@@ -26,6 +26,7 @@ use havis_core::sim::{ClosedLoop, SensorConfig, SilRig};
 
 use crate::config::{GainsSpec, LinearLaw, Mode, PlantModel, PlantVariant, Scenario};
 use crate::tuning::{tune, TunedGains};
+use crate::Error;
 
 /// The plant for the closed-form analysis of the digital loop: the rig when the scenario
 /// simulates the rig, else the 1-DOF model (the nonlinear plant's linearisation).
@@ -121,27 +122,27 @@ pub struct Setup {
 
 impl Setup {
     /// Resolve a scenario (validated here again; tuning may fail with a message).
-    pub fn new(scenario: &Scenario) -> Result<Self, String> {
-        scenario.validate().map_err(|e| e.to_string())?;
+    pub fn new(scenario: &Scenario) -> Result<Self, Error> {
+        scenario.validate()?;
         let fs = scenario.sampling.rate_hz;
         let cond = scenario.controller.conditioning.config(fs);
-        let coeffs = cond.coefficients().map_err(|e| format!("controller.conditioning.{e}"))?;
+        let coeffs = cond.coefficients().map_err(Error::param("controller.conditioning."))?;
         let nominal = scenario.plant.params();
         let (linear_gains, tuned) = match scenario.controller.gains.spec() {
             GainsSpec::Fixed(g) => (g, None),
             GainsSpec::TuneAt(f) => {
                 // Tuned on the controller's model: the nominal plant, of the configured kind.
                 let t = tune(&loop_plant(scenario, nominal), &cond, f, nominal.voltage_limit_v)
-                    .map_err(|e| format!("controller.gains: {e}"))?;
+                    .map_err(|e| e.context("controller.gains"))?;
                 (t.gains, Some(t))
             }
         };
         let net = &scenario.controller.network;
         let hybrid = net.config(scenario.seed, nominal.voltage_limit_v);
-        hybrid.validate(fs).map_err(|e| format!("controller.network.{e}"))?;
+        hybrid.validate(fs).map_err(Error::param("controller.network."))?;
         let mass = LinearLaw::Mass.apply(&linear_gains);
         let feedforward_gains =
-            ModelFeedforward::for_plant(&nominal).map_err(|e| format!("plant.{e}"))?.with_mass_feedback(&mass);
+            ModelFeedforward::for_plant(&nominal).map_err(Error::param("plant."))?.with_mass_feedback(&mass);
         let fxlms = scenario.controller.fxlms.config(nominal.voltage_limit_v);
         Ok(Self {
             scenario: scenario.clone(),
@@ -167,56 +168,56 @@ impl Setup {
     }
 
     /// A fresh plant of the configured model for a variant.
-    pub fn plant(&self, variant: PlantVariant, e: Excitation) -> Result<AnyPlant, String> {
+    pub fn plant(&self, variant: PlantVariant, e: Excitation) -> Result<AnyPlant, Error> {
         let p = self.scenario.plant.params_for(variant);
         let fs = self.fs_hz;
         let plant = match self.scenario.plant.model {
-            PlantModel::Linear => AnyPlant::Linear(LinearPlant::new(&p, fs, e).map_err(|e| format!("plant.{e}"))?),
+            PlantModel::Linear => AnyPlant::Linear(LinearPlant::new(&p, fs, e).map_err(Error::param("plant."))?),
             PlantModel::Nonlinear => {
-                AnyPlant::Nonlinear(NonlinearPlant::new(&p, fs, e).map_err(|e| format!("plant.{e}"))?)
+                AnyPlant::Nonlinear(NonlinearPlant::new(&p, fs, e).map_err(Error::param("plant."))?)
             }
             PlantModel::Rig => {
-                AnyPlant::Rig(RigPlant::new(&p, &self.scenario.plant.base, fs, e).map_err(|e| format!("plant.{e}"))?)
+                AnyPlant::Rig(RigPlant::new(&p, &self.scenario.plant.base, fs, e).map_err(Error::param("plant."))?)
             }
         };
         Ok(plant)
     }
 
     /// A fresh controller for a mode.
-    pub fn controller(&self, mode: Mode) -> Result<AnyController, String> {
+    pub fn controller(&self, mode: Mode) -> Result<AnyController, Error> {
         let limit = self.scenario.plant.params().voltage_limit_v;
         Ok(match mode {
             Mode::Uncontrolled => AnyController::Uncontrolled(Uncontrolled),
             Mode::Linear => AnyController::Linear(
-                LinearLoop::new(self.coeffs, &self.linear_gains, limit).map_err(|e| format!("controller.gains.{e}"))?,
+                LinearLoop::new(self.coeffs, &self.linear_gains, limit).map_err(Error::param("controller.gains."))?,
             ),
             Mode::Skyhook => AnyController::Skyhook(
-                Skyhook::new(&self.skyhook, self.coeffs, limit).map_err(|e| format!("controller.skyhook.{e}"))?,
+                Skyhook::new(&self.skyhook, self.coeffs, limit).map_err(Error::param("controller.skyhook."))?,
             ),
             Mode::Feedforward => AnyController::Feedforward(
                 Feedforward::new(&self.scenario.plant.params(), &self.feedforward_gains, self.coeffs, limit)
-                    .map_err(|e| format!("controller.gains.{e}"))?,
+                    .map_err(Error::param("controller.gains."))?,
             ),
             Mode::Fxlms => AnyController::Fxlms(Box::new(
                 ReferenceFxlms::new(&self.fxlms, self.coeffs, &self.fxlms_gains, &self.model)
-                    .map_err(|e| format!("controller.fxlms.{e}"))?,
+                    .map_err(Error::param("controller.fxlms."))?,
             )),
             Mode::Hybrid => AnyController::Hybrid(Box::new(
                 ReferenceHybrid::new(&self.hybrid, self.coeffs, &self.hybrid_gains)
-                    .map_err(|e| format!("controller.network.{e}"))?,
+                    .map_err(Error::param("controller.network."))?,
             )),
         })
     }
 
     /// A fresh closed loop.
-    pub fn closed_loop(&self, mode: Mode, variant: PlantVariant, e: Excitation) -> Result<AnyLoop, String> {
-        let rig = SilRig::new(self.plant(variant, e)?, self.sensors).map_err(|e| format!("sensors.{e}"))?;
+    pub fn closed_loop(&self, mode: Mode, variant: PlantVariant, e: Excitation) -> Result<AnyLoop, Error> {
+        let rig = SilRig::new(self.plant(variant, e)?, self.sensors).map_err(Error::param("sensors."))?;
         Ok(ClosedLoop::new(rig, self.controller(mode)?))
     }
 
     /// A fresh plant of the configured model driven by a base-acceleration `source` built for
     /// [`Setup::node_rate_hz`] (`[evaluate] substeps` nodes per period).
-    pub fn driven_plant<S: AccelSource>(&self, variant: PlantVariant, source: S) -> Result<DrivenPlant<S>, String> {
+    pub fn driven_plant<S: AccelSource>(&self, variant: PlantVariant, source: S) -> Result<DrivenPlant<S>, Error> {
         let p = self.scenario.plant.params_for(variant);
         let (fs, n) = (self.fs_hz, self.scenario.evaluate.substeps);
         match self.scenario.plant.model {
@@ -224,7 +225,7 @@ impl Setup {
             PlantModel::Nonlinear => DrivenPlant::nonlinear(&p, fs, n, source),
             PlantModel::Rig => DrivenPlant::rig(&p, &self.scenario.plant.base, fs, n, source),
         }
-        .map_err(|e| format!("plant.{e}"))
+        .map_err(Error::param("plant."))
     }
 
     /// Node rate of the driven plants, Hz.
@@ -245,8 +246,8 @@ impl Setup {
         variant: PlantVariant,
         source: S,
         sensors: SensorConfig,
-    ) -> Result<ClosedLoop<DrivenPlant<S>, AnyController>, String> {
-        let rig = SilRig::new(self.driven_plant(variant, source)?, sensors).map_err(|e| format!("sensors.{e}"))?;
+    ) -> Result<ClosedLoop<DrivenPlant<S>, AnyController>, Error> {
+        let rig = SilRig::new(self.driven_plant(variant, source)?, sensors).map_err(Error::param("sensors."))?;
         Ok(ClosedLoop::new(rig, self.controller(mode)?))
     }
 

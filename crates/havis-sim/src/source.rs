@@ -14,6 +14,7 @@ use havis_core::base_motion::AccelSource;
 
 use crate::config::{vc_level_mps, Excitation, Scenario};
 use crate::record::{RecordInfo, RecordStream, RecordView};
+use crate::Error;
 
 /// Most tones of a configured multi-sine (the scenario allows 256).
 pub const MULTISINE_TONES: usize = 256;
@@ -84,11 +85,11 @@ impl AccelSource for AnySource<'_> {
 /// The source of the scenario's `[excitation]` on a grid of `node_rate_hz`; `record` must be
 /// given for `kind = "record"` (read and checked by [`crate::record::read_record`]), and
 /// when given it is the motion whatever the kind (Python passes its array this way).
-pub fn build<'a>(scn: &Scenario, node_rate_hz: f64, record: Option<RecordInput<'a>>) -> Result<AnySource<'a>, String> {
+pub fn build<'a>(scn: &Scenario, node_rate_hz: f64, record: Option<RecordInput<'a>>) -> Result<AnySource<'a>, Error> {
     let shaped = |t: Target| {
         ShapedDefault::new(node_rate_hz, DEFAULT_DF_HZ, scn.seed, t)
             .map(|s| AnySource::Shaped(Box::new(s)))
-            .map_err(|e| format!("excitation: {e}"))
+            .map_err(|e| Error::invalid("excitation", format!("excitation: {e}")))
     };
     match record {
         Some(RecordInput::Samples(r)) => return record_source(r, node_rate_hz),
@@ -96,14 +97,17 @@ pub fn build<'a>(scn: &Scenario, node_rate_hz: f64, record: Option<RecordInput<'
         None => {}
     }
     match &scn.excitation {
-        Excitation::SteppedSine => {
-            Err("excitation.kind = \"stepped_sine\" is the sweep: run `havis sweep` for it".to_string())
-        }
+        Excitation::SteppedSine => Err(Error::invalid(
+            "excitation.kind",
+            "excitation.kind = \"stepped_sine\" is the sweep: run `havis sweep` for it",
+        )),
         Excitation::Random { band_hz: [lo, hi], rms_mps2 } => {
             shaped(Target::FlatAccel { f_lo_hz: *lo, f_hi_hz: *hi, rms_mps2: *rms_mps2 })
         }
         Excitation::Vc { class } => {
-            let v = vc_level_mps(class).ok_or_else(|| format!("excitation.class = \"{class}\": unknown"))?;
+            let v = vc_level_mps(class).ok_or_else(|| {
+                Error::invalid("excitation.class", format!("excitation.class = \"{class}\": unknown"))
+            })?;
             shaped(Target::BandVelocity { velocity_rms_mps: v * VC_MARGIN })
         }
         Excitation::Multisine { tones } => {
@@ -111,13 +115,17 @@ pub fn build<'a>(scn: &Scenario, node_rate_hz: f64, record: Option<RecordInput<'
                 tones.iter().map(|t| CoreTone::new(t.freq_hz, t.amplitude_mps2, t.phase_rad)).collect();
             Multisine::new(node_rate_hz, &t)
                 .map(|m| AnySource::Multisine(Box::new(m)))
-                .map_err(|e| format!("excitation.tones: {e}"))
+                .map_err(|e| Error::invalid("excitation.tones", format!("excitation.tones: {e}")))
         }
-        Excitation::Record { .. } => Err("excitation.kind = \"record\": the record file was not read".to_string()),
+        Excitation::Record { .. } => {
+            Err(Error::invalid("excitation.kind", "excitation.kind = \"record\": the record file was not read"))
+        }
     }
 }
 
 /// A record's samples as a source (borrowed).
-pub fn record_source(r: RecordView<'_>, node_rate_hz: f64) -> Result<AnySource<'_>, String> {
-    Record::new(r.accel_mps2, r.rate_hz, node_rate_hz).map(AnySource::Record).map_err(|e| format!("record: {e}"))
+pub fn record_source(r: RecordView<'_>, node_rate_hz: f64) -> Result<AnySource<'_>, Error> {
+    Record::new(r.accel_mps2, r.rate_hz, node_rate_hz)
+        .map(AnySource::Record)
+        .map_err(|e| Error::invalid("record", format!("record: {e}")))
 }

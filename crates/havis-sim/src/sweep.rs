@@ -42,6 +42,7 @@ use crate::lockin::window_len;
 use crate::mcap_log::{sim_time_ns, ControllerSample, ExcitationSample, LogWriter, PlantSample, SweepPoint};
 use crate::output::{SweepCurve, SweepResult};
 use crate::setup::{AnyLoop, Setup};
+use crate::Error;
 
 /// One logged sample: local time and the three per-sample messages.
 pub type LoggedSample = (f64, PlantSample, ControllerSample, ExcitationSample);
@@ -129,7 +130,7 @@ pub fn mode_gains(setup: &Setup, mode: Mode) -> Gains {
 /// The digital-loop verdict of a run: [`mode_gains`] on the plant variant, the rig when the
 /// scenario simulates the rig and the 1-DOF model otherwise (the rule of
 /// `Setup::instability_warnings`), through the conditioning the controller runs with.
-pub fn run_verdict(setup: &Setup, mode: Mode, variant: PlantVariant) -> Result<Stability, String> {
+pub fn run_verdict(setup: &Setup, mode: Mode, variant: PlantVariant) -> Result<Stability, Error> {
     let p = setup.scenario.plant.params_for(variant);
     let plant = match setup.scenario.plant.model {
         PlantModel::Rig => LoopPlant::Rig(p, setup.scenario.plant.base),
@@ -137,16 +138,16 @@ pub fn run_verdict(setup: &Setup, mode: Mode, variant: PlantVariant) -> Result<S
     };
     let what = || format!("stability of the {} loop on the {} plant", mode.as_str(), variant.as_str());
     let l =
-        DigitalLoop::new(&plant, &setup.coeffs, &mode_gains(setup, mode)).map_err(|e| format!("{}: {e}", what()))?;
-    l.verdict().map_err(|e| format!("{}: {e}", what()))
+        DigitalLoop::new(&plant, &setup.coeffs, &mode_gains(setup, mode)).map_err(|e| Error::analysis(what())(e))?;
+    l.verdict().map_err(|e| Error::analysis(what())(e))
 }
 
 /// Settle, then lock in over whole periods: `(|T|, steps)`.
-fn measure(setup: &Setup, cl: &mut AnyLoop, f_hz: f64, col: &mut Collector) -> Result<(f64, u64), String> {
+fn measure(setup: &Setup, cl: &mut AnyLoop, f_hz: f64, col: &mut Collector) -> Result<(f64, u64), Error> {
     let settle = setup.samples(setup.scenario.sweep.settle_s);
     cl.run(settle, |s| col.push(s));
     let n = window_len(setup.samples(setup.scenario.sweep.window_s) as usize, f_hz, setup.fs_hz)
-        .map_err(|e| e.to_string())?;
+        .map_err(|source| Error::LockIn { freq_hz: f_hz, source })?;
     let (mut l0, mut l1) = (LockIn::new(f_hz, setup.fs_hz), LockIn::new(f_hz, setup.fs_hz));
     cl.run(n as u64, |s| {
         col.push(s);
@@ -161,7 +162,7 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
     setup: &Setup,
     opts: SweepOptions<'_>,
     mut log: Option<&mut LogWriter<W>>,
-) -> Result<SweepOutcome, String> {
+) -> Result<SweepOutcome, Error> {
     let sw = &setup.scenario.sweep;
     let freqs = sw.frequencies_hz();
     let runs: Vec<(Mode, PlantVariant)> =
@@ -174,18 +175,18 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
     let point_s = sw.settle_s + sw.window_s;
     let slot_s = freqs.len() as f64 * (point_s + 2.0 / sw.start_hz.max(1e-3));
     let cancel = opts.cancel;
-    let (tx, rx) = mpsc::channel::<Result<PointMsg, String>>();
+    let (tx, rx) = mpsc::channel::<Result<PointMsg, Error>>();
 
     let mut t = vec![vec![f64::NAN; freqs.len()]; runs.len()];
     let mut done = 0usize;
     let mut steps_total = 0u64;
-    let mut first_error: Option<String> = None;
+    let mut first_error: Option<Error> = None;
     std::thread::scope(|scope| {
         let freqs = &freqs;
         let runs = &runs;
         scope.spawn(move || match sw.form {
             SweepForm::Continuous => runs.par_iter().enumerate().for_each_with(tx, |tx, (r, &(mode, variant))| {
-                let res = (|| -> Result<(), String> {
+                let res = (|| -> Result<(), Error> {
                     let mut cl = setup.closed_loop(mode, variant, setup.excitation(freqs[0]))?;
                     let mut col = Collector { keep, decimation, index: 0, out: Vec::new() };
                     for (i, &f) in freqs.iter().enumerate() {
@@ -220,7 +221,7 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
                     }
                     let (mode, variant) = runs[r];
                     let f = freqs[i];
-                    let res = (|| -> Result<PointMsg, String> {
+                    let res = (|| -> Result<PointMsg, Error> {
                         let mut cl = setup.closed_loop(mode, variant, setup.excitation(f))?;
                         let mut col = Collector { keep, decimation, index: 0, out: Vec::new() };
                         let (tr, steps) = measure(setup, &mut cl, f, &mut col)?;
@@ -297,13 +298,13 @@ fn write_point<W: std::io::Write + std::io::Seek>(
     slot_s: f64,
     point_s: f64,
     f_hz: f64,
-) -> Result<(), String> {
+) -> Result<(), Error> {
     let offset = m.run as f64 * slot_s
         + match setup.scenario.sweep.form {
             SweepForm::Continuous => 0.0,
             SweepForm::Independent => m.point as f64 * point_s,
         };
-    let e = |e: crate::mcap_log::LogError| format!("MCAP log: {e}");
+    let e = |source| Error::Log { path: None, source };
     for (t, p, c, x) in &m.samples {
         let ns = sim_time_ns(offset + t);
         w.write_plant(ns, p).map_err(e)?;

@@ -12,6 +12,7 @@ use havis_core::sim::Sample;
 use crate::config::{Mode, PlantVariant};
 use crate::record::RecordView;
 use crate::setup::Setup;
+use crate::Error;
 
 /// What to simulate.
 #[derive(Clone, Debug, PartialEq)]
@@ -130,27 +131,36 @@ impl Trace {
 }
 
 /// Check a trace request against the setup: the first bad field, named, with its range.
-pub fn validate(setup: &Setup, spec: &TraceSpec) -> Result<(), String> {
+pub fn validate(setup: &Setup, spec: &TraceSpec) -> Result<(), Error> {
     let nyq = setup.fs_hz / 2.0;
     let f_ok = |f: f64| f.is_finite() && f > 0.0 && f < nyq;
     if !f_ok(spec.freq_hz) {
-        return Err(format!("freq_hz = {}: must be in (0, {nyq}) Hz (below Nyquist)", spec.freq_hz));
+        return Err(Error::invalid(
+            "freq_hz",
+            format!("freq_hz = {}: must be in (0, {nyq}) Hz (below Nyquist)", spec.freq_hz),
+        ));
     }
     let min = min_duration_s(spec.freq_hz);
     if !(spec.duration_s.is_finite() && spec.duration_s >= min && spec.duration_s <= MAX_DURATION_S) {
-        return Err(format!(
-            "duration_s = {}: must be in [{min}, {MAX_DURATION_S}] s at {} Hz (at least two periods of the \
+        return Err(Error::invalid(
+            "duration_s",
+            format!(
+                "duration_s = {}: must be in [{min}, {MAX_DURATION_S}] s at {} Hz (at least two periods of the \
              excitation, so that the second half the statistics use holds a whole one)",
-            spec.duration_s, spec.freq_hz
+                spec.duration_s, spec.freq_hz
+            ),
         ));
     }
     let mut last = 0.0;
     for &(t, f) in &spec.freq_steps {
         if !(t.is_finite() && t >= last && t < spec.duration_s) {
-            return Err(format!("frequency step at t = {t} s: times must increase and lie in [0, duration_s)"));
+            return Err(Error::invalid(
+                "freq_steps",
+                format!("frequency step at t = {t} s: times must increase and lie in [0, duration_s)"),
+            ));
         }
         if !f_ok(f) {
-            return Err(format!("frequency step to {f} Hz: must be in (0, {nyq}) Hz"));
+            return Err(Error::invalid("freq_steps", format!("frequency step to {f} Hz: must be in (0, {nyq}) Hz")));
         }
         last = t;
     }
@@ -158,7 +168,7 @@ pub fn validate(setup: &Setup, spec: &TraceSpec) -> Result<(), String> {
 }
 
 /// Run a trace; every sample also goes to `sink`.
-pub fn simulate(setup: &Setup, spec: &TraceSpec, mut sink: impl FnMut(&Sample)) -> Result<Trace, String> {
+pub fn simulate(setup: &Setup, spec: &TraceSpec, mut sink: impl FnMut(&Sample)) -> Result<Trace, Error> {
     validate(setup, spec)?;
     let n_total = setup.samples(spec.duration_s);
     let mut cl = setup.closed_loop(spec.mode, spec.plant, setup.excitation(spec.freq_hz))?;
@@ -196,15 +206,18 @@ pub fn simulate_record(
     plant: PlantVariant,
     record: RecordView<'_>,
     mut sink: impl FnMut(&Sample),
-) -> Result<Trace, String> {
+) -> Result<Trace, Error> {
     let src = crate::source::record_source(record, setup.node_rate_hz())?;
     let mut cl = setup.driven_loop(mode, plant, src, setup.sensors)?;
     let n = cl.rig.plant().len_periods().unwrap_or(0);
     if n == 0 {
-        return Err(format!(
-            "base_acceleration: {} samples at {} Hz is shorter than one sample period of the loop",
-            record.accel_mps2.len(),
-            record.rate_hz
+        return Err(Error::invalid(
+            "base_acceleration",
+            format!(
+                "base_acceleration: {} samples at {} Hz is shorter than one sample period of the loop",
+                record.accel_mps2.len(),
+                record.rate_hz
+            ),
         ));
     }
     let mut trace = Trace::with_capacity(n as usize);
@@ -236,15 +249,17 @@ mod tests {
         assert!(t.columns.iter().all(|c| c.len() == 1000));
         assert_eq!(t.column("t").unwrap()[1], 1.0 / 2000.0);
         let bad = TraceSpec { freq_hz: 1500.0, ..spec.clone() };
-        assert!(simulate(&setup, &bad, |_| {}).unwrap_err().contains("freq_hz"));
+        assert!(simulate(&setup, &bad, |_| {}).unwrap_err().to_string().contains("freq_hz"));
         for d in [-1.0, 1e-9, 0.199, f64::NAN, 3600.5] {
             let bad = TraceSpec { duration_s: d, ..spec.clone() };
             let e = simulate(&setup, &bad, |_| {}).unwrap_err();
+            assert_eq!(e.key().as_deref(), Some("duration_s"));
+            let e = e.to_string();
             assert!(e.contains("duration_s") && e.contains("[0.2, 3600] s at 10 Hz"), "{e}");
         }
         let shortest = TraceSpec { duration_s: 0.2, ..spec.clone() };
         assert_eq!(simulate(&setup, &shortest, |_| {}).unwrap().len(), 400);
         let bad = TraceSpec { freq_steps: vec![(0.3, 5.0), (0.2, 6.0)], ..spec };
-        assert!(simulate(&setup, &bad, |_| {}).unwrap_err().contains("increase"));
+        assert!(simulate(&setup, &bad, |_| {}).unwrap_err().to_string().contains("increase"));
     }
 }

@@ -25,6 +25,7 @@
 //! range, or whose stability cannot be computed, is skipped with its reason, and the reasons
 //! are the error when no candidate is accepted.
 
+use crate::Error;
 use havis_core::analysis::abs;
 use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
 use havis_core::conditioning::ConditionerConfig;
@@ -72,15 +73,18 @@ pub struct TunedGains {
 }
 
 /// Tune at `target_hz` for `plant` with conditioning `cfg`, voltage limit `limit_v`.
-pub fn tune(plant: &LoopPlant, cfg: &ConditionerConfig, target_hz: f64, limit_v: f64) -> Result<TunedGains, String> {
-    let coeffs = cfg.coefficients().map_err(|e| e.to_string())?;
+pub fn tune(plant: &LoopPlant, cfg: &ConditionerConfig, target_hz: f64, limit_v: f64) -> Result<TunedGains, Error> {
+    let coeffs = cfg.coefficients().map_err(Error::param("controller.conditioning."))?;
     if !(target_hz > 0.0 && target_hz < cfg.fs_hz / 2.0) {
-        return Err(format!("target_hz = {target_hz}: must be in (0, fs/2 = {}) Hz", cfg.fs_hz / 2.0));
+        return Err(Error::invalid(
+            "target_hz",
+            format!("target_hz = {target_hz}: must be in (0, fs/2 = {}) Hz", cfg.fs_hz / 2.0),
+        ));
     }
     let mut reasons = Vec::new();
     for (i, &(kp, kv, ka)) in MASS_CANDIDATES.iter().enumerate() {
         let mass = Gains { kp, kv, ka, ..Gains::ZERO };
-        let base = DigitalLoop::new(plant, &coeffs, &mass).map_err(|e| e.to_string())?;
+        let base = DigitalLoop::new(plant, &coeffs, &mass).map_err(Error::analysis("the mass-feedback loop"))?;
         let Some((v_star, a0, a1)) = base.cancelling_command(target_hz) else {
             reasons.push(format!("Kv={kv}, Ka={ka}: singular loop at the target"));
             continue;
@@ -155,7 +159,10 @@ pub fn tune(plant: &LoopPlant, cfg: &ConditionerConfig, target_hz: f64, limit_v:
             });
         }
     }
-    Err(format!("no gain set tuned at {target_hz} Hz meets the margins: {}", reasons.join("; ")))
+    Err(Error::invalid(
+        "target_hz",
+        format!("no gain set tuned at {target_hz} Hz meets the margins: {}", reasons.join("; ")),
+    ))
 }
 
 #[cfg(test)]
@@ -184,6 +191,7 @@ mod tests {
     fn bad_target_is_refused() {
         let e =
             tune(&LoopPlant::OneDof(PlantParams::REFERENCE), &ConditionerConfig::REFERENCE, 1500.0, 20.0).unwrap_err();
-        assert!(e.contains("target_hz"));
+        assert_eq!(e.key().as_deref(), Some("target_hz"));
+        assert!(e.to_string().contains("target_hz"));
     }
 }

@@ -21,7 +21,7 @@
 //! refused later, no NaN can come out of one. A key left out takes its default, as
 //! everywhere in a scenario; `{ dist = "fixed" }` switches a parameter off.
 
-use havis_core::params::PlantParams;
+use havis_core::params::{non_negative, ParamError, PlantParams};
 use serde::{Deserialize, Serialize};
 
 use super::{ConfigError, Scenario};
@@ -268,14 +268,12 @@ fn check(ok: bool, key: &str, shown: impl core::fmt::Display, allowed: &str) -> 
 }
 
 /// The plant and sensor noise with one uncertain parameter at `value`, checked as a plant.
-fn physical(scenario: &Scenario, name: &str, value: f64) -> Result<(), String> {
+fn physical(scenario: &Scenario, name: &str, value: f64) -> Result<(), ParamError> {
     let mut p = scenario.plant.params();
     let mut noise = scenario.sensors.noise_rms_mps2;
     set_param(&mut p, &mut noise, name, value);
-    p.validate().map_err(|e| e.to_string())?;
-    if !(noise.is_finite() && noise >= 0.0) {
-        return Err(format!("noise_rms_mps2 = {noise}: must be finite and >= 0"));
-    }
+    p.validate()?;
+    non_negative("noise_rms_mps2", noise)?;
     Ok(())
 }
 

@@ -23,6 +23,23 @@ use mcap::records::{op, ChunkHeader, Record};
 
 use super::LogError;
 
+/// Why a chunk could not be read (kept in [`Scan::stopped`] as text).
+#[derive(Debug, thiserror::Error)]
+enum Damage {
+    /// The chunk's header ends before its data.
+    #[error("chunk header cut short")]
+    HeaderCut,
+    /// The zstd stream cannot be started.
+    #[error("zstd: {0}")]
+    Zstd(std::io::Error),
+    /// A compression this reader does not salvage.
+    #[error("cut chunk with compression {0:?}: not recoverable")]
+    Compression(String),
+    /// The `mcap` crate refused the chunk or a record in it.
+    #[error("{0}")]
+    Mcap(mcap::McapError),
+}
+
 /// What [`scan`] found.
 #[derive(Debug, Default)]
 pub struct Scan {
@@ -67,18 +84,18 @@ fn inner_records(body: &[u8], out: &mut Vec<Record<'static>>) -> u64 {
 
 /// Decompress as much of a cut chunk as its bytes allow and keep its complete records.
 /// `rest` starts right after the opcode and (placeholder) length of the chunk record.
-fn salvage_cut_chunk(rest: &[u8], out: &mut Vec<Record<'static>>) -> Result<u64, String> {
+fn salvage_cut_chunk(rest: &[u8], out: &mut Vec<Record<'static>>) -> Result<u64, Damage> {
     // message_start_time, message_end_time, uncompressed_size, uncompressed_crc, then the
     // compression name (u32 length + bytes) and compressed_size, then the data.
-    let name_len = u32_at(rest, 28).ok_or("chunk header cut short")? as usize;
-    let name = rest.get(32..32 + name_len).ok_or("chunk header cut short")?;
+    let name_len = u32_at(rest, 28).ok_or(Damage::HeaderCut)? as usize;
+    let name = rest.get(32..32 + name_len).ok_or(Damage::HeaderCut)?;
     let data_at = 32 + name_len + 8;
-    let data = rest.get(data_at..).ok_or("chunk header cut short")?;
+    let data = rest.get(data_at..).ok_or(Damage::HeaderCut)?;
     let mut body = Vec::new();
     match name {
         b"" => body.extend_from_slice(data),
         b"zstd" => {
-            let mut dec = zstd::stream::read::Decoder::new(data).map_err(|e| format!("zstd: {e}"))?;
+            let mut dec = zstd::stream::read::Decoder::new(data).map_err(Damage::Zstd)?;
             // Read until the stream runs out; the error at the cut is expected.
             let mut buf = [0u8; 1 << 16];
             loop {
@@ -88,9 +105,7 @@ fn salvage_cut_chunk(rest: &[u8], out: &mut Vec<Record<'static>>) -> Result<u64,
                 }
             }
         }
-        other => {
-            return Err(format!("cut chunk with compression {:?}: not recoverable", String::from_utf8_lossy(other)))
-        }
+        other => return Err(Damage::Compression(String::from_utf8_lossy(other).into_owned())),
     }
     Ok(inner_records(&body, out))
 }
@@ -167,10 +182,10 @@ pub fn scan(bytes: &[u8]) -> Result<Scan, LogError> {
 }
 
 /// Decompress a whole chunk; its records are kept up to the first damaged one.
-fn read_chunk(header: ChunkHeader, data: &[u8], out: &mut Vec<Record<'static>>) -> Result<(), String> {
-    let reader = ChunkReader::new(header, data).map_err(|e| e.to_string())?;
+fn read_chunk(header: ChunkHeader, data: &[u8], out: &mut Vec<Record<'static>>) -> Result<(), Damage> {
+    let reader = ChunkReader::new(header, data).map_err(Damage::Mcap)?;
     for rec in reader {
-        let rec = rec.map_err(|e| e.to_string())?;
+        let rec = rec.map_err(Damage::Mcap)?;
         out.push(rec.into_owned());
     }
     Ok(())
