@@ -12,27 +12,16 @@
 //!
 //! It is printed as one line, `digest: <16 lower-case hex digits>` ([`DigestLine`]).
 //!
-//! **The scenario** (issue 5), built here and only here ([`reference_rig`],
-//! [`reference_controller`], [`RunPlan::REFERENCE`]): the reference plant's exact linear
-//! 1-DOF model (`PlantParams::REFERENCE`, `LinearPlant`) at 2 kHz; base moved by
-//! `Excitation::reference(10 Hz)` (starting at the top of its stroke); the reference sensors
-//! (`SensorConfig::REFERENCE`: 16-bit ADC with seeded noise, 16-bit DAC, amplifier gain 2);
-//! the reference hybrid controller `<10, 70, 16>` (`HybridConfig::DEFAULT`: linear only for
-//! 1 s, then hybrid) whose linear law uses the mass feedback only, [`REFERENCE_GAINS`]; 3 s,
-//! 6000 steps.
+//! **The scenario** is `havis_core::reference` (rig, controllers, [`RunPlan::REFERENCE`]):
+//! the host, the images and `havis live` take it from there. This module holds what runs it
+//! on the sampling loop: the hash, [`DigestState`] for each controller, and the runner.
 //!
 //! **One code path.** [`run`] is the only loop that produces a digest; the host CLI
 //! (`havis digest`) and the QEMU image both call [`run_reference`], which builds the
 //! scenario and the SIL HAL and hands them to [`run`]. The QEMU bench image runs other
-//! controllers through the same [`run_scenario`].
-//!
-//! **Every mode.** [`run_mode`] runs any [`Mode`]'s controller in the same rig and plan,
-//! built here with the scenario's settings ([`mode_controller`]): `hybrid` is the reference
-//! scenario itself (same digest); `linear` is [`linear_controller`]; `skyhook` is
-//! `SkyhookConfig::DEFAULT` (Kv = 1000); `feedforward` is [`REFERENCE_GAINS`] with the base
-//! gains of `ModelFeedforward` on `PlantParams::REFERENCE`; `fxlms` is `FxlmsConfig::DEFAULT`
-//! (64 taps, on at 1 s like the hybrid) beside [`REFERENCE_GAINS`], its secondary path from
-//! the reference 1-DOF model. Their digests follow the same definition; the learned state of
+//! controllers through the same [`run_scenario`], and [`run_mode`] any [`Mode`]'s
+//! controller (`havis_core::reference::mode_controller`): `hybrid` is the reference scenario
+//! itself (same digest). Their digests follow the same definition; the learned state of
 //! `fxlms` is its weights (`f32` bits, newest tap first), the fixed laws add nothing. The
 //! QEMU digest image prints one `<mode> digest: ...` line per mode after the reference line,
 //! and the bench image their instructions per step. Only the tick source differs (none on the
@@ -46,20 +35,13 @@
 
 use core::fmt;
 
-use havis_core::controller::{ControlOutput, Controller, Mode, Uncontrolled};
-
-use havis_core::analysis::digital::LoopPlant;
-use havis_core::conditioning::ConditionerConfig;
 use havis_core::controller::feedforward::Feedforward;
-use havis_core::controller::fxlms::{FxlmsConfig, FxlmsController, ReferenceFxlms};
-use havis_core::controller::gains::Gains;
-use havis_core::controller::hybrid::{HybridConfig, HybridController, ReferenceHybrid};
+use havis_core::controller::fxlms::FxlmsController;
+use havis_core::controller::hybrid::HybridController;
 use havis_core::controller::linear::LinearLoop;
-use havis_core::controller::skyhook::{Skyhook, SkyhookConfig};
-use havis_core::excitation::Excitation;
-use havis_core::params::{ParamError, PlantParams};
-use havis_core::plant::linear::LinearPlant;
-use havis_core::sim::{SensorConfig, SilRig};
+use havis_core::controller::skyhook::Skyhook;
+use havis_core::controller::{ControlOutput, Controller, Mode, Uncontrolled};
+use havis_core::reference::{mode_controller, reference_controller, reference_rig, ModeController, RunPlan};
 
 use crate::sampling::{LoopConfig, LoopStats, SamplingLoop};
 use crate::sil::{SilHal, SilPlant};
@@ -153,24 +135,6 @@ impl Takeover {
     }
 }
 
-/// How long to run and where the bookkeeping windows are (step indices, 0-based).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct RunPlan {
-    /// Control steps.
-    pub steps: u32,
-    /// First step of the second timing phase (the hybrid start).
-    pub phase_split: u32,
-    /// First step of the [`Takeover`] window (it runs to the end).
-    pub takeover_from: u32,
-}
-
-impl RunPlan {
-    /// The reference scenario: 3 s at 2 kHz; phases split at the hybrid start (1 s =
-    /// 2000 samples, `HybridConfig::DEFAULT`); takeover measured over 1.5-3 s (the paper's
-    /// network has taken most of V within 0.5 s of the start).
-    pub const REFERENCE: Self = Self { steps: REFERENCE_STEPS, phase_split: 2_000, takeover_from: 3_000 };
-}
-
 /// What [`run`] measured.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct RunReport {
@@ -211,146 +175,6 @@ where
     lp.controller().digest_state(&mut h);
     r.digest = h.finish();
     r
-}
-
-/// Samples in the reference digest scenario: 3 s at 2 kHz.
-pub const REFERENCE_STEPS: u32 = 6_000;
-/// Excitation frequency of the reference digest scenario, Hz.
-pub const REFERENCE_FREQ_HZ: f64 = 10.0;
-
-/// The gains of the hybrid's linear law: mass feedback only (velocity and acceleration of
-/// the mass, the feedback part of the set the sweep tunes at 10 Hz). The lead's decision:
-/// the network learns the base feedforward.
-pub const REFERENCE_GAINS: Gains = Gains { kv: 1000.0, ka: 10.0, ..Gains::ZERO };
-
-/// The neural part and mode timing of the digest scenario.
-pub const REFERENCE_HYBRID: HybridConfig = HybridConfig::DEFAULT;
-
-/// The controller of the digest scenario: the reference-size hybrid `<10, 70, 16>`.
-pub type ReferenceController = ReferenceHybrid;
-/// The rig of the digest scenario.
-pub type ReferenceRig = SilRig<LinearPlant>;
-
-/// The digest scenario's rig for the loop `cfg`: reference plant, 10 Hz reference
-/// excitation, reference sensors (see the module doc).
-pub fn reference_rig(cfg: &LoopConfig) -> Result<ReferenceRig, ParamError> {
-    SilRig::new(reference_plant(cfg)?, SensorConfig::REFERENCE)
-}
-
-/// The scenario's plant alone: the reference 1-DOF plant under the reference 10 Hz sine.
-pub fn reference_plant(cfg: &LoopConfig) -> Result<LinearPlant, ParamError> {
-    LinearPlant::new(&PlantParams::REFERENCE, cfg.sample_rate_hz as f64, Excitation::reference(REFERENCE_FREQ_HZ))
-}
-
-/// The whole digest scenario: rig, controller and loop configuration.
-pub fn reference_scenario() -> Result<(ReferenceRig, ReferenceController, LoopConfig), ParamError> {
-    let cfg = LoopConfig::REFERENCE;
-    Ok((reference_rig(&cfg)?, reference_controller(&cfg)?, cfg))
-}
-
-/// The digest scenario's controller alone, for the loop configuration `cfg` (the board image
-/// runs it too).
-pub fn reference_controller(cfg: &LoopConfig) -> Result<ReferenceController, ParamError> {
-    hybrid_controller(cfg)
-}
-
-/// A hybrid controller of any size with the scenario's settings: reference conditioning at
-/// `cfg`'s rate, [`REFERENCE_GAINS`], [`REFERENCE_HYBRID`].
-pub fn hybrid_controller<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize>(
-    cfg: &LoopConfig,
-) -> Result<HybridController<TAPS, INPUTS, HIDDEN>, ParamError> {
-    let coeffs = ConditionerConfig::at_rate(cfg.sample_rate_hz as f64).coefficients()?;
-    HybridController::new(&REFERENCE_HYBRID, coeffs, &REFERENCE_GAINS)
-}
-
-/// The linear loop alone with the scenario's gains and conditioning (the cost baseline).
-pub fn linear_controller(cfg: &LoopConfig) -> Result<LinearLoop, ParamError> {
-    let coeffs = ConditionerConfig::at_rate(cfg.sample_rate_hz as f64).coefficients()?;
-    LinearLoop::new(coeffs, &REFERENCE_GAINS, PlantParams::REFERENCE.voltage_limit_v)
-}
-
-/// The skyhook with `SkyhookConfig::DEFAULT` and the scenario's conditioning.
-pub fn skyhook_controller(cfg: &LoopConfig) -> Result<Skyhook, ParamError> {
-    let coeffs = ConditionerConfig::at_rate(cfg.sample_rate_hz as f64).coefficients()?;
-    Skyhook::new(&SkyhookConfig::DEFAULT, coeffs, PlantParams::REFERENCE.voltage_limit_v)
-}
-
-/// [`REFERENCE_GAINS`] plus the base feedforward of the reference plant model.
-pub fn feedforward_controller(cfg: &LoopConfig) -> Result<Feedforward, ParamError> {
-    let coeffs = ConditionerConfig::at_rate(cfg.sample_rate_hz as f64).coefficients()?;
-    let p = PlantParams::REFERENCE;
-    Feedforward::new(&p, &REFERENCE_GAINS, coeffs, p.voltage_limit_v)
-}
-
-/// `FxlmsConfig::DEFAULT` beside [`REFERENCE_GAINS`], secondary path from the reference
-/// 1-DOF model; any capacity `MAX_TAPS` >= its 64 taps.
-pub fn fxlms_controller<const MAX_TAPS: usize>(cfg: &LoopConfig) -> Result<FxlmsController<MAX_TAPS>, ParamError> {
-    let coeffs = ConditionerConfig::at_rate(cfg.sample_rate_hz as f64).coefficients()?;
-    let p = PlantParams::REFERENCE;
-    let fx = FxlmsConfig { voltage_limit_v: p.voltage_limit_v as f32, ..FxlmsConfig::DEFAULT };
-    FxlmsController::new(&fx, coeffs, &REFERENCE_GAINS, &LoopPlant::OneDof(p))
-}
-
-/// Any mode's controller with the scenario's settings (see the module doc).
-// No allocator on the MCU: the enum holds its controller inline, and its size is the
-// hybrid's, which the reference scenario holds anyway.
-#[allow(clippy::large_enum_variant)]
-#[derive(Clone, Debug)]
-pub enum ModeController {
-    /// 0 V.
-    Uncontrolled(Uncontrolled),
-    /// [`linear_controller`].
-    Linear(LinearLoop),
-    /// [`skyhook_controller`].
-    Skyhook(Skyhook),
-    /// [`feedforward_controller`].
-    Feedforward(Feedforward),
-    /// [`fxlms_controller`] at the reference capacity.
-    Fxlms(ReferenceFxlms),
-    /// [`reference_controller`].
-    Hybrid(ReferenceController),
-}
-
-/// The controller of `mode` in the digest scenario.
-pub fn mode_controller(mode: Mode, cfg: &LoopConfig) -> Result<ModeController, ParamError> {
-    Ok(match mode {
-        Mode::Uncontrolled => ModeController::Uncontrolled(Uncontrolled),
-        Mode::Linear => ModeController::Linear(linear_controller(cfg)?),
-        Mode::Skyhook => ModeController::Skyhook(skyhook_controller(cfg)?),
-        Mode::Feedforward => ModeController::Feedforward(feedforward_controller(cfg)?),
-        Mode::Fxlms => ModeController::Fxlms(fxlms_controller(cfg)?),
-        Mode::Hybrid => ModeController::Hybrid(reference_controller(cfg)?),
-    })
-}
-
-impl Controller for ModeController {
-    fn compute(&mut self, a0: f32, a1: f32) -> ControlOutput {
-        match self {
-            ModeController::Uncontrolled(c) => c.compute(a0, a1),
-            ModeController::Linear(c) => c.compute(a0, a1),
-            ModeController::Skyhook(c) => c.compute(a0, a1),
-            ModeController::Feedforward(c) => c.compute(a0, a1),
-            ModeController::Fxlms(c) => c.compute(a0, a1),
-            ModeController::Hybrid(c) => c.compute(a0, a1),
-        }
-    }
-    fn learn(&mut self) {
-        match self {
-            ModeController::Fxlms(c) => c.learn(),
-            ModeController::Hybrid(c) => c.learn(),
-            _ => {}
-        }
-    }
-    fn reset(&mut self) {
-        match self {
-            ModeController::Uncontrolled(c) => c.reset(),
-            ModeController::Linear(c) => c.reset(),
-            ModeController::Skyhook(c) => c.reset(),
-            ModeController::Feedforward(c) => c.reset(),
-            ModeController::Fxlms(c) => c.reset(),
-            ModeController::Hybrid(c) => c.reset(),
-        }
-    }
 }
 
 impl DigestState for ModeController {
@@ -431,7 +255,7 @@ where
     T: TickSource,
 {
     let cfg = LoopConfig::REFERENCE;
-    let Ok(rig) = reference_rig(&cfg) else { return DigestRun::default() };
+    let Ok(rig) = reference_rig(cfg.sample_rate_hz as f64) else { return DigestRun::default() };
     let mut hal = SilHal::with_timer(rig, timer, deadline_ticks);
     let Ok(mut lp) = SamplingLoop::new(ctrl, cfg) else { return DigestRun::default() };
     let r = run(&mut hal, &mut lp, &RunPlan::REFERENCE);
@@ -448,7 +272,7 @@ where
 /// `mode`'s controller ([`mode_controller`]) in the digest scenario, timed by `timer`. A
 /// controller that fails to build (validated constants) gives digest 0.
 pub fn run_mode<T: TickSource>(mode: Mode, timer: T, deadline_ticks: u32) -> DigestRun {
-    match mode_controller(mode, &LoopConfig::REFERENCE) {
+    match mode_controller(mode, LoopConfig::REFERENCE.sample_rate_hz as f64) {
         Ok(ctrl) => run_scenario(ctrl, timer, deadline_ticks),
         Err(_) => DigestRun::default(),
     }
@@ -457,7 +281,7 @@ pub fn run_mode<T: TickSource>(mode: Mode, timer: T, deadline_ticks: u32) -> Dig
 /// The reference digest scenario, timed by `timer` (deadline `deadline_ticks` per step).
 /// A scenario that fails to build (it is made of validated constants) gives digest 0.
 pub fn run_reference<T: TickSource>(timer: T, deadline_ticks: u32) -> DigestRun {
-    match reference_controller(&LoopConfig::REFERENCE) {
+    match reference_controller(LoopConfig::REFERENCE.sample_rate_hz as f64) {
         Ok(ctrl) => run_scenario(ctrl, timer, deadline_ticks),
         Err(_) => DigestRun::default(),
     }
@@ -466,6 +290,14 @@ pub fn run_reference<T: TickSource>(timer: T, deadline_ticks: u32) -> DigestRun 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use havis_core::reference::{ReferenceController, ReferenceRig, REFERENCE_STEPS};
+
+    /// The reference rig and controller at the reference loop's rate.
+    fn reference_scenario() -> (ReferenceRig, ReferenceController, LoopConfig) {
+        let cfg = LoopConfig::REFERENCE;
+        let fs = cfg.sample_rate_hz as f64;
+        (reference_rig(fs).unwrap(), reference_controller(fs).unwrap(), cfg)
+    }
 
     #[test]
     fn fnv1a64_known_vectors() {
@@ -487,25 +319,10 @@ mod tests {
     }
 
     #[test]
-    fn standin_pair_digest_is_repeatable() {
-        use crate::standin::{StandinController, StandinPlant};
-        let go = || {
-            let cfg = LoopConfig::REFERENCE;
-            let mut hal = SilHal::new(StandinPlant::new(10.0, 2000.0, 7));
-            let mut lp = SamplingLoop::new(StandinController::new(2000.0), cfg).unwrap();
-            let plan = RunPlan { steps: 2000, phase_split: 1000, takeover_from: 1000 };
-            (run(&mut hal, &mut lp, &plan).digest, lp.controller().weight())
-        };
-        let (a, w) = go();
-        assert_eq!(a, go().0);
-        assert!(w != 0.0, "the adaptive weight learned something");
-    }
-
-    #[test]
     fn sampling_loop_matches_core_closed_loop() {
         // The firmware loop and the core's ClosedLoop must command the same codes.
         extern crate std;
-        let (rig, ctrl, cfg) = reference_scenario().unwrap();
+        let (rig, ctrl, cfg) = reference_scenario();
         let mut cl = havis_core::sim::ClosedLoop::new(rig.clone(), ctrl.clone());
         let mut hal = SilHal::new(rig);
         let mut lp = SamplingLoop::new(ctrl, cfg).unwrap();
@@ -528,13 +345,6 @@ mod tests {
         assert_eq!(a.stats.sensor_fault_events, 0);
         assert_eq!(a.stats.nonfinite_commands, 0);
         assert_eq!(a.controller_faults, 0);
-    }
-
-    #[test]
-    fn plan_matches_the_hybrid_start() {
-        let p = REFERENCE_HYBRID.validate(LoopConfig::REFERENCE.sample_rate_hz as f64).unwrap();
-        assert_eq!(RunPlan::REFERENCE.phase_split, p.hybrid_start_samples());
-        assert_eq!(RunPlan::REFERENCE.takeover_from, 3 * p.hybrid_start_samples() / 2);
     }
 
     #[test]
@@ -574,7 +384,7 @@ mod tests {
 
     #[test]
     fn the_hybrid_adds_its_weights_to_the_digest() {
-        let (rig, ctrl, cfg) = reference_scenario().unwrap();
+        let (rig, ctrl, cfg) = reference_scenario();
         let mut hal = SilHal::new(rig);
         let mut lp = SamplingLoop::new(ctrl, cfg).unwrap();
         let r = run(&mut hal, &mut lp, &RunPlan::REFERENCE);

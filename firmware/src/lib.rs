@@ -9,9 +9,9 @@
 //!   learn`, generic over the HAL and over [`havis_core::controller::Controller`], with
 //!   overrun counting and sensor-fault handling. No heap, no panics, no unbounded loops.
 //! - [`timing`]: step timing from a free-running tick counter (SysTick on the MCU).
-//! - [`sil`]: the software-in-the-loop HAL wrapping a plant model; [`standin`] is the small
-//!   plant and controller used until the core's `SilRig` lands.
-//! - [`digest`]: the FNV-1a 64 digest of a fixed scenario; one function for host and image.
+//! - [`sil`]: the software-in-the-loop HAL wrapping a plant model (the core's `SilRig`).
+//! - [`digest`]: the FNV-1a 64 digest of the reference scenario (`havis_core::reference`)
+//!   run on the sampling loop; one function for host and image.
 //! - MCU-only code (`semihosting`, `mps2`, `stm32f407`) is behind `target_os = "none"`; the
 //!   rest builds and is unit-tested on the host.
 #![no_std]
@@ -23,7 +23,6 @@ pub mod digest;
 pub mod hal;
 pub mod sampling;
 pub mod sil;
-pub mod standin;
 pub mod timing;
 
 #[cfg(target_os = "none")]

@@ -61,7 +61,7 @@ impl LoopConfig {
     /// - clear after 20 healthy samples (10 ms), so a flickering sensor does not toggle the
     ///   controller on and off at the sampling rate.
     pub const REFERENCE: Self = Self {
-        sample_rate_hz: 2_000.0,
+        sample_rate_hz: havis_core::reference::REFERENCE_RATE_HZ,
         adc: ConverterScale::ACCEL_DEFAULT,
         dac: ConverterScale::DAC_DEFAULT,
         amp_gain: 2.0,

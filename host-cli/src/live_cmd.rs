@@ -149,7 +149,7 @@ impl Common {
         }
         Ok(match (self.steps, self.clock()?) {
             (Some(n), _) => n,
-            (None, Clock::Lockstep) => havis_firmware::digest::RunPlan::REFERENCE.steps as u64,
+            (None, Clock::Lockstep) => havis_core::reference::RunPlan::REFERENCE.steps as u64,
             (None, Clock::Realtime) => (self.duration * self.rate).round() as u64,
         })
     }

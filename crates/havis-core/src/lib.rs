@@ -28,6 +28,7 @@ pub mod lti;
 pub mod nn;
 pub mod params;
 pub mod plant;
+pub mod reference;
 pub mod rng;
 pub mod sim;
 

@@ -2,8 +2,8 @@
 //!
 //! # Design
 //! [`havis_firmware::sampling::SamplingLoop`] with the digest's reference controller
-//! ([`havis_firmware::digest::reference_controller`]) steps through [`IpcHal`]. In lockstep
-//! the run is [`havis_firmware::digest::RunPlan::REFERENCE`]'s number of steps and the digest
+//! ([`havis_core::reference::reference_controller`]) steps through [`IpcHal`]. In lockstep
+//! the run is [`havis_core::reference::RunPlan::REFERENCE`]'s number of steps and the digest
 //! is computed exactly as `havis_firmware::digest::run` does (FNV-1a 64 over every commanded
 //! `v`, then the network weights via [`DigestState`]); it is printed as the same
 //! `digest: <16 hex>` line. In realtime the loop runs until the plant's end marker, the
@@ -19,7 +19,8 @@ use std::time::Instant;
 
 use iceoryx2::prelude::PortFactory as _;
 
-use havis_firmware::digest::{reference_controller, DigestState, Fnv1a64};
+use havis_core::reference::reference_controller;
+use havis_firmware::digest::{DigestState, Fnv1a64};
 use havis_firmware::sampling::{LoopConfig, LoopStats, SamplingLoop};
 
 use crate::hal::{HalStats, IpcHal, Tap};
@@ -136,7 +137,8 @@ pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
     // Two controllers started at the same instant both got past the check: both refuse.
     transport::refuse_second(command.dynamic_config().number_of_publishers() - 1, "controller", &o.prefix, "command")?;
     let cfg = LoopConfig { sample_rate_hz: o.rate_hz as f32, ..LoopConfig::REFERENCE };
-    let ctrl = Tap::new(reference_controller(&cfg).map_err(|e| IpcError(format!("controller: {e}")))?);
+    let ctrl =
+        Tap::new(reference_controller(cfg.sample_rate_hz as f64).map_err(|e| IpcError(format!("controller: {e}")))?);
     let probe = ctrl.probe();
     let mut lp = SamplingLoop::new(ctrl, cfg).map_err(|e| IpcError(format!("loop: {e}")))?;
     let period = match o.clock {

@@ -1,7 +1,7 @@
 //! The plant process: the digest's SIL rig, published sample by sample.
 //!
 //! # Design
-//! The rig is the `havis digest` scenario's ([`havis_firmware::digest::reference_rig`]: its
+//! The rig is the `havis digest` scenario's ([`havis_core::reference::reference_rig`]: its
 //! plant under the exact 10 Hz sine, its sensors) at the chosen rate, or with `--excitation`
 //! the same plant driven by a generated floor from the evaluation's generators
 //! ([`live_plant`]). Per sample `k`: integrate period `k-1` (`advance`, not before the first),
@@ -30,7 +30,7 @@ use havis_core::params::PlantParams;
 use havis_core::plant::driven::{DrivenPlant, DEFAULT_SUBSTEPS};
 use havis_core::plant::linear::LinearPlant;
 use havis_core::plant::{Plant, PlantOutputs};
-use havis_firmware::digest::reference_plant;
+use havis_core::reference::reference_plant;
 use havis_core::sim::{SensorConfig, SilRig};
 use havis_firmware::hal::DacCode;
 use havis_firmware::sampling::LoopConfig;
@@ -118,7 +118,7 @@ impl Plant for LivePlant {
 /// The plant of a run: the reference sine plant, or the reference plant driven by `base`.
 pub fn live_plant(cfg: &LoopConfig, base: Option<&Excitation>) -> Result<LivePlant, String> {
     let Some(x) = base else {
-        return reference_plant(cfg).map(LivePlant::Sine).map_err(|e| format!("rig: {e}"));
+        return reference_plant(cfg.sample_rate_hz as f64).map(LivePlant::Sine).map_err(|e| format!("rig: {e}"));
     };
     let mut scn = Scenario::reference();
     scn.sampling.rate_hz = cfg.sample_rate_hz as f64;
@@ -325,7 +325,7 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
         .map_err(|e| IpcError(format!("command subscriber: {e:?}")))?;
     let cfg = LoopConfig { sample_rate_hz: o.rate_hz as f32, ..LoopConfig::REFERENCE };
     let plant = live_plant(&cfg, o.base.as_ref()).map_err(IpcError)?;
-    // The digest scenario's sensors (`havis_firmware::digest::reference_rig`).
+    // The digest scenario's sensors (`havis_core::reference::reference_rig`).
     let rig = SilRig::new(plant, SensorConfig::REFERENCE).map_err(|e| IpcError(format!("rig: {e}")))?;
 
     // Wait for the controller's command publisher, the sensor subscribers (controller and

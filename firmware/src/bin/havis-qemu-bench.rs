@@ -46,11 +46,11 @@ mod image {
     use cortex_m_rt::{entry, exception, ExceptionFrame};
     use havis_core::controller::hybrid::HybridController;
     use havis_core::nn::{symmetric_f32, Mlp, MlpLimits};
-    use havis_core::rng::SplitMix64;
-    use havis_firmware::digest::{
-        feedforward_controller, fxlms_controller, hybrid_controller, linear_controller, run_scenario,
-        skyhook_controller, DigestRun,
+    use havis_core::reference::{
+        feedforward_controller, fxlms_controller, hybrid_controller, linear_controller, skyhook_controller,
     };
+    use havis_core::rng::SplitMix64;
+    use havis_firmware::digest::{run_scenario, DigestRun};
     use havis_firmware::mps2::{report, SysTickCounter};
     use havis_firmware::sampling::LoopConfig;
     use havis_firmware::timing::MPS2_SYSTICK_HZ;
@@ -140,7 +140,8 @@ mod image {
         use super::*;
         use havis_core::controller::hybrid::HybridConfig;
         use havis_core::nn::MlpWeights;
-        use havis_firmware::digest::{reference_rig, run, RunPlan, REFERENCE_GAINS, REFERENCE_HYBRID};
+        use havis_core::reference::{reference_rig, RunPlan, REFERENCE_GAINS, REFERENCE_HYBRID};
+        use havis_firmware::digest::run;
         use havis_firmware::sampling::SamplingLoop;
         use havis_firmware::sil::SilHal;
 
@@ -216,7 +217,7 @@ mod image {
             let Ok(ctrl) = HybridController::<TAPS, INPUTS, HIDDEN>::new(&h, coeffs, &REFERENCE_GAINS) else {
                 return false;
             };
-            let Ok(rig) = reference_rig(&cfg) else { return false };
+            let Ok(rig) = reference_rig(cfg.sample_rate_hz as f64) else { return false };
             let mut hal = SilHal::with_timer(rig, MarkTicks { calls: 0, linear, hybrid }, u32::MAX);
             let Ok(mut lp) = SamplingLoop::new(ctrl, cfg) else { return false };
             let steps = LINEAR_STEPS + hybrid_steps;
@@ -339,7 +340,7 @@ mod image {
             semihosting::exit(if ok { 0 } else { 2 })
         }
         let mut systick = SysTickCounter::new(cp.SYST);
-        let cfg = LoopConfig::REFERENCE;
+        let fs = LoopConfig::REFERENCE.sample_rate_hz as f64;
         let mut ok = true;
 
         hprintln!("bench: instructions per control step (QEMU -icount shift=5, SysTick x 5/4), not cycles");
@@ -347,7 +348,7 @@ mod image {
         let r = run_scenario(havis_core::controller::Uncontrolled, &mut systick, DEADLINE_TICKS);
         report("uncontrolled", &r);
         ok &= healthy(&r);
-        match linear_controller(&cfg) {
+        match linear_controller(fs) {
             Ok(c) => {
                 let r = run_scenario(c, &mut systick, DEADLINE_TICKS);
                 report("linear", &r);
@@ -355,7 +356,7 @@ mod image {
             }
             Err(_) => ok = false,
         }
-        match hybrid_controller::<10, 70, 16>(&cfg) {
+        match hybrid_controller::<10, 70, 16>(fs) {
             Ok(c) => {
                 let r = run_scenario(c, &mut systick, DEADLINE_TICKS);
                 report("hybrid-70x16", &r);
@@ -363,7 +364,7 @@ mod image {
             }
             Err(_) => ok = false,
         }
-        let big: Result<HybridController<20, 140, 32>, _> = hybrid_controller(&cfg);
+        let big: Result<HybridController<20, 140, 32>, _> = hybrid_controller(fs);
         match big {
             Ok(c) => {
                 let r = run_scenario(c, &mut systick, DEADLINE_TICKS);
@@ -374,11 +375,11 @@ mod image {
         }
         // The concrete types, as for linear and hybrid above (not the ModeController the
         // digest image dispatches through: its match costs about 40 instructions a step).
-        let r = skyhook_controller(&cfg).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
+        let r = skyhook_controller(fs).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
         ok &= r.as_ref().map(|r| report("skyhook", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
-        let r = feedforward_controller(&cfg).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
+        let r = feedforward_controller(fs).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
         ok &= r.as_ref().map(|r| report("feedforward", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
-        let r = fxlms_controller::<128>(&cfg).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
+        let r = fxlms_controller::<128>(fs).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
         ok &= r.as_ref().map(|r| report("fxlms-64", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
         parts(&mut systick);
         // The controller state lives on the stack (no .bss/.data): its size is the RAM it takes.

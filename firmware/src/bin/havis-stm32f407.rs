@@ -19,7 +19,7 @@ fn main() {}
 #[cfg(target_os = "none")]
 mod image {
     use cortex_m_rt::entry;
-    use havis_firmware::digest::reference_controller;
+    use havis_core::reference::reference_controller;
     use havis_firmware::sampling::SamplingLoop;
     use havis_firmware::stm32f407::{dac_to_zero_volts, Board, BOARD_LOOP_CONFIG};
     use stm32f4::stm32f407 as pac;
@@ -34,7 +34,7 @@ mod image {
     fn main() -> ! {
         let Some(dp) = pac::Peripherals::take() else { park() };
         let Ok(mut board) = Board::new(dp) else { park() };
-        let Ok(ctrl) = reference_controller(&BOARD_LOOP_CONFIG) else { park() };
+        let Ok(ctrl) = reference_controller(BOARD_LOOP_CONFIG.sample_rate_hz as f64) else { park() };
         let Ok(mut lp) = SamplingLoop::new(ctrl, BOARD_LOOP_CONFIG) else { park() };
         loop {
             lp.step(&mut board);
