@@ -13,6 +13,7 @@ use core::fmt;
 use std::path::Path;
 use std::sync::Once;
 
+use plotters::coord::combinators::WithKeyPoints;
 use plotters::element::ComposedElement;
 use plotters::prelude::*;
 use plotters::style::FontStyle;
@@ -156,6 +157,61 @@ fn log_range(values: impl Iterator<Item = f64>, must: &[f64]) -> (f64, f64) {
     (10f64.powf(lo.log10().floor()), 10f64.powf(hi.log10().ceil()))
 }
 
+/// The look of a log-log chart: caption and its size, axis descriptions and their size, tick
+/// label size (pt), margin and x label area (px), and whether the 2-3-4... light grid is drawn.
+struct LogLog<'a> {
+    caption: &'a str,
+    caption_pt: u32,
+    axes: (&'a str, &'a str),
+    desc_pt: u32,
+    label_pt: u32,
+    margin_px: u32,
+    x_area_px: u32,
+    light_grid: bool,
+}
+
+/// A log-log chart's coordinates: 1-2-5 key points on both axes.
+type LogLogCoord = Cartesian2d<WithKeyPoints<LogCoord<f64>>, WithKeyPoints<LogCoord<f64>>>;
+
+/// Build a log-log chart over `x` and `y` on `area` and draw its mesh: the one chart setup
+/// of every frequency plot (1-2-5 labels written as plain numbers, a light grey light grid).
+fn log_log_chart<'a, DB: DrawingBackend + 'a>(
+    area: &'a DrawingArea<DB, plotters::coord::Shift>,
+    path: &Path,
+    look: &LogLog<'_>,
+    (x_lo, x_hi): (f64, f64),
+    (y_lo, y_hi): (f64, f64),
+) -> Result<ChartContext<'a, DB, LogLogCoord>, PlotError> {
+    let e = err(path);
+    let axis = |lo: f64, hi: f64| {
+        let a = (lo..hi).log_scale().with_key_points(one_two_five(lo, hi));
+        if look.light_grid {
+            a.with_light_points(light_points(lo, hi))
+        } else {
+            a
+        }
+    };
+    let mut chart = ChartBuilder::on(area)
+        .caption(look.caption, (FONT, look.caption_pt))
+        .margin(look.margin_px)
+        .x_label_area_size(look.x_area_px)
+        .y_label_area_size(100)
+        .build_cartesian_2d(axis(x_lo, x_hi), axis(y_lo, y_hi))
+        .map_err(&e)?;
+    chart
+        .configure_mesh()
+        .x_desc(look.axes.0)
+        .y_desc(look.axes.1)
+        .axis_desc_style((FONT, look.desc_pt))
+        .label_style((FONT, look.label_pt))
+        .x_label_formatter(&|v| format!("{v}"))
+        .y_label_formatter(&|v| format!("{v}"))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(&e)?;
+    Ok(chart)
+}
+
 /// Draw `sweep.png`: |T| against frequency on log axes, one curve per (mode, plant), the
 /// 0.63 line, axis labels and a legend.
 pub fn sweep_png(path: &Path, result: &SweepResult, title: &str) -> Result<(), PlotError> {
@@ -168,33 +224,17 @@ pub fn sweep_png(path: &Path, result: &SweepResult, title: &str) -> Result<(), P
     let (f_lo, f_hi) = finite_span(result.freq_hz.iter().copied()).map_or((0.4, 60.0), |(a, b)| (a * 0.8, b * 1.25));
     let (t_lo, t_hi) =
         log_range(result.curves.iter().flat_map(|c| c.transmissibility.iter().copied()), &[PAPER_BOUND, 1.0]);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, (FONT, 30))
-        .margin(24)
-        .x_label_area_size(70)
-        .y_label_area_size(100)
-        .build_cartesian_2d(
-            (f_lo..f_hi)
-                .log_scale()
-                .with_key_points(one_two_five(f_lo, f_hi))
-                .with_light_points(light_points(f_lo, f_hi)),
-            (t_lo..t_hi)
-                .log_scale()
-                .with_key_points(one_two_five(t_lo, t_hi))
-                .with_light_points(light_points(t_lo, t_hi)),
-        )
-        .map_err(&e)?;
-    chart
-        .configure_mesh()
-        .x_desc("Frequency (Hz)")
-        .y_desc("Transmissibility |X1/X0|")
-        .axis_desc_style((FONT, 24))
-        .label_style((FONT, 20))
-        .x_label_formatter(&|v| format!("{v}"))
-        .y_label_formatter(&|v| format!("{v}"))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()
-        .map_err(&e)?;
+    let look = LogLog {
+        caption: title,
+        caption_pt: 30,
+        axes: ("Frequency (Hz)", "Transmissibility |X1/X0|"),
+        desc_pt: 24,
+        label_pt: 20,
+        margin_px: 24,
+        x_area_px: 70,
+        light_grid: true,
+    };
+    let mut chart = log_log_chart(&root, path, &look, (f_lo, f_hi), (t_lo, t_hi))?;
 
     let bound = ShapeStyle::from(&RGBColor(120, 120, 120)).stroke_width(2);
     chart
@@ -348,27 +388,18 @@ pub fn evaluate_png(path: &Path, ev: &crate::evaluate::Evaluation) -> Result<(),
         ev.curves.iter().flat_map(|c| c.freq_hz.iter().zip(&c.h1_abs).filter(|(f, _)| in_band(**f)).map(|(_, h)| *h)),
         &[1.0],
     );
-    let mut chart = ChartBuilder::on(&top)
-        .caption(format!("havis evaluate: H1 |X1''/X0''| under {} base motion", ev.excitation), (FONT, 28))
-        .margin(20)
-        .x_label_area_size(60)
-        .y_label_area_size(100)
-        .build_cartesian_2d(
-            (f_lo..f_hi).log_scale().with_key_points(one_two_five(f_lo, f_hi)),
-            (h_lo..h_hi).log_scale().with_key_points(one_two_five(h_lo, h_hi)),
-        )
-        .map_err(&e)?;
-    chart
-        .configure_mesh()
-        .x_desc("Frequency (Hz)")
-        .y_desc("|H1| (where coherence >= 0.9)")
-        .axis_desc_style((FONT, 22))
-        .label_style((FONT, 18))
-        .x_label_formatter(&|v| format!("{v}"))
-        .y_label_formatter(&|v| format!("{v}"))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()
-        .map_err(&e)?;
+    let caption = format!("havis evaluate: H1 |X1''/X0''| under {} base motion", ev.excitation);
+    let look = LogLog {
+        caption: &caption,
+        caption_pt: 28,
+        axes: ("Frequency (Hz)", "|H1| (where coherence >= 0.9)"),
+        desc_pt: 22,
+        label_pt: 18,
+        margin_px: 20,
+        x_area_px: 60,
+        light_grid: false,
+    };
+    let mut chart = log_log_chart(&top, path, &look, (f_lo, f_hi), (h_lo, h_hi))?;
     for c in &ev.curves {
         let mode = c.mode.as_str().to_string();
         let style = ShapeStyle::from(&mode_colour(&mode)).stroke_width(2);
@@ -418,27 +449,17 @@ pub fn evaluate_png(path: &Path, ev: &crate::evaluate::Evaluation) -> Result<(),
         .chain(ev.sensor_floor_band_velocity_mps.iter().copied())
         .map(to_um);
     let (v_lo, v_hi) = log_range(vals, &[50.0, 0.78]);
-    let mut chart = ChartBuilder::on(&bottom)
-        .caption("1/3-octave rms velocity of the payload against the VC criteria (dashed: drifted)", (FONT, 26))
-        .margin(20)
-        .x_label_area_size(60)
-        .y_label_area_size(100)
-        .build_cartesian_2d(
-            (f_lo..f_hi).log_scale().with_key_points(one_two_five(f_lo, f_hi)),
-            (v_lo..v_hi).log_scale().with_key_points(one_two_five(v_lo, v_hi)),
-        )
-        .map_err(&e)?;
-    chart
-        .configure_mesh()
-        .x_desc("1/3-octave band centre (Hz)")
-        .y_desc("rms velocity (um/s)")
-        .axis_desc_style((FONT, 22))
-        .label_style((FONT, 18))
-        .x_label_formatter(&|v| format!("{v}"))
-        .y_label_formatter(&|v| format!("{v}"))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()
-        .map_err(&e)?;
+    let look = LogLog {
+        caption: "1/3-octave rms velocity of the payload against the VC criteria (dashed: drifted)",
+        caption_pt: 26,
+        axes: ("1/3-octave band centre (Hz)", "rms velocity (um/s)"),
+        desc_pt: 22,
+        label_pt: 18,
+        margin_px: 20,
+        x_area_px: 60,
+        light_grid: false,
+    };
+    let mut chart = log_log_chart(&bottom, path, &look, (f_lo, f_hi), (v_lo, v_hi))?;
     let grey = ShapeStyle::from(&RGBColor(150, 150, 150)).stroke_width(1);
     for (name, v) in crate::config::VC_CLASSES {
         let y = to_um(v);
@@ -513,33 +534,17 @@ pub fn robustness_png(path: &Path, r: &crate::robustness::RobustnessReport, titl
         .iter()
         .flat_map(|m| m.p5.iter().chain(&m.p95).flatten().copied().chain(m.nominal_transmissibility.iter().copied()));
     let (t_lo, t_hi) = log_range(values, &[r.spec_max_t, 1.0]);
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, (FONT, 28))
-        .margin(24)
-        .x_label_area_size(70)
-        .y_label_area_size(100)
-        .build_cartesian_2d(
-            (f_lo..f_hi)
-                .log_scale()
-                .with_key_points(one_two_five(f_lo, f_hi))
-                .with_light_points(light_points(f_lo, f_hi)),
-            (t_lo..t_hi)
-                .log_scale()
-                .with_key_points(one_two_five(t_lo, t_hi))
-                .with_light_points(light_points(t_lo, t_hi)),
-        )
-        .map_err(&e)?;
-    chart
-        .configure_mesh()
-        .x_desc("Frequency (Hz)")
-        .y_desc("Transmissibility |X1/X0|")
-        .axis_desc_style((FONT, 24))
-        .label_style((FONT, 20))
-        .x_label_formatter(&|v| format!("{v}"))
-        .y_label_formatter(&|v| format!("{v}"))
-        .light_line_style(RGBColor(235, 235, 235))
-        .draw()
-        .map_err(&e)?;
+    let look = LogLog {
+        caption: title,
+        caption_pt: 28,
+        axes: ("Frequency (Hz)", "Transmissibility |X1/X0|"),
+        desc_pt: 24,
+        label_pt: 20,
+        margin_px: 24,
+        x_area_px: 70,
+        light_grid: true,
+    };
+    let mut chart = log_log_chart(&root, path, &look, (f_lo, f_hi), (t_lo, t_hi))?;
     // Bands first, so that every line is drawn over every band.
     for m in &r.modes {
         let (Some(p5), Some(p95)) = (&m.p5, &m.p95) else { continue };
