@@ -170,6 +170,22 @@ struct LogLog<'a> {
     light_grid: bool,
 }
 
+impl<'a> LogLog<'a> {
+    /// The |T| against frequency figures (sweep, robustness): large text, light grid.
+    fn transmissibility(caption: &'a str, caption_pt: u32) -> Self {
+        Self {
+            caption,
+            caption_pt,
+            axes: ("Frequency (Hz)", "Transmissibility |X1/X0|"),
+            desc_pt: 24,
+            label_pt: 20,
+            margin_px: 24,
+            x_area_px: 70,
+            light_grid: true,
+        }
+    }
+}
+
 /// A log-log chart's coordinates: 1-2-5 key points on both axes.
 type LogLogCoord = Cartesian2d<WithKeyPoints<LogCoord<f64>>, WithKeyPoints<LogCoord<f64>>>;
 
@@ -224,16 +240,7 @@ pub fn sweep_png(path: &Path, result: &SweepResult, title: &str) -> Result<(), P
     let (f_lo, f_hi) = finite_span(result.freq_hz.iter().copied()).map_or((0.4, 60.0), |(a, b)| (a * 0.8, b * 1.25));
     let (t_lo, t_hi) =
         log_range(result.curves.iter().flat_map(|c| c.transmissibility.iter().copied()), &[PAPER_BOUND, 1.0]);
-    let look = LogLog {
-        caption: title,
-        caption_pt: 30,
-        axes: ("Frequency (Hz)", "Transmissibility |X1/X0|"),
-        desc_pt: 24,
-        label_pt: 20,
-        margin_px: 24,
-        x_area_px: 70,
-        light_grid: true,
-    };
+    let look = LogLog::transmissibility(title, 30);
     let mut chart = log_log_chart(&root, path, &look, (f_lo, f_hi), (t_lo, t_hi))?;
 
     let bound = ShapeStyle::from(&RGBColor(120, 120, 120)).stroke_width(2);
@@ -534,16 +541,7 @@ pub fn robustness_png(path: &Path, r: &crate::robustness::RobustnessReport, titl
         .iter()
         .flat_map(|m| m.p5.iter().chain(&m.p95).flatten().copied().chain(m.nominal_transmissibility.iter().copied()));
     let (t_lo, t_hi) = log_range(values, &[r.spec_max_t, 1.0]);
-    let look = LogLog {
-        caption: title,
-        caption_pt: 28,
-        axes: ("Frequency (Hz)", "Transmissibility |X1/X0|"),
-        desc_pt: 24,
-        label_pt: 20,
-        margin_px: 24,
-        x_area_px: 70,
-        light_grid: true,
-    };
+    let look = LogLog::transmissibility(title, 28);
     let mut chart = log_log_chart(&root, path, &look, (f_lo, f_hi), (t_lo, t_hi))?;
     // Bands first, so that every line is drawn over every band.
     for m in &r.modes {
