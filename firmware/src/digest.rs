@@ -12,9 +12,10 @@
 //!
 //! It is printed as one line, `digest: <16 lower-case hex digits>` ([`DigestLine`]).
 //!
-//! **The scenario** is `havis_core::reference` (rig, controllers, [`RunPlan::REFERENCE`]):
-//! the host, the images and `havis live` take it from there. This module holds what runs it
-//! on the sampling loop: the hash, [`DigestState`] for each controller, and the runner.
+//! **The scenario** is `havis_core::reference` (rig, controllers, [`RunPlan::REFERENCE`])
+//! and the hash with each controller's [`DigestState`] is `havis_core::digest`: the host, the
+//! images and `havis live` take them from there. This module is the runner on the sampling
+//! loop.
 //!
 //! **One code path.** [`run`] is the only loop that produces a digest; the host CLI
 //! (`havis digest`) and the QEMU image both call [`run_reference`], which builds the
@@ -33,72 +34,14 @@
 //! over the last 1.5 s ([`Takeover`]), which shows that the network took over.
 //! The RMS sums are `f64`, outside the timed part, and never feed the digest.
 
-use core::fmt;
-
-use havis_core::controller::feedforward::Feedforward;
-use havis_core::controller::fxlms::FxlmsController;
-use havis_core::controller::hybrid::HybridController;
-use havis_core::controller::linear::LinearLoop;
-use havis_core::controller::skyhook::Skyhook;
-use havis_core::controller::{ControlOutput, Controller, Mode, Uncontrolled};
-use havis_core::reference::{mode_controller, reference_controller, reference_rig, ModeController, RunPlan};
+use havis_core::controller::{ControlOutput, Controller, Mode};
+// The hash lives beside the controllers in the core; re-exported for the runner's users.
+pub use havis_core::digest::{DigestLine, DigestState, Fnv1a64, FNV_OFFSET, FNV_PRIME};
+use havis_core::reference::{mode_controller, reference_controller, reference_rig, RunPlan};
 
 use crate::sampling::{LoopConfig, LoopStats, SamplingLoop};
 use crate::sil::{SilHal, SilPlant};
 use crate::timing::{StepMeter, TickSource};
-
-/// FNV-1a 64 offset basis.
-pub const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
-/// FNV-1a 64 prime, 2^40 + 2^8 + 0xb3.
-pub const FNV_PRIME: u64 = 0x0000_0100_0000_01b3;
-
-/// An FNV-1a 64 hasher.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct Fnv1a64(u64);
-
-impl Default for Fnv1a64 {
-    fn default() -> Self {
-        Self(FNV_OFFSET)
-    }
-}
-
-impl Fnv1a64 {
-    /// A fresh hasher.
-    pub fn new() -> Self {
-        Self::default()
-    }
-    /// Absorb bytes.
-    pub fn write(&mut self, bytes: &[u8]) {
-        for b in bytes {
-            self.0 ^= *b as u64;
-            self.0 = self.0.wrapping_mul(FNV_PRIME);
-        }
-    }
-    /// Absorb the 4 little-endian bytes of `x.to_bits()`.
-    pub fn write_f32(&mut self, x: f32) {
-        self.write(&x.to_bits().to_le_bytes());
-    }
-    /// The hash so far.
-    pub fn finish(&self) -> u64 {
-        self.0
-    }
-}
-
-/// A controller's contribution to the digest after the last step (its learned state).
-pub trait DigestState {
-    /// Absorb the final state (network weights, `f32` bits, storage order).
-    fn digest_state(&self, h: &mut Fnv1a64);
-}
-
-/// The printed form: `digest: <16 hex digits>`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct DigestLine(pub u64);
-
-impl fmt::Display for DigestLine {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "digest: {:016x}", self.0)
-    }
-}
 
 /// RMS of the two parts of the command over a window: did the network take over?
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -177,59 +120,6 @@ where
     r
 }
 
-impl DigestState for ModeController {
-    fn digest_state(&self, h: &mut Fnv1a64) {
-        match self {
-            ModeController::Uncontrolled(c) => c.digest_state(h),
-            ModeController::Linear(c) => c.digest_state(h),
-            ModeController::Skyhook(c) => c.digest_state(h),
-            ModeController::Feedforward(c) => c.digest_state(h),
-            ModeController::Fxlms(c) => c.digest_state(h),
-            ModeController::Hybrid(c) => c.digest_state(h),
-        }
-    }
-}
-
-/// The linear controller has no learned state: it adds nothing after the commands.
-impl DigestState for LinearLoop {
-    fn digest_state(&self, _h: &mut Fnv1a64) {}
-}
-
-/// No controller, no state.
-impl DigestState for Uncontrolled {
-    fn digest_state(&self, _h: &mut Fnv1a64) {}
-}
-
-/// A fixed gain set: no learned state.
-impl DigestState for Skyhook {
-    fn digest_state(&self, _h: &mut Fnv1a64) {}
-}
-
-/// A fixed gain set: no learned state.
-impl DigestState for Feedforward {
-    fn digest_state(&self, _h: &mut Fnv1a64) {}
-}
-
-/// The FIR's weights, newest tap first.
-impl<const MAX_TAPS: usize> DigestState for FxlmsController<MAX_TAPS> {
-    fn digest_state(&self, h: &mut Fnv1a64) {
-        for &w in self.weights() {
-            h.write_f32(w);
-        }
-    }
-}
-
-/// The hybrid controller's learned state: every network weight, `weights_flat` order.
-impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> DigestState
-    for HybridController<TAPS, INPUTS, HIDDEN>
-{
-    fn digest_state(&self, h: &mut Fnv1a64) {
-        for w in self.network().weights_flat() {
-            h.write_f32(w);
-        }
-    }
-}
-
 /// Result of a digest run.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct DigestRun {
@@ -297,25 +187,6 @@ mod tests {
         let cfg = LoopConfig::REFERENCE;
         let fs = cfg.sample_rate_hz as f64;
         (reference_rig(fs).unwrap(), reference_controller(fs).unwrap(), cfg)
-    }
-
-    #[test]
-    fn fnv1a64_known_vectors() {
-        // Published FNV-1a 64 test vectors.
-        let mut h = Fnv1a64::new();
-        assert_eq!(h.finish(), 0xcbf29ce484222325);
-        h.write(b"a");
-        assert_eq!(h.finish(), 0xaf63dc4c8601ec8c);
-        let mut h = Fnv1a64::new();
-        h.write(b"foobar");
-        assert_eq!(h.finish(), 0x85944171f73967e8);
-    }
-
-    #[test]
-    fn line_format() {
-        extern crate std;
-        use std::string::ToString;
-        assert_eq!(DigestLine(0xab).to_string(), "digest: 00000000000000ab");
     }
 
     #[test]
@@ -390,7 +261,7 @@ mod tests {
         let r = run(&mut hal, &mut lp, &RunPlan::REFERENCE);
         let mut lp2 = lp.clone();
         lp2.controller_mut().network_mut().weights_mut().w2[0] += 1.0e-3;
-        let (mut a, mut b) = (Fnv1a64(r.digest), Fnv1a64(r.digest));
+        let (mut a, mut b) = (Fnv1a64::resume(r.digest), Fnv1a64::resume(r.digest));
         // The digest is the commands' hash continued with the weights: changing one
         // weight changes the tail.
         lp.controller().digest_state(&mut a);

@@ -10,8 +10,8 @@
 //!   overrun counting and sensor-fault handling. No heap, no panics, no unbounded loops.
 //! - [`timing`]: step timing from a free-running tick counter (SysTick on the MCU).
 //! - [`sil`]: the software-in-the-loop HAL wrapping a plant model (the core's `SilRig`).
-//! - [`digest`]: the FNV-1a 64 digest of the reference scenario (`havis_core::reference`)
-//!   run on the sampling loop; one function for host and image.
+//! - [`digest`]: the reference scenario (`havis_core::reference`) run on the sampling loop
+//!   and hashed (`havis_core::digest`); one function for host and image.
 //! - MCU-only code (`semihosting`, `mps2`, `stm32f407`) is behind `target_os = "none"`; the
 //!   rest builds and is unit-tested on the host.
 #![no_std]

@@ -22,6 +22,7 @@ pub mod analysis;
 pub mod base_motion;
 pub mod conditioning;
 pub mod controller;
+pub mod digest;
 pub mod excitation;
 pub mod io;
 pub mod lti;
