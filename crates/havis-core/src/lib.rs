@@ -22,12 +22,14 @@ pub mod analysis;
 pub mod base_motion;
 pub mod conditioning;
 pub mod controller;
+pub mod digest;
 pub mod excitation;
 pub mod io;
 pub mod lti;
 pub mod nn;
 pub mod params;
 pub mod plant;
+pub mod reference;
 pub mod rng;
 pub mod sim;
 

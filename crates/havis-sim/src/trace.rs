@@ -21,6 +21,7 @@ use crate::config::{Mode, PlantVariant};
 use crate::record::RecordView;
 use crate::setup::{AnyController, AnyLoop, Setup};
 use crate::source::{AnySource, RecordInput};
+use crate::Error;
 /// What to simulate.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TraceSpec {
@@ -140,27 +141,36 @@ impl Trace {
 }
 
 /// Check a trace request against the setup: the first bad field, named, with its range.
-pub fn validate(setup: &Setup, spec: &TraceSpec) -> Result<(), String> {
+pub fn validate(setup: &Setup, spec: &TraceSpec) -> Result<(), Error> {
     let nyq = setup.fs_hz / 2.0;
     let f_ok = |f: f64| f.is_finite() && f > 0.0 && f < nyq;
     if !f_ok(spec.freq_hz) {
-        return Err(format!("freq_hz = {}: must be in (0, {nyq}) Hz (below Nyquist)", spec.freq_hz));
+        return Err(Error::invalid(
+            "freq_hz",
+            format!("freq_hz = {}: must be in (0, {nyq}) Hz (below Nyquist)", spec.freq_hz),
+        ));
     }
     let min = min_duration_s(spec.freq_hz);
     if !(spec.duration_s.is_finite() && spec.duration_s >= min && spec.duration_s <= MAX_DURATION_S) {
-        return Err(format!(
-            "duration_s = {}: must be in [{min}, {MAX_DURATION_S}] s at {} Hz (at least two periods of the \
+        return Err(Error::invalid(
+            "duration_s",
+            format!(
+                "duration_s = {}: must be in [{min}, {MAX_DURATION_S}] s at {} Hz (at least two periods of the \
              excitation, so that the second half the statistics use holds a whole one)",
-            spec.duration_s, spec.freq_hz
+                spec.duration_s, spec.freq_hz
+            ),
         ));
     }
     let mut last = 0.0;
     for &(t, f) in &spec.freq_steps {
         if !(t.is_finite() && t >= last && t < spec.duration_s) {
-            return Err(format!("frequency step at t = {t} s: times must increase and lie in [0, duration_s)"));
+            return Err(Error::invalid(
+                "freq_steps",
+                format!("frequency step at t = {t} s: times must increase and lie in [0, duration_s)"),
+            ));
         }
         if !f_ok(f) {
-            return Err(format!("frequency step to {f} Hz: must be in (0, {nyq}) Hz"));
+            return Err(Error::invalid("freq_steps", format!("frequency step to {f} Hz: must be in (0, {nyq}) Hz")));
         }
         last = t;
     }
@@ -185,7 +195,7 @@ pub struct TraceRun<'a> {
 
 impl<'a> TraceRun<'a> {
     /// A sine trace (checked by [`validate`]).
-    pub fn sine(setup: &Setup, spec: &TraceSpec) -> Result<Self, String> {
+    pub fn sine(setup: &Setup, spec: &TraceSpec) -> Result<Self, Error> {
         validate(setup, spec)?;
         let cl = setup.closed_loop(spec.mode, spec.plant, setup.excitation(spec.freq_hz))?;
         let steps = spec.freq_steps.iter().map(|&(t, f)| (setup.samples(t), setup.excitation(f))).collect();
@@ -195,7 +205,7 @@ impl<'a> TraceRun<'a> {
     /// A trace of `mode` on `plant` driven by a recorded base acceleration (its length sets
     /// the duration; a file is streamed, samples in memory are borrowed), with the scenario's
     /// sensors.
-    pub fn record(setup: &Setup, mode: Mode, plant: PlantVariant, record: RecordInput<'a>) -> Result<Self, String> {
+    pub fn record(setup: &Setup, mode: Mode, plant: PlantVariant, record: RecordInput<'a>) -> Result<Self, Error> {
         let src = crate::source::build(&setup.scenario, setup.node_rate_hz(), Some(record))?;
         let cl = setup.driven_loop(mode, plant, src, setup.sensors)?;
         let total = cl.rig.plant().len_periods().unwrap_or(0);
@@ -204,7 +214,10 @@ impl<'a> TraceRun<'a> {
                 RecordInput::Samples(r) => ("base_acceleration", r.accel_mps2.len() as u64, r.rate_hz),
                 RecordInput::File(f) => ("record", f.samples, f.rate_hz),
             };
-            return Err(format!("{what}: {n} samples at {rate} Hz is shorter than one sample period of the loop"));
+            return Err(Error::invalid(
+                what,
+                format!("{what}: {n} samples at {rate} Hz is shorter than one sample period of the loop"),
+            ));
         }
         Ok(Self { lp: Loop::Driven(Box::new(cl)), done: 0, total, steps: Vec::new(), next_step: 0 })
     }
@@ -265,7 +278,7 @@ impl<'a> TraceRun<'a> {
 }
 
 /// Run a trace to the end and keep every sample; every sample also goes to `sink`.
-pub fn simulate(setup: &Setup, spec: &TraceSpec, sink: impl FnMut(&Sample)) -> Result<Trace, String> {
+pub fn simulate(setup: &Setup, spec: &TraceSpec, sink: impl FnMut(&Sample)) -> Result<Trace, Error> {
     Ok(TraceRun::sine(setup, spec)?.collect(sink))
 }
 
@@ -278,7 +291,7 @@ pub fn simulate_record(
     plant: PlantVariant,
     record: RecordView<'_>,
     sink: impl FnMut(&Sample),
-) -> Result<Trace, String> {
+) -> Result<Trace, Error> {
     Ok(TraceRun::record(setup, mode, plant, RecordInput::Samples(record))?.collect(sink))
 }
 
