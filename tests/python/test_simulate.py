@@ -68,7 +68,7 @@ def test_second_difference_of_mass_displacement_is_its_acceleration():
 
 def test_hybrid_network_takes_over_and_frequency_steps_apply():
     # Figures 11/12: linear alone for 1 s, then the network takes most of V within 0.5 s.
-    s = havis.simulate(mode="hybrid", freq_hz=10.0, duration_s=3.0, freq_steps=[(2.0, 12.0)])
+    s = havis.simulate(mode="hybrid-paper", freq_hz=10.0, duration_s=3.0, freq_steps=[(2.0, 12.0)])
     t = s["t"]
     assert np.abs(s["v_n"][t < 1.0]).max() == 0.0
     late = (t > 1.5) & (t < 2.0)

@@ -391,16 +391,16 @@ mod tests {
         assert!(t.columns.iter().all(|c| c.len() == 1000));
         assert_eq!(t.column("t").unwrap()[1], 1.0 / 2000.0);
         let bad = TraceSpec { freq_hz: 1500.0, ..spec.clone() };
-        assert!(simulate(&setup, &bad, |_| {}).unwrap_err().contains("freq_hz"));
+        assert!(simulate(&setup, &bad, |_| {}).unwrap_err().to_string().contains("freq_hz"));
         for d in [-1.0, 1e-9, 0.199, f64::NAN, 3600.5] {
             let bad = TraceSpec { duration_s: d, ..spec.clone() };
-            let e = simulate(&setup, &bad, |_| {}).unwrap_err();
+            let e = simulate(&setup, &bad, |_| {}).unwrap_err().to_string();
             assert!(e.contains("duration_s") && e.contains("[0.2, 3600] s at 10 Hz"), "{e}");
         }
         let shortest = TraceSpec { duration_s: 0.2, ..spec.clone() };
         assert_eq!(simulate(&setup, &shortest, |_| {}).unwrap().len(), 400);
         let bad = TraceSpec { freq_steps: vec![(0.3, 5.0), (0.2, 6.0)], ..spec };
-        assert!(simulate(&setup, &bad, |_| {}).unwrap_err().contains("increase"));
+        assert!(simulate(&setup, &bad, |_| {}).unwrap_err().to_string().contains("increase"));
     }
 
     #[test]
