@@ -58,9 +58,10 @@
 //! and 495 before it starts, against the reference hybrid's 12 600.
 
 use crate::analysis::digital::LoopPlant;
-use crate::conditioning::{Conditioner, ConditionerCoeffs};
+use crate::conditioning::ConditionerCoeffs;
+use crate::controller::front_end::{DivergenceGuard, FrontEnd};
 use crate::controller::gains::Gains;
-use crate::controller::linear::{saturate, LinearController};
+use crate::controller::linear::saturate;
 pub use crate::controller::secondary_path::SecondaryPath;
 use crate::controller::{ControlOutput, Controller};
 use crate::params::{in_range, ParamError};
@@ -165,7 +166,6 @@ impl FxlmsConfig {
             voltage_limit_v: self.voltage_limit_v,
             keep: (1.0 - leak).max(0.0) as f32,
             floor: self.reference_floor_mps2,
-            divergence_alpha: (1.0 - libm::exp(-1.0 / (self.divergence_s as f64 * fs_hz))) as f32,
             max_divergences: self.max_divergences,
             step_corner_hz: self.step_corner_hz,
             fs_hz,
@@ -191,8 +191,6 @@ pub struct FxlmsParams {
     /// Per-sample weight factor of the leak.
     keep: f32,
     floor: f32,
-    /// Per-sample factor of the divergence detector's average.
-    divergence_alpha: f32,
     max_divergences: u32,
     step_corner_hz: f32,
     fs_hz: f64,
@@ -268,24 +266,20 @@ impl<const N: usize> Ring<N> {
 #[derive(Clone, Debug)]
 pub struct FxlmsController<const MAX_TAPS: usize> {
     params: FxlmsParams,
-    law: LinearController,
+    /// Conditioning, the mass law, timing, hold-off and the fault count.
+    front: FrontEnd,
     /// `eps` of the normalisation, `taps (floor |S^|)^2` (units of `r'^2`).
     eps: f32,
     /// `g^2 = |S^(step_corner_hz)|^2`, the weight of the reference's energy in the
     /// normalisation.
     reference_weight: f32,
-    conditioner: Conditioner,
     path: SecondaryPath,
     reference: Ring<MAX_TAPS>,
     filtered: Ring<MAX_TAPS>,
     weights: [f32; MAX_TAPS],
-    /// Index of the next sample (saturating).
-    k: u32,
-    hold_off_left: u32,
-    faults: u32,
     divergences: u32,
     /// Average of "the command was saturated" while the FIR is on.
-    saturation_avg: f32,
+    guard: DivergenceGuard,
     /// This period's error, if the FIR ran, its output was finite and `V` not saturated.
     pending_error: Option<f32>,
 }
@@ -340,19 +334,15 @@ impl<const MAX_TAPS: usize> FxlmsController<MAX_TAPS> {
             });
         }
         Ok(Self {
-            law: LinearController::new(&mass)?,
+            front: FrontEnd::new(coeffs, &mass, params.start_samples, params.hold_off_samples)?,
             eps,
             reference_weight,
-            conditioner: Conditioner::new(coeffs),
             path,
             reference: Ring::new(params.taps),
             filtered: Ring::new(params.taps),
             weights: [0.0; MAX_TAPS],
-            k: 0,
-            hold_off_left: 0,
-            faults: 0,
             divergences: 0,
-            saturation_avg: 0.0,
+            guard: DivergenceGuard::new(cfg.divergence_s as f64, params.fs_hz),
             pending_error: None,
             params,
         })
@@ -376,7 +366,7 @@ impl<const MAX_TAPS: usize> FxlmsController<MAX_TAPS> {
 
     /// Faults handled since construction or reset (non-finite values and divergences).
     pub fn faults(&self) -> u32 {
-        self.faults
+        self.front.faults()
     }
 
     /// Divergence faults since construction or reset.
@@ -391,58 +381,56 @@ impl<const MAX_TAPS: usize> FxlmsController<MAX_TAPS> {
 
     /// Is the FIR in the loop this period (past the start, no hold-off, not disabled)?
     pub fn adaptive_active(&self) -> bool {
-        self.k >= self.params.start_samples && self.hold_off_left == 0 && !self.adaptation_disabled()
+        self.front.active() && !self.adaptation_disabled()
     }
 
-    fn fault(&mut self) {
-        self.faults = self.faults.saturating_add(1);
+    /// After a fault (counted by the front end): the FIR from zero, its lines and the path at
+    /// rest.
+    fn restart(&mut self) {
         self.weights = [0.0; MAX_TAPS];
         self.reference.clear();
         self.filtered.clear();
         self.path.reset();
-        self.hold_off_left = self.params.hold_off_samples;
-        self.saturation_avg = 0.0;
+        self.guard.clear();
         self.pending_error = None;
     }
 
-    fn zero_output(&self) -> ControlOutput {
-        ControlOutput { v_l: 0.0, v_n: 0.0, v: 0.0, faults: self.faults }
+    fn fault(&mut self) {
+        self.front.fault();
+        self.restart();
     }
 }
 
 impl<const MAX_TAPS: usize> Controller for FxlmsController<MAX_TAPS> {
     fn compute(&mut self, acc_base_mps2: f32, acc_mass_mps2: f32) -> ControlOutput {
         self.pending_error = None;
-        let active = self.adaptive_active();
-        self.k = self.k.saturating_add(1);
-        self.hold_off_left = self.hold_off_left.saturating_sub(1);
-        if !(acc_base_mps2.is_finite() && acc_mass_mps2.is_finite()) {
-            self.fault();
-            return self.zero_output();
-        }
-        let s = self.conditioner.step(acc_base_mps2, acc_mass_mps2);
-        let v_l = self.law.output(&s);
-        if !v_l.is_finite() {
-            self.conditioner.reset();
-            self.fault();
-            return self.zero_output();
-        }
+        let enabled = !self.adaptation_disabled();
+        let Some(c) = self.front.step(acc_base_mps2, acc_mass_mps2) else {
+            self.restart();
+            return self.front.zero_output();
+        };
+        let (v_l, active) = (c.v_l, c.active && enabled);
         let filtered = self.path.step(acc_base_mps2);
         if !filtered.is_finite() {
             self.fault();
-            return ControlOutput { v_l, v_n: 0.0, v: saturate(v_l, self.params.voltage_limit_v), faults: self.faults };
+            return ControlOutput {
+                v_l,
+                v_n: 0.0,
+                v: saturate(v_l, self.params.voltage_limit_v),
+                faults: self.front.faults(),
+            };
         }
         self.reference.push(acc_base_mps2);
         self.filtered.push(filtered);
         let lim = self.params.voltage_limit_v;
-        let linear_only = ControlOutput { v_l, v_n: 0.0, v: saturate(v_l, lim), faults: self.faults };
+        let linear_only = ControlOutput { v_l, v_n: 0.0, v: saturate(v_l, lim), faults: self.front.faults() };
         if !active {
             return linear_only;
         }
         let y = self.reference.dot(&self.weights);
         if !y.is_finite() {
             self.fault();
-            return ControlOutput { faults: self.faults, ..linear_only };
+            return ControlOutput { faults: self.front.faults(), ..linear_only };
         }
         // The FIR's own output clamp, as the hybrid's network has.
         let clipped = !(-lim..=lim).contains(&y);
@@ -451,19 +439,17 @@ impl<const MAX_TAPS: usize> Controller for FxlmsController<MAX_TAPS> {
         let saturated = clipped || !(-lim..=lim).contains(&sum);
         // Divergence: the FIR or the command held at the limit for most of `divergence_s`
         // (a sine beyond 1.41 times the limit).
-        let hit = if saturated { 1.0 } else { 0.0 };
-        self.saturation_avg += self.params.divergence_alpha * (hit - self.saturation_avg);
-        if self.saturation_avg > 0.5 {
+        if self.guard.diverged(saturated) {
             self.divergences = self.divergences.saturating_add(1);
             self.fault();
-            return ControlOutput { faults: self.faults, ..linear_only };
+            return ControlOutput { faults: self.front.faults(), ..linear_only };
         }
         // Anti-windup: no step while the FIR or the command is clipped (the error no longer
         // sees what the weights ask for).
         if !saturated {
             self.pending_error = Some(acc_mass_mps2);
         }
-        ControlOutput { v_l, v_n: y, v: saturate(sum, lim), faults: self.faults }
+        ControlOutput { v_l, v_n: y, v: saturate(sum, lim), faults: self.front.faults() }
     }
 
     fn learn(&mut self) {
@@ -482,17 +468,9 @@ impl<const MAX_TAPS: usize> Controller for FxlmsController<MAX_TAPS> {
     }
 
     fn reset(&mut self) {
-        self.conditioner.reset();
-        self.path.reset();
-        self.reference.clear();
-        self.filtered.clear();
-        self.weights = [0.0; MAX_TAPS];
-        self.k = 0;
-        self.hold_off_left = 0;
-        self.faults = 0;
+        self.front.reset();
+        self.restart();
         self.divergences = 0;
-        self.saturation_avg = 0.0;
-        self.pending_error = None;
     }
 }
 

@@ -31,9 +31,10 @@
 //! Cost at the reference size (70 inputs, 16 hidden): about 2.9 kFLOP per period with the
 //! default 8 update blocks (4.9 k moving every weight), see `benches/nn_step.rs`.
 
-use crate::conditioning::{Conditioner, ConditionerCoeffs, SIGNALS};
+use crate::conditioning::{ConditionerCoeffs, SIGNALS};
+use crate::controller::front_end::FrontEnd;
 use crate::controller::gains::Gains;
-use crate::controller::linear::{saturate, LinearController};
+use crate::controller::linear::saturate;
 use crate::controller::{ControlOutput, Controller};
 use crate::nn::normalise::REFERENCE_SCALES;
 use crate::nn::{DelayLine, Mlp, MlpLimits, MlpWeights, Normaliser, StepError};
@@ -244,16 +245,11 @@ pub struct HybridController<const TAPS: usize, const INPUTS: usize, const HIDDEN
     /// Factor applied to one hidden unit per learning step (each unit once every HIDDEN
     /// steps): `1 - HIDDEN * leak per sample`.
     leak_keep: f32,
-    law: LinearController,
+    /// Conditioning, the linear law, mode timing, hold-off and the fault count.
+    front: FrontEnd,
     init: Init<INPUTS, HIDDEN>,
-    conditioner: Conditioner,
     delay: DelayLine<SIGNALS, TAPS>,
     net: Mlp<INPUTS, HIDDEN>,
-    /// Index of the next sample (saturating; stays >= the start once reached).
-    k: u32,
-    /// Linear-only samples left after a fault.
-    hold_off_left: u32,
-    faults: u32,
     /// `V_L` of this period if its forward pass ran and was finite: what `learn` uses.
     pending_v_l: Option<f32>,
     /// Sign of this period's saturation of `V_L + V_N` (+1 above, -1 below, 0 inside).
@@ -272,14 +268,10 @@ impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> HybridControll
         Ok(Self {
             leak_keep: leak_keep(&params, HIDDEN),
             params,
-            law: LinearController::new(gains)?,
+            front: FrontEnd::new(coeffs, gains, params.hybrid_start_samples, params.hold_off_samples)?,
             init: Init::Seed(params.seed),
-            conditioner: Conditioner::new(coeffs),
             delay: DelayLine::new(),
             net: Self::network_for(&params, Mlp::seeded(params.seed, params.limits))?,
-            k: 0,
-            hold_off_left: 0,
-            faults: 0,
             pending_v_l: None,
             saturated: 0,
         })
@@ -325,17 +317,17 @@ impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> HybridControll
 
     /// Faults handled since construction or reset.
     pub fn faults(&self) -> u32 {
-        self.faults
+        self.front.faults()
     }
 
     /// Is the network in the loop this period (past the start, no hold-off)?
     pub fn network_active(&self) -> bool {
-        self.k >= self.params.hybrid_start_samples && self.hold_off_left == 0
+        self.front.active()
     }
 
     /// Linear-only samples left after the last fault.
     pub fn hold_off_remaining(&self) -> u32 {
-        self.hold_off_left
+        self.front.hold_off_remaining()
     }
 
     /// `net` with the configured bias learning and update blocks (at most one per unit).
@@ -355,16 +347,16 @@ impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> HybridControll
         }
     }
 
-    fn fault(&mut self) {
-        self.faults = self.faults.saturating_add(1);
+    /// After a fault (counted by the front end): a fresh network, an empty delay line.
+    fn restart(&mut self) {
         self.restart_network();
         self.delay.clear();
-        self.hold_off_left = self.params.hold_off_samples;
         self.pending_v_l = None;
     }
 
-    fn zero_output(&self) -> ControlOutput {
-        ControlOutput { v_l: 0.0, v_n: 0.0, v: 0.0, faults: self.faults }
+    fn fault(&mut self) {
+        self.front.fault();
+        self.restart();
     }
 }
 
@@ -373,20 +365,11 @@ impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> Controller
 {
     fn compute(&mut self, acc_base_mps2: f32, acc_mass_mps2: f32) -> ControlOutput {
         self.pending_v_l = None;
-        let active = self.network_active();
-        self.k = self.k.saturating_add(1);
-        self.hold_off_left = self.hold_off_left.saturating_sub(1);
-        if !(acc_base_mps2.is_finite() && acc_mass_mps2.is_finite()) {
-            self.fault();
-            return self.zero_output();
-        }
-        let s = self.conditioner.step(acc_base_mps2, acc_mass_mps2);
-        let v_l = self.law.output(&s);
-        if !v_l.is_finite() {
-            self.conditioner.reset();
-            self.fault();
-            return self.zero_output();
-        }
+        let Some(c) = self.front.step(acc_base_mps2, acc_mass_mps2) else {
+            self.restart();
+            return self.front.zero_output();
+        };
+        let (s, v_l, active) = (c.signals, c.v_l, c.active);
         self.delay.push(&self.params.normaliser.apply(&s));
         let mut v_n = 0.0;
         if active {
@@ -412,7 +395,7 @@ impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> Controller
             0
         };
         let v = saturate(sum, lim);
-        ControlOutput { v_l, v_n, v, faults: self.faults }
+        ControlOutput { v_l, v_n, v, faults: self.front.faults() }
     }
 
     fn learn(&mut self) {
@@ -433,12 +416,9 @@ impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> Controller
     }
 
     fn reset(&mut self) {
-        self.conditioner.reset();
+        self.front.reset();
         self.delay.clear();
         self.restart_network();
-        self.k = 0;
-        self.hold_off_left = 0;
-        self.faults = 0;
         self.pending_v_l = None;
         self.saturated = 0;
     }
