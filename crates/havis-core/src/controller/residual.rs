@@ -1,38 +1,46 @@
-//! The default hybrid: the model-based feedforward law plus an adaptive network that learns
-//! what the model misses, trained by filtered-x NLMS on the payload's acceleration.
+//! The default hybrid: the model-based feedforward law, compensated for the conditioner and
+//! the command delay, plus an adaptive residual on four base references that learns what the
+//! model misses, trained by filtered-x NLMS on the payload's motion.
 //!
 //! # Design
-//! `V = sat(V_L + V_N)`, volts at the coil:
-//! - `V_L` is eq. (23) with the mass gains of the scenario and the base gains of
-//!   [`ModelFeedforward`] on the controller's nominal model: the "feedforward" mode's law,
-//!   from the first sample on. Under broadband floor motion it is the best fixed controller
-//!   by far (median |H1| 0.003 at 3-10 Hz on the nominal plant), so the hybrid starts from it
-//!   and can only add what the error says is missing.
-//! - `V_N = sum_j w_j r_j` over [`REFERENCES`] base signals, each normalised by its
-//!   [`RESIDUAL_SCALES`] entry: the conditioned base displacement, velocity and acceleration
-//!   and the leaky integral of the displacement. The first three span the feedforward of any
-//!   1-DOF plant (`Kpb x0 + Kvb x0' + Kab x0''`): on a drifted plant the weights learn the
-//!   difference between its gains and the model's. The fourth spans the first-order
-//!   correction of the conditioner's high-passed integrators: their displacement leads the
-//!   true one by `4 wc / w` rad (11.4 deg at 1 Hz), which is what leaves the fixed feedforward
-//!   at |T| 0.16 near 1 Hz; `x0 (1 - 4 wc / s) + 4 wc x0 / s` restores it to second order.
-//! - Learning: the error is the measured mass acceleration `e`; each reference is filtered
-//!   by the secondary path `S^` (the nominal plant with the mass feedback closed, the command
-//!   delay and the hold: [`SecondaryPath`]) and the weights follow
-//!   `w_j <- w_j - mu e r'_j / (P_j + d_j)`, `P_j` an exponential average of `r'_j^2` over
-//!   `power_time_s` and `d_j` the power of `r'_j` for a base acceleration at
-//!   `reference_floor_mps2`: a step normalised per reference, so that the displacement-like
-//!   references (strong at low frequencies) and the acceleration (strong at high ones)
-//!   converge alike. The filtered references cost one path replica, not four: every block is
-//!   linear and time-invariant, so `S^ H_j a0 = H_j S^ a0`; the filtered base acceleration
-//!   `S^ a0` goes through a second copy of the base integrator chain.
+//! `V = sat(V_L + V_N)`, volts at the coil, once per sample:
+//! - `V_L`, the fixed law, from the first sample on: eq. (23) with the mass gains of the
+//!   scenario and the base gains of [`ModelFeedforward`] on the controller's nominal model
+//!   (the "feedforward" mode's law, the best fixed controller under broadband floors), plus
+//!   two model-based corrections:
+//!   - the conditioner's high-passed integrators: their displacement leads the true one by
+//!     `4 wc / w` rad (11.4 deg at 1 Hz, what leaves the plain feedforward at |T| 0.16 near
+//!     1 Hz) and their velocity by `2 wc / w`; `-Kpb 4 wc X - Kvb 2 wc x0`, `X` the leaky
+//!     integral of the conditioned displacement, restores both to second order in `wc / w`;
+//!   - the command delay of [`COMMAND_DELAY_SAMPLES`]: `V(t) = V*(t + d) ~ V* + d V*'`, i.e.
+//!     `Kvb += d Kpb`, `Kab += d Kvb` and a base-jerk term `-d Kab j0` (`j0` the band-limited
+//!     derivative of the base acceleration).
+//! - `V_N = sum_j w_j r_j` over [`REFERENCES`] base signals, normalised by
+//!   [`RESIDUAL_SCALES`]: the displacement, velocity, acceleration and jerk of the base
+//!   acceleration high-passed twice at [`WEIGHTING_CORNER_HZ`] (so that nothing below the
+//!   band, where the path's delay is seconds, reaches the output or the gradient). They span
+//!   the feedforward of any 1-DOF plant with its delay term: on a drifted plant the weights
+//!   learn the difference between its law and the model's. The weights start at zero: the
+//!   hybrid starts as the fixed law.
+//! - Learning: the error is the mass velocity plus its acceleration over
+//!   `2 pi error_corner_hz` (5 Hz: velocity below, acceleration above), high-passed as the
+//!   references; each reference is filtered by the same weighting and the secondary path
+//!   `S^` (the nominal plant with the mass feedback closed, the command delay and the hold:
+//!   [`SecondaryPath`]), and the weights follow `w_j <- w_j - mu e r'_j / (P_j + d_j)`, `P_j`
+//!   an exponential average of `r'_j^2` over `power_time_s` and `d_j` the power of `r'_j` for
+//!   a base acceleration at `reference_floor_mps2`: a step normalised per reference, so that
+//!   the displacement (strong at low frequencies) and the jerk (strong at high ones) converge
+//!   alike. The filtered references cost one path replica, not four: every block is linear
+//!   and time-invariant, so `S^ H_j a0 = H_j S^ a0`; `S^ a0` goes through a second copy of
+//!   the reference chain.
 //!
 //! Why not the paper's tanh network on the delay line (`hybrid-paper`,
 //! [`crate::controller::hybrid`]): under broadband motion it was 2-70x worse than the fixed
 //! feedforward between 3 and 30 Hz; its error `V_L` has the right fixed point only where the
-//! mass feedback is stiff (below about 2 Hz), and its 70 x 16 weights learn from sensor noise
-//! what the fixed law already does. Four weights with the exact gradient do not (the
-//! measurements are in the README and in `docs/adding-a-controller.md`).
+//! mass feedback is stiff (below about 2 Hz), and its 1 136 weights learn from sensor noise
+//! what the fixed law already does. Four weights with the exact gradient do not. The
+//! measurements, and the variants tried on the way, are in the README ("The default hybrid
+//! under broadband motion").
 //!
 //! Timing, hold-off, input guard and conditioning are the shared
 //! [`crate::controller::front_end`]; the adaptive part starts at `start_s` (1 s, as the
@@ -42,8 +50,8 @@
 //! the command is clipped (anti-windup); a [`DivergenceGuard`] turns a path stuck at the
 //! limit into a fault, and after `max_divergences` the adaptive part stays off until reset.
 //!
-//! Cost: the path replica (about 60 multiply-adds), a second integrator chain, 4 x 6
-//! operations for output, powers and update; about a tenth of the paper's network.
+//! Cost on the Cortex-M4F (QEMU `-icount`): 860 instructions per step with the adaptive part
+//! on, 673 before; 784 bytes of state.
 
 use crate::analysis::digital::LoopPlant;
 use crate::conditioning::{idx, Chain, ConditionerCoeffs, Section};
@@ -61,10 +69,10 @@ pub const REFERENCES: usize = 4;
 /// Names of the references (logs, tests).
 pub const REFERENCE_NAMES: [&str; REFERENCES] = ["x0", "x0_dot", "x0_ddot", "x0_dddot"];
 
-/// Reference amplitude of each reference, SI units (`m, m/s, m/s^2, m s`): the base's
+/// Reference amplitude of each reference, SI units (`m, m/s, m/s^2, m/s^3`): the base's
 /// amplitudes over the reference sweep (`crate::nn::normalise`: 1 mm, 22.4 mm/s, 0.5 m/s^2),
-/// and for the integral of the displacement 1 mm over `2 pi 0.5 Hz` (the sweep's lowest
-/// frequency, where it is largest). A weight is then in volts per reference amplitude.
+/// and for the jerk 0.5 m/s^2 times `2 pi 50 Hz` (the sweep's top, where it is largest), the
+/// network's mass-jerk scale. A weight is then in volts per reference amplitude.
 pub const RESIDUAL_SCALES: [f32; REFERENCES] = [1.0e-3, 22.4e-3, 0.5, 157.0];
 
 /// Delay from the sample instant to the command's effect, samples: one period of
@@ -117,7 +125,7 @@ impl ResidualConfig {
     ///   1 / (4 mu) = 500 samples (0.25 s at 2 kHz) where its reference is strong; the
     ///   filtered-x step must stay small against one over the path's delay, which grows to
     ///   about 220 samples at 0.5 Hz (the overdamped mass-feedback pole): 4 mu x 220 = 0.44.
-    ///   Measured in the stepped-sine sweep (max |T| nominal / drifted, at 0.5 Hz): 0.0003
+    ///   Measured in the stepped-sine sweep (max |T| nominal / drifted): 0.0003
     ///   gives 0.092 / 0.108, 0.0005 0.092 / 0.107, 0.001 0.172 / 0.349, 0.003 0.32 / 1.14;
     ///   under broadband floors 0.0003-0.001 differ by less than 10 % in every band.
     /// - `power_time_s = 0.5`: a few periods of the lowest band (1 Hz), short against the
@@ -128,6 +136,10 @@ impl ResidualConfig {
     /// - `weight_leak_per_s = 0`: four weights with the exact gradient do not random-walk
     ///   (the paper's network needs its leak for its 1 136).
     /// - `reference_floor_mps2 = 1e-5`, `divergence_s = 0.25`, `max_divergences = 3`: as fxlms.
+    /// - `error_corner_hz = 5`: with the velocity alone (0) the drifted plant under a flat
+    ///   acceleration floor lost 2.5x against the feedforward at 30-50 Hz (the velocity
+    ///   weighs the low bands); with the acceleration alone the nominal plant lost 2x at
+    ///   3-10 Hz under VC-A; with 5 Hz (15 Hz was close) every band wins on both floors.
     pub const DEFAULT: Self = Self {
         step_size: 0.0005,
         power_time_s: 0.5,
