@@ -114,7 +114,10 @@ impl FrontEnd {
 
     /// One period: the signals and `V_L`, or `None` after a fault found here (counted, hold-off
     /// started).
-    #[inline]
+    // Always inlined: as a call, the 36-byte `Option<Conditioned>` went through the stack and
+    // cost the paper's hybrid 30 instructions a step on the M4F (QEMU bench: 450 against 420
+    // in its linear phase); inlined it costs nothing.
+    #[inline(always)]
     pub fn step(&mut self, acc_base_mps2: f32, acc_mass_mps2: f32) -> Option<Conditioned> {
         let active = self.active();
         self.k = self.k.saturating_add(1);

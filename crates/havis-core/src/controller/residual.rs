@@ -50,13 +50,13 @@
 //! the command is clipped (anti-windup); a [`DivergenceGuard`] turns a path stuck at the
 //! limit into a fault, and after `max_divergences` the adaptive part stays off until reset.
 //!
-//! Cost on the Cortex-M4F (QEMU `-icount`): 860 instructions per step with the adaptive part
-//! on, 673 before; 784 bytes of state.
+//! Cost on the Cortex-M4F (QEMU `-icount`): 850 instructions per step with the adaptive part
+//! on, 663 before; 776 bytes of state.
 
 use crate::analysis::digital::LoopPlant;
 use crate::conditioning::{idx, Chain, ConditionerCoeffs, Section};
 use crate::controller::feedforward::ModelFeedforward;
-use crate::controller::front_end::{Conditioned, DivergenceGuard, FrontEnd};
+use crate::controller::front_end::{DivergenceGuard, FrontEnd};
 use crate::controller::gains::Gains;
 use crate::controller::linear::saturate;
 use crate::controller::secondary_path::SecondaryPath;
@@ -279,8 +279,9 @@ pub struct ResidualHybrid {
     error_hp: [f32; 2],
     path_hp: [f32; 2],
     base_hp: [f32; 2],
-    /// `H_v` on the path's output: the error is the mass velocity.
-    velocity: Chain,
+    /// States of `H_v` (high-pass, leaky integrator) on the path's output: the error is the
+    /// mass velocity.
+    velocity: [f32; 2],
     /// `1 / (2 pi ERROR_LEAD_HZ)`, s: the acceleration's share of the error.
     lead_s: f32,
     /// The leaky integral of the conditioned displacement (the fixed correction), m s.
@@ -363,7 +364,7 @@ impl ResidualHybrid {
             error_hp: [0.0; 2],
             path_hp: [0.0; 2],
             base_hp: [0.0; 2],
-            velocity: Chain::default(),
+            velocity: [0.0; 2],
             lead_s: params.lead_s as f32,
             x_integral: 0.0,
             base_jerk: 0.0,
@@ -428,7 +429,7 @@ impl ResidualHybrid {
         self.error_hp = [0.0; 2];
         self.path_hp = [0.0; 2];
         self.base_hp = [0.0; 2];
-        self.velocity = Chain::default();
+        self.velocity = [0.0; 2];
         self.filtered_now = [0.0; REFERENCES];
         self.power = [0.0; REFERENCES];
         self.guard.clear();
@@ -454,12 +455,22 @@ impl Controller for ResidualHybrid {
         let x_int = self.coeffs.integrator.step(&mut self.x_integral, s[idx::X0]);
         let jerk = self.coeffs.differentiator.step(&mut self.base_jerk, acc_base_mps2);
         let v_l = c.v_l + self.correction[0] * s[idx::X0] + self.correction[1] * x_int + self.correction[2] * jerk;
+        if !v_l.is_finite() {
+            // The corrections' own states overflowed (the front end checked its law): clear
+            // them as the front end clears a poisoned conditioner.
+            self.x_integral = 0.0;
+            self.base_jerk = 0.0;
+            self.fault();
+            return self.front.zero_output();
+        }
         let ah = weigh(&self.weighting, &mut self.base_hp, acc_base_mps2);
         let r = self.reference.step(&self.coeffs, ah);
-        let c = Conditioned { v_l, ..c };
-        let fixed = ControlOutput { v_l: c.v_l, v_n: 0.0, v: saturate(c.v_l, lim), faults: self.front.faults() };
+        let fixed = ControlOutput { v_l, v_n: 0.0, v: saturate(v_l, lim), faults: self.front.faults() };
         let sa = self.path.step(acc_base_mps2);
-        let (_, sv) = self.velocity.step(&self.coeffs, sa);
+        // H_v of the path's output: the conditioner's velocity sections (high-pass, leaky
+        // integrator), without the displacement a whole chain would also compute.
+        let [hp, int] = &mut self.velocity;
+        let sv = self.coeffs.integrator.step(int, self.coeffs.high_pass.step(hp, sa));
         let lead = self.lead_s;
         let sa = weigh(&self.weighting, &mut self.path_hp, sv + lead * sa);
         let e = weigh(&self.weighting, &mut self.error_hp, s[idx::X1_DOT] + lead * acc_mass_mps2);
@@ -486,7 +497,7 @@ impl Controller for ResidualHybrid {
         }
         let clipped = !(-lim..=lim).contains(&y);
         let y = y.clamp(-lim, lim);
-        let sum = c.v_l + y;
+        let sum = v_l + y;
         let saturated = clipped || !(-lim..=lim).contains(&sum);
         if self.guard.diverged(saturated) {
             self.divergences = self.divergences.saturating_add(1);
@@ -496,7 +507,7 @@ impl Controller for ResidualHybrid {
         if !saturated {
             self.pending_error = Some(e);
         }
-        ControlOutput { v_l: c.v_l, v_n: y, v: saturate(sum, lim), faults: self.front.faults() }
+        ControlOutput { v_l, v_n: y, v: saturate(sum, lim), faults: self.front.faults() }
     }
 
     fn learn(&mut self) {
