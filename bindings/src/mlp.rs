@@ -156,6 +156,14 @@ impl Mlp {
         with_net!(&mut self.net, n, I => Ok(n.forward(&input::<I>(x)?)))
     }
 
+    /// forward_error_bound(x) -> float: bound on how far forward(x) can be from the same
+    /// network evaluated exactly, volts (the first layer runs in q15 fixed point: inputs
+    /// with 11 fraction bits, each weight row with its own scale; the float rest of the
+    /// pass adds a few 1e-7 relative). NaN if a weight is non-finite.
+    fn forward_error_bound(&mut self, x: &Bound<'_, PyAny>) -> PyResult<f64> {
+        with_net!(&mut self.net, n, I => Ok(n.forward_error_bound(&input::<I>(x)?)))
+    }
+
     /// train_step(x, error, lr) -> float: one learning step on x with the error signal
     /// `error` (volts; V_L in the controller) and step size lr (fraction of the error
     /// corrected, 0 < lr < 2 is the stable NLMS range); returns the network's new output on x.

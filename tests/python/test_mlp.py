@@ -5,14 +5,13 @@ The rule (crates/havis-core/src/nn/mlp.rs): one step of gradient descent on
 E(w) = 0.5 (t - V_N(w))^2 with t = V_N(w0) + error held fixed, normalised (NLMS):
 dw = lr * error * g / ||g||^2 with g = dV_N/dw (w0, x) = -grad E(w0) / error.
 
-Finite differences: the network computes in float32, so V_N(w) carries a rounding noise
-of about eps32 * (sum of |terms|) ~ 6e-8 * 2 ~ 1e-7 V that is not smooth in w. A central
-difference with step h then has a rounding error ~ 1e-7 / h and a truncation error
-~ h^2/6 |d3V/dw3| <= h^2/6 (|tanh'''| <= 2, |w2| <= 0.5, |x| <= 1 here); h = 5e-3 balances
-them at ~2e-5 per component, against components of 0.05..1, i.e. a relative error of the
-whole gradient vector of ~1e-4 (measured: 1e-5 to 2e-5). We require 5e-4. The perturbation is applied in float32,
-so the step actually taken is float32(w + h) - w, computed in float64 and used as the
-divisor. The weights after the step are float32 too (rounding ~ 1e-8 relative to dw).
+The network's first layer runs in q15 fixed point (crates/havis-core/src/nn/fixed.rs):
+its output is a staircase in w1, so the finite differences are taken of the same network
+in numpy float64 (smooth; central differences with h = 1e-6: truncation ~1e-12, rounding
+~1e-16 / 1e-6 = 1e-10, both negligible). The inputs are put on the q15 grid (multiples of
+2^-11), so the only difference between the two is the first layer's weight rounding, at
+most half a step of each row's scale (about 1e-4 of the row's largest weight here): it moves
+each activation by ~1e-4 and the gradient by about as much relative; we require 1e-3.
 """
 
 import numpy as np
@@ -35,40 +34,49 @@ def random_net(inputs, hidden, seed=0):
     return m, x
 
 
-def fd_gradient_of_error(m, x, w0, target, h=5e-3):
-    """Central differences of E(w) = 0.5 (target - V_N(w))^2, float64 around float32 w0."""
-    w0_64 = w0.astype(np.float64)
-    grad = np.empty_like(w0_64)
+def numpy_forward(w, x, inputs, hidden):
+    """V_N of the flat weights w (float64) on x, in float64."""
+    w1 = w[: inputs * hidden].reshape(hidden, inputs)
+    b1 = w[inputs * hidden : inputs * hidden + hidden]
+    w2 = w[inputs * hidden + hidden : inputs * hidden + 2 * hidden]
+    return w[-1] + w2 @ np.tanh(w1 @ x + b1)
+
+
+def fd_gradient_of_error(w0, x, target, inputs, hidden, h=1e-6):
+    """Central differences of E(w) = 0.5 (target - V_N(w))^2 of the numpy model at w0."""
+    w0 = w0.astype(np.float64)
+    x = x.astype(np.float64)
+    grad = np.empty_like(w0)
     for i in range(len(w0)):
         wp, wm = w0.copy(), w0.copy()
-        wp[i] = np.float32(w0_64[i] + h)
-        wm[i] = np.float32(w0_64[i] - h)
-        m.set_weights(wp)
-        ep = 0.5 * (target - m.forward(x)) ** 2
-        m.set_weights(wm)
-        em = 0.5 * (target - m.forward(x)) ** 2
-        grad[i] = (ep - em) / (np.float64(wp[i]) - np.float64(wm[i]))
-    m.set_weights(w0)
+        wp[i] += h
+        wm[i] -= h
+        ep = 0.5 * (target - numpy_forward(wp, x, inputs, hidden)) ** 2
+        em = 0.5 * (target - numpy_forward(wm, x, inputs, hidden)) ** 2
+        grad[i] = (ep - em) / (2 * h)
     return grad
 
 
 @pytest.mark.parametrize("inputs,hidden", SIZES)
 def test_train_step_is_the_nlms_step_on_the_fd_gradient(inputs, hidden):
     m, x = random_net(inputs, hidden)
+    x = (np.round(x * 2048.0) / 2048.0).astype(np.float32)  # the q15 input grid
     w0 = m.weights()
     v0 = m.forward(x)
     error, lr = 0.8, 0.1
-    grad_e = fd_gradient_of_error(m, x, w0, v0 + error)
+    grad_e = fd_gradient_of_error(w0, x, v0 + error, inputs, hidden)
     g = -grad_e / error  # dV_N/dw
     predicted = lr * error * g / (g @ g)
     v1 = m.train_step(x, error, lr)
     actual = m.weights().astype(np.float64) - w0.astype(np.float64)
     rel = np.linalg.norm(actual - predicted) / np.linalg.norm(predicted)
-    assert rel < 5e-4, rel
-    # The output moves towards v0 + error by lr of the error, to first order (measured
-    # within 0.1 %: the second-order term and the weight rounding are small).
+    assert rel < 1e-3, rel
+    # The output moves towards v0 + error by lr of the error, to first order. Measured
+    # within 0.1 % in float32; the fixed-point first layer adds the change of every
+    # weight's rounding as the moved weights are quantised again (measured 1.5 % of the
+    # step at 140 x 32, where every one of the 4 480 first-layer weights moved), so 3 %.
     assert np.sign(v1 - v0) == np.sign(error)
-    assert abs((v1 - v0) - lr * error) < 0.01 * lr * error
+    assert abs((v1 - v0) - lr * error) < 0.03 * lr * error
     # And the other way.
     v2 = m.train_step(x, -error, lr)
     assert v2 < v1
@@ -93,7 +101,13 @@ def test_weights_layout_and_seeded_start():
     w64 = w.astype(np.float64)
     w1, b1, w2, b2 = w64[:1120].reshape(16, 70), w64[1120:1136], w64[1136:1152], w64[1152]
     expected = b2 + w2 @ np.tanh(w1 @ x + b1)
-    assert abs(m.forward(x) - expected) < 1e-5
+    # Within the network's own (worst-case) bound for its fixed-point first layer, plus
+    # 1e-5 for the float32 rest of the pass; and, as it happens on random weights, well
+    # below the DAC's step at the coil (6.1e-4 V) though visibly not a float32 pass.
+    bound = m.forward_error_bound(x)
+    err = abs(m.forward(x) - expected)
+    assert err <= bound + 1e-5, (err, bound)
+    assert 1e-6 < err < 6.1e-4, (err, bound)
     assert np.array_equal(m.weights(), w)
 
 

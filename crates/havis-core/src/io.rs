@@ -65,7 +65,7 @@ impl ConverterScale {
         if !value.is_finite() {
             return 0;
         }
-        let c = libm::round(value / self.units_per_lsb());
+        let c = round_half_away(value / self.units_per_lsb());
         if c >= self.max_code() as f64 {
             self.max_code()
         } else if c <= self.min_code() as f64 {
@@ -91,9 +91,44 @@ impl ConverterScale {
     }
 }
 
+/// `libm::round` (to nearest, halves away from zero) for finite `v`, without the library
+/// call: `|v| >= 2^52` is already an integer; below it the truncation `v as i64` is exact and
+/// so is the remainder `v - t`. The same integer as `libm::round` for every finite input
+/// (the sign of a zero result may differ, which no caller can see: it is converted to `i32`
+/// or compared).
+#[inline(always)]
+fn round_half_away(v: f64) -> f64 {
+    if !(v.abs() < 4_503_599_627_370_496.0) {
+        return v; // >= 2^52 (or NaN, which the caller has excluded)
+    }
+    let t = v as i64 as f64;
+    let d = v - t;
+    if d >= 0.5 {
+        t + 1.0
+    } else if d <= -0.5 {
+        t - 1.0
+    } else {
+        t
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn fast_round_is_libm_round() {
+        extern crate std;
+        let mut r = crate::rng::SplitMix64::new(8);
+        let mut vals = std::vec![0.5, -0.5, 1.5, -1.5, 2.5, 0.49999999999999994, -0.49999999999999994, 4503599627370495.5, -4503599627370495.5, 4503599627370497.0, 1e300, -1e300, 0.0, -0.0];
+        for _ in 0..200_000 {
+            vals.push((r.uniform() - 0.5) * 1e6);
+            vals.push(libm::round((r.uniform() - 0.5) * 2e4) + 0.5); // exact halves
+        }
+        for v in vals {
+            assert_eq!(round_half_away(v), libm::round(v), "v = {v}");
+        }
+    }
 
     #[test]
     fn default_lsb_sizes() {

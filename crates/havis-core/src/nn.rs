@@ -23,10 +23,11 @@
 
 pub mod arith;
 pub mod delay_line;
+pub mod fixed;
 pub mod mlp;
 pub mod normalise;
 pub mod simd;
 
 pub use delay_line::DelayLine;
-pub use mlp::{symmetric_f32, Mlp, MlpLimits, MlpWeights, StepError};
+pub use mlp::{symmetric_f32, Input, Mlp, MlpLimits, MlpWeights, StepError};
 pub use normalise::Normaliser;

@@ -361,6 +361,67 @@ mod image {
         bad == 0
     }
 
+    /// Do the quantisation kernels give the values of their definitions
+    /// (`nn::fixed::quantise_input`, `nn::fixed::quantise_into`)? Inputs: every 65 537th
+    /// `f32` bit pattern (every exponent, both signs, infinities and NaNs) and the ties and
+    /// edges of the q15 grid, 7 at a time (the delay line's batch). Rows: 64 seeded rows of 70
+    /// weights, each at its fitted multiplier and at 1.3x, 2x and 1e6 times it (in and out of
+    /// range): the verdict, and when it is true the sum and values. Prints the counts.
+    fn quantise_kernels_match() -> bool {
+        use havis_core::nn::fixed;
+        let (mut bad, mut total) = (0u32, 0u32);
+        let mut check_inputs = |x: &[f32]| {
+            let mut q = [0i16; 7];
+            havis_core::nn::simd::quantise_inputs(x, &mut q[..x.len()]);
+            for (qi, xi) in q.iter().zip(x) {
+                total += 1;
+                if *qi != fixed::quantise_input(*xi) {
+                    bad += 1;
+                }
+            }
+        };
+        let mut buf = [0.0f32; 7];
+        let (mut bits, mut n) = (0u32, 0usize);
+        loop {
+            buf[n] = f32::from_bits(bits);
+            n += 1;
+            if n == 7 {
+                check_inputs(&buf);
+                n = 0;
+            }
+            let Some(next) = bits.checked_add(65_537) else { break };
+            bits = next;
+        }
+        for k in -40i32..40 {
+            let t = (k as f32 + 0.5) / fixed::INPUT_SCALE; // ties
+            check_inputs(&[t, -t, 16.0, -16.0, 15.999_75, -15.999_75, (k * 819) as f32 / fixed::INPUT_SCALE]);
+        }
+        let (mut rbad, mut rtotal) = (0u32, 0u32);
+        let mut r = havis_core::rng::SplitMix64::new(77);
+        for _ in 0..64 {
+            let w: [f32; 70] = core::array::from_fn(|_| symmetric_f32(&mut r) * 0.3);
+            let mut q = [0i16; 70];
+            let Some(c) = fixed::fit_row(&w, &mut q) else { return false };
+            for f in [1.0f32, 1.3, 2.0, 1e6] {
+                let (mut qa, mut qb) = (fixed::Aligned([0i16; 70]), [0i16; 70]);
+                let (sa, oka) = havis_core::nn::simd::quantise_into(&w, c * f, &mut qa.0);
+                let (sb, okb) = fixed::quantise_into(&w, c * f, &mut qb);
+                rtotal += 1;
+                if oka != okb || (okb && (sa != sb || qa.0 != qb)) {
+                    rbad += 1;
+                }
+            }
+        }
+        hprintln!(
+            "quantise kernels: {} of {} inputs and {} of {} rows differ from nn::fixed",
+            bad,
+            total,
+            rbad,
+            rtotal
+        );
+        bad == 0 && rbad == 0
+    }
+
     fn trace_requested() -> bool {
         let mut buf = [0u8; 64];
         let mut block = [buf.as_mut_ptr() as u32, buf.len() as u32];
@@ -430,6 +491,7 @@ mod image {
         ok &= r.as_ref().map(|r| report("hybrid", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
         parts(&mut systick);
         ok &= tanh_kernel_matches();
+        ok &= quantise_kernels_match();
         // The controller state lives on the stack (no .bss/.data): its size is the RAM it takes.
         hprintln!(
             "ram: LinearLoop {} B, HybridController<10,70,16> {} B, HybridController<20,140,32> {} B, SamplingLoop<ref hybrid> {} B",

@@ -309,6 +309,12 @@ impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> HybridControll
         &self.net
     }
 
+    /// The network's current input window (normalised, newest first): the input of this
+    /// period's forward pass.
+    pub fn input_window(&self) -> Option<&[f32; INPUTS]> {
+        self.delay.window_array::<INPUTS>()
+    }
+
     /// The network, mutable (fault injection in tests, loading weights at run time). A
     /// non-finite weight written here is caught as a fault at the next forward pass.
     pub fn network_mut(&mut self) -> &mut Mlp<INPUTS, HIDDEN> {
@@ -374,8 +380,8 @@ impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> Controller
         let mut v_n = 0.0;
         if active {
             // Always Some: INPUTS == SIGNALS * TAPS is asserted at compile time in `new`.
-            if let Some(x) = self.delay.window_array::<INPUTS>() {
-                let y = self.net.forward_borrowed(x);
+            if let Some(input) = self.delay.input::<INPUTS>() {
+                let y = self.net.forward_input(&input);
                 if y.is_finite() {
                     v_n = y;
                     self.pending_v_l = Some(v_l);

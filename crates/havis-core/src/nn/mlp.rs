@@ -59,7 +59,8 @@
 //! of the input load); see `firmware/README.md`.
 
 use crate::nn::arith::{axpy, dot};
-use crate::nn::simd::{axpy2, dot2};
+use crate::nn::fixed;
+use crate::nn::simd::axpy2;
 use crate::params::ParamError;
 use crate::rng::SplitMix64;
 
@@ -204,7 +205,8 @@ const BOUND_MARGIN: f32 = 0.999;
 enum Cache {
     /// Nothing valid to learn from.
     Empty,
-    /// Hidden activations valid, input not copied ([`Mlp::forward_borrowed`]).
+    /// Hidden activations valid, input not copied ([`Mlp::forward_borrowed`],
+    /// [`Mlp::forward_input`]).
     Hidden,
     /// Hidden activations and input copy valid ([`Mlp::forward`]).
     HiddenAndInput,
@@ -236,6 +238,31 @@ pub struct Mlp<const INPUTS: usize, const HIDDEN: usize> {
     row_bound: [f32; HIDDEN],
     /// `row_bound` must be recomputed (weights were set from outside).
     bounds_stale: bool,
+    /// The first layer in q15 ([`crate::nn::fixed`]): row `j` is `rne(w1[j] qmul[j])`.
+    w1q: fixed::Aligned<[[i16; INPUTS]; HIDDEN]>,
+    /// Row multipliers `c_j` of `w1q`.
+    qmul: [f32; HIDDEN],
+    /// `1 / (2048 c_j)`, the dequantisation factor of row `j` as last quantised.
+    qdeq_fit: [f32; HIDDEN],
+    /// The factor the forward pass uses: `qdeq_fit` times the leak since the row's last
+    /// quantisation.
+    qdeq: [f32; HIDDEN],
+    /// `w1q` must be fitted again from `w1` (construction, weights set from outside).
+    q_stale: bool,
+}
+
+/// The network's input in both forms: the normalised values (the learning step's `x`), their
+/// q15 copy (the forward pass, [`crate::nn::fixed::quantise_input`] of each), and whether
+/// every value is finite (the quantised copy cannot tell). [`crate::nn::DelayLine::input`]
+/// keeps the three together.
+#[derive(Clone, Copy, Debug)]
+pub struct Input<'a, const N: usize> {
+    /// Normalised values.
+    pub x: &'a [f32; N],
+    /// `quantise_input` of each value.
+    pub q: &'a [i16; N],
+    /// Whether every value of `x` is finite.
+    pub finite: bool,
 }
 
 /// `v` limited to `[-m, m]`; NaN passes through (unlike `f32::clamp`, never panics).
@@ -269,6 +296,11 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             update_block: 0,
             row_bound: [0.0; HIDDEN],
             bounds_stale: true,
+            w1q: fixed::Aligned([[0; INPUTS]; HIDDEN]),
+            qmul: [1.0; HIDDEN],
+            qdeq_fit: [1.0; HIDDEN],
+            qdeq: [1.0; HIDDEN],
+            q_stale: true,
         }
     }
 
@@ -323,7 +355,63 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     pub fn seeded(seed: u64, limits: MlpLimits) -> Self {
         let mut n = Self::from_weights(MlpWeights::seeded(seed), limits);
         n.measure_row_bounds();
+        n.fit_all_rows();
         n
+    }
+
+    /// Fit every row's q15 copy afresh ([`fixed::fit_row`]); `false` (and the copy stays
+    /// stale) if a row is not finite. Outside the per-sample path: construction, and the
+    /// first forward pass after weights were set from outside.
+    fn fit_all_rows(&mut self) -> bool {
+        let mut ok = true;
+        for (((row, q), c), (d0, d)) in self
+            .weights
+            .w1
+            .iter()
+            .zip(self.w1q.0.iter_mut())
+            .zip(self.qmul.iter_mut())
+            .zip(self.qdeq_fit.iter_mut().zip(self.qdeq.iter_mut()))
+        {
+            match fixed::fit_row(row, q) {
+                Some(cj) => {
+                    *c = cj;
+                    *d0 = fixed::dequant(cj);
+                    *d = *d0;
+                }
+                None => ok = false,
+            }
+        }
+        self.q_stale = !ok;
+        ok
+    }
+
+    /// Quantise row `j` again after a learning step moved it: with its multiplier while it
+    /// fits and keeps at least a quarter of the bound, else fitted afresh (module docs of
+    /// [`crate::nn::fixed`]). Weights moved by a learning step are finite, so the refit
+    /// cannot fail here; if it did, the whole copy is marked stale and the next forward
+    /// pass reports it.
+    #[inline(always)]
+    fn requantise_row(&mut self, j: usize) {
+        let (Some(row), Some(q), Some(c), Some(d0), Some(d)) = (
+            self.weights.w1.get(j),
+            self.w1q.0.get_mut(j),
+            self.qmul.get_mut(j),
+            self.qdeq_fit.get_mut(j),
+            self.qdeq.get_mut(j),
+        ) else {
+            return;
+        };
+        match fixed::quantise_row(row, *c, q) {
+            Some(sum) if sum >= fixed::ROW_L1_MIN || *c >= fixed::C_MAX => *d = *d0,
+            _ => match fixed::fit_row(row, q) {
+                Some(cj) => {
+                    *c = cj;
+                    *d0 = fixed::dequant(cj);
+                    *d = *d0;
+                }
+                None => self.q_stale = true,
+            },
+        }
     }
 
     /// Recompute the per-row weight bounds (outside the per-sample path: at construction and
@@ -342,6 +430,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         self.leak_cursor = 0;
         self.update_block = 0;
         self.measure_row_bounds();
+        self.fit_all_rows();
     }
 
     /// The weights.
@@ -354,7 +443,28 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     pub fn weights_mut(&mut self) -> &mut MlpWeights<INPUTS, HIDDEN> {
         self.cache = Cache::Empty;
         self.bounds_stale = true;
+        self.q_stale = true;
         &mut self.weights
+    }
+
+    /// The forward pass's q15 copy of `w1` and each row's dequantisation factor `d_j`
+    /// ([`crate::nn::fixed`]): hidden unit `j` sums `d_j sum_i q_ji x_qi`, so its effective
+    /// input weights are `q_ji d_j 2^11`. Diagnostics and tests; stale until the first
+    /// forward pass after weights were set from outside.
+    pub fn first_layer_q(&self) -> (&[[i16; INPUTS]; HIDDEN], &[f32; HIDDEN]) {
+        (&self.w1q.0, &self.qdeq)
+    }
+
+    /// Bound on `|V_N - V_N(exact)|` for input `x` at the current weights, volts: how far
+    /// the fixed-point first layer can put the output from the same network evaluated
+    /// exactly ([`fixed::forward_error_bound`]; the few-`1e-7` roundings of the `f32` rest of
+    /// the pass come on top). Refits the q15 copy first if weights were set from outside;
+    /// `NaN` if they are not finite.
+    pub fn forward_error_bound(&mut self, x: &[f32; INPUTS]) -> f64 {
+        if self.q_stale && !self.fit_all_rows() {
+            return f64::NAN;
+        }
+        fixed::forward_error_bound(&self.weights.w1, &self.qmul, &self.weights.w2, x)
     }
 
     /// The bounds.
@@ -391,6 +501,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         }
         self.cache = Cache::Empty;
         self.bounds_stale = true;
+        self.q_stale = true;
         Ok(())
     }
 
@@ -407,47 +518,66 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     }
 
     /// Forward pass without copying the input (the caller keeps `x` unchanged and hands it
-    /// to [`Mlp::backward_update_with`], e.g. a delay-line window). Same result and guard as
-    /// [`Mlp::forward`].
+    /// to [`Mlp::backward_update_with`]). Same result and guard as [`Mlp::forward`]; it
+    /// quantises the `INPUTS` values itself, which [`Mlp::forward_input`] avoids.
     pub fn forward_borrowed(&mut self, x: &[f32; INPUTS]) -> f32 {
-        crate::nn::simd::forward(self, x)
+        let mut q = fixed::Aligned([0i16; INPUTS]);
+        crate::nn::simd::quantise_inputs(x, &mut q.0);
+        // `v - v` is 0 for a finite value and NaN for an infinite or NaN one.
+        let finite = x.iter().fold(0.0f32, |p, v| p + (v - v)) == 0.0;
+        self.forward_input(&Input { x, q: &q.0, finite })
     }
 
-    /// The pre-activations `h_j = dot(w1[j], x) + b1[j]` two rows per pass over `x` (each
-    /// row's sum is still `dot(row, x)`, the same bits): on the M4F it saves a load per MAC.
-    /// The portable and Cortex-M4F path of [`Mlp::forward_lanes`].
+    /// Forward pass on an input already in both forms (a delay line's window, quantised as
+    /// each sample entered: [`crate::nn::DelayLine::input`]). Same result and guard as
+    /// [`Mlp::forward_borrowed`] on `input.x`; the caller hands `input.x` to
+    /// [`Mlp::backward_update_with`].
+    pub fn forward_input(&mut self, input: &Input<'_, INPUTS>) -> f32 {
+        if self.q_stale && !self.fit_all_rows() {
+            self.cache = Cache::Empty;
+            return f32::NAN;
+        }
+        crate::nn::simd::forward(self, input.q, input.finite)
+    }
+
+    /// The first layer's integer sums `dot_q(w1q[j], xq)`, two rows per pass over `xq`:
+    /// the portable path of [`Mlp::forward_lanes`] (the targets' kernels give the same sums,
+    /// [`crate::nn::simd`]).
     #[inline(always)]
-    pub(crate) fn pre_activations_paired(w: &MlpWeights<INPUTS, HIDDEN>, x: &[f32; INPUTS], h: &mut [f32; HIDDEN]) {
-        let (pairs, last) = w.w1.as_chunks::<2>();
-        let (hp, hl) = h.as_chunks_mut::<2>();
-        for ((rows, hj), bj) in pairs.iter().zip(hp.iter_mut()).zip(w.b1.as_chunks::<2>().0) {
-            let [a0, a1] = dot2(&rows[0], &rows[1], x);
-            *hj = [a0 + bj[0], a1 + bj[1]];
+    pub(crate) fn sums_paired(w1q: &[[i16; INPUTS]; HIDDEN], xq: &[i16; INPUTS], s: &mut [i32; HIDDEN]) {
+        let (pairs, last) = w1q.as_chunks::<2>();
+        let (sp, sl) = s.as_chunks_mut::<2>();
+        for (rows, sj) in pairs.iter().zip(sp.iter_mut()) {
+            *sj = crate::nn::simd::dot_q2(&rows[0], &rows[1], xq);
         }
-        if let (Some(row), Some(hj), Some(bj)) = (last.first(), hl.first_mut(), w.b1.last()) {
-            *hj = dot(row, x) + *bj;
+        if let (Some(row), Some(sj)) = (last.first(), sl.first_mut()) {
+            *sj = fixed::dot_q(row, xq);
         }
     }
 
-    /// The forward pass in the arithmetic of [`crate::nn::arith`] (every target; the host
-    /// compiles it a second time for AVX2, see [`crate::nn::simd`]).
+    /// The forward pass in the arithmetic of [`crate::nn::fixed`] and [`crate::nn::arith`]
+    /// (every target; the host compiles it a second time for AVX2, see [`crate::nn::simd`]).
     ///
-    /// `pre` fills the pre-activations `dot(w1[j], x) + b1[j]` ([`Mlp::pre_activations_paired`]
-    /// or a kernel with the same bits: the host's AVX2 one takes four rows at a time), `dot`
-    /// is [`crate::nn::arith::dot`] or a kernel with the same bits.
+    /// `sums` fills the first layer's integer sums ([`Mlp::sums_paired`] or a kernel with
+    /// the same values), `dot` is [`crate::nn::arith::dot`] or a kernel with the same bits.
+    /// Then `a_j = (s_j as f32) d_j + b1_j`, the activation, the output layer.
     #[inline(always)]
-    pub(crate) fn forward_lanes<P, D>(&mut self, x: &[f32; INPUTS], pre: P, dot: D) -> f32
+    pub(crate) fn forward_lanes<S, D>(&mut self, xq: &[i16; INPUTS], finite: bool, sums: S, dot: D) -> f32
     where
-        P: Fn(&MlpWeights<INPUTS, HIDDEN>, &[f32; INPUTS], &mut [f32; HIDDEN]),
+        S: Fn(&[[i16; INPUTS]; HIDDEN], &[i16; INPUTS], &mut [i32; HIDDEN]),
         D: Fn(&[f32], &[f32]) -> f32,
     {
+        let mut s = [0i32; HIDDEN];
+        sums(&self.w1q.0, xq, &mut s);
         let w = &self.weights;
-        pre(w, x, &mut self.h);
+        for (((hj, sj), dj), bj) in self.h.iter_mut().zip(&s).zip(&self.qdeq).zip(&w.b1) {
+            *hj = (*sj as f32) * dj + bj;
+        }
         // Guard sum of the pre-activations (sequential, j increasing), then the activations.
         let a_sum = self.h.iter().fold(0.0f32, |s, a| s + a);
         crate::nn::simd::tanh_in_place(&mut self.h);
         let z = dot(&w.w2, &self.h) + w.b2;
-        if !(a_sum + z).is_finite() {
+        if !(finite && (a_sum + z).is_finite()) {
             self.cache = Cache::Empty;
             return f32::NAN;
         }
@@ -495,6 +625,11 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             // |w keep| rounds to at most |w| keep (1 + 2^-24).
             *b *= keep * ROUNDING_SLACK;
         }
+        // The q15 copy keeps its integers; its scale takes the leak (`q d keep` is the
+        // leaked row) until the row is next quantised.
+        if let Some(d) = self.qdeq.get_mut(j) {
+            *d *= keep;
+        }
         self.leak_cursor = (j + 1) % HIDDEN.max(1);
     }
 
@@ -528,6 +663,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         let blocks = self.update_blocks.clamp(1, HIDDEN.max(1));
         let block = self.update_block % blocks;
         let rows = block * HIDDEN / blocks..(block + 1) * HIDDEN / blocks;
+        let moved = rows.clone();
         self.update_block = (block + 1) % blocks;
         let kb = k * blocks as f32;
         let m = self.limits.weight_max;
@@ -613,6 +749,10 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         for (w2, hj) in w.w2.iter_mut().zip(&self.h) {
             *w2 = bound(*w2 + k * hj, m);
         }
+        // The forward pass's q15 copy of the moved rows.
+        for j in moved {
+            self.requantise_row(j);
+        }
         Ok(())
     }
 }
@@ -676,12 +816,29 @@ mod tests {
         z
     }
 
+    /// The weights as the forward pass uses them, flat: the first layer's effective weights
+    /// `q_ji d_j 2^11` (what multiplies `x_q / 2^11`), then `b1`, `w2`, `b2`.
+    fn effective_flat<const NI: usize, const NH: usize>(net: &Mlp<NI, NH>) -> Vec<f64> {
+        let (q, d) = net.first_layer_q();
+        let mut out: Vec<f64> = Vec::new();
+        for (row, dj) in q.iter().zip(d) {
+            out.extend(row.iter().map(|v| *v as f64 * *dj as f64 * fixed::INPUT_SCALE as f64));
+        }
+        out.extend(net.weights_flat().skip(NI * NH).map(|v| v as f64));
+        out
+    }
+
     fn check_fd<const NI: usize, const NH: usize>(seed: u64) {
         let mut r = SplitMix64::new(seed ^ 0xABCD);
         let mut net = Mlp::<NI, NH>::from_weights(random_weights(seed, 0.8), limits(1e3, 1e3));
-        let x: [f32; NI] = random_input(&mut r, 1.5);
+        // Inputs on the q15 grid (multiples of 2^-11), so that the first layer's integer sum
+        // is exactly the model's sum of effective weights times inputs: the finite
+        // differences are then taken of the function the forward pass computes.
+        let x: [f32; NI] = random_input::<NI>(&mut r, 1.5).map(|v| fixed::quantise_input(v) as f32 / fixed::INPUT_SCALE);
         let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
-        let w0: Vec<f64> = net.weights_flat().map(|v| v as f64).collect();
+        net.forward(&x); // fits the q15 copy
+        let w0: Vec<f64> = effective_flat(&net);
+        let master: Vec<f64> = net.weights_flat().map(|v| v as f64).collect();
         let e = 1.5f64; // V_L
         let lr = 4.0f32;
         let t = vn64(&w0, &x64, NI, NH) + e; // target held fixed
@@ -704,12 +861,15 @@ mod tests {
         let y = net.forward(&x);
         assert!((y as f64 - vn64(&w0, &x64, NI, NH)).abs() < 1e-4);
         net.backward_update(e as f32, lr).unwrap();
-        let got: Vec<f64> = net.weights_flat().zip(&w0).map(|(w, w0)| w as f64 - w0).collect();
+        // The step moves the f32 master weights (the q15 copy follows them).
+        let got: Vec<f64> = net.weights_flat().zip(&master).map(|(w, w0)| w as f64 - w0).collect();
 
         let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         // Tolerance 2e-4 of the largest step: the f32 pass has ~INPUTS*6e-8 relative error and
         // storing w0 + dw in f32 rounds by ulp(|w| <= 1)/2 = 6e-8, against a largest step
-        // of ~1e-2 here. A wrong index, sign or missing (1 - h^2) factor is an O(1) error.
+        // of ~1e-2 here. A wrong index, sign or missing (1 - h^2) factor is an O(1) error;
+        // a gradient taken at the master weights instead of the forward's (effective)
+        // weights differs by the quantisation, ~1e-4 relative in each activation.
         for (k, (g, w)) in got.iter().zip(&want).enumerate() {
             assert!((g - w).abs() <= 2e-4 * scale, "seed {seed} weight {k}: bp {g:e} fd {w:e} (scale {scale:e})");
         }
@@ -719,6 +879,78 @@ mod tests {
         for (lo, hi) in [(0, n1), (n1, n1 + NH), (n1 + NH, n1 + 2 * NH), (n1 + 2 * NH, n1 + 2 * NH + 1)] {
             assert!(class_max(lo, hi) > 1e-2 * scale, "seed {seed}: class {lo}..{hi} has no gradient");
         }
+    }
+
+    #[test]
+    fn fixed_point_forward_stays_within_its_error_bound_of_the_exact_network() {
+        // Random networks (three weight scales, both sizes) on random inputs, against the
+        // same network in f64 with the master weights and the exact inputs: the difference
+        // is the q15 rounding of inputs and first-layer weights, bounded by
+        // `forward_error_bound`; 1e-5 V covers the f32 roundings of the rest of the pass
+        // and the f64 model's activation (< 1e-7 from the f32 one, see `tanh_model`).
+        fn check<const NI: usize, const NH: usize>(seed: u64) -> (f64, f64) {
+            let mut r = SplitMix64::new(seed);
+            let (mut worst, mut tight) = (0.0f64, 0.0f64);
+            for (k, scale) in [0.05f32, 0.3, 1.0].into_iter().enumerate() {
+                let mut net = Mlp::<NI, NH>::from_weights(random_weights(seed + k as u64, scale), limits(1e3, 1e3));
+                for _ in 0..50 {
+                    let x: [f32; NI] = random_input(&mut r, 2.0);
+                    let y = net.forward(&x) as f64;
+                    let w: Vec<f64> = net.weights_flat().map(|v| v as f64).collect();
+                    let exact = vn64(&w, &x.map(|v| v as f64), NI, NH);
+                    let bound = net.forward_error_bound(&x);
+                    let err = (y - exact).abs();
+                    assert!(err <= bound + 1e-5, "seed {seed} scale {scale}: error {err:e} > bound {bound:e}");
+                    worst = worst.max(err);
+                    tight = tight.max(err / bound);
+                }
+            }
+            (worst, tight)
+        }
+        let (e1, t1) = check::<70, 16>(61);
+        let (e2, t2) = check::<140, 32>(62);
+        let (e3, _) = check::<12, 5>(63);
+        std::println!("largest error 70x16 {e1:.2e} V ({t1:.2} of its bound), 140x32 {e2:.2e} V ({t2:.2}), 12x5 {e3:.2e} V");
+        // The quantisation is visible (the comparison above is not of two f32 passes) ...
+        assert!(e1 > 1e-6 && e2 > 1e-6);
+        // ... and the bound is not vacuous: the worst case reaches a few per cent of it.
+        assert!(t1 > 0.01 && t2 > 0.01, "bound loose: {t1} {t2}");
+    }
+
+    #[test]
+    fn reference_network_error_is_below_a_dac_step() {
+        // The reference hybrid's network after its takeover (reference rig, 3 s), on the
+        // inputs it actually sees: the fixed-point pass against the same network in f64
+        // (exact inputs, master weights). Its error stays below the DAC's step (6.1e-4 V at
+        // the coil: the quantisation is finer than what the actuator resolves), its worst-case
+        // bound below ten steps (0.6 % of the network's 0.95 V rms output).
+        use crate::controller::Controller;
+        let mut rig = crate::reference::reference_rig(2000.0).unwrap();
+        let mut c = crate::reference::reference_controller(2000.0).unwrap();
+        let (mut worst, mut err) = (0.0f64, 0.0f64);
+        let sensors = crate::sim::SensorConfig::REFERENCE;
+        for k in 0..6000 {
+            let [b, m] = rig.read_adc();
+            let o = c.compute(sensors.accel_mps2(b), sensors.accel_mps2(m));
+            rig.write_dac(sensors.dac_code(o.v));
+            c.learn();
+            rig.advance();
+            if k > 2000 && k % 50 == 0 {
+                let x = *c.input_window().unwrap();
+                let mut n = c.network().clone();
+                worst = worst.max(n.forward_error_bound(&x));
+                // Unclamped outputs here (|V_N| < 20 V), so the f64 model compares directly.
+                let w: Vec<f64> = n.weights_flat().map(|v| v as f64).collect();
+                let y = n.forward(&x) as f64;
+                err = err.max((y - vn64(&w, &x.map(|v| v as f64), 70, 16)).abs());
+            }
+        }
+        let lsb = sensors.dac.units_per_lsb() * sensors.amplifier_gain;
+        std::println!(
+            "reference network after takeover: largest error {err:.2e} V, largest bound {worst:.2e} V (DAC step {lsb:.2e} V)"
+        );
+        assert!(err > 0.0 && err < lsb, "error {err:e} V against a DAC step of {lsb:e} V");
+        assert!(worst < 10.0 * lsb, "bound {worst:e} V against a DAC step of {lsb:e} V");
     }
 
     #[test]
@@ -765,7 +997,8 @@ mod tests {
             for n in 0..3000 {
                 let x: [f32; NI] = random_input(&mut r, 1.5);
                 let ya = a.forward_borrowed(&x);
-                let yb = b.forward_lanes(&x, Mlp::pre_activations_paired, dot);
+                let xq = x.map(fixed::quantise_input);
+                let yb = b.forward_lanes(&xq, true, Mlp::sums_paired, dot);
                 assert_eq!(ya.to_bits(), yb.to_bits(), "step {n}");
                 let e = 20.0 * (2.0 * x[0] - x[NI - 1]) - ya;
                 assert_eq!(a.backward_update_with(&x, e, lr), b.update_lanes(&x, e, lr));
@@ -804,7 +1037,8 @@ mod tests {
             let full = Mlp::<NI, NH>::from_weights(w, limits(8.0, 20.0)).with_bias_learning(biases);
             let mut part = full.clone().with_update_blocks(blocks).unwrap();
             for p in 0..2 * blocks {
-                let mut one = Mlp::from_weights(*part.weights(), limits(8.0, 20.0)).with_bias_learning(biases);
+                // The same state (weights and their q15 copy), stepping every weight.
+                let mut one = part.clone().with_update_blocks(1).unwrap();
                 let before = *part.weights();
                 let x: [f32; NI] = random_input(&mut r, 1.0);
                 assert_eq!(part.forward(&x).to_bits(), one.forward(&x).to_bits());

@@ -120,75 +120,148 @@ mod avx2 {
         _mm256_cmpgt_epi32(_mm256_set1_epi32(rem as i32), _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7))
     }
 
-    /// `[dot(r[0], x), .., dot(r[3], x)] + b`, each bit for bit [`dot`]: four rows against
-    /// one `x` (loaded once per chunk for the four), so that four independent chains of
-    /// additions are in flight; the four trees' last level is one vector addition. Every row
-    /// must have `x.len()` elements (the network's rows do; checked, else `None`).
+    /// `[dot_q(r[0], x), .., dot_q(r[3], x)]` ([`crate::nn::fixed::dot_q`], the same
+    /// values: integer sums in any order): sixteen products per `vpmaddwd` (pairs summed
+    /// into eight 32-bit lanes, wrapping like the definition), four rows against one load of
+    /// `x`; the last `n mod 16` elements zero-padded into one more chunk; the four rows'
+    /// lanes folded together by three `vphaddd` and one 128-bit add. The length is a
+    /// constant, so the padding copies are a few moves.
     #[target_feature(enable = "avx2")]
     #[inline]
-    pub fn dot4_plus(r: [&[f32]; 4], x: &[f32], b: [f32; 4]) -> Option<[f32; 4]> {
-        let n = x.len();
-        if r.iter().any(|row| row.len() != n) {
-            return None;
-        }
-        let full = n / 8;
-        let mut s = [_mm256_setzero_ps(); 4];
+    pub fn sums4<const N: usize>(r: [&[i16; N]; 4], x: &[i16; N]) -> [i32; 4] {
+        let n = N;
+        let full = n / 16;
+        let mut s = [_mm256_setzero_si256(); 4];
         for c in 0..full {
-            // SAFETY: 8 c + 8 <= n = x.len() = every row's length: all reads are in bounds.
-            let xv = unsafe { _mm256_loadu_ps(x.as_ptr().add(8 * c)) };
+            // SAFETY: 16 c + 16 <= n = N, every row's and x's length: all 32-byte reads are
+            // in bounds (unaligned loads).
+            let xv = unsafe { _mm256_loadu_si256(x.as_ptr().add(16 * c).cast()) };
             for (sk, row) in s.iter_mut().zip(r) {
                 // SAFETY: as above.
-                let a = unsafe { _mm256_loadu_ps(row.as_ptr().add(8 * c)) };
-                *sk = _mm256_add_ps(*sk, _mm256_mul_ps(a, xv));
+                let a = unsafe { _mm256_loadu_si256(row.as_ptr().add(16 * c).cast()) };
+                *sk = _mm256_add_epi32(*sk, _mm256_madd_epi16(a, xv));
             }
+        }
+        let rem = n - 16 * full;
+        if rem > 0 {
+            // The tail as one more chunk, its missing elements zero: an even tail is a masked
+            // load of `rem / 2` dwords (lanes not enabled are not read), an odd one a copy
+            // into a zeroed buffer (`N` is a constant: one of the two remains).
+            let mask = tail_mask(rem / 2);
+            let tail = |v: &[i16; N]| -> __m256i {
+                if rem % 2 == 0 {
+                    // SAFETY: the mask enables dwords 0..rem/2, i.e. elements 16 full ..
+                    // 16 full + rem = N of v: in bounds; masked-off lanes are not read.
+                    unsafe { _mm256_maskload_epi32(v.as_ptr().add(16 * full).cast(), mask) }
+                } else {
+                    let mut t = [0i16; 16];
+                    if let (Some(d), Some(src)) = (t.get_mut(..rem), v.get(16 * full..)) {
+                        d.copy_from_slice(src);
+                    }
+                    // SAFETY: t has 16 i16 (32 bytes).
+                    unsafe { _mm256_loadu_si256(t.as_ptr().cast()) }
+                }
+            };
+            let xv = tail(x);
+            for (sk, row) in s.iter_mut().zip(r) {
+                *sk = _mm256_add_epi32(*sk, _mm256_madd_epi16(tail(row), xv));
+            }
+        }
+        let h01 = _mm256_hadd_epi32(s[0], s[1]);
+        let h23 = _mm256_hadd_epi32(s[2], s[3]);
+        let h = _mm256_hadd_epi32(h01, h23); // per 128-bit half: rows 0..4
+        let t = _mm_add_epi32(_mm256_castsi256_si128(h), _mm256_extracti128_si256::<1>(h));
+        let mut out = [0i32; 4];
+        // SAFETY: out has 4 i32 (16 bytes).
+        unsafe { _mm_storeu_si128(out.as_mut_ptr().cast(), t) };
+        out
+    }
+
+    /// [`crate::nn::fixed::quantise_into`], the same verdict and, when it is true, the same
+    /// values and sum: eight weights per pass, `w c + 1.5 2^23` read as integer bits
+    /// (`fixed::rne_bits`), the `i16` range checked by two compares, `|q|` summed in eight
+    /// lanes, the values packed to 16 bits (`vpackssdw` + a lane permute) and stored; the
+    /// last `n mod 8` zero-padded into one more chunk. (When the verdict is false, the values stored for
+    /// the out-of-range elements differ: they are refitted before any use.)
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    pub fn quantise_into<const N: usize>(w: &[f32; N], c: f32, q: &mut [i16; N]) -> (u32, bool) {
+        let n = N;
+        let full = n / 8;
+        let (cv, magic) = (_mm256_set1_ps(c), _mm256_set1_ps(12_582_912.0));
+        let mbits = _mm256_set1_epi32(12_582_912.0f32.to_bits() as i32);
+        let (lo, hi) = (_mm256_set1_epi32(-32_769), _mm256_set1_epi32(32_767));
+        let (mut bad, mut sum) = (_mm256_setzero_si256(), _mm256_setzero_si256());
+        let mut chunk = |v: __m256| -> __m128i {
+            let k = _mm256_sub_epi32(_mm256_castps_si256(_mm256_add_ps(_mm256_mul_ps(v, cv), magic)), mbits);
+            bad = _mm256_or_si256(bad, _mm256_or_si256(_mm256_cmpgt_epi32(k, hi), _mm256_cmpgt_epi32(k, lo).xor_ones()));
+            sum = _mm256_add_epi32(sum, _mm256_abs_epi32(k));
+            _mm256_castsi256_si128(_mm256_permute4x64_epi64::<0b1000>(_mm256_packs_epi32(k, k)))
+        };
+        for ch in 0..full {
+            // SAFETY: 8 ch + 8 <= n <= w.len(): the 32-byte read is in bounds.
+            let p = chunk(unsafe { _mm256_loadu_ps(w.as_ptr().add(8 * ch)) });
+            // SAFETY: 8 ch + 8 <= n <= q.len(): the 16-byte write is in bounds.
+            unsafe { _mm_storeu_si128(q.as_mut_ptr().add(8 * ch).cast(), p) };
         }
         let rem = n - 8 * full;
         if rem > 0 {
-            let mask = tail_mask(rem);
-            // SAFETY: the mask enables lanes 0..rem only, and 8 full + rem = n is in bounds of
-            // x and of every row; masked-off lanes are not read.
-            let xv = unsafe { _mm256_maskload_ps(x.as_ptr().add(8 * full), mask) };
-            for (sk, row) in s.iter_mut().zip(r) {
-                // SAFETY: as above.
-                let a = unsafe { _mm256_maskload_ps(row.as_ptr().add(8 * full), mask) };
-                *sk = _mm256_add_ps(*sk, _mm256_mul_ps(a, xv));
+            // The last `rem` weights as one more chunk, the missing ones zero (a zero
+            // quantises to 0: adds nothing to the sum, passes the range check): a masked
+            // load; an even tail stored as `rem / 2` masked dwords, an odd one through a
+            // buffer (`N` is a constant: one of the two remains).
+            // SAFETY: the mask enables lanes 0..rem, elements 8 full .. N of w: in bounds;
+            // masked-off lanes are not read.
+            let p = chunk(unsafe { _mm256_maskload_ps(w.as_ptr().add(8 * full), tail_mask(rem)) });
+            if rem % 2 == 0 {
+                let m = _mm256_castsi256_si128(tail_mask(rem / 2));
+                // SAFETY: the mask enables dwords 0..rem/2, elements 8 full .. N of q: in
+                // bounds; masked-off lanes are not written.
+                unsafe { _mm_maskstore_epi32(q.as_mut_ptr().add(8 * full).cast(), m, p) };
+            } else {
+                let mut qt = [0i16; 8];
+                // SAFETY: qt has 8 i16 (16 bytes).
+                unsafe { _mm_storeu_si128(qt.as_mut_ptr().cast(), p) };
+                if let (Some(d), Some(src)) = (q.get_mut(8 * full..n), qt.get(..rem)) {
+                    d.copy_from_slice(src);
+                }
             }
         }
-        // u of rows 0..4 (lanes 0, 1 each), transposed into [u_0 of rows 0..4] and [u_1 ...].
-        let [u0, u1, u2, u3] = [tree_u(s[0]), tree_u(s[1]), tree_u(s[2]), tree_u(s[3])];
-        let a = _mm_unpacklo_ps(u0, u1); // u0_0 u0_1 u1_0 u1_1 (rows 0, 1)
-        let c = _mm_unpacklo_ps(u2, u3); // rows 2, 3
-        let first = _mm_movelh_ps(a, c); // u_0 of rows 0..4
-        let second = _mm_movehl_ps(c, a); // u_1 of rows 0..4
-        let sum = _mm_add_ps(_mm_add_ps(first, second), _mm_setr_ps(b[0], b[1], b[2], b[3]));
-        let mut out = [0.0f32; 4];
-        // SAFETY: out has 4 floats.
-        unsafe { _mm_storeu_ps(out.as_mut_ptr(), sum) };
-        Some(out)
+        let s4 = _mm_add_epi32(_mm256_castsi256_si128(sum), _mm256_extracti128_si256::<1>(sum));
+        let s2 = _mm_add_epi32(s4, _mm_unpackhi_epi64(s4, s4));
+        let total = _mm_cvtsi128_si32(_mm_add_epi32(s2, _mm_shuffle_epi32::<0b01>(s2))) as u32;
+        (total, _mm256_testz_si256(bad, bad) == 1)
+    }
+
+    /// `!v` (all bits flipped) for a 256-bit integer vector.
+    trait XorOnes {
+        fn xor_ones(self) -> Self;
+    }
+    impl XorOnes for __m256i {
+        #[inline(always)]
+        fn xor_ones(self) -> Self {
+            // SAFETY: AVX2 is enabled wherever this is inlined (only from the kernels above).
+            unsafe { _mm256_xor_si256(self, _mm256_set1_epi32(-1)) }
+        }
     }
 }
 
 #[cfg(all(target_arch = "x86_64", not(target_feature = "avx2")))]
 #[target_feature(enable = "avx2")]
-fn forward_avx2<const I: usize, const H: usize>(net: &mut Mlp<I, H>, x: &[f32; I]) -> f32 {
+fn forward_avx2<const I: usize, const H: usize>(net: &mut Mlp<I, H>, xq: &[i16; I], finite: bool) -> f32 {
     // The closures inherit this function's target features: the avx2 kernels are safe to
     // call here. Rows four at a time, the rest one by one.
-    let pre = |w: &crate::nn::MlpWeights<I, H>, x: &[f32; I], h: &mut [f32; H]| {
-        let (quads, rest) = w.w1.as_chunks::<4>();
-        let (hq, hr) = h.as_chunks_mut::<4>();
-        let (bq, br) = w.b1.as_chunks::<4>();
-        for ((rows, hj), bj) in quads.iter().zip(hq.iter_mut()).zip(bq) {
-            let r = [&rows[0][..], &rows[1][..], &rows[2][..], &rows[3][..]];
-            // Always Some: every row has I elements.
-            if let Some(v) = avx2::dot4_plus(r, x, *bj) {
-                *hj = v;
-            }
+    let sums = |w1q: &[[i16; I]; H], xq: &[i16; I], s: &mut [i32; H]| {
+        let (quads, rest) = w1q.as_chunks::<4>();
+        let (sq, sr) = s.as_chunks_mut::<4>();
+        for (rows, sj) in quads.iter().zip(sq.iter_mut()) {
+            *sj = avx2::sums4([&rows[0], &rows[1], &rows[2], &rows[3]], xq);
         }
-        for ((row, hj), bj) in rest.iter().zip(hr.iter_mut()).zip(br) {
-            *hj = avx2::dot(row, x) + *bj;
+        for (row, sj) in rest.iter().zip(sr.iter_mut()) {
+            *sj = crate::nn::fixed::dot_q(row, xq);
         }
     };
-    net.forward_lanes(x, pre, |a, b| avx2::dot(a, b))
+    net.forward_lanes(xq, finite, sums, |a, b| avx2::dot(a, b))
 }
 
 #[cfg(all(target_arch = "x86_64", not(target_feature = "avx2")))]
@@ -204,13 +277,13 @@ fn update_avx2<const I: usize, const H: usize>(
 
 /// The forward pass on the best copy for this machine.
 #[inline]
-pub(crate) fn forward<const I: usize, const H: usize>(net: &mut Mlp<I, H>, x: &[f32; I]) -> f32 {
+pub(crate) fn forward<const I: usize, const H: usize>(net: &mut Mlp<I, H>, xq: &[i16; I], finite: bool) -> f32 {
     #[cfg(all(target_arch = "x86_64", not(target_feature = "avx2")))]
     if detect::avx2() {
         // SAFETY: the CPU and the OS support AVX2 (detect::avx2: CPUID and XCR0).
-        return unsafe { forward_avx2(net, x) };
+        return unsafe { forward_avx2(net, xq, finite) };
     }
-    net.forward_lanes(x, Mlp::pre_activations_paired, crate::nn::arith::dot)
+    net.forward_lanes(xq, finite, Mlp::sums_paired, crate::nn::arith::dot)
 }
 
 /// The learning step on the best copy for this machine.
@@ -246,182 +319,93 @@ mod m4 {
     /// +0.0 for the sixteen lane sums (one `VLDM`, 17 cycles).
     static ZERO16: [f32; 16] = [0.0; 16];
 
-    /// The row-pair kernel: zero the 2 x 8 lane sums, `n8` chunks of eight (`VLDM`, eight
-    /// `VMUL`, eight `VADD` per row, the input chunk loaded once for both rows), the tail of
-    /// `R < 8` elements into lanes `0..R` (single `VLDR`s, which pipeline), and the two lane
-    /// trees interleaved; the sums come out of `s0` and `s8`. The tail's registers are listed
-    /// per lane, `(x, product, byte offset, lane of row 0, lane of row 1)`: a `VLDM` register
-    /// list is fixed in the instruction, so each `R` is its own instance of this one template.
-    macro_rules! dot2_kernel {
-        ($x:ident, $a:ident, $b:ident, $n8:ident, [$(($xr:literal, $p:literal, $off:literal, $l0:literal, $l1:literal)),*]) => {{
-            let (r0, r1): (u32, u32);
-            // SAFETY: reads 8 n8 + R floats from each of x, a0, a1 (the caller checks n8 >= 1
-            // and 8 n8 + R = their common length) and ZERO16; writes only registers, every
-            // one declared (the compiler saves the callee-saved s16-s31); the pointers and the
-            // counter are inout, the flags clobbered.
-            unsafe {
-                core::arch::asm!(
-                "vldmia {z}, {{s0-s15}}",
-                "2:",
-                "vldmia {x}!, {{s16-s23}}",
-                "vldmia {a}!, {{s24-s31}}",
-                "vmul.f32 s24, s24, s16",
-                "vmul.f32 s25, s25, s17",
-                "vmul.f32 s26, s26, s18",
-                "vmul.f32 s27, s27, s19",
-                "vmul.f32 s28, s28, s20",
-                "vmul.f32 s29, s29, s21",
-                "vmul.f32 s30, s30, s22",
-                "vmul.f32 s31, s31, s23",
-                "vadd.f32 s0, s0, s24",
-                "vadd.f32 s1, s1, s25",
-                "vadd.f32 s2, s2, s26",
-                "vadd.f32 s3, s3, s27",
-                "vadd.f32 s4, s4, s28",
-                "vadd.f32 s5, s5, s29",
-                "vadd.f32 s6, s6, s30",
-                "vadd.f32 s7, s7, s31",
-                "vldmia {b}!, {{s24-s31}}",
-                "vmul.f32 s24, s24, s16",
-                "vmul.f32 s25, s25, s17",
-                "vmul.f32 s26, s26, s18",
-                "vmul.f32 s27, s27, s19",
-                "vmul.f32 s28, s28, s20",
-                "vmul.f32 s29, s29, s21",
-                "vmul.f32 s30, s30, s22",
-                "vmul.f32 s31, s31, s23",
-                "vadd.f32 s8, s8, s24",
-                "vadd.f32 s9, s9, s25",
-                "vadd.f32 s10, s10, s26",
-                "vadd.f32 s11, s11, s27",
-                "vadd.f32 s12, s12, s28",
-                "vadd.f32 s13, s13, s29",
-                "vadd.f32 s14, s14, s30",
-                "vadd.f32 s15, s15, s31",
-                "subs {n}, {n}, #1",
-                "bne 2b",
-                $(concat!("vldr ", $xr, ", [{x}, ", $off, "]"),)*
-                $(concat!("vldr ", $p, ", [{a}, ", $off, "]"),)*
-                $(concat!("vmul.f32 ", $p, ", ", $p, ", ", $xr),)*
-                $(concat!("vadd.f32 ", $l0, ", ", $l0, ", ", $p),)*
-                $(concat!("vldr ", $p, ", [{b}, ", $off, "]"),)*
-                $(concat!("vmul.f32 ", $p, ", ", $p, ", ", $xr),)*
-                $(concat!("vadd.f32 ", $l1, ", ", $l1, ", ", $p),)*
-                // t_k = s_k + s_{k+4}, both rows
-                "vadd.f32 s0, s0, s4",
-                "vadd.f32 s8, s8, s12",
-                "vadd.f32 s1, s1, s5",
-                "vadd.f32 s9, s9, s13",
-                "vadd.f32 s2, s2, s6",
-                "vadd.f32 s10, s10, s14",
-                "vadd.f32 s3, s3, s7",
-                "vadd.f32 s11, s11, s15",
-                // u_k = t_k + t_{k+2}
-                "vadd.f32 s0, s0, s2",
-                "vadd.f32 s8, s8, s10",
-                "vadd.f32 s1, s1, s3",
-                "vadd.f32 s9, s9, s11",
-                // u_0 + u_1, out through core registers (an FPU register output needs the
-                // double-precision `vfp2` feature, which the M4F has not)
-                "vadd.f32 s0, s0, s1",
-                "vadd.f32 s8, s8, s9",
-                "vmov {r0}, s0",
-                "vmov {r1}, s8",
-                z = in(reg) ZERO16.as_ptr(),
-                r0 = out(reg) r0,
-                r1 = out(reg) r1,
-                x = inout(reg) $x => _,
-                a = inout(reg) $a => _,
-                b = inout(reg) $b => _,
-                n = inout(reg) $n8 => _,
-                out("s0") _, out("s1") _, out("s2") _, out("s3") _, out("s4") _, out("s5") _, out("s6") _, out("s7") _,
-                out("s8") _, out("s9") _, out("s10") _, out("s11") _, out("s12") _, out("s13") _, out("s14") _, out("s15") _,
-                out("s16") _, out("s17") _, out("s18") _, out("s19") _, out("s20") _, out("s21") _, out("s22") _, out("s23") _,
-                out("s24") _, out("s25") _, out("s26") _, out("s27") _, out("s28") _, out("s29") _, out("s30") _, out("s31") _,
-                options(nostack, readonly),
-                );
-            }
-            [f32::from_bits(r0), f32::from_bits(r1)]
-        }};
-    }
-
-    /// [`crate::nn::arith::dot2`], bit for bit.
+    /// Two rows' integer sums ([`crate::nn::fixed::dot_q2`], the same values): `SMLAD`
+    /// (two 16 x 16-bit products added to a 32-bit accumulator, wrapping, one cycle), one
+    /// accumulator per row. The main loop takes eight words (16 inputs) of both rows per
+    /// pass, each step `LDM` two words of `x`, two of row 0 (two `SMLAD`), two of row 1 (two
+    /// `SMLAD`): 13 cycles for 8 multiply-accumulates; the words left over go one at a time,
+    /// and an odd last element to Rust. Word loads need the three slices 4-byte aligned (the
+    /// network's rows and the delay line's window are, see `fixed::Aligned`); otherwise
+    /// the portable definition runs.
     #[inline(always)]
-    pub fn dot2(a0: &[f32], a1: &[f32], x: &[f32]) -> [f32; 2] {
+    pub fn dot_q2(a0: &[i16], a1: &[i16], x: &[i16]) -> [i32; 2] {
         let n = x.len().min(a0.len()).min(a1.len());
-        let n8 = n / LANES;
-        if n8 == 0 {
-            return crate::nn::arith::dot2(a0, a1, x);
+        let aligned = |p: *const i16| (p as usize) & 3 == 0;
+        if !(aligned(x.as_ptr()) && aligned(a0.as_ptr()) && aligned(a1.as_ptr())) {
+            return crate::nn::fixed::dot_q2(a0, a1, x);
         }
-        let (xp, ap, bp) = (x.as_ptr(), a0.as_ptr(), a1.as_ptr());
-        // n % 8 is a constant wherever the rows are arrays (the network's are): one arm stays.
-        match n % LANES {
-            0 => dot2_kernel!(xp, ap, bp, n8, []),
-            1 => dot2_kernel!(xp, ap, bp, n8, [("s16", "s24", "#0", "s0", "s8")]),
-            2 => dot2_kernel!(xp, ap, bp, n8, [("s16", "s24", "#0", "s0", "s8"), ("s17", "s25", "#4", "s1", "s9")]),
-            3 => dot2_kernel!(
-                xp,
-                ap,
-                bp,
-                n8,
-                [("s16", "s24", "#0", "s0", "s8"), ("s17", "s25", "#4", "s1", "s9"), ("s18", "s26", "#8", "s2", "s10")]
-            ),
-            4 => dot2_kernel!(
-                xp,
-                ap,
-                bp,
-                n8,
-                [
-                    ("s16", "s24", "#0", "s0", "s8"),
-                    ("s17", "s25", "#4", "s1", "s9"),
-                    ("s18", "s26", "#8", "s2", "s10"),
-                    ("s19", "s27", "#12", "s3", "s11")
-                ]
-            ),
-            5 => dot2_kernel!(
-                xp,
-                ap,
-                bp,
-                n8,
-                [
-                    ("s16", "s24", "#0", "s0", "s8"),
-                    ("s17", "s25", "#4", "s1", "s9"),
-                    ("s18", "s26", "#8", "s2", "s10"),
-                    ("s19", "s27", "#12", "s3", "s11"),
-                    ("s20", "s28", "#16", "s4", "s12")
-                ]
-            ),
-            6 => dot2_kernel!(
-                xp,
-                ap,
-                bp,
-                n8,
-                [
-                    ("s16", "s24", "#0", "s0", "s8"),
-                    ("s17", "s25", "#4", "s1", "s9"),
-                    ("s18", "s26", "#8", "s2", "s10"),
-                    ("s19", "s27", "#12", "s3", "s11"),
-                    ("s20", "s28", "#16", "s4", "s12"),
-                    ("s21", "s29", "#20", "s5", "s13")
-                ]
-            ),
-            7 => dot2_kernel!(
-                xp,
-                ap,
-                bp,
-                n8,
-                [
-                    ("s16", "s24", "#0", "s0", "s8"),
-                    ("s17", "s25", "#4", "s1", "s9"),
-                    ("s18", "s26", "#8", "s2", "s10"),
-                    ("s19", "s27", "#12", "s3", "s11"),
-                    ("s20", "s28", "#16", "s4", "s12"),
-                    ("s21", "s29", "#20", "s5", "s13"),
-                    ("s22", "s30", "#24", "s6", "s14")
-                ]
-            ),
-            _ => [0.0; 2], // n % 8 < 8
+        let words = n / 2;
+        let (n8, rem) = (words / 8, words % 8);
+        let (mut s0, mut s1) = (0i32, 0i32);
+        // SAFETY: reads `words` 32-bit words (2 words <= n i16) from each of x, a0, a1, all
+        // 4-byte aligned (checked above) and in bounds (2 words <= n <= every length);
+        // writes only the declared registers; pointers and counters are inout, the flags
+        // clobbered.
+        unsafe {
+            core::arch::asm!(
+                "cmp r3, #0",
+                "beq 3f",
+                "2:",
+                "ldm r0!, {{r8, r10}}",
+                "ldm r1!, {{r11, r12}}",
+                "smlad r4, r11, r8, r4",
+                "smlad r4, r12, r10, r4",
+                "ldm r2!, {{r11, r12}}",
+                "smlad r5, r11, r8, r5",
+                "smlad r5, r12, r10, r5",
+                "ldm r0!, {{r8, r10}}",
+                "ldm r1!, {{r11, r12}}",
+                "smlad r4, r11, r8, r4",
+                "smlad r4, r12, r10, r4",
+                "ldm r2!, {{r11, r12}}",
+                "smlad r5, r11, r8, r5",
+                "smlad r5, r12, r10, r5",
+                "ldm r0!, {{r8, r10}}",
+                "ldm r1!, {{r11, r12}}",
+                "smlad r4, r11, r8, r4",
+                "smlad r4, r12, r10, r4",
+                "ldm r2!, {{r11, r12}}",
+                "smlad r5, r11, r8, r5",
+                "smlad r5, r12, r10, r5",
+                "ldm r0!, {{r8, r10}}",
+                "ldm r1!, {{r11, r12}}",
+                "smlad r4, r11, r8, r4",
+                "smlad r4, r12, r10, r4",
+                "ldm r2!, {{r11, r12}}",
+                "smlad r5, r11, r8, r5",
+                "smlad r5, r12, r10, r5",
+                "subs r3, r3, #1",
+                "bne 2b",
+                "3:",
+                "cmp lr, #0",
+                "beq 5f",
+                "4:",
+                "ldr r8, [r0], #4",
+                "ldr r11, [r1], #4",
+                "smlad r4, r11, r8, r4",
+                "ldr r12, [r2], #4",
+                "smlad r5, r12, r8, r5",
+                "subs lr, lr, #1",
+                "bne 4b",
+                "5:",
+                inout("r0") x.as_ptr() => _,
+                inout("r1") a0.as_ptr() => _,
+                inout("r2") a1.as_ptr() => _,
+                inout("r3") n8 => _,
+                inout("lr") rem => _,
+                inout("r4") s0,
+                inout("r5") s1,
+                out("r8") _, out("r10") _, out("r11") _, out("r12") _,
+                options(nostack, readonly),
+            );
         }
+        if n % 2 == 1 {
+            if let (Some(p), Some(q), Some(xi)) = (a0.get(n - 1), a1.get(n - 1), x.get(n - 1)) {
+                s0 = s0.wrapping_add(*p as i32 * *xi as i32);
+                s1 = s1.wrapping_add(*q as i32 * *xi as i32);
+            }
+        }
+        [s0, s1]
     }
 
     /// `x . x` in the defined order: the row-pair kernel's template for one row against
@@ -545,6 +529,121 @@ mod m4 {
                 ]
             ),
             _ => 0.0, // len % 8 < 8
+        }
+    }
+
+    /// [`crate::nn::fixed::quantise_into`], the same values and verdict: four weights per
+    /// pass, `VLDM`, four `VMUL` by `c`, four `VCVTR` (round to nearest even by the FPSCR's
+    /// default mode; the same integer as `rne` wherever the row can fit), the integers
+    /// saturated to 16 bits by `SSAT` (which sets the sticky Q flag when a value does not
+    /// fit: the verdict, read once at the end), packed in pairs (`PKHBT`) and stored, and
+    /// `sum |q|` per pair as `SSUB16` from zero + `SEL` (the halfwords' magnitudes, 32 768
+    /// for -32 768 as `unsigned_abs`) and two zero-extending `UXTAH`. The partial chunk in
+    /// Rust; `q` must be 4-byte aligned (the network's rows are), else the definition runs.
+    #[inline(always)]
+    pub fn quantise_into(w: &[f32], c: f32, q: &mut [i16]) -> (u32, bool) {
+        let n = w.len().min(q.len());
+        if q.as_ptr() as usize & 3 != 0 {
+            return crate::nn::fixed::quantise_into(w, c, q);
+        }
+        let n4 = n / 4;
+        let (mut sum, mut apsr) = (0u32, 0u32);
+        if n4 > 0 {
+            // SAFETY: reads 4 n4 <= n floats of w and writes 4 n4 i16 (2 n4 aligned words)
+            // of q, both in bounds; every register used is declared; the flags (NZCV, GE and
+            // the Q flag, cleared first) are clobbered, which asm! assumes by default.
+            unsafe {
+                core::arch::asm!(
+                    "vmov s16, {c}",
+                    "msr APSR_nzcvq, {zero}",
+                    "2:",
+                    "vldmia {w}!, {{s0-s3}}",
+                    "vmul.f32 s0, s0, s16",
+                    "vmul.f32 s1, s1, s16",
+                    "vmul.f32 s2, s2, s16",
+                    "vmul.f32 s3, s3, s16",
+                    "vcvtr.s32.f32 s0, s0",
+                    "vcvtr.s32.f32 s1, s1",
+                    "vcvtr.s32.f32 s2, s2",
+                    "vcvtr.s32.f32 s3, s3",
+                    "vmov {a}, {b}, s0, s1",
+                    "ssat {a}, #16, {a}",
+                    "ssat {b}, #16, {b}",
+                    "pkhbt {a}, {a}, {b}, lsl #16",
+                    "vmov {b}, {t}, s2, s3",
+                    "ssat {b}, #16, {b}",
+                    "ssat {t}, #16, {t}",
+                    "pkhbt {b}, {b}, {t}, lsl #16",
+                    "strd {a}, {b}, [{q}], #8",
+                    "ssub16 {t}, {zero}, {a}",
+                    "sel {t}, {t}, {a}",
+                    "uxtah {s}, {s}, {t}",
+                    "uxtah {s}, {s}, {t}, ror #16",
+                    "ssub16 {t}, {zero}, {b}",
+                    "sel {t}, {t}, {b}",
+                    "uxtah {s}, {s}, {t}",
+                    "uxtah {s}, {s}, {t}, ror #16",
+                    "subs {n}, {n}, #1",
+                    "bne 2b",
+                    "mrs {t}, APSR",
+                    c = in(reg) c.to_bits(),
+                    zero = in(reg) 0u32,
+                    w = inout(reg) w.as_ptr() => _,
+                    q = inout(reg) q.as_mut_ptr() => _,
+                    n = inout(reg) n4 => _,
+                    s = inout(reg) sum,
+                    t = out(reg) apsr,
+                    a = out(reg) _,
+                    b = out(reg) _,
+                    out("s0") _, out("s1") _, out("s2") _, out("s3") _, out("s16") _,
+                    options(nostack),
+                );
+            }
+        }
+        let ok = apsr & (1 << 27) == 0; // Q: some SSAT saturated
+        let (ts, tok) = match (w.get(4 * n4..n), q.get_mut(4 * n4..n)) {
+            (Some(wt), Some(qt)) => crate::nn::fixed::quantise_into(wt, c, qt),
+            _ => (0, true),
+        };
+        (sum.wrapping_add(ts), ok && tok)
+    }
+
+    /// [`crate::nn::fixed::quantise_input`] of each element, the same values: `VMUL` by
+    /// 2^11 (exact), `VCVTR` (round to nearest even; NaN gives 0, beyond the range
+    /// saturates), `SSAT` to 16 bits and -32 768 moved to -32 767 (the symmetric range),
+    /// `STRH`. Eight instructions a value where the portable code's clamps and NaN test
+    /// take about twenty-five (each comparison a `VCMP` + `VMRS` + `IT`).
+    #[inline(always)]
+    pub fn quantise_inputs(x: &[f32], q: &mut [i16]) {
+        let n = x.len().min(q.len());
+        if n == 0 {
+            return;
+        }
+        // SAFETY: reads n floats of x and writes n i16 of q, both in bounds; every register
+        // used is declared; the flags are clobbered (asm! assumes it by default).
+        unsafe {
+            core::arch::asm!(
+                "vmov s16, {k}",
+                "2:",
+                "vldmia {x}!, {{s0}}",
+                "vmul.f32 s0, s0, s16",
+                "vcvtr.s32.f32 s0, s0",
+                "vmov {t}, s0",
+                "ssat {t}, #16, {t}",
+                "cmn {t}, #32768",
+                "it eq",
+                "addeq {t}, {t}, #1",
+                "strh {t}, [{q}], #2",
+                "subs {n}, {n}, #1",
+                "bne 2b",
+                k = in(reg) crate::nn::fixed::INPUT_SCALE.to_bits(),
+                x = inout(reg) x.as_ptr() => _,
+                q = inout(reg) q.as_mut_ptr() => _,
+                n = inout(reg) n => _,
+                t = out(reg) _,
+                out("s0") _, out("s16") _,
+                options(nostack),
+            );
         }
     }
 
@@ -776,17 +875,52 @@ mod m4 {
     }
 }
 
-/// Two rows' dot products against `x` ([`crate::nn::arith::dot2`]; the M4F kernel on the
-/// Cortex-M4F).
+/// Two rows' integer sums against `xq` ([`crate::nn::fixed::dot_q2`]; the `SMLAD` kernel on
+/// the Cortex-M4F).
 #[inline(always)]
-pub(crate) fn dot2(a0: &[f32], a1: &[f32], x: &[f32]) -> [f32; 2] {
+pub(crate) fn dot_q2(a0: &[i16], a1: &[i16], xq: &[i16]) -> [i32; 2] {
     #[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
     {
-        m4::dot2(a0, a1, x)
+        m4::dot_q2(a0, a1, xq)
     }
     #[cfg(not(all(target_arch = "arm", target_abi = "eabihf", target_os = "none")))]
     {
-        crate::nn::arith::dot2(a0, a1, x)
+        crate::nn::fixed::dot_q2(a0, a1, xq)
+    }
+}
+
+/// [`crate::nn::fixed::quantise_input`] of each element of `x` into `q` (the M4F kernel on
+/// the Cortex-M4F, same values).
+#[inline(always)]
+pub fn quantise_inputs(x: &[f32], q: &mut [i16]) {
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
+    {
+        m4::quantise_inputs(x, q)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf", target_os = "none")))]
+    {
+        for (qi, xi) in q.iter_mut().zip(x) {
+            *qi = crate::nn::fixed::quantise_input(*xi);
+        }
+    }
+}
+
+/// [`crate::nn::fixed::quantise_into`] (the M4F kernel on the Cortex-M4F, same values and
+/// verdict).
+#[inline(always)]
+pub fn quantise_into<const N: usize>(w: &[f32; N], c: f32, q: &mut [i16; N]) -> (u32, bool) {
+    #[cfg(all(target_arch = "x86_64", not(target_feature = "avx2")))]
+    if detect::avx2() {
+        // SAFETY: the CPU and the OS support AVX2 (detect::avx2: CPUID and XCR0).
+        return unsafe { avx2::quantise_into(w, c, q) };
+    }
+    #[cfg(all(target_arch = "arm", target_abi = "eabihf", target_os = "none"))]
+    {
+        m4::quantise_into(w, c, q)
+    }
+    #[cfg(not(all(target_arch = "arm", target_abi = "eabihf", target_os = "none")))]
+    {
+        crate::nn::fixed::quantise_into(w, c, q)
     }
 }
 
@@ -847,6 +981,21 @@ pub(crate) fn axpy2(w0: &mut [f32], w1: &mut [f32], k0: f32, k1: f32, x: &[f32])
 
 #[cfg(all(test, target_arch = "x86_64", not(target_feature = "avx2")))]
 mod tests {
+    /// Dispatch a run-time length in `0..=150` to the const-generic instance `$f::<N>`.
+    macro_rules! seq {
+        ($n:expr, $f:ident, $args:tt) => {{
+            seq_impl!($n, $f, $args, [0 1 2 3 4 5 6 7 8 9 10 11 12 13 14 15 16 17 18 19 20 21 22 23 24 25 26 27 28 29 30 31 32 33 34 35 36 37 38 39 40 41 42 43 44 45 46 47 48 49 50 51 52 53 54 55 56 57 58 59 60 61 62 63 64 65 66 67 68 69 70 71 72 73 74 75 76 77 78 79 80 81 82 83 84 85 86 87 88 89 90 91 92 93 94 95 96 97 98 99 100 101 102 103 104 105 106 107 108 109 110 111 112 113 114 115 116 117 118 119 120 121 122 123 124 125 126 127 128 129 130 131 132 133 134 135 136 137 138 139 140 141 142 143 144 145 146 147 148 149 150])
+        }};
+    }
+    macro_rules! seq_impl {
+        ($n:expr, $f:ident, $args:tt, [$($k:literal)*]) => {{
+            match $n {
+                $($k => $f::<$k> $args,)*
+                _ => panic!("length out of the test's range"),
+            }
+        }};
+    }
+
     extern crate std;
     use crate::nn::arith;
     use crate::rng::SplitMix64;
@@ -871,31 +1020,72 @@ mod tests {
     }
 
     #[test]
-    fn avx2_four_rows_give_the_bits_of_four_dots_plus_bias() {
+    fn avx2_quantisation_gives_the_verdict_and_values_of_the_definition() {
+        if !super::uses_avx2() {
+            std::println!("no AVX2 on this machine: nothing to compare");
+            return;
+        }
+        let mut r = SplitMix64::new(33);
+        for n in 0..=150 {
+            // Multipliers that fit, that put a few values just outside, and far outside.
+            for c in [1.0f32, 30_000.0, 33_000.0, 1e9] {
+                let w: Vec<f32> = (0..n).map(|_| crate::nn::symmetric_f32(&mut r)).collect();
+                let (mut qa, mut qb) = (std::vec![0i16; n], std::vec![0i16; n]);
+                let (sa, oka) = quantise_dyn(&w, c, &mut qa);
+                let (sb, okb) = crate::nn::fixed::quantise_into(&w, c, &mut qb);
+                assert_eq!(oka, okb, "n {n} c {c}");
+                if okb {
+                    assert_eq!((sa, &qa), (sb, &qb), "n {n} c {c}");
+                }
+            }
+        }
+    }
+
+    /// `avx2::quantise_into` at a run-time length (see `sums4_dyn`).
+    fn quantise_dyn(w: &[f32], c: f32, q: &mut [i16]) -> (u32, bool) {
+        fn go<const N: usize>(w: &[f32], c: f32, q: &mut [i16]) -> (u32, bool) {
+            let wa: [f32; N] = w.try_into().unwrap();
+            let mut qa = [0i16; N];
+            // SAFETY: AVX2 is available (checked by the caller).
+            let r = unsafe { super::avx2::quantise_into(&wa, c, &mut qa) };
+            q.copy_from_slice(&qa);
+            r
+        }
+        seq!(w.len(), go, (w, c, q))
+    }
+
+    #[test]
+    fn avx2_four_row_sums_equal_the_definition_for_every_length() {
         if !super::uses_avx2() {
             std::println!("no AVX2 on this machine: nothing to compare");
             return;
         }
         let mut r = SplitMix64::new(32);
-        let mut v =
-            |n: usize, scale: f32| -> Vec<f32> { (0..n).map(|_| crate::nn::symmetric_f32(&mut r) * scale).collect() };
+        // Full-range values (the worst case wraps, like the definition) and small ones.
+        let mut v = |n: usize, full: bool| -> Vec<i16> {
+            (0..n).map(|_| if full { (r.next_u64() as i16).max(-32_767) } else { (r.next_u64() % 64) as i16 - 32 }).collect()
+        };
         for n in 0..=150 {
-            for scale in [1.0f32, 1e-30, 1e30] {
-                let rows = [v(n, scale), v(n, 1.0), v(n, scale), v(n, 3.0)];
-                let x = v(n, 1.0);
-                let b = [0.25, -1.5, 0.0, 1e-3];
-                let r4 = [&rows[0][..], &rows[1][..], &rows[2][..], &rows[3][..]];
-                // SAFETY: AVX2 is available (checked above).
-                let got = unsafe { super::avx2::dot4_plus(r4, &x, b) }.unwrap();
+            for full in [true, false] {
+                let rows = [v(n, full), v(n, true), v(n, full), v(n, false)];
+                let x = v(n, full);
+                let got = sums4_dyn(&rows, &x);
                 for k in 0..4 {
-                    let want = arith::dot(&rows[k], &x) + b[k];
-                    assert_eq!(got[k].to_bits(), want.to_bits(), "n {n} scale {scale} row {k}");
+                    assert_eq!(got[k], crate::nn::fixed::dot_q(&rows[k], &x), "n {n} row {k}");
                 }
             }
         }
-        // Rows of another length than x are refused, not read out of bounds.
-        let (a, x) = (v(9, 1.0), v(10, 1.0));
-        // SAFETY: AVX2 is available.
-        assert!(unsafe { super::avx2::dot4_plus([&x, &x, &a, &x], &x, [0.0; 4]) }.is_none());
+    }
+
+    /// `avx2::sums4` at a run-time length (the kernel takes constant lengths): the lengths
+    /// of the test, each its own instance.
+    fn sums4_dyn(rows: &[Vec<i16>; 4], x: &[i16]) -> [i32; 4] {
+        fn go<const N: usize>(rows: &[Vec<i16>; 4], x: &[i16]) -> [i32; 4] {
+            let r: [[i16; N]; 4] = core::array::from_fn(|k| rows[k][..].try_into().unwrap());
+            let xa: [i16; N] = x.try_into().unwrap();
+            // SAFETY: AVX2 is available (checked by the caller).
+            unsafe { super::avx2::sums4([&r[0], &r[1], &r[2], &r[3]], &xa) }
+        }
+        seq!(x.len(), go, (rows, x))
     }
 }
