@@ -98,8 +98,8 @@ impl ConverterScale {
 /// or compared).
 #[inline(always)]
 fn round_half_away(v: f64) -> f64 {
-    if !(v.abs() < 4_503_599_627_370_496.0) {
-        return v; // >= 2^52 (or NaN, which the caller has excluded)
+    if v.is_nan() || v.abs() >= 4_503_599_627_370_496.0 {
+        return v; // >= 2^52: already an integer
     }
     let t = v as i64 as f64;
     let d = v - t;
@@ -120,7 +120,22 @@ mod tests {
     fn fast_round_is_libm_round() {
         extern crate std;
         let mut r = crate::rng::SplitMix64::new(8);
-        let mut vals = std::vec![0.5, -0.5, 1.5, -1.5, 2.5, 0.49999999999999994, -0.49999999999999994, 4503599627370495.5, -4503599627370495.5, 4503599627370497.0, 1e300, -1e300, 0.0, -0.0];
+        let mut vals = std::vec![
+            0.5,
+            -0.5,
+            1.5,
+            -1.5,
+            2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            4503599627370495.5,
+            -4503599627370495.5,
+            4503599627370497.0,
+            1e300,
+            -1e300,
+            0.0,
+            -0.0
+        ];
         for _ in 0..200_000 {
             vals.push((r.uniform() - 0.5) * 1e6);
             vals.push(libm::round((r.uniform() - 0.5) * 2e4) + 0.5); // exact halves

@@ -11,13 +11,16 @@
 //! - [`normalise`]: fixed per-signal input scales derived from the reference excitation.
 //! - Initialisation draws from [`crate::rng::SplitMix64`] (the crate's one generator).
 //!
+//! - [`fixed`]: the first layer in q15 fixed point (inputs with 11 fraction bits, one scale
+//!   per weight row chosen so that no 32-bit sum can overflow, exact integer sums), its
+//!   re-quantisation after a learning step and its error bound.
 //! - [`arith`]: the arithmetic, defined once: dot products as eight partial sums combined
 //!   in a fixed tree, unfused products and sums, and the activation [`arith::tanh`]
 //!   (`exp2`-based, monotonic by construction, max error 1.7e-7).
 //! - [`simd`]: where that arithmetic runs fast with the same bits: an AVX2 copy chosen at run
 //!   time on x86-64 hosts, hand-scheduled row-pair kernels on the Cortex-M4F.
 //!
-//! Everything is `f32`, allocation-free, panic-free in the per-sample path; the host and the
+//! Everything is `f32` but the first layer's sums, allocation-free, panic-free in the per-sample path; the host and the
 //! Cortex-M4F run the same operations in the same order and give bit-identical results
 //! (`havis digest` against the QEMU image, and a test of the AVX2 copy against the portable one).
 

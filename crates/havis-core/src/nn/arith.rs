@@ -6,7 +6,8 @@
 //! operations in the same order, not scalar code. The order below is chosen so that both run
 //! it fast. Every function here is plain `f32` code, the definition and the portable build;
 //! [`crate::nn::simd`] has target kernels that must give (and are tested to give) its bits:
-//! - **Dot products** ([`dot`], [`dot2`]): eight partial sums. Element `i` is multiplied and
+//! - **Dot products** ([`dot`]: the output layer, `h . h`, `g . g`, `x . x`; the first layer
+//!   is integer, [`crate::nn::fixed`]): eight partial sums. Element `i` is multiplied and
 //!   added into lane `i mod 8`, lane by lane in increasing `i` (the last chunk of fewer than
 //!   eight elements goes into lanes `0..n mod 8`); every lane starts at `+0.0`. The lanes
 //!   are then combined in a fixed halving tree, `t_k = s_k + s_{k+4}` (k < 4),
@@ -24,9 +25,8 @@
 //! - **Element-wise updates** ([`axpy2`]): `w_i <- w_i + k x_i`, no order question.
 //! - **Activation** ([`tanh`]): an `exp2`-based form whose every step is monotone, see there.
 //!
-//! Row pairs ([`dot2`], [`axpy2`]) are an optimisation of memory traffic only: each row's
-//! arithmetic is exactly that of the single-row function, the input element is loaded once
-//! for two rows.
+//! Row pairs ([`axpy2`]) are an optimisation of memory traffic only: each row's arithmetic is
+//! exactly that of the single-row function, the input element is loaded once for two rows.
 
 /// Number of partial sums of a dot product.
 pub const LANES: usize = 8;
@@ -55,33 +55,6 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
         *sl += xl * yl;
     }
     reduce(&s)
-}
-
-/// `[dot(a0, x), dot(a1, x)]`, bit for bit, with `x` read once for both rows. All three
-/// slices must have the same length (the network's rows and input do).
-#[inline(always)]
-pub fn dot2(a0: &[f32], a1: &[f32], x: &[f32]) -> [f32; 2] {
-    let n = x.len().min(a0.len()).min(a1.len());
-    let (c0, t0) = a0[..n].as_chunks::<LANES>();
-    let (c1, t1) = a1[..n].as_chunks::<LANES>();
-    let (cx, tx) = x[..n].as_chunks::<LANES>();
-    let mut s0 = [0.0f32; LANES];
-    let mut s1 = [0.0f32; LANES];
-    for ((r0, r1), xv) in c0.iter().zip(c1).zip(cx) {
-        // Two whole-lane loops, not one interleaved: the host vectoriser then maps each row's
-        // eight lanes onto one register (interleaved, it pairs the rows' lanes instead).
-        for ((sl, wl), xl) in s0.iter_mut().zip(r0).zip(xv) {
-            *sl += wl * xl;
-        }
-        for ((sl, wl), xl) in s1.iter_mut().zip(r1).zip(xv) {
-            *sl += wl * xl;
-        }
-    }
-    for (l, ((v0, v1), xv)) in t0.iter().zip(t1).zip(tx).enumerate().take(LANES) {
-        s0[l] += v0 * xv;
-        s1[l] += v1 * xv;
-    }
-    [reduce(&s0), reduce(&s1)]
 }
 
 /// `w0 += k0 x`, `w1 += k1 x` element-wise (`w_i + round(k x_i)`, rounded), `x` read once.
@@ -185,9 +158,7 @@ mod tests {
             let c: Vec<f32> = (0..n).map(|_| crate::nn::symmetric_f32(&mut r)).collect();
             let d = dot(&a, &b);
             assert_eq!(d.to_bits(), dot_reference(&a, &b).to_bits(), "n {n}");
-            let [p, q] = dot2(&a, &c, &b);
-            assert_eq!(p.to_bits(), d.to_bits(), "n {n}");
-            assert_eq!(q.to_bits(), dot_reference(&c, &b).to_bits(), "n {n}");
+            assert_eq!(dot(&c, &b).to_bits(), dot_reference(&c, &b).to_bits(), "n {n}");
         }
     }
 

@@ -94,8 +94,8 @@ impl<const SIGNALS: usize, const TAPS: usize> DelayLine<SIGNALS, TAPS> {
                 *slot = *s;
             }
         }
-        // `v - v` is 0 for a finite value and NaN for an infinite or NaN one.
-        let probe = s.iter().fold(0.0f32, |p, v| p + (v - v));
+        // `v 0` is +/-0 for a finite value and NaN for an infinite or NaN one.
+        let probe = s.iter().fold(0.0f32, |p, v| p + v * 0.0);
         let mut q = [0i16; SIGNALS];
         crate::nn::simd::quantise_inputs(s, &mut q);
         for copy in self.q_even.0.iter_mut() {
@@ -118,7 +118,7 @@ impl<const SIGNALS: usize, const TAPS: usize> DelayLine<SIGNALS, TAPS> {
     /// 4-byte aligned (module docs).
     pub fn input<const N: usize>(&self) -> Option<Input<'_, N>> {
         let start = self.head * SIGNALS;
-        let qflat = if start % 2 == 0 {
+        let qflat = if start.is_multiple_of(2) {
             self.q_even.0.as_flattened().as_flattened()
         } else {
             self.q_odd.0.ring.as_flattened().as_flattened()

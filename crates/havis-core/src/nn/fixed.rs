@@ -36,9 +36,12 @@
 //! ## Keeping the copy in step
 //! After a learning step moves a row it is quantised again with its multiplier
 //! ([`quantise_row`]: one pass, which also returns `sum |q|`). If the row no longer fits
-//! (`sum |q| > 65 535` or one `|q| > 32 767`) or has shrunk below a quarter of the bound
-//! ([`ROW_L1_MIN`]: two bits lost), [`fit_row`] chooses a new multiplier from the row's L1
-//! and largest weight, a second pass that the bounds' hysteresis makes rare. The leak, which
+//! (`sum |q| > 65 535` or a value outside the `i16` range) or has shrunk below a quarter of
+//! the bound ([`ROW_L1_MIN`]), [`fit_row`] chooses a new multiplier from the row's L1 and
+//! largest weight, aiming at three quarters of the bound ([`ROW_L1_FIT`]), so a row can grow
+//! by a third or shrink by three before the next fit: a second pass that this hysteresis
+//! makes rare (no refit at all in the reference run's 4 000 hybrid steps: the step's
+//! instruction count has max = mean + 2). The leak, which
 //! scales a whole row by `keep`, scales `d_j` instead (exact in meaning: `q d keep` is the
 //! leaked row), until the row's next quantisation.
 //!
@@ -47,7 +50,10 @@
 //! pre-activation differs from the `f32`-exact one by at most
 //! `sum_i |w_ji| e_x + e_j sum_i |x_i| + e_j e_x I` plus the conversion's three roundings;
 //! the activation's slope is at most 1, so the output differs by at most `sum_j |w2_j|`
-//! times that ([`forward_error_bound`], checked against an `f64` model in the tests).
+//! times that ([`forward_error_bound`], checked against an `f64` model in the tests). The
+//! bound is a worst case (every rounding the same way): on random networks the error
+//! reaches 2-7 % of it; on the reference hybrid after its takeover the error is at most
+//! 0.29 mV (the bound 4.7 mV), below the DAC's step of 0.61 mV at the coil.
 
 /// Fraction bits of a quantised input: inputs are bounded at `+/-16 = 2^4`, so
 /// `15 - 4 = 11`.
@@ -238,7 +244,8 @@ mod tests {
     #[test]
     fn rne_bits_lands_outside_the_i16_range_for_every_large_or_non_finite_value() {
         let mut r = SplitMix64::new(7);
-        let mut vals = std::vec![f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, f32::MIN, 4_194_304.0, -4_194_304.0];
+        let mut vals =
+            std::vec![f32::NAN, f32::INFINITY, f32::NEG_INFINITY, f32::MAX, f32::MIN, 4_194_304.0, -4_194_304.0];
         vals.extend((0..100_000).map(|_| crate::nn::symmetric_f32(&mut r) * 1e30));
         vals.extend((0..100_000).map(|_| crate::nn::symmetric_f32(&mut r) * 4.0e7));
         for v in vals {

@@ -5,10 +5,21 @@
 //! and be flashed), copies of its bounds ([`MlpLimits`], validated once) and the cache of
 //! the last forward pass (hidden activations, unclamped output, optionally the input).
 //!
-//! Per sample: [`Mlp::forward`] (about `2 INPUTS HIDDEN` FLOPs and `HIDDEN` [`crate::nn::arith::tanh`]), then,
-//! after the command has left, [`Mlp::backward_update`] (about `2 INPUTS HIDDEN / B` FLOPs for
-//! `B` update blocks, plus `2 INPUTS + 8 HIDDEN`).
+//! Per sample: [`Mlp::forward`] (`INPUTS HIDDEN` 16-bit multiply-accumulates of the q15 first
+//! layer, [`crate::nn::fixed`], then `HIDDEN` [`crate::nn::arith::tanh`] and the `f32` output
+//! layer), then, after the command has left, [`Mlp::backward_update`] (about
+//! `2 INPUTS HIDDEN / B` FLOPs for `B` update blocks, plus `2 INPUTS + 8 HIDDEN`, and the
+//! re-quantisation of the moved rows).
 //! Units: inputs are normalised (dimensionless, O(1)), the output is volts at the coil.
+//!
+//! ## Two copies of the first layer
+//! The learning step moves `f32` master weights (its steps are far below a q15 step); the
+//! forward pass reads their q15 copy, each row with its own scale, which the learning step
+//! quantises again for the rows it moved ([`crate::nn::fixed`], which also bounds the
+//! difference to the exact network: at the reference, 0.3 mV measured and 4.7 mV worst case
+//! against a DAC step of 0.61 mV and 0.95 V rms of output). The gradient is the `f32`
+//! network's, taken at the activations of the forward pass that ran (tested against
+//! finite differences of the network the forward pass computes).
 //!
 //! ## Learning rule (feedback-error learning, paper section 3)
 //! The linear controller's output `V_L` is the error signal. One step per sample is gradient
@@ -32,18 +43,21 @@
 //!
 //! ## Non-finite guard
 //! [`Mlp::forward`] checks `sum_j a_j + z` (pre-activations plus output; `HIDDEN + 1`
-//! additions). Any NaN/Inf in an input, in `w1`/`b1` (via `a_j`; `0 * Inf` is NaN too) or in
-//! `w2`/`b2`/`h` (via `z`) makes that sum non-finite; the forward then returns `NaN` and
-//! refuses the next update. [`Mlp::backward_update`] checks the step factor `k = lr V_L /
+//! additions) and the input's finiteness flag ([`Input::finite`]: the q15 copy maps NaN to 0
+//! and cannot carry it). Any NaN/Inf in an input (via the flag), in `b1` (via `a_j`) or in
+//! `w2`/`b2`/`h` (via `z`) makes the forward return `NaN` and refuse the next update; a
+//! non-finite `w1` (only writable from outside) fails the refit of the q15 copy that the
+//! next forward pass does, with the same result. [`Mlp::backward_update`] checks the step factor `k = lr V_L /
 //! ||phi||^2` (error, learning rate, gradient scale). With finite weights, inputs and `k`
 //! every updated weight is `clamp(w + k g x)` of finite values: an overflow gives +/-Inf,
 //! which the clamp bounds, and NaN would need `Inf - Inf` or `0 * Inf`, which cannot occur.
 //! So the updated weights are finite by construction and no per-weight scan is needed on
 //! the per-sample path; [`MlpWeights::is_finite`] does the full scan off it.
 //!
-//! Arithmetic order is fixed in [`crate::nn::arith`] (eight-lane dot products with a fixed
-//! combination tree, unfused multiply and add, the activation), and every target runs exactly
-//! that order ([`crate::nn::simd`]), so results are bit-identical across targets.
+//! Arithmetic is fixed in [`crate::nn::fixed`] (the first layer: exact integer sums, one
+//! conversion) and [`crate::nn::arith`] (eight-lane dot products with a fixed combination
+//! tree, unfused multiply and add, the activation), and every target runs exactly that
+//! ([`crate::nn::simd`]), so results are bit-identical across targets.
 //!
 //! ## Update blocks
 //! [`Mlp::with_update_blocks`]: the input weights of one block of hidden units move per step,
@@ -52,11 +66,11 @@
 //! per sample), which leaves the reference sweep's isolation unchanged (see
 //! `HybridConfig::update_blocks`).
 //!
-//! Cost on a Cortex-M4F (70 x 16, 8 update blocks): about 5 500 instructions and 9 100
-//! estimated cycles per hybrid step (every weight updated: 8 700 and 15 800 before the
-//! kernels of [`crate::nn::simd`] were finished), mostly the 1 120 input weights read by the
-//! forward pass (~4.4 cycles each with the lane trees: `VLDM` + `VMUL` + `VADD` and a share
-//! of the input load); see `firmware/README.md`.
+//! Cost on a Cortex-M4F (70 x 16, 8 update blocks): about 5 100 instructions and 8 250
+//! estimated cycles per hybrid step (9 000 with the first layer in `f32`, 15 800 before the
+//! kernels of [`crate::nn::simd`]): the forward pass about 3 600 cycles (1 120 weights at
+//! ~2 cycles each through `SMLAD`, against ~4.4 in `f32`), the learning step about 3 400 (of
+//! which ~1 600 re-quantise the two moved rows); see `firmware/README.md`.
 
 use crate::nn::arith::{axpy, dot};
 use crate::nn::fixed;
@@ -523,8 +537,8 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     pub fn forward_borrowed(&mut self, x: &[f32; INPUTS]) -> f32 {
         let mut q = fixed::Aligned([0i16; INPUTS]);
         crate::nn::simd::quantise_inputs(x, &mut q.0);
-        // `v - v` is 0 for a finite value and NaN for an infinite or NaN one.
-        let finite = x.iter().fold(0.0f32, |p, v| p + (v - v)) == 0.0;
+        // `v 0` is +/-0 for a finite value and NaN for an infinite or NaN one.
+        let finite = x.iter().fold(0.0f32, |p, v| p + v * 0.0) == 0.0;
         self.forward_input(&Input { x, q: &q.0, finite })
     }
 
@@ -834,7 +848,8 @@ mod tests {
         // Inputs on the q15 grid (multiples of 2^-11), so that the first layer's integer sum
         // is exactly the model's sum of effective weights times inputs: the finite
         // differences are then taken of the function the forward pass computes.
-        let x: [f32; NI] = random_input::<NI>(&mut r, 1.5).map(|v| fixed::quantise_input(v) as f32 / fixed::INPUT_SCALE);
+        let x: [f32; NI] =
+            random_input::<NI>(&mut r, 1.5).map(|v| fixed::quantise_input(v) as f32 / fixed::INPUT_SCALE);
         let x64: Vec<f64> = x.iter().map(|&v| v as f64).collect();
         net.forward(&x); // fits the q15 copy
         let w0: Vec<f64> = effective_flat(&net);
@@ -910,7 +925,9 @@ mod tests {
         let (e1, t1) = check::<70, 16>(61);
         let (e2, t2) = check::<140, 32>(62);
         let (e3, _) = check::<12, 5>(63);
-        std::println!("largest error 70x16 {e1:.2e} V ({t1:.2} of its bound), 140x32 {e2:.2e} V ({t2:.2}), 12x5 {e3:.2e} V");
+        std::println!(
+            "largest error 70x16 {e1:.2e} V ({t1:.2} of its bound), 140x32 {e2:.2e} V ({t2:.2}), 12x5 {e3:.2e} V"
+        );
         // The quantisation is visible (the comparison above is not of two f32 passes) ...
         assert!(e1 > 1e-6 && e2 > 1e-6);
         // ... and the bound is not vacuous: the worst case reaches a few per cent of it.

@@ -1,22 +1,27 @@
-//! Where the network's arithmetic runs: one definition ([`crate::nn::arith`], used by
-//! `Mlp::forward_lanes` / `Mlp::update_lanes`), compiled once for the target and, on an
-//! x86-64 host built for the baseline ISA, a second time with AVX2 enabled, chosen at run
-//! time.
+//! Where the network's arithmetic runs: one definition ([`crate::nn::arith`] for the `f32`
+//! parts, [`crate::nn::fixed`] for the q15 first layer, used by `Mlp::forward_lanes` /
+//! `Mlp::update_lanes`), compiled once for the target and, on an x86-64 host built for the
+//! baseline ISA, a second time with AVX2 enabled, chosen at run time.
 //!
 //! # Design
 //! - The AVX2 copy is the same Rust code under `#[target_feature(enable = "avx2")]`: LLVM
 //!   vectorises the eight lanes into one 256-bit register instead of two 128-bit ones. The
 //!   operations, their order and their rounding are the source's, so both copies give the
-//!   same bits (tested in `mlp.rs`). The pre-activations are AVX2 intrinsics, four rows per
-//!   pass over the input (four independent chains of additions in flight, the four trees'
-//!   last level one vector addition), tested against the definition for every length. FMA is not enabled: Rust never contracts `a * b + c`,
+//!   same bits (tested in `mlp.rs`). FMA is not enabled: Rust never contracts `a * b + c`,
 //!   and the order is defined unfused for the Cortex-M4F anyway.
+//! - The first layer's integer sums are AVX2 intrinsics (`avx2::sums4`: `vpmaddwd`, four
+//!   rows per pass over the input); integer sums are exact in any order, so they equal the
+//!   definition by arithmetic, and the tests check it for every length. The re-quantisation
+//!   of a moved row (`avx2::quantise_into`) is intrinsics too; its verdict and values are
+//!   tested against the definition.
 //! - Detection without `std`: CPUID leaf 1 (OSXSAVE, AVX) and leaf 7 (AVX2), and XCR0 (the
 //!   OS saves the YMM state), once, cached in an atomic. Anything else (another
 //!   architecture, or a build that already targets AVX2) runs the one compiled copy.
-//! - On the Cortex-M4F the row-pair dot products, the row-pair update and the activation are
-//!   hand-scheduled `asm!` kernels with the same bits (`m4`; the QEMU digest equals the
-//!   host's, and the bench image checks the activation kernel value by value).
+//! - On the Cortex-M4F the first layer's row-pair sums (`SMLAD`), the quantisation of the
+//!   inputs (`VCVTR` + `SSAT`) and of a moved row, the row-pair update, `x . x`, the leak's
+//!   scaling and the activation are hand-scheduled `asm!` kernels with the same values and
+//!   bits (`m4`; the QEMU digest equals the host's, and the bench image checks the
+//!   activation and the quantisation kernels value by value).
 //! - This is the only module of the crate with `unsafe`: the XGETBV read, the AVX2
 //!   intrinsics and the M4F `asm!`, each with its `SAFETY` line.
 #![allow(unsafe_code)]
@@ -149,7 +154,7 @@ mod avx2 {
             // into a zeroed buffer (`N` is a constant: one of the two remains).
             let mask = tail_mask(rem / 2);
             let tail = |v: &[i16; N]| -> __m256i {
-                if rem % 2 == 0 {
+                if rem.is_multiple_of(2) {
                     // SAFETY: the mask enables dwords 0..rem/2, i.e. elements 16 full ..
                     // 16 full + rem = N of v: in bounds; masked-off lanes are not read.
                     unsafe { _mm256_maskload_epi32(v.as_ptr().add(16 * full).cast(), mask) }
@@ -194,7 +199,8 @@ mod avx2 {
         let (mut bad, mut sum) = (_mm256_setzero_si256(), _mm256_setzero_si256());
         let mut chunk = |v: __m256| -> __m128i {
             let k = _mm256_sub_epi32(_mm256_castps_si256(_mm256_add_ps(_mm256_mul_ps(v, cv), magic)), mbits);
-            bad = _mm256_or_si256(bad, _mm256_or_si256(_mm256_cmpgt_epi32(k, hi), _mm256_cmpgt_epi32(k, lo).xor_ones()));
+            bad =
+                _mm256_or_si256(bad, _mm256_or_si256(_mm256_cmpgt_epi32(k, hi), _mm256_cmpgt_epi32(k, lo).xor_ones()));
             sum = _mm256_add_epi32(sum, _mm256_abs_epi32(k));
             _mm256_castsi256_si128(_mm256_permute4x64_epi64::<0b1000>(_mm256_packs_epi32(k, k)))
         };
@@ -213,7 +219,7 @@ mod avx2 {
             // SAFETY: the mask enables lanes 0..rem, elements 8 full .. N of w: in bounds;
             // masked-off lanes are not read.
             let p = chunk(unsafe { _mm256_maskload_ps(w.as_ptr().add(8 * full), tail_mask(rem)) });
-            if rem % 2 == 0 {
+            if rem.is_multiple_of(2) {
                 let m = _mm256_castsi256_si128(tail_mask(rem / 2));
                 // SAFETY: the mask enables dwords 0..rem/2, elements 8 full .. N of q: in
                 // bounds; masked-off lanes are not written.
@@ -1063,7 +1069,9 @@ mod tests {
         let mut r = SplitMix64::new(32);
         // Full-range values (the worst case wraps, like the definition) and small ones.
         let mut v = |n: usize, full: bool| -> Vec<i16> {
-            (0..n).map(|_| if full { (r.next_u64() as i16).max(-32_767) } else { (r.next_u64() % 64) as i16 - 32 }).collect()
+            (0..n)
+                .map(|_| if full { (r.next_u64() as i16).max(-32_767) } else { (r.next_u64() % 64) as i16 - 32 })
+                .collect()
         };
         for n in 0..=150 {
             for full in [true, false] {
