@@ -66,11 +66,11 @@
 //! per sample), which leaves the reference sweep's isolation unchanged (see
 //! `HybridConfig::update_blocks`).
 //!
-//! Cost on a Cortex-M4F (70 x 16, 8 update blocks): about 5 100 instructions and 8 250
-//! estimated cycles per hybrid step (9 000 with the first layer in `f32`, 15 800 before the
-//! kernels of [`crate::nn::simd`]): the forward pass about 3 600 cycles (1 120 weights at
-//! ~2 cycles each through `SMLAD`, against ~4.4 in `f32`), the learning step about 3 400 (of
-//! which ~1 600 re-quantise the two moved rows); see `firmware/README.md`.
+//! Cost on a Cortex-M4F (70 x 16, 8 update blocks): about 5 050 instructions and 8 200
+//! estimated cycles per hybrid step (8 700 with the first layer in `f32`, 15 800 before the
+//! kernels of [`crate::nn::simd`]): the forward pass about 3 500 cycles (1 120 weights at
+//! ~2 cycles each through `SMLAD`, against ~4.4 in `f32`), the learning step about 3 300 (of
+//! which ~1 200 re-quantise the two moved rows); see `firmware/README.md`.
 
 use crate::nn::arith::{axpy, dot};
 use crate::nn::fixed;
@@ -263,6 +263,8 @@ pub struct Mlp<const INPUTS: usize, const HIDDEN: usize> {
     qdeq: [f32; HIDDEN],
     /// `w1q` must be fitted again from `w1` (construction, weights set from outside).
     q_stale: bool,
+    /// The first layer's integer sums of the last forward pass (scratch).
+    sums: [i32; HIDDEN],
 }
 
 /// The network's input in both forms: the normalised values (the learning step's `x`), their
@@ -315,6 +317,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             qdeq_fit: [1.0; HIDDEN],
             qdeq: [1.0; HIDDEN],
             q_stale: true,
+            sums: [0; HIDDEN],
         }
     }
 
@@ -581,10 +584,11 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         S: Fn(&[[i16; INPUTS]; HIDDEN], &[i16; INPUTS], &mut [i32; HIDDEN]),
         D: Fn(&[f32], &[f32]) -> f32,
     {
-        let mut s = [0i32; HIDDEN];
-        sums(&self.w1q.0, xq, &mut s);
+        // Into a field rather than a fresh array: a zeroed local costs a `memclr` call on
+        // the M4F (about 140 cycles), and every element is written by `sums` anyway.
+        sums(&self.w1q.0, xq, &mut self.sums);
         let w = &self.weights;
-        for (((hj, sj), dj), bj) in self.h.iter_mut().zip(&s).zip(&self.qdeq).zip(&w.b1) {
+        for (((hj, sj), dj), bj) in self.h.iter_mut().zip(&self.sums).zip(&self.qdeq).zip(&w.b1) {
             *hj = (*sj as f32) * dj + bj;
         }
         // Guard sum of the pre-activations (sequential, j increasing), then the activations.

@@ -325,6 +325,22 @@ mod m4 {
     /// +0.0 for the sixteen lane sums (one `VLDM`, 17 cycles).
     static ZERO16: [f32; 16] = [0.0; 16];
 
+    /// One step of the `dot_q2` main loop: two words (four inputs) of `x` (`r0`), of row 0
+    /// (`r1`) and of row 1 (`r2`), four `SMLAD` into the rows' accumulators `r4`, `r5`.
+    macro_rules! smlad_step {
+        () => {
+            concat!(
+                "ldm r0!, {{r8, r10}}\n",
+                "ldm r1!, {{r11, r12}}\n",
+                "smlad r4, r11, r8, r4\n",
+                "smlad r4, r12, r10, r4\n",
+                "ldm r2!, {{r11, r12}}\n",
+                "smlad r5, r11, r8, r5\n",
+                "smlad r5, r12, r10, r5",
+            )
+        };
+    }
+
     /// Two rows' integer sums ([`crate::nn::fixed::dot_q2`], the same values): `SMLAD`
     /// (two 16 x 16-bit products added to a 32-bit accumulator, wrapping, one cycle), one
     /// accumulator per row. The main loop takes eight words (16 inputs) of both rows per
@@ -352,34 +368,10 @@ mod m4 {
                 "cmp r3, #0",
                 "beq 3f",
                 "2:",
-                "ldm r0!, {{r8, r10}}",
-                "ldm r1!, {{r11, r12}}",
-                "smlad r4, r11, r8, r4",
-                "smlad r4, r12, r10, r4",
-                "ldm r2!, {{r11, r12}}",
-                "smlad r5, r11, r8, r5",
-                "smlad r5, r12, r10, r5",
-                "ldm r0!, {{r8, r10}}",
-                "ldm r1!, {{r11, r12}}",
-                "smlad r4, r11, r8, r4",
-                "smlad r4, r12, r10, r4",
-                "ldm r2!, {{r11, r12}}",
-                "smlad r5, r11, r8, r5",
-                "smlad r5, r12, r10, r5",
-                "ldm r0!, {{r8, r10}}",
-                "ldm r1!, {{r11, r12}}",
-                "smlad r4, r11, r8, r4",
-                "smlad r4, r12, r10, r4",
-                "ldm r2!, {{r11, r12}}",
-                "smlad r5, r11, r8, r5",
-                "smlad r5, r12, r10, r5",
-                "ldm r0!, {{r8, r10}}",
-                "ldm r1!, {{r11, r12}}",
-                "smlad r4, r11, r8, r4",
-                "smlad r4, r12, r10, r4",
-                "ldm r2!, {{r11, r12}}",
-                "smlad r5, r11, r8, r5",
-                "smlad r5, r12, r10, r5",
+                smlad_step!(),
+                smlad_step!(),
+                smlad_step!(),
+                smlad_step!(),
                 "subs r3, r3, #1",
                 "bne 2b",
                 "3:",
@@ -538,8 +530,40 @@ mod m4 {
         }
     }
 
-    /// [`crate::nn::fixed::quantise_into`], the same values and verdict: four weights per
-    /// pass, `VLDM`, four `VMUL` by `c`, four `VCVTR` (round to nearest even by the FPSCR's
+    /// Four rounded weights (two S register pairs, already `VCVTR`ed) to the row: moved to
+    /// core registers, saturated by `SSAT` (the Q flag records a value that did not fit),
+    /// packed in pairs, stored with `STRD`, and their magnitudes added to `{s}` (`SSUB16`
+    /// from zero, `SEL` by the sign flags, two zero-extending `UXTAH`).
+    macro_rules! quant_pair {
+        ($p0:literal, $p1:literal) => {
+            concat!(
+                "vmov {a}, {b}, ",
+                $p0,
+                "\n",
+                "ssat {a}, #16, {a}\n",
+                "ssat {b}, #16, {b}\n",
+                "pkhbt {a}, {a}, {b}, lsl #16\n",
+                "vmov {b}, {t}, ",
+                $p1,
+                "\n",
+                "ssat {b}, #16, {b}\n",
+                "ssat {t}, #16, {t}\n",
+                "pkhbt {b}, {b}, {t}, lsl #16\n",
+                "strd {a}, {b}, [{q}], #8\n",
+                "ssub16 {t}, {zero}, {a}\n",
+                "sel {t}, {t}, {a}\n",
+                "uxtah {s}, {s}, {t}\n",
+                "uxtah {s}, {s}, {t}, ror #16\n",
+                "ssub16 {t}, {zero}, {b}\n",
+                "sel {t}, {t}, {b}\n",
+                "uxtah {s}, {s}, {t}\n",
+                "uxtah {s}, {s}, {t}, ror #16",
+            )
+        };
+    }
+
+    /// [`crate::nn::fixed::quantise_into`], the same values and verdict: eight weights per
+    /// pass (then one of four), `VLDM`, `VMUL` by `c`, `VCVTR` (round to nearest even by the FPSCR's
     /// default mode; the same integer as `rne` wherever the row can fit), the integers
     /// saturated to 16 bits by `SSAT` (which sets the sticky Q flag when a value does not
     /// fit: the verdict, read once at the end), packed in pairs (`PKHBT`) and stored, and
@@ -562,7 +586,33 @@ mod m4 {
                 core::arch::asm!(
                     "vmov s16, {c}",
                     "msr APSR_nzcvq, {zero}",
+                    "cmp {n8}, #0",
+                    "beq 3f",
                     "2:",
+                    "vldmia {w}!, {{s0-s7}}",
+                    "vmul.f32 s0, s0, s16",
+                    "vmul.f32 s1, s1, s16",
+                    "vmul.f32 s2, s2, s16",
+                    "vmul.f32 s3, s3, s16",
+                    "vmul.f32 s4, s4, s16",
+                    "vmul.f32 s5, s5, s16",
+                    "vmul.f32 s6, s6, s16",
+                    "vmul.f32 s7, s7, s16",
+                    "vcvtr.s32.f32 s0, s0",
+                    "vcvtr.s32.f32 s1, s1",
+                    "vcvtr.s32.f32 s2, s2",
+                    "vcvtr.s32.f32 s3, s3",
+                    "vcvtr.s32.f32 s4, s4",
+                    "vcvtr.s32.f32 s5, s5",
+                    "vcvtr.s32.f32 s6, s6",
+                    "vcvtr.s32.f32 s7, s7",
+                    quant_pair!("s0, s1", "s2, s3"),
+                    quant_pair!("s4, s5", "s6, s7"),
+                    "subs {n8}, {n8}, #1",
+                    "bne 2b",
+                    "3:",
+                    "cmp {n4}, #0",
+                    "beq 4f",
                     "vldmia {w}!, {{s0-s3}}",
                     "vmul.f32 s0, s0, s16",
                     "vmul.f32 s1, s1, s16",
@@ -572,36 +622,21 @@ mod m4 {
                     "vcvtr.s32.f32 s1, s1",
                     "vcvtr.s32.f32 s2, s2",
                     "vcvtr.s32.f32 s3, s3",
-                    "vmov {a}, {b}, s0, s1",
-                    "ssat {a}, #16, {a}",
-                    "ssat {b}, #16, {b}",
-                    "pkhbt {a}, {a}, {b}, lsl #16",
-                    "vmov {b}, {t}, s2, s3",
-                    "ssat {b}, #16, {b}",
-                    "ssat {t}, #16, {t}",
-                    "pkhbt {b}, {b}, {t}, lsl #16",
-                    "strd {a}, {b}, [{q}], #8",
-                    "ssub16 {t}, {zero}, {a}",
-                    "sel {t}, {t}, {a}",
-                    "uxtah {s}, {s}, {t}",
-                    "uxtah {s}, {s}, {t}, ror #16",
-                    "ssub16 {t}, {zero}, {b}",
-                    "sel {t}, {t}, {b}",
-                    "uxtah {s}, {s}, {t}",
-                    "uxtah {s}, {s}, {t}, ror #16",
-                    "subs {n}, {n}, #1",
-                    "bne 2b",
+                    quant_pair!("s0, s1", "s2, s3"),
+                    "4:",
                     "mrs {t}, APSR",
                     c = in(reg) c.to_bits(),
                     zero = in(reg) 0u32,
                     w = inout(reg) w.as_ptr() => _,
                     q = inout(reg) q.as_mut_ptr() => _,
-                    n = inout(reg) n4 => _,
+                    n8 = inout(reg) n4 / 2 => _,
+                    n4 = in(reg) n4 % 2,
                     s = inout(reg) sum,
                     t = out(reg) apsr,
                     a = out(reg) _,
                     b = out(reg) _,
-                    out("s0") _, out("s1") _, out("s2") _, out("s3") _, out("s16") _,
+                    out("s0") _, out("s1") _, out("s2") _, out("s3") _,
+                    out("s4") _, out("s5") _, out("s6") _, out("s7") _, out("s16") _,
                     options(nostack),
                 );
             }
