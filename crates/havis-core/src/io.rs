@@ -103,13 +103,11 @@ fn round_half_away(v: f64) -> f64 {
     }
     let t = v as i64 as f64;
     let d = v - t;
-    if d >= 0.5 {
-        t + 1.0
-    } else if d <= -0.5 {
-        t - 1.0
-    } else {
-        t
-    }
+    // Selects, not branches (the remainder is random in a simulation: a branch on it is
+    // mispredicted half the time); the sums of integers are exact.
+    let up = if d >= 0.5 { 1.0 } else { 0.0 };
+    let down = if d <= -0.5 { 1.0 } else { 0.0 };
+    t + up - down
 }
 
 #[cfg(test)]

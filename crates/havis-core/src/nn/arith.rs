@@ -110,7 +110,7 @@ pub fn tanh(x: f32) -> f32 {
     let a = x.abs();
     let a = if a > TANH_CLAMP { TANH_CLAMP } else { a }; // NaN passes
     let y = a * TWO_LOG2_E;
-    let k = y as i32; // truncation, 0..=27 (NaN -> 0)
+    let k = trunc_small(y); // 0..=27 (NaN -> 0)
     let f = y - k as f32;
     let mut p = EXP2_C[4];
     p = p * f + EXP2_C[3];
@@ -122,6 +122,23 @@ pub fn tanh(x: f32) -> f32 {
     let e = f32::from_bits(p.to_bits().wrapping_add((k as u32) << 23));
     let r = 1.0 - 2.0 / (1.0 + e); // in [0, 1]
     f32::from_bits(r.to_bits() | (x.to_bits() & 0x8000_0000))
+}
+
+/// `y as i32` for `y` in `[0, 2^22)` or NaN (0), without a float-to-int conversion: `y + 2^23`
+/// has unit last place, so its bits are those of `2^23` plus `y` rounded to nearest, one
+/// more than the truncation when the rounding went up. Integer operations and one compare:
+/// the host vectorises it, where the saturating conversion `as i32` stays scalar.
+#[inline(always)]
+fn trunc_small(y: f32) -> i32 {
+    const TWO23: f32 = 8_388_608.0;
+    let t = y + TWO23;
+    let k = (t.to_bits() as i32).wrapping_sub(TWO23.to_bits() as i32);
+    let k = if t - TWO23 > y { k - 1 } else { k };
+    if y.is_nan() {
+        0
+    } else {
+        k
+    }
 }
 
 /// [`tanh`] of every element, in place (a separate pass so that the host vectorises it).
@@ -160,6 +177,21 @@ mod tests {
             assert_eq!(d.to_bits(), dot_reference(&a, &b).to_bits(), "n {n}");
             assert_eq!(dot(&c, &b).to_bits(), dot_reference(&c, &b).to_bits(), "n {n}");
         }
+    }
+
+    #[test]
+    fn small_truncation_is_the_cast() {
+        // Every f32 in [0, 28) (the activation's range of y), every 7th bit pattern, and NaN.
+        let mut bits = 0u32;
+        while f32::from_bits(bits) < 28.0 {
+            let y = f32::from_bits(bits);
+            assert_eq!(trunc_small(y), y as i32, "y = {y}");
+            bits += 7;
+        }
+        for y in [0.0f32, 1.0, 2.0, 27.0, 27.999998, 0.99999994, 1.0000001] {
+            assert_eq!(trunc_small(y), y as i32, "y = {y}");
+        }
+        assert_eq!(trunc_small(f32::NAN), 0);
     }
 
     #[test]

@@ -195,12 +195,11 @@ mod avx2 {
         let full = n / 8;
         let (cv, magic) = (_mm256_set1_ps(c), _mm256_set1_ps(12_582_912.0));
         let mbits = _mm256_set1_epi32(12_582_912.0f32.to_bits() as i32);
-        let (lo, hi) = (_mm256_set1_epi32(-32_769), _mm256_set1_epi32(32_767));
+        let (lo, hi) = (_mm256_set1_epi32(-32_768), _mm256_set1_epi32(32_767));
         let (mut bad, mut sum) = (_mm256_setzero_si256(), _mm256_setzero_si256());
         let mut chunk = |v: __m256| -> __m128i {
             let k = _mm256_sub_epi32(_mm256_castps_si256(_mm256_add_ps(_mm256_mul_ps(v, cv), magic)), mbits);
-            bad =
-                _mm256_or_si256(bad, _mm256_or_si256(_mm256_cmpgt_epi32(k, hi), _mm256_cmpgt_epi32(k, lo).xor_ones()));
+            bad = _mm256_or_si256(bad, _mm256_or_si256(_mm256_cmpgt_epi32(k, hi), _mm256_cmpgt_epi32(lo, k)));
             sum = _mm256_add_epi32(sum, _mm256_abs_epi32(k));
             _mm256_castsi256_si128(_mm256_permute4x64_epi64::<0b1000>(_mm256_packs_epi32(k, k)))
         };
@@ -237,18 +236,6 @@ mod avx2 {
         let s2 = _mm_add_epi32(s4, _mm_unpackhi_epi64(s4, s4));
         let total = _mm_cvtsi128_si32(_mm_add_epi32(s2, _mm_shuffle_epi32::<0b01>(s2))) as u32;
         (total, _mm256_testz_si256(bad, bad) == 1)
-    }
-
-    /// `!v` (all bits flipped) for a 256-bit integer vector.
-    trait XorOnes {
-        fn xor_ones(self) -> Self;
-    }
-    impl XorOnes for __m256i {
-        #[inline(always)]
-        fn xor_ones(self) -> Self {
-            // SAFETY: AVX2 is enabled wherever this is inlined (only from the kernels above).
-            unsafe { _mm256_xor_si256(self, _mm256_set1_epi32(-1)) }
-        }
     }
 }
 
