@@ -19,11 +19,12 @@
 //!   ([`crate::nn::DelayLine`], [`crate::nn::Mlp::forward`]), not in them.
 //! - **Weights** ([`fit_row`], [`quantise_row`]): row `j` of `w1` is held as
 //!   `q_j = rne(w1_j c_j)` with one `f32` multiplier `c_j` per row, chosen so that
-//!   `sum_i |q_ji| <= 65 535` ([`ROW_L1_MAX`]) and every `|q_ji| <= 32 767`. Then
-//!   `|sum_i q_ji x_qi| <= 65 535 x 32 767 < 2^31` for any input: **the 32-bit sum cannot
-//!   overflow**, whatever the input. That costs precision where a row's weights are spread
-//!   (a row's largest weight gets about 65 535 / (its L1 / its max) steps: about 11 bits for
-//!   the seeded rows, whose L1 is about 35 times their max).
+//!   `sum_i |q_ji| <= 65 535` ([`ROW_L1_MAX`]) and every `q_ji` is an `i16`. Then
+//!   `|sum_i q_ji x_qi| <= 65 535 x 32 767 < 2^31` for any input (`|x_qi| <= 32 767`): **the
+//!   32-bit sum cannot overflow**, whatever the input. That costs precision where a row's
+//!   weights are spread: a fit puts `sum |q|` at 49 152 ([`ROW_L1_FIT`]), so a row's largest
+//!   weight gets about 49 152 / (its L1 / its max) steps, about 1 400 (10.5 bits) for the
+//!   seeded rows, whose L1 is about 35 times their max.
 //! - **Sums** ([`dot_q`]): `sum_i q_ji x_qi` in `i32`. Integer addition is associative, so
 //!   the order is free: every target takes the one that is fastest for it (the host sixteen
 //!   products per instruction in eight lanes, the M4F two per `SMLAD` in two accumulators)
@@ -60,8 +61,8 @@
 pub const INPUT_FRAC_BITS: u32 = 11;
 /// `2^INPUT_FRAC_BITS`: quantised input per unit of normalised input.
 pub const INPUT_SCALE: f32 = (1u32 << INPUT_FRAC_BITS) as f32;
-/// Largest magnitude of a quantised input (symmetric: `-32 768` is never produced) and of
-/// a fitted weight.
+/// Largest magnitude of a quantised input (symmetric: `-32 768` is never produced); a fit
+/// also keeps each weight's `|q|` at most half of it (room to grow).
 pub const Q_MAX: i32 = 32_767;
 /// Largest `sum_i |q_ji|` of a quantised row: `65 535 x 32 767 = 2^31 - 2^16 - 2^15 + 1 < 2^31`.
 pub const ROW_L1_MAX: i32 = 65_535;
