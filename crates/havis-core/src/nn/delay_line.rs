@@ -94,8 +94,7 @@ impl<const SIGNALS: usize, const TAPS: usize> DelayLine<SIGNALS, TAPS> {
                 *slot = *s;
             }
         }
-        // `v 0` is +/-0 for a finite value and NaN for an infinite or NaN one.
-        let probe = s.iter().fold(0.0f32, |p, v| p + v * 0.0);
+        let finite = crate::nn::fixed::all_finite(s);
         let mut q = [0i16; SIGNALS];
         crate::nn::simd::quantise_inputs(s, &mut q);
         for copy in self.q_even.0.iter_mut() {
@@ -110,7 +109,7 @@ impl<const SIGNALS: usize, const TAPS: usize> DelayLine<SIGNALS, TAPS> {
                 }
             }
         }
-        self.bad_left = if probe == 0.0 { self.bad_left.saturating_sub(1) } else { TAPS };
+        self.bad_left = if finite { self.bad_left.saturating_sub(1) } else { TAPS };
     }
 
     /// The window in both forms (values, q15 copy, whether all are finite), for

@@ -14,8 +14,8 @@
 //!   reference amplitude. At the reference sensors that is finer than the accelerometer's
 //!   ADC step (6.1e-4 m/s^2 per LSB against 2^-11 x 0.5 m/s^2 = 2.4e-4) and its rounding
 //!   error (rms 2^-11 / sqrt(12)) is 14x below the sensor noise (1e-3 m/s^2 rms). Rounding
-//!   is to nearest, ties to even, by the `1.5 2^23` addition ([`rne`]), the same on every
-//!   IEEE 754 target. A NaN becomes 0: finiteness is tracked beside the quantised values
+//!   is to nearest, ties to even (`rne`), by the `1.5 2^23` addition ([`rne_bits`]), the
+//!   same on every IEEE 754 target. A NaN becomes 0: finiteness is tracked beside the quantised values
 //!   ([`crate::nn::DelayLine`], [`crate::nn::Mlp::forward`]), not in them.
 //! - **Weights** ([`fit_row`], [`quantise_row`]): row `j` of `w1` is held as
 //!   `q_j = rne(w1_j c_j)` with one `f32` multiplier `c_j` per row, chosen so that
@@ -87,16 +87,8 @@ pub struct Aligned<T>(pub T);
 /// so the addition rounds `v` to an integer, to nearest with ties to even.
 const RNE_MAGIC: f32 = 12_582_912.0;
 
-/// `v` rounded to the nearest integer, ties to even, for `|v| < 2^22` (other values give
-/// another `f32` of magnitude `>= 2^22`, which the callers' bounds reject). Two IEEE
-/// additions: the same bits on every target, no library call.
-#[inline(always)]
-pub fn rne(v: f32) -> f32 {
-    (v + RNE_MAGIC) - RNE_MAGIC
-}
-
-/// `rne(v) as i32` for `|v| < 2^22`, read from the bits: `v + 1.5 2^23` has unit last
-/// place, so its bits are those of `1.5 2^23` plus the rounded integer. Outside that range
+/// `rne(v) as i32` (`v` rounded to the nearest integer, ties to even) for `|v| < 2^22`,
+/// read from the bits: `v + 1.5 2^23` has unit last place, so its bits are those of `1.5 2^23` plus the rounded integer. Outside that range
 /// (and for NaN) the result lies outside `[-2^22, 2^22]`, so an `i16` range check rejects
 /// it exactly as it rejects `rne(v)`. Integer operations only: vectorises on the host, where
 /// a saturating float-to-int conversion does not.
@@ -190,6 +182,13 @@ pub fn fit_row<const N: usize>(w: &[f32; N], q: &mut [i16; N]) -> Option<f32> {
     None
 }
 
+/// Whether every value is finite: `v 0` is +/-0 for a finite value and NaN for an infinite
+/// or NaN one, so one sum and one test (no per-value branch).
+#[inline(always)]
+pub fn all_finite(x: &[f32]) -> bool {
+    x.iter().fold(0.0f32, |p, v| p + v * 0.0) == 0.0
+}
+
 /// The dequantisation factor of a row with multiplier `c`: `1 / (2^11 c)`.
 #[inline(always)]
 pub fn dequant(c: f32) -> f32 {
@@ -236,8 +235,8 @@ mod tests {
             } else {
                 crate::nn::symmetric_f32(&mut r) * 70_000.0
             };
-            // The same integer (rintf keeps the sign of a zero, rne gives +0: both are 0).
-            assert_eq!(rne(v), libm::rintf(v), "v = {v}");
+            // The same integer (rintf keeps the sign of a zero; both are 0 as f32 values).
+            assert_eq!(rne_bits(v) as f32, libm::rintf(v), "v = {v}");
             assert_eq!(rne_bits(v), libm::rintf(v) as i32, "v = {v}");
         }
     }

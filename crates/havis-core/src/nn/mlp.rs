@@ -281,6 +281,17 @@ pub struct Input<'a, const N: usize> {
     pub finite: bool,
 }
 
+/// Fit a row's q15 copy afresh ([`fixed::fit_row`]) and set its multiplier `c` and
+/// dequantisation factors (`d0` as fitted, `d` as used); `false` if the row is not finite.
+#[inline(always)]
+fn refit<const N: usize>(row: &[f32; N], q: &mut [i16; N], c: &mut f32, d0: &mut f32, d: &mut f32) -> bool {
+    let Some(cj) = fixed::fit_row(row, q) else { return false };
+    *c = cj;
+    *d0 = fixed::dequant(cj);
+    *d = *d0;
+    true
+}
+
 /// `v` limited to `[-m, m]`; NaN passes through (unlike `f32::clamp`, never panics).
 #[inline(always)]
 fn bound(v: f32, m: f32) -> f32 {
@@ -389,14 +400,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             .zip(self.qmul.iter_mut())
             .zip(self.qdeq_fit.iter_mut().zip(self.qdeq.iter_mut()))
         {
-            match fixed::fit_row(row, q) {
-                Some(cj) => {
-                    *c = cj;
-                    *d0 = fixed::dequant(cj);
-                    *d = *d0;
-                }
-                None => ok = false,
-            }
+            ok &= refit(row, q, c, d0, d);
         }
         self.q_stale = !ok;
         ok
@@ -420,14 +424,11 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         };
         match fixed::quantise_row(row, *c, q) {
             Some(sum) if sum >= fixed::ROW_L1_MIN || *c >= fixed::C_MAX => *d = *d0,
-            _ => match fixed::fit_row(row, q) {
-                Some(cj) => {
-                    *c = cj;
-                    *d0 = fixed::dequant(cj);
-                    *d = *d0;
+            _ => {
+                if !refit(row, q, c, d0, d) {
+                    self.q_stale = true;
                 }
-                None => self.q_stale = true,
-            },
+            }
         }
     }
 
@@ -540,8 +541,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     pub fn forward_borrowed(&mut self, x: &[f32; INPUTS]) -> f32 {
         let mut q = fixed::Aligned([0i16; INPUTS]);
         crate::nn::simd::quantise_inputs(x, &mut q.0);
-        // `v 0` is +/-0 for a finite value and NaN for an infinite or NaN one.
-        let finite = x.iter().fold(0.0f32, |p, v| p + v * 0.0) == 0.0;
+        let finite = fixed::all_finite(x);
         self.forward_input(&Input { x, q: &q.0, finite })
     }
 
