@@ -88,10 +88,11 @@ pub struct Aligned<T>(pub T);
 const RNE_MAGIC: f32 = 12_582_912.0;
 
 /// `rne(v) as i32` (`v` rounded to the nearest integer, ties to even) for `|v| < 2^22`,
-/// read from the bits: `v + 1.5 2^23` has unit last place, so its bits are those of `1.5 2^23` plus the rounded integer. Outside that range
-/// (and for NaN) the result lies outside `[-2^22, 2^22]`, so an `i16` range check rejects
-/// it exactly as it rejects `rne(v)`. Integer operations only: vectorises on the host, where
-/// a saturating float-to-int conversion does not.
+/// read from the bits: `v + 1.5 2^23` has unit last place, so its bits are those of
+/// `1.5 2^23` plus the rounded integer. Outside that range (and for NaN) the result lies
+/// outside `[-2^22, 2^22]`, so an `i16` range check rejects it exactly as it rejects
+/// `rne(v)`. Integer operations only: vectorises on the host, where a saturating
+/// float-to-int conversion does not.
 #[inline(always)]
 pub fn rne_bits(v: f32) -> i32 {
     ((v + RNE_MAGIC).to_bits() as i32).wrapping_sub(RNE_MAGIC.to_bits() as i32)
