@@ -65,7 +65,12 @@ impl ConverterScale {
         if !value.is_finite() {
             return 0;
         }
-        let c = round_half_away(value / self.units_per_lsb());
+        self.saturate(round_half_away(value / self.units_per_lsb()))
+    }
+
+    /// An integral `c` clamped to the codes.
+    #[inline(always)]
+    fn saturate(&self, c: f64) -> i32 {
         if c >= self.max_code() as f64 {
             self.max_code()
         } else if c <= self.min_code() as f64 {
@@ -89,6 +94,64 @@ impl ConverterScale {
     pub fn at_rail(&self, code: i32) -> bool {
         code >= self.max_code() || code <= self.min_code()
     }
+}
+
+/// [`ConverterScale::quantise`] of `value / gain` with the divisions done once: the same code
+/// for every input, for the simulation's five conversions per period.
+///
+/// The fast path multiplies by the precomputed `1 / (gain lsb)`. Against the reference
+/// `fl(fl(v / gain) / lsb)` its product `p` is off by at most about `5 u |p|` (`u = 2^-53`:
+/// two roundings on each side, one in the precomputed factor), and rounding to the nearest
+/// code can only differ where a half-integer lies between the two. So when `p` is closer than
+/// `2^-48 |p|` (32 times that bound) to a half-integer, the code is taken from the two
+/// divisions instead; a random value lands there with a probability of about `2^-47 |p|`
+/// (1e-10 for a code near the rails of a 16-bit converter).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Quantiser {
+    scale: ConverterScale,
+    gain: f64,
+    /// `1 / (gain * lsb)`, codes per input unit.
+    codes_per_unit: f64,
+}
+
+impl Quantiser {
+    /// Quantiser of `value / gain` on `scale` (`gain` = 1 for a sensor channel). `gain` and
+    /// the scale must be validated (positive, finite).
+    pub fn new(scale: ConverterScale, gain: f64) -> Self {
+        let step = gain * scale.units_per_lsb();
+        let codes_per_unit = 1.0 / step;
+        // The error bound needs a normal `gain lsb` and a finite factor; otherwise (a scale
+        // near the ends of `f64`) NaN sends every value to the divisions.
+        let codes_per_unit = if step.is_normal() && codes_per_unit.is_normal() { codes_per_unit } else { f64::NAN };
+        Self { scale, gain, codes_per_unit }
+    }
+
+    /// `scale.quantise(value / gain)`, the same code for every `value`.
+    #[inline]
+    pub fn quantise(&self, value: f64) -> i32 {
+        if !value.is_finite() {
+            return 0;
+        }
+        let p = value * self.codes_per_unit;
+        if near_half_integer(p) {
+            return self.scale.quantise(value / self.gain); // the definition
+        }
+        self.scale.saturate(round_half_away(p))
+    }
+}
+
+/// `true` when `p` is within `2^-48 |p|` of a half-integer, or `|p| >= 2^52`, or NaN. The
+/// last two are far outside any converter's codes; the divisions give them the reference's
+/// code, which for an input whose `value / gain` overflows is 0 (not finite), not a rail.
+#[inline(always)]
+#[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN must take the divisions too
+fn near_half_integer(p: f64) -> bool {
+    let a = p.abs();
+    if !(a < 4_503_599_627_370_496.0) {
+        return true;
+    }
+    let frac = a - (a as i64 as f64); // exact below 2^52
+    (frac - 0.5).abs() <= a * (1.0 / 281_474_976_710_656.0) // 2^-48
 }
 
 /// `libm::round` (to nearest, halves away from zero) for finite `v`, without the library
@@ -141,6 +204,58 @@ mod tests {
         for v in vals {
             assert_eq!(round_half_away(v), libm::round(v), "v = {v}");
         }
+    }
+
+    #[test]
+    fn quantiser_is_the_two_divisions_code_for_code() {
+        extern crate std;
+        let mut r = crate::rng::SplitMix64::new(9);
+        let (mut checked, mut exact_path, mut product_alone_wrong) = (0usize, 0usize, 0usize);
+        for bits in [2u32, 8, 12, 16, 24] {
+            for fs in [20.0, 10.0, 3.7, 1e-3, 123.456] {
+                for gain in [1.0, 2.0, 0.37, 1e3, 3.0e-5] {
+                    let scale = ConverterScale { bits, full_scale: fs };
+                    let q = Quantiser::new(scale, gain);
+                    let step = gain * scale.units_per_lsb();
+                    let span = 1.2 * fs * gain;
+                    let mut vals =
+                        std::vec![0.0, -0.0, 1e300, -1e300, f64::MAX, f64::MIN_POSITIVE, f64::NAN, f64::INFINITY];
+                    for _ in 0..4_000 {
+                        vals.push((2.0 * r.uniform() - 1.0) * span);
+                    }
+                    // Values whose exact code is a half-integer, and their neighbours a few
+                    // ulps away: where the product and the divisions could round apart.
+                    for _ in 0..400 {
+                        let k = libm::floor((2.0 * r.uniform() - 1.0) * (1u64 << (bits - 1)) as f64);
+                        let h = (k + 0.5) * step;
+                        let mut lo = h;
+                        let mut hi = h;
+                        for _ in 0..6 {
+                            vals.extend([lo, hi]);
+                            lo = f64::from_bits(lo.to_bits() - 1);
+                            hi = f64::from_bits(hi.to_bits() + 1);
+                        }
+                    }
+                    for v in vals {
+                        let want = scale.quantise(v / gain);
+                        assert_eq!(q.quantise(v), want, "bits {bits} fs {fs} gain {gain} v {v:e}");
+                        checked += 1;
+                        exact_path += usize::from(v.is_finite() && near_half_integer(v * q.codes_per_unit));
+                        if v.is_finite() && scale.saturate(round_half_away(v * q.codes_per_unit)) != want {
+                            product_alone_wrong += 1;
+                        }
+                    }
+                }
+            }
+        }
+        // The near-half values must have exercised the divisions' path, and the product
+        // alone (no fallback) must get some of them wrong: the set holds the hard cases.
+        assert!(exact_path > 10_000 && checked > 1_000_000, "{exact_path} of {checked}");
+        assert!(product_alone_wrong > 0, "{product_alone_wrong}");
+        // A degenerate scale (subnormal `gain lsb`) takes the divisions for every value.
+        let tiny = Quantiser::new(ConverterScale { bits: 24, full_scale: 1e-300 }, 1e-20);
+        assert!(tiny.codes_per_unit.is_nan());
+        assert_eq!(tiny.quantise(3e-327), ConverterScale { bits: 24, full_scale: 1e-300 }.quantise(3e-327 / 1e-20));
     }
 
     #[test]

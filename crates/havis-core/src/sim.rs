@@ -16,7 +16,7 @@
 
 use crate::controller::{ControlOutput, Controller};
 use crate::excitation::Excitation;
-use crate::io::{AdcCode, ConverterScale, DacCode};
+use crate::io::{AdcCode, ConverterScale, DacCode, Quantiser};
 use crate::params::{non_negative, positive, ParamError};
 use crate::plant::{Plant, PlantOutputs, SinePlant};
 use crate::rng::SplitMix64;
@@ -61,11 +61,6 @@ impl SensorConfig {
         self.dac.to_units_f64(code.0) * self.amplifier_gain
     }
 
-    /// DAC code for a commanded coil voltage (rounded, saturated at the DAC's rails).
-    pub fn dac_code(&self, coil_v: f32) -> DacCode {
-        DacCode(self.dac.quantise(coil_v as f64 / self.amplifier_gain))
-    }
-
     /// Acceleration in m/s^2 of an ADC code, as the controller sees it.
     pub fn accel_mps2(&self, code: AdcCode) -> f32 {
         self.accel.to_units_f32(code.0)
@@ -84,6 +79,9 @@ pub struct SilRig<P: Plant> {
     plant: P,
     sensors: SensorConfig,
     rng: SplitMix64,
+    /// The ADC's quantiser (gain 1) and the DAC's of coil volts (the amplifier's gain).
+    adc: Quantiser,
+    dac: Quantiser,
     latched: DacCode,
     pending: DacCode,
 }
@@ -92,7 +90,15 @@ impl<P: Plant> SilRig<P> {
     /// Build around a plant.
     pub fn new(plant: P, sensors: SensorConfig) -> Result<Self, ParamError> {
         sensors.validate()?;
-        Ok(Self { plant, rng: SplitMix64::new(sensors.seed), sensors, latched: DacCode(0), pending: DacCode(0) })
+        Ok(Self {
+            plant,
+            rng: SplitMix64::new(sensors.seed),
+            adc: Quantiser::new(sensors.accel, 1.0),
+            dac: Quantiser::new(sensors.dac, sensors.amplifier_gain),
+            sensors,
+            latched: DacCode(0),
+            pending: DacCode(0),
+        })
     }
 
     /// Sample both accelerometers now: `[base, mass]` codes.
@@ -101,7 +107,13 @@ impl<P: Plant> SilRig<P> {
         let s = self.sensors.noise_rms_mps2;
         let n0 = if s > 0.0 { s * self.rng.normal() } else { 0.0 };
         let n1 = if s > 0.0 { s * self.rng.normal() } else { 0.0 };
-        [AdcCode(self.sensors.accel.quantise(o.x0_ddot + n0)), AdcCode(self.sensors.accel.quantise(o.x1_ddot + n1))]
+        [AdcCode(self.adc.quantise(o.x0_ddot + n0)), AdcCode(self.adc.quantise(o.x1_ddot + n1))]
+    }
+
+    /// DAC code for a commanded coil voltage: `sensors.dac.quantise(coil_v / amplifier_gain)`
+    /// (rounded, saturated at the DAC's rails), the same code without the divisions.
+    pub fn dac_code(&self, coil_v: f32) -> DacCode {
+        DacCode(self.dac.quantise(coil_v as f64))
     }
 
     /// Store the command for the next period.
@@ -187,7 +199,7 @@ impl<P: Plant, C: Controller> ClosedLoop<P, C> {
         let adc = self.rig.read_adc();
         let s = &self.rig.sensors;
         let control = self.controller.compute(s.accel_mps2(adc[0]), s.accel_mps2(adc[1]));
-        let dac = s.dac_code(control.v);
+        let dac = self.rig.dac_code(control.v);
         self.rig.write_dac(dac);
         self.controller.learn();
         let v_applied = self.rig.applied_volts();

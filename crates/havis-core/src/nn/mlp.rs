@@ -953,7 +953,7 @@ mod tests {
         for k in 0..6000 {
             let [b, m] = rig.read_adc();
             let o = c.compute(sensors.accel_mps2(b), sensors.accel_mps2(m));
-            rig.write_dac(sensors.dac_code(o.v));
+            rig.write_dac(rig.dac_code(o.v));
             c.learn();
             rig.advance();
             if k > 2000 && k % 50 == 0 {
