@@ -70,7 +70,13 @@ fn a_sudden_change_of_frequency_brings_v_l_back_until_relearned() {
     let one_s_after = t.rms("v_l", ts + 0.8, ts + 1.0);
     println!("V_L rms: before {before:.4}, 0-0.2 s after {just_after:.4}, 0.8-1.0 s after {one_s_after:.4} V");
     assert!(just_after > 3.0 * before, "{just_after} vs {before}");
-    assert!(one_s_after < 0.3 * just_after, "{one_s_after} vs {just_after}");
+    // Relearned: the transient is gone within a second. V_L settles at the 6 Hz level, about
+    // twice the 10 Hz one (the leak's residual depends on the frequency), within 0.2-0.4 s;
+    // one_s_after / just_after measured 0.29-0.33 over seeds 1-12 with either noise generator
+    // (Box-Muller, ziggurat); a network that kept its 10 Hz weights would leave V_L near the
+    // transient's level (ratio near 1). The bound was 0.3, inside that spread (seed 1 passed
+    // with Box-Muller, seeds 5-9, 11 and 12 did not).
+    assert!(one_s_after < 0.5 * just_after, "{one_s_after} vs {just_after}");
 }
 
 #[test]

@@ -129,29 +129,32 @@ impl Quantiser {
     /// `scale.quantise(value / gain)`, the same code for every `value`.
     #[inline]
     pub fn quantise(&self, value: f64) -> i32 {
-        if !value.is_finite() {
-            return 0;
+        match rounded_far_from_half(value * self.codes_per_unit) {
+            Some(c) => c.clamp(self.scale.min_code() as i64, self.scale.max_code() as i64) as i32,
+            None => self.scale.quantise(value / self.gain), // the definition
         }
-        let p = value * self.codes_per_unit;
-        if near_half_integer(p) {
-            return self.scale.quantise(value / self.gain); // the definition
-        }
-        self.scale.saturate(round_half_away(p))
     }
 }
 
-/// `true` when `p` is within `2^-48 |p|` of a half-integer, or `|p| >= 2^52`, or NaN. The
-/// last two are far outside any converter's codes; the divisions give them the reference's
-/// code, which for an input whose `value / gain` overflows is 0 (not finite), not a rail.
+/// `p` rounded to the nearest integer, halves away from zero, when `p` is farther than
+/// `2^-48 |p|` from a half-integer; `None` there and for `|p| >= 2^52` or NaN (a non-finite
+/// value, or a degenerate scale). Those are far outside any converter's codes; the divisions
+/// give them the reference's code, which for a value whose `value / gain` overflows is 0 (not
+/// finite), not a rail.
 #[inline(always)]
 #[allow(clippy::neg_cmp_op_on_partial_ord)] // NaN must take the divisions too
-fn near_half_integer(p: f64) -> bool {
+fn rounded_far_from_half(p: f64) -> Option<i64> {
     let a = p.abs();
     if !(a < 4_503_599_627_370_496.0) {
-        return true;
+        return None;
     }
-    let frac = a - (a as i64 as f64); // exact below 2^52
-    (frac - 0.5).abs() <= a * (1.0 / 281_474_976_710_656.0) // 2^-48
+    let t = a as i64; // exact below 2^52, and so is the remainder
+    let frac = a - t as f64;
+    if (frac - 0.5).abs() <= a * (1.0 / 281_474_976_710_656.0) {
+        return None; // within 2^-48 |p| of a half
+    }
+    let magnitude = t + i64::from(frac > 0.5);
+    Some(if p < 0.0 { -magnitude } else { magnitude })
 }
 
 /// `libm::round` (to nearest, halves away from zero) for finite `v`, without the library
@@ -240,7 +243,8 @@ mod tests {
                         let want = scale.quantise(v / gain);
                         assert_eq!(q.quantise(v), want, "bits {bits} fs {fs} gain {gain} v {v:e}");
                         checked += 1;
-                        exact_path += usize::from(v.is_finite() && near_half_integer(v * q.codes_per_unit));
+                        exact_path +=
+                            usize::from(v.is_finite() && rounded_far_from_half(v * q.codes_per_unit).is_none());
                         if v.is_finite() && scale.saturate(round_half_away(v * q.codes_per_unit)) != want {
                             product_alone_wrong += 1;
                         }
