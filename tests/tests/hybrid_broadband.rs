@@ -5,7 +5,7 @@
 //!   plant: the hybrid's median |H1| in each band (1-3, 3-10, 10-30, 30-50 Hz) at or below the
 //!   best non-adaptive mode's (linear tuned, skyhook, feedforward) and its max |H1| over
 //!   1-50 Hz <= 0.1.
-//! - The stepped-sine sweep: max |T| no worse than the paper's hybrid's 0.196 / 0.189.
+//! - The stepped-sine sweep: max |T| no worse than the paper's hybrid's (0.190 / 0.181 in the README).
 //! - A payload step (+25 % mass mid-run): the mass velocity rms back within 2x of its settled
 //!   value in under 2 s.
 //! - On the drifted plant the learned base law approaches the drifted plant's own
@@ -108,7 +108,7 @@ fn the_stepped_sine_maximum_is_no_worse_than_the_papers_hybrid() {
         };
         let (paper, hybrid) = (max("hybrid-paper"), max("hybrid"));
         println!("{plant}: max |T| hybrid {hybrid:.3}, hybrid-paper {paper:.3}");
-        // The paper's hybrid gives 0.196 / 0.189 (README); the default must not be worse.
+        // The paper's hybrid gives 0.190 / 0.181 (README); the default must not be worse.
         assert!(hybrid <= paper, "{plant}: {hybrid} > {paper}");
     }
 }

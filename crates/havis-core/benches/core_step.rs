@@ -66,7 +66,7 @@ fn closed_loop_period(c: &mut Criterion) {
             .unwrap()
     };
     let mut r = rig();
-    c.bench_function("sil_period/read_adc (plant outputs, 2 Box-Muller draws, 2 ADC codes)", |b| {
+    c.bench_function("sil_period/read_adc (plant outputs, 2 normal draws, 2 ADC codes)", |b| {
         b.iter(|| black_box(r.read_adc()))
     });
     let mut cl = ClosedLoop::new(rig(), Uncontrolled);

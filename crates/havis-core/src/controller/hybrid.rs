@@ -118,8 +118,10 @@ impl HybridConfig {
     ///   sample (8x the step, each pair once every 8 samples; `w2` every sample), 1/8 of the
     ///   per-weight update work, the largest part of a Cortex-M4F step. Isolation unchanged
     ///   within the bounds of `tests/tests/hybrid_closed_loop.rs`: in the reference sweep max
-    ///   |T| 0.197 / 0.189 (nominal / drifted) against 0.196 / 0.189 with every weight
-    ///   stepped, median |T| above 1 Hz the same within 0.1 %, no point more than 7 % apart.
+    ///   |T| 0.190 / 0.181 (nominal / drifted) against 0.190 / 0.180 with every weight
+    ///   stepped, median |T| above 1 Hz within 1.3 %; point by point 0.65-1.16 times, the
+    ///   extremes near 46 Hz where |T| is 0.007 (with the earlier Box-Muller noise 0.197 /
+    ///   0.189 against 0.196 / 0.189, medians within 0.1 %, points within 7 %).
     pub const DEFAULT: Self = Self {
         learning_rate: 0.02,
         weight_max: 32.0,

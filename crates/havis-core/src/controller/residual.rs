@@ -126,7 +126,9 @@ impl ResidualConfig {
     ///   filtered-x step must stay small against one over the path's delay, which grows to
     ///   about 220 samples at 0.5 Hz (the overdamped mass-feedback pole): 4 mu x 220 = 0.44.
     ///   Measured in the stepped-sine sweep (max |T| nominal / drifted): 0.0003
-    ///   gives 0.092 / 0.108, 0.0005 0.092 / 0.107, 0.001 0.172 / 0.349, 0.003 0.32 / 1.14;
+    ///   gives 0.066 / 0.076, 0.0005 0.065 / 0.074, 0.001 0.149 / 0.319, 0.003 0.30 / 0.71
+    ///   (with the earlier Box-Muller noise: 0.092 / 0.108, 0.092 / 0.107, 0.172 / 0.349,
+    ///   0.32 / 1.14);
     ///   under broadband floors 0.0003-0.001 differ by less than 10 % in every band.
     /// - `power_time_s = 0.5`: a few periods of the lowest band (1 Hz), short against the
     ///   settling of an evaluation (30 s).
