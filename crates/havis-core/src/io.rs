@@ -3,7 +3,9 @@
 //! # Design
 //! Raw converter codes are newtypes so that a code is never mistaken for a physical value.
 //! Conversions are `f32` (the controller's type); the scales are built once from the
-//! converter's full-scale range and resolution. Defaults (docs/plant.md):
+//! converter's full-scale range and resolution. [`ConverterScale::quantise`] defines a code;
+//! [`Quantiser`] gives the same code without a division per sample (the simulated rig's five
+//! conversions per period). Defaults (docs/plant.md):
 //! - accelerometer ADC: 16 bit, +/- 20 m/s^2 full scale -> 40 / 65 536 = 6.10e-4 m/s^2 per LSB;
 //! - actuator DAC: 16 bit, +/- 10 V into an amplifier of gain 2 -> 20 / 65 536 = 3.05e-4 V per
 //!   LSB at the DAC, 6.10e-4 V per LSB at the coil.

@@ -9,7 +9,7 @@
 //! the paper's hybrid on the host; a ziggurat sample takes one 64-bit draw, a product and a
 //! comparison 98.5 % of the time.
 
-mod ziggurat;
+pub mod ziggurat;
 
 /// SplitMix64 generator.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -14,8 +14,7 @@
 
 /// Start of the tail, the right edge of the base layer's rectangle.
 pub const R: f64 = 3.654_152_885_361_009;
-/// Area of each layer (the tables' derivation; only the tests read it).
-#[cfg_attr(not(test), allow(dead_code))]
+/// Area of each layer (the tables' derivation).
 pub const V: f64 = 0.004_928_673_233_99;
 
 /// Layer edges, decreasing: `X[0] = V / f(R)`, `X[1] = R`, ..., `X[256] = 0`.
