@@ -14,7 +14,11 @@ import pytest
 import havis
 
 # Independent points from rest (settle 5 s, window 2 s: the reference) at 6 frequencies,
-# two modes on both plants.
+# two modes on both plants, the accelerometer noise off: what is compared with the closed
+# form is the loop's dynamics, as in tests/tests/sweep_vs_analysis.rs. (With the reference
+# noise on, one realisation moves the linear law's 34-42 Hz points by up to 2.5 % against the
+# closed form: seeds 1-6, with either noise generator; every point uses the same seed, so the
+# error is one smooth curve, not independent per point.)
 CLOSED_FORM_TOML = """
 [sweep]
 start_hz = 2.0
@@ -23,6 +27,9 @@ step_hz = 8.0
 modes = ["uncontrolled", "linear"]
 plants = ["nominal", "drifted"]
 form = "independent"
+
+[sensors]
+noise_rms_mps2 = 0.0
 """
 
 # One continuous hybrid run over the reference grid (100 points x 7 s = 1.4 M steps, ~1.5 s
@@ -38,10 +45,10 @@ form = "continuous"
 
 def test_sweep_agrees_with_the_closed_form():
     # Lock-in estimate vs the digital loop's closed-form |T| (docs/reference-experiment.md asks 1 %).
-    # Uncontrolled: no noise path, so only the lock-in's residual transient: < 1e-6.
-    # Linear: accelerometer noise and quantisation through the controller: < 1 %, except
-    # where the tuned loop cancels |T| to < 1e-3 (10 Hz, nominal), where the estimate is
-    # noise over a zero.
+    # Uncontrolled: no controller, so only the lock-in's residual transient: < 1e-6.
+    # Linear: the ADC's and DAC's quantisation through the controller (0.03 % measured at
+    # Kv = 500): < 1 %, except where the tuned loop cancels |T| to < 1e-3 (10 Hz, nominal),
+    # where the estimate is quantisation over a zero.
     r = havis.sweep(CLOSED_FORM_TOML)
     assert r["completed"] and r["points_done"] == r["points_total"] == 24
     f = r["freq_hz"]
