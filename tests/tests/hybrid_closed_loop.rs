@@ -77,6 +77,9 @@ fn a_sudden_change_of_frequency_brings_v_l_back_until_relearned() {
     // transient's level (ratio near 1). The bound was 0.3, inside that spread (seed 1 passed
     // with Box-Muller, seeds 5-9, 11 and 12 did not).
     assert!(one_s_after < 0.5 * just_after, "{one_s_after} vs {just_after}");
+    // And back near the level before the step: one_s_after / before measured 2.1-2.4 over
+    // seeds 1-12 (ziggurat noise; the 6 Hz residual), against 6.8-7.8 just after.
+    assert!(one_s_after < 3.0 * before, "{one_s_after} vs {before}");
 }
 
 #[test]

@@ -107,7 +107,7 @@ impl ConverterScale {
 /// code can only differ where a half-integer lies between the two. So when `p` is closer than
 /// `2^-48 |p|` (32 times that bound) to a half-integer, the code is taken from the two
 /// divisions instead; a random value lands there with a probability of about `2^-47 |p|`
-/// (1e-10 for a code near the rails of a 16-bit converter).
+/// (2e-10 for a code near the rails of a 16-bit converter).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Quantiser {
     scale: ConverterScale,
@@ -259,9 +259,12 @@ mod tests {
         assert!(exact_path > 10_000 && checked > 1_000_000, "{exact_path} of {checked}");
         assert!(product_alone_wrong > 0, "{product_alone_wrong}");
         // A degenerate scale (subnormal `gain lsb`) takes the divisions for every value.
-        let tiny = Quantiser::new(ConverterScale { bits: 24, full_scale: 1e-300 }, 1e-20);
+        let tiny_scale = ConverterScale { bits: 24, full_scale: 1e-300 };
+        let tiny = Quantiser::new(tiny_scale, 1e-20);
         assert!(tiny.codes_per_unit.is_nan());
-        assert_eq!(tiny.quantise(3e-327), ConverterScale { bits: 24, full_scale: 1e-300 }.quantise(3e-327 / 1e-20));
+        for v in [0.0, 5e-324, 1e-318, 3e-311, -3e-311, 1e-300] {
+            assert_eq!(tiny.quantise(v), tiny_scale.quantise(v / 1e-20), "v {v:e}");
+        }
     }
 
     #[test]
