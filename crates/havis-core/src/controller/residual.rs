@@ -50,8 +50,8 @@
 //! the command is clipped (anti-windup); a [`DivergenceGuard`] turns a path stuck at the
 //! limit into a fault, and after `max_divergences` the adaptive part stays off until reset.
 //!
-//! Cost on the Cortex-M4F (QEMU `-icount`): 850 instructions per step with the adaptive part
-//! on, 663 before; 776 bytes of state.
+//! Cost on the Cortex-M4F (QEMU `-icount`, `havis-qemu-bench`): 861 instructions per step
+//! with the adaptive part on, 676 before; 776 bytes of state.
 
 use crate::analysis::digital::LoopPlant;
 use crate::conditioning::{idx, Chain, ConditionerCoeffs, Section};

@@ -54,7 +54,8 @@
 //! times that ([`forward_error_bound`], checked against an `f64` model in the tests). The
 //! bound is a worst case (every rounding the same way): on random networks the error
 //! reaches 2-7 % of it; on the reference hybrid after its takeover the error is at most
-//! 0.29 mV (the bound 4.7 mV), below the DAC's step of 0.61 mV at the coil.
+//! 0.36 mV (the bound 4.7 mV; 0.29 mV with the earlier Box-Muller sensor noise), below the
+//! DAC's step of 0.61 mV at the coil.
 
 /// Fraction bits of a quantised input: inputs are bounded at `+/-16 = 2^4`, so
 /// `15 - 4 = 11`.

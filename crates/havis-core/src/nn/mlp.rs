@@ -16,7 +16,7 @@
 //! The learning step moves `f32` master weights (its steps are far below a q15 step); the
 //! forward pass reads their q15 copy, each row with its own scale, which the learning step
 //! quantises again for the rows it moved ([`crate::nn::fixed`], which also bounds the
-//! difference to the exact network: at the reference, 0.3 mV measured and 4.7 mV worst case
+//! difference to the exact network: at the reference, 0.36 mV measured and 4.7 mV worst case
 //! against a DAC step of 0.61 mV and 0.95 V rms of output). The gradient is the `f32`
 //! network's, taken at the activations of the forward pass that ran (tested against
 //! finite differences of the network the forward pass computes).
