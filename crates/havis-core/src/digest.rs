@@ -120,11 +120,15 @@ impl<const MAX_TAPS: usize> DigestState for FxlmsController<MAX_TAPS> {
     }
 }
 
-/// The default hybrid's learned state: its four weights.
+/// The default hybrid's learned state: the filtered-x learner's four weights and the base
+/// gains the law runs with (the indirect adaptation's estimate).
 impl DigestState for ResidualHybrid {
     fn digest_state(&self, h: &mut Fnv1a64) {
         for &w in self.weights() {
             h.write_f32(w);
+        }
+        for g in self.base_gains() {
+            h.write_f32(g);
         }
     }
 }

@@ -12,7 +12,7 @@
 //!
 //! Every [`Mode`] has its controller in the same rig and plan ([`mode_controller`]):
 //! `hybrid-paper` is the reference controller itself; `hybrid` (the default hybrid) is
-//! [`residual_controller`]; `linear` is [`linear_controller`];
+//! [`residual_controller`] (`hybrid-fixed` the same without adaptation); `linear` is [`linear_controller`];
 //! `skyhook` is `SkyhookConfig::DEFAULT` (Kv = 1000); `feedforward` is [`REFERENCE_GAINS`]
 //! with the base gains of `ModelFeedforward` on `PlantParams::REFERENCE`; `fxlms` is
 //! `FxlmsConfig::DEFAULT` (64 taps, on at 1 s like the hybrid) beside [`REFERENCE_GAINS`], its
@@ -28,7 +28,7 @@ use crate::controller::fxlms::{FxlmsConfig, FxlmsController, ReferenceFxlms};
 use crate::controller::gains::Gains;
 use crate::controller::hybrid::{HybridConfig, HybridController, ReferenceHybrid};
 use crate::controller::linear::LinearLoop;
-use crate::controller::residual::{ResidualConfig, ResidualHybrid};
+use crate::controller::residual::{Adaptation, ResidualConfig, ResidualHybrid};
 use crate::controller::skyhook::{Skyhook, SkyhookConfig};
 use crate::controller::{ControlOutput, Controller, Mode, Uncontrolled};
 use crate::excitation::Excitation;
@@ -132,9 +132,15 @@ pub fn fxlms_controller<const MAX_TAPS: usize>(fs_hz: f64) -> Result<FxlmsContro
 /// `ResidualConfig::DEFAULT`: the feedforward law of [`REFERENCE_GAINS`]' mass terms on the
 /// reference plant model, the adaptive residual's path from the same 1-DOF model.
 pub fn residual_controller(fs_hz: f64) -> Result<ResidualHybrid, ParamError> {
+    residual_controller_with(fs_hz, ResidualConfig::DEFAULT.adaptation)
+}
+
+/// [`residual_controller`] with another adaptation (`Adaptation::Off`: the `hybrid-fixed`
+/// mode).
+pub fn residual_controller_with(fs_hz: f64, adaptation: Adaptation) -> Result<ResidualHybrid, ParamError> {
     let coeffs = ConditionerConfig::at_rate(fs_hz).coefficients()?;
     let p = PlantParams::REFERENCE;
-    let rc = ResidualConfig { voltage_limit_v: p.voltage_limit_v as f32, ..ResidualConfig::DEFAULT };
+    let rc = ResidualConfig { voltage_limit_v: p.voltage_limit_v as f32, adaptation, ..ResidualConfig::DEFAULT };
     ResidualHybrid::new(&rc, coeffs, &REFERENCE_GAINS, &p, &LoopPlant::OneDof(p))
 }
 
@@ -156,7 +162,7 @@ pub enum ModeController {
     Fxlms(ReferenceFxlms),
     /// [`reference_controller`]: the paper's hybrid.
     HybridPaper(ReferenceController),
-    /// [`residual_controller`]: the default hybrid.
+    /// [`residual_controller`]: the default hybrid (and, without adaptation, `hybrid-fixed`).
     Hybrid(ResidualHybrid),
 }
 
@@ -170,6 +176,7 @@ pub fn mode_controller(mode: Mode, fs_hz: f64) -> Result<ModeController, ParamEr
         Mode::Fxlms => ModeController::Fxlms(fxlms_controller(fs_hz)?),
         Mode::HybridPaper => ModeController::HybridPaper(reference_controller(fs_hz)?),
         Mode::Hybrid => ModeController::Hybrid(residual_controller(fs_hz)?),
+        Mode::HybridFixed => ModeController::Hybrid(residual_controller_with(fs_hz, Adaptation::Off)?),
     })
 }
 

@@ -208,16 +208,18 @@ fn plant(setup: &Setup, p: &PlantParams, e: Excitation) -> Result<AnyPlant, Erro
     })
 }
 
-/// A fresh closed loop of the nominal controller on the drawn plant.
+/// A fresh closed loop on the drawn plant of the controller designed on the `[design]` model
+/// (`design`, [`Setup::design_for`] of the drawn plant).
 fn closed_loop(
     setup: &Setup,
+    design: &Setup,
     mode: Mode,
     p: &PlantParams,
     sensors: SensorConfig,
     e: Excitation,
 ) -> Result<AnyLoop, Error> {
     let rig = SilRig::new(plant(setup, p, e)?, sensors).map_err(Error::param("sensors."))?;
-    Ok(ClosedLoop::new(rig, setup.controller(mode)?))
+    Ok(ClosedLoop::new(rig, design.controller(mode)?))
 }
 
 /// Settle, then lock in over whole periods (as the sweep does): `(|T|, steps)`.
@@ -272,7 +274,11 @@ pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Error
     let sensors = SensorConfig { noise_rms_mps2: noise, ..setup.sensors };
     let freqs = &scn.uncertainty.freq_hz;
     let mut faults = 0u32;
-    let built = |f: f64| closed_loop(setup, mode, &p, sensors, setup.excitation(f));
+    let design = match setup.design_for(&p) {
+        Ok(d) => d,
+        Err(e) => return Ok(refused(run, crate::error::chain(&e))),
+    };
+    let built = |f: f64| closed_loop(setup, &design, mode, &p, sensors, setup.excitation(f));
     match scn.sweep.form {
         SweepForm::Continuous => {
             let mut cl = match built(freqs[0]) {

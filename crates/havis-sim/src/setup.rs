@@ -17,7 +17,7 @@ use havis_core::controller::fxlms::{FxlmsConfig, ReferenceFxlms};
 use havis_core::controller::gains::Gains;
 use havis_core::controller::hybrid::{HybridConfig, ReferenceHybrid};
 use havis_core::controller::linear::LinearLoop;
-use havis_core::controller::residual::{ResidualConfig, ResidualHybrid};
+use havis_core::controller::residual::{Adaptation, ResidualConfig, ResidualHybrid};
 use havis_core::controller::skyhook::{Skyhook, SkyhookConfig};
 use havis_core::controller::{ControlOutput, Controller, Uncontrolled};
 use havis_core::excitation::{Excitation, START_PHASE_RAD};
@@ -25,9 +25,12 @@ use havis_core::plant::driven::DrivenPlant;
 use havis_core::plant::{linear::LinearPlant, nonlinear::NonlinearPlant, rig::RigPlant, AnyPlant};
 use havis_core::sim::{ClosedLoop, SensorConfig, SilRig};
 
-use crate::config::{GainsSpec, LinearLaw, Mode, PlantModel, PlantVariant, Scenario};
+use crate::config::{
+    read_model_file, Design, DesignModel, GainsSpec, LinearLaw, Mode, Plant, PlantModel, PlantVariant, Scenario,
+};
 use crate::tuning::{tune, TunedGains};
 use crate::Error;
+use havis_core::params::PlantParams;
 
 /// The plant for the closed-form analysis of the digital loop: the rig when the scenario
 /// simulates the rig, else the 1-DOF model (the nonlinear plant's linearisation).
@@ -127,6 +130,19 @@ pub struct Setup {
     /// The controllers' plant model (nominal, of the configured kind): the fxlms mode's
     /// secondary path is computed on it.
     pub model: LoopPlant,
+    /// What the controllers are designed on when `[design] model` is not `"nominal"`.
+    design: DesignSetups,
+}
+
+/// The setups of `[design]` (see [`crate::config::Design`]).
+#[derive(Clone, Debug)]
+enum DesignSetups {
+    /// Every controller on the scenario's `[plant]`.
+    Nominal,
+    /// On the simulated plant: the drifted one resolved once, any other on demand.
+    Truth(Box<Setup>),
+    /// On a model file's `[plant]`, whatever is simulated.
+    File(Box<Setup>),
 }
 
 impl Setup {
@@ -169,7 +185,66 @@ impl Setup {
             fxlms,
             residual,
             model: loop_plant(scenario, nominal),
+            design: match &scenario.design.model {
+                DesignModel::Nominal => DesignSetups::Nominal,
+                DesignModel::Truth => {
+                    let p = scenario.plant.params_for(PlantVariant::Drifted);
+                    DesignSetups::Truth(Box::new(Self::designed(
+                        scenario,
+                        Plant { params: p, ..scenario.plant.clone() },
+                    )?))
+                }
+                DesignModel::File(path) => {
+                    let plant = read_model_file(std::path::Path::new(path)).map_err(Error::Config)?;
+                    DesignSetups::File(Box::new(Self::designed(scenario, plant)?))
+                }
+            },
         })
+    }
+
+    /// The setup of `scenario` with `plant` as its `[plant]` and the nominal design.
+    fn designed(scenario: &Scenario, plant: Plant) -> Result<Self, Error> {
+        let mut s = scenario.clone();
+        s.plant = plant;
+        s.design = Design::default();
+        Self::new(&s)
+    }
+
+    /// The design model's name (`"nominal"`, `"truth"` or the model file's path).
+    pub fn design_name(&self) -> &str {
+        self.scenario.design.model.as_str()
+    }
+
+    /// The setup whose controllers run on the simulated plant `truth`: this one for the
+    /// nominal design, the model file's, or one designed on `truth` itself.
+    pub fn design_for(&self, truth: &PlantParams) -> Result<std::borrow::Cow<'_, Setup>, Error> {
+        use std::borrow::Cow;
+        Ok(match &self.design {
+            DesignSetups::Nominal => Cow::Borrowed(self),
+            DesignSetups::File(s) => Cow::Borrowed(s.as_ref()),
+            DesignSetups::Truth(drifted) => {
+                if *truth == self.scenario.plant.params() {
+                    Cow::Borrowed(self)
+                } else if *truth == drifted.scenario.plant.params() {
+                    Cow::Borrowed(drifted.as_ref())
+                } else {
+                    Cow::Owned(Self::designed(&self.scenario, Plant { params: *truth, ..self.scenario.plant.clone() })?)
+                }
+            }
+        })
+    }
+
+    /// A fresh controller for a mode on the simulated plant `truth`, designed on the
+    /// `[design]` model ([`Setup::design_for`]).
+    pub fn controller_on(&self, mode: Mode, truth: &PlantParams) -> Result<AnyController, Error> {
+        self.design_for(truth)?.controller(mode)
+    }
+
+    /// This setup with another design model (the oracle's: `DesignModel::Truth`).
+    pub fn with_design(&self, model: DesignModel) -> Result<Self, Error> {
+        let mut s = self.scenario.clone();
+        s.design = Design { model };
+        Self::new(&s)
     }
 
     /// The reference excitation of the sweep at `freq_hz` (its amplitude rule, starting at
@@ -217,9 +292,13 @@ impl Setup {
                 ReferenceHybrid::new(&self.hybrid, self.coeffs, &self.hybrid_gains)
                     .map_err(Error::param("controller.network."))?,
             )),
-            Mode::Hybrid => AnyController::Hybrid(Box::new(
+            Mode::Hybrid | Mode::HybridFixed => AnyController::Hybrid(Box::new(
                 ResidualHybrid::new(
-                    &self.residual,
+                    &if mode == Mode::HybridFixed {
+                        ResidualConfig { adaptation: Adaptation::Off, ..self.residual }
+                    } else {
+                        self.residual
+                    },
                     self.coeffs,
                     &self.fxlms_gains,
                     &self.scenario.plant.params(),
@@ -233,7 +312,7 @@ impl Setup {
     /// A fresh closed loop.
     pub fn closed_loop(&self, mode: Mode, variant: PlantVariant, e: Excitation) -> Result<AnyLoop, Error> {
         let rig = SilRig::new(self.plant(variant, e)?, self.sensors).map_err(Error::param("sensors."))?;
-        Ok(ClosedLoop::new(rig, self.controller(mode)?))
+        Ok(ClosedLoop::new(rig, self.controller_on(mode, &self.scenario.plant.params_for(variant))?))
     }
 
     /// A fresh plant of the configured model driven by a base-acceleration `source` built for
@@ -269,7 +348,7 @@ impl Setup {
         sensors: SensorConfig,
     ) -> Result<ClosedLoop<DrivenPlant<S>, AnyController>, Error> {
         let rig = SilRig::new(self.driven_plant(variant, source)?, sensors).map_err(Error::param("sensors."))?;
-        Ok(ClosedLoop::new(rig, self.controller(mode)?))
+        Ok(ClosedLoop::new(rig, self.controller_on(mode, &self.scenario.plant.params_for(variant))?))
     }
 
     /// A line for every (controller, plant variant) whose linear loop is unstable at the

@@ -125,7 +125,7 @@ pub fn mode_gains(setup: &Setup, mode: Mode) -> Gains {
         Mode::Feedforward => setup.feedforward_gains,
         Mode::Fxlms => setup.fxlms_gains,
         Mode::HybridPaper => setup.hybrid_gains,
-        Mode::Hybrid => setup.feedforward_gains,
+        Mode::Hybrid | Mode::HybridFixed => setup.feedforward_gains,
     }
 }
 

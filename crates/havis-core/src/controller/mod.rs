@@ -14,6 +14,7 @@
 //! [`fxlms`] (an adaptive FIR on the base acceleration, filtered-x LMS). [`Mode`] names them.
 
 pub mod feedforward;
+pub mod ff_estimator;
 pub mod front_end;
 pub mod fxlms;
 pub mod gains;
@@ -81,15 +82,19 @@ pub enum Mode {
     /// The paper's hybrid (section 3): the linear law plus the tanh network on the delay line,
     /// trained online from the law's output.
     HybridPaper,
-    /// The default hybrid: the model's feedforward law plus an adaptive network on the base
-    /// references that learns what the model misses (filtered-x NLMS on the payload's
-    /// acceleration).
+    /// The default hybrid: the model's feedforward law, compensated for the conditioner and
+    /// the command delay, with its base gains re-estimated online from the coil voltage and
+    /// the accelerations (indirect adaptation).
     Hybrid,
+    /// The default hybrid's compensated fixed law alone (no adaptation): the controller for a
+    /// well-identified plant, and, designed on the simulated plant (`[design] model =
+    /// "truth"`), the oracle every adaptive mode is measured against.
+    HybridFixed,
 }
 
 impl Mode {
     /// Every mode, in the order reports list them.
-    pub const ALL: [Mode; 7] = [
+    pub const ALL: [Mode; 8] = [
         Mode::Uncontrolled,
         Mode::Linear,
         Mode::Skyhook,
@@ -97,6 +102,7 @@ impl Mode {
         Mode::Fxlms,
         Mode::HybridPaper,
         Mode::Hybrid,
+        Mode::HybridFixed,
     ];
 
     /// The name in scenarios, on the command line, in Python and in logs (`"hybrid"`).
@@ -109,6 +115,7 @@ impl Mode {
             Mode::Fxlms => "fxlms",
             Mode::HybridPaper => "hybrid-paper",
             Mode::Hybrid => "hybrid",
+            Mode::HybridFixed => "hybrid-fixed",
         }
     }
 
@@ -121,7 +128,8 @@ impl Mode {
             Mode::Feedforward => "mass feedback plus the model's base feedforward nulling eq. (24)'s numerator",
             Mode::Fxlms => "mass feedback plus an adaptive FIR on the base acceleration (filtered-x LMS)",
             Mode::HybridPaper => "the paper's hybrid: linear law plus the tanh network trained online from its output",
-            Mode::Hybrid => "model feedforward plus an adaptive network learning what the model misses",
+            Mode::Hybrid => "the compensated model feedforward with its base gains re-estimated online (self-tuning)",
+            Mode::HybridFixed => "the default hybrid's compensated feedforward law alone, no adaptation",
         }
     }
 

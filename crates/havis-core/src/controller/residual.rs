@@ -56,6 +56,7 @@
 use crate::analysis::digital::LoopPlant;
 use crate::conditioning::{idx, Chain, ConditionerCoeffs, Section};
 use crate::controller::feedforward::ModelFeedforward;
+use crate::controller::ff_estimator::{EstimatorConfig, FeedforwardEstimator, GAINS};
 use crate::controller::front_end::{DivergenceGuard, FrontEnd};
 use crate::controller::gains::Gains;
 use crate::controller::linear::saturate;
@@ -88,10 +89,43 @@ pub const COMMAND_DELAY_SAMPLES: f64 = 1.5;
 /// 0.5 Hz, the sweep's lowest point, the weighting is still 0.54.
 pub const WEIGHTING_CORNER_HZ: f64 = 0.1;
 
+/// How the default hybrid adapts its law.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "kebab-case"))]
+pub enum Adaptation {
+    /// Indirect (self-tuning): the base gains re-estimated online from the coil voltage and
+    /// the accelerations ([`crate::controller::ff_estimator`]), the compensated law
+    /// re-designed from them. The default.
+    Indirect,
+    /// Four filtered-x NLMS weights on the base references (the earlier default): kept for
+    /// the ablation.
+    FilteredX,
+    /// None: the compensated fixed law alone (the `hybrid-fixed` mode).
+    Off,
+}
+
+impl Adaptation {
+    /// Every kind, in the order the docs list them.
+    pub const ALL: [Adaptation; 3] = [Adaptation::Indirect, Adaptation::FilteredX, Adaptation::Off];
+
+    /// The scenario name (`"indirect"`, `"filtered-x"`, `"off"`).
+    pub const fn as_str(&self) -> &'static str {
+        match self {
+            Adaptation::Indirect => "indirect",
+            Adaptation::FilteredX => "filtered-x",
+            Adaptation::Off => "off",
+        }
+    }
+}
+
 /// Configuration of the adaptive part and its timing (the fixed law has its mass gains and
 /// the plant model; the conditioning its coefficients).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ResidualConfig {
+    /// How the law adapts (the fields below `estimator` are the filtered-x learner's).
+    pub adaptation: Adaptation,
+    /// The indirect adaptation's estimator.
+    pub estimator: EstimatorConfig,
     /// Normalised step `mu` per reference, `(0, 0.1]`.
     pub step_size: f32,
     /// Time constant of the reference power estimates `P_j`, s, `[0.001, 60]`.
@@ -143,6 +177,8 @@ impl ResidualConfig {
     ///   weighs the low bands); with the acceleration alone the nominal plant lost 2x at
     ///   3-10 Hz under VC-A; with 5 Hz (15 Hz was close) every band wins on both floors.
     pub const DEFAULT: Self = Self {
+        adaptation: Adaptation::Indirect,
+        estimator: EstimatorConfig::DEFAULT,
         step_size: 0.0005,
         power_time_s: 0.5,
         weight_max_v: 100.0,
@@ -186,6 +222,8 @@ impl ResidualConfig {
         // <= 3600 s * 1e6 Hz = 3.6e9 < u32::MAX: the casts cannot saturate.
         let samples = |s: f32| libm::round(s as f64 * fs_hz) as u32;
         Ok(ResidualParams {
+            adaptation: self.adaptation,
+            estimator: self.estimator,
             step_size: self.step_size,
             power_alpha: (1.0 - libm::exp(-1.0 / (self.power_time_s as f64 * fs_hz))) as f32,
             weight_max_v: self.weight_max_v,
@@ -212,6 +250,8 @@ impl Default for ResidualConfig {
 /// one.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ResidualParams {
+    adaptation: Adaptation,
+    estimator: EstimatorConfig,
     step_size: f32,
     power_alpha: f32,
     weight_max_v: f32,
@@ -235,6 +275,10 @@ impl ResidualParams {
     /// Fixed-law-only samples after a fault.
     pub fn hold_off_samples(&self) -> u32 {
         self.hold_off_samples
+    }
+    /// How the law adapts.
+    pub fn adaptation(&self) -> Adaptation {
+        self.adaptation
     }
 }
 
@@ -301,6 +345,14 @@ pub struct ResidualHybrid {
     guard: DivergenceGuard,
     divergences: u32,
     pending_error: Option<f32>,
+    /// The indirect adaptation: the estimator, the model's `[Kab, Kvb, Kpb]`, the gains'
+    /// current deviations (volts per unit), and this period's `(a0, a1, command, accumulate)`.
+    estimator: FeedforwardEstimator,
+    model_gains: [f32; GAINS],
+    gain_changes: [f32; GAINS],
+    pending_estimate: Option<(f32, f32, f32, bool)>,
+    /// `[d, 2 wc, 4 wc]`: the delay and the corner compensation of the re-designed law.
+    compensation: [f32; 3],
 }
 
 impl ResidualHybrid {
@@ -360,7 +412,19 @@ impl ResidualHybrid {
         let wc = coeffs.integrator_corner_rad_s();
         let correction =
             [(-2.0 * wc * model_gains.kvb) as f32, (-4.0 * wc * model_gains.kpb) as f32, (-d * model_gains.kab) as f32];
+        let (l, r, ke) = (model.inductance_h, model.resistance_ohm, model.force_constant_n_per_a);
+        let estimator = FeedforwardEstimator::new(
+            cfg.estimator.validate(fs)?,
+            [model_gains.kab, model_gains.kvb, model_gains.kpb],
+            [l * model.mass_kg / ke, r * model.mass_kg / ke],
+            crate::controller::ff_estimator::alias_correction(model, fs),
+        )?;
         Ok(Self {
+            estimator,
+            model_gains: [model_gains.kab as f32, model_gains.kvb as f32, model_gains.kpb as f32],
+            gain_changes: [0.0; GAINS],
+            pending_estimate: None,
+            compensation: [d as f32, (2.0 * wc) as f32, (4.0 * wc) as f32],
             correction,
             weighting,
             error_hp: [0.0; 2],
@@ -397,9 +461,21 @@ impl ResidualHybrid {
         &self.params
     }
 
-    /// The adaptive weights, volts per reference amplitude, [`REFERENCE_NAMES`] order.
+    /// The adaptive weights, volts per reference amplitude, [`REFERENCE_NAMES`] order
+    /// (the filtered-x learner's; zero with the other adaptations).
     pub fn weights(&self) -> &[f32; REFERENCES] {
         &self.weights
+    }
+
+    /// The base gains `[Kab, Kvb, Kpb]` the law runs with now (the model's, plus the
+    /// indirect adaptation's estimate once it is on).
+    pub fn base_gains(&self) -> [f32; GAINS] {
+        core::array::from_fn(|j| self.model_gains[j] + self.gain_changes[j])
+    }
+
+    /// The indirect adaptation's estimator.
+    pub fn estimator(&self) -> &FeedforwardEstimator {
+        &self.estimator
     }
 
     /// The weights, mutable (fault injection in tests).
@@ -436,6 +512,9 @@ impl ResidualHybrid {
         self.power = [0.0; REFERENCES];
         self.guard.clear();
         self.pending_error = None;
+        self.estimator.reset();
+        self.gain_changes = [0.0; GAINS];
+        self.pending_estimate = None;
     }
 
     fn fault(&mut self) {
@@ -447,6 +526,7 @@ impl ResidualHybrid {
 impl Controller for ResidualHybrid {
     fn compute(&mut self, acc_base_mps2: f32, acc_mass_mps2: f32) -> ControlOutput {
         self.pending_error = None;
+        self.pending_estimate = None;
         let adaptive = self.divergences < self.params.max_divergences;
         let Some(c) = self.front.step(acc_base_mps2, acc_mass_mps2) else {
             self.restart();
@@ -465,9 +545,35 @@ impl Controller for ResidualHybrid {
             self.fault();
             return self.front.zero_output();
         }
+        let fixed = ControlOutput { v_l, v_n: 0.0, v: saturate(v_l, lim), faults: self.front.faults() };
+        match self.params.adaptation {
+            Adaptation::Off => return fixed,
+            Adaptation::Indirect => {
+                let on = c.active && adaptive;
+                let y = if on {
+                    // The re-designed law's change: -(dKab Phi_a + dKvb Phi_v + dKpb Phi_p),
+                    // each gain with the delay and corner compensation of the fixed law.
+                    let [d, wc2, wc4] = self.compensation;
+                    let phi_a = s[idx::X0_DDOT] + d * jerk;
+                    let phi_v = s[idx::X0_DOT] + d * s[idx::X0_DDOT] + wc2 * s[idx::X0];
+                    let phi_p = s[idx::X0] + d * s[idx::X0_DOT] + wc4 * x_int;
+                    let [ga, gv, gp] = self.gain_changes;
+                    (-(ga * phi_a + gv * phi_v + gp * phi_p)).clamp(-lim, lim)
+                } else {
+                    0.0
+                };
+                if !y.is_finite() {
+                    self.fault();
+                    return ControlOutput { faults: self.front.faults(), ..fixed };
+                }
+                let v = saturate(v_l + y, lim);
+                self.pending_estimate = Some((acc_base_mps2, acc_mass_mps2, v, on));
+                return ControlOutput { v_l, v_n: y, v, faults: self.front.faults() };
+            }
+            Adaptation::FilteredX => {}
+        }
         let ah = weigh(&self.weighting, &mut self.base_hp, acc_base_mps2);
         let r = self.reference.step(&self.coeffs, ah);
-        let fixed = ControlOutput { v_l, v_n: 0.0, v: saturate(v_l, lim), faults: self.front.faults() };
         let sa = self.path.step(acc_base_mps2);
         // H_v of the path's output: the conditioner's velocity sections (high-pass, leaky
         // integrator), without the displacement a whole chain would also compute.
@@ -513,6 +619,15 @@ impl Controller for ResidualHybrid {
     }
 
     fn learn(&mut self) {
+        if let Some((a0, a1, v, on)) = self.pending_estimate.take() {
+            if self.estimator.step(a0, a1, v, on) {
+                let d = self.estimator.deviation();
+                self.gain_changes = core::array::from_fn(|j| self.model_gains[j] * d[j]);
+            } else {
+                self.fault();
+            }
+            return;
+        }
         let Some(e) = self.pending_error.take() else { return };
         let p = self.params;
         let mut next = self.weights;
@@ -618,9 +733,12 @@ mod tests {
         }
     }
 
+    /// The filtered-x learner (the ablation's): its weights.
+    const FILTERED_X: ResidualConfig = ResidualConfig { adaptation: Adaptation::FilteredX, ..ResidualConfig::DEFAULT };
+
     #[test]
     fn fixed_law_alone_until_the_start_then_the_weights_move() {
-        let cfg = ResidualConfig { start_s: 0.5, ..ResidualConfig::DEFAULT };
+        let cfg = ResidualConfig { start_s: 0.5, ..FILTERED_X };
         let mut c = controller(&cfg);
         let start = c.params().start_samples() as u64;
         for k in 0..2 * start {
@@ -641,7 +759,7 @@ mod tests {
 
     #[test]
     fn non_finite_inputs_are_faults_with_a_hold_off_and_cleared_weights() {
-        let cfg = ResidualConfig { start_s: 0.0, hold_off_s: 0.01, ..ResidualConfig::DEFAULT };
+        let cfg = ResidualConfig { start_s: 0.0, hold_off_s: 0.01, ..FILTERED_X };
         let mut c = controller(&cfg);
         for k in 0..200 {
             let a0 = -0.1 * libm::cos(2.0 * PI * 5.0 * k as f64 / FS) as f32;

@@ -13,6 +13,7 @@
 //!   adds the section prefix.
 
 mod base_motion;
+mod design;
 mod error;
 mod locate;
 mod plant;
@@ -21,6 +22,7 @@ mod uncertainty;
 mod validate;
 
 pub use base_motion::{vc_level_mps, Evaluate, Excitation, SensorPreset, Tone, VC_CLASSES};
+pub use design::{read_model_file, Design, DesignModel};
 pub use error::ConfigError;
 pub use locate::{key_path_at, span_of_key};
 pub use plant::Plant;

@@ -9,9 +9,11 @@
 use core::fmt;
 
 use havis_core::conditioning::ConditionerConfig;
+use havis_core::controller::ff_estimator::EstimatorConfig;
 use havis_core::controller::fxlms::FxlmsConfig;
 use havis_core::controller::gains::Gains;
 use havis_core::controller::hybrid::HybridConfig;
+pub use havis_core::controller::residual::Adaptation;
 use havis_core::controller::residual::ResidualConfig;
 use havis_core::controller::skyhook::SkyhookConfig;
 pub use havis_core::controller::Mode;
@@ -32,6 +34,8 @@ pub struct Scenario {
     pub sweep: Sweep,
     /// `[plant]` (and `[plant.base]`).
     pub plant: super::Plant,
+    /// `[design]`: the model the model-based laws are designed on.
+    pub design: super::Design,
     /// `[sensors]`.
     pub sensors: Sensors,
     /// `[controller]` (`.gains`, `.conditioning`, `.network`).
@@ -56,6 +60,7 @@ impl Default for Scenario {
             sampling: Sampling::default(),
             sweep: Sweep::default(),
             plant: super::Plant::default(),
+            design: super::Design::default(),
             sensors: Sensors::default(),
             controller: Controller::default(),
             logging: Logging::default(),
@@ -555,6 +560,21 @@ impl FxlmsSection {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ResidualSection {
+    /// How the law adapts: `"indirect"` (the base gains estimated online, the law re-designed
+    /// from them), `"filtered-x"` (four NLMS weights, the earlier learner) or `"off"`.
+    pub adaptation: Adaptation,
+    /// The indirect estimator's band, Hz: high-pass corner, [0.05, 20].
+    pub estimator_band_low_hz: f64,
+    /// The indirect estimator's band, Hz: low-pass corner, [1, 0.1 fs].
+    pub estimator_band_high_hz: f64,
+    /// The indirect estimator's memory (forgetting time constant), s, [0.1, 3600].
+    pub estimator_memory_s: f64,
+    /// The indirect estimator's solve period, s, [0.01, 10].
+    pub estimator_window_s: f64,
+    /// The indirect estimator's Tikhonov weight (relative), [0, 1].
+    pub estimator_regularisation: f64,
+    /// Bound on the estimated relative change of each base gain, (0, 10].
+    pub estimator_max_deviation: f64,
     /// Normalised step per reference, (0, 0.1].
     pub step_size: f64,
     /// Time constant of the reference power estimates, s, [0.001, 60].
@@ -580,7 +600,15 @@ pub struct ResidualSection {
 impl Default for ResidualSection {
     fn default() -> Self {
         let d = ResidualConfig::DEFAULT;
+        let e = d.estimator;
         Self {
+            adaptation: d.adaptation,
+            estimator_band_low_hz: decimal(e.band_low_hz),
+            estimator_band_high_hz: decimal(e.band_high_hz),
+            estimator_memory_s: decimal(e.memory_s),
+            estimator_window_s: decimal(e.window_s),
+            estimator_regularisation: decimal(e.regularisation),
+            estimator_max_deviation: decimal(e.max_deviation),
             step_size: decimal(d.step_size),
             power_time_s: decimal(d.power_time_s),
             weight_max_v: decimal(d.weight_max_v),
@@ -599,6 +627,15 @@ impl ResidualSection {
     /// The core's configuration with the plant's voltage limit.
     pub fn config(&self, voltage_limit_v: f64) -> ResidualConfig {
         ResidualConfig {
+            adaptation: self.adaptation,
+            estimator: EstimatorConfig {
+                band_low_hz: self.estimator_band_low_hz as f32,
+                band_high_hz: self.estimator_band_high_hz as f32,
+                memory_s: self.estimator_memory_s as f32,
+                window_s: self.estimator_window_s as f32,
+                regularisation: self.estimator_regularisation as f32,
+                max_deviation: self.estimator_max_deviation as f32,
+            },
             step_size: self.step_size as f32,
             power_time_s: self.power_time_s as f32,
             weight_max_v: self.weight_max_v as f32,

@@ -1,0 +1,567 @@
+//! Online estimate of the base feedforward gains from the coil voltage and the two
+//! accelerations: the indirect adaptation of the default hybrid.
+//!
+//! # Design
+//! The payload's equation with the coil's electrical state (counter-EMF neglected, as the
+//! paper's model), solved for the coil voltage, with `y = x1 - x0` and `r = a1 - a0`:
+//!
+//! `v = (L s + R)(M s^2 x1 + C0 s y + K y) / KE = m1 j1 + m2 a1 + Kab r + Kvb y' + Kpb y`,
+//!
+//! `m1 = L M / KE`, `m2 = R M / KE`, and `Kab = C0 L / KE`, `Kvb = (C0 R + L K) / KE`,
+//! `Kpb = K R / KE`: the very base gains that null eq. (24)'s numerator. So the gains a base
+//! feedforward needs are the coefficients of a linear regression of the applied voltage on the
+//! measured relative motion, whatever the payload's mass (which only enters through `a1`, small
+//! once the payload is isolated). This module estimates their relative deviations
+//! `delta_j = K_j / K_j,model - 1` from the model's gains, once per window:
+//!
+//! - **Signals**, volts, once per period after the command left: the applied voltage is the
+//!   command of [`COMMAND_DELAY_SAMPLES`](crate::controller::residual::COMMAND_DELAY_SAMPLES)
+//!   before, held: its band-limited value at the sample instant is the commands' linear-phase
+//!   interpolation at `k - 1.5` with the hold's `sinc` (`(13 (u1 + u2) - (u0 + u3)) / 24`,
+//!   exact to fourth order in `w T`). The accelerations are the raw samples.
+//! - **Filters**: every signal passes the same band `F = HP^3 LP^2` (first-order bilinear
+//!   sections, high-pass at `band_low_hz`, low-pass at `band_high_hz`); the velocity and the
+//!   displacement of `r` are `F / s` and `F / s^2` with the integrations taken inside the band
+//!   (`HP / s` is a leaky integrator), so an offset of either accelerometer never reaches a
+//!   regressor (`F / s^2` still has one zero at DC), and the equation holds between the
+//!   filtered signals as between the raw ones (the bilinear map warps `s` by `(w T)^2 / 12`:
+//!   2e-4 at 20 Hz; the band's top keeps it small). The payload's own terms `m1 j1 + m2 a1`
+//!   are taken from the model and subtracted (their error, a mass change times `a1`, is second
+//!   order once the payload is isolated).
+//! - **Least squares**: the regressors `phi_j = K_j,model F_j r` (volts) and the residual
+//!   `e = F v - F (m1 j1 + m2 a1) - sum_j phi_j` accumulate `R = sum phi phi^T`, `p = sum phi e`
+//!   in blocks of [`BLOCK`] samples (so an `f32` sum never runs over more than 64 terms before it
+//!   is folded into the window's), the windows into exponentially forgotten totals
+//!   (`memory_s`), and the estimate solves `(R + rho I) delta = p` by `LDL^T` at the end of every
+//!   window, `rho = regularisation * trace(R) / 3` (a direction the floor does not excite, such
+//!   as the third under a pure tone, stays at the model's value). The estimate is bounded by
+//!   `max_deviation`.
+//!
+//! Cost: 24 first-order sections, 9 multiply-accumulates and a 3x3 solve per window; no
+//! allocation, no panic; a non-finite value restarts the estimate (the caller counts the fault).
+//! Units: volts for the signals and the residual, `delta` dimensionless.
+
+use crate::conditioning::Section;
+use crate::params::{in_range, ParamError};
+
+/// Number of estimated gains: `[Kab, Kvb, Kpb]`.
+pub const GAINS: usize = 3;
+
+/// Names of the estimated gains, in order (logs, tests).
+pub const GAIN_NAMES: [&str; GAINS] = ["Kab", "Kvb", "Kpb"];
+
+/// Bands of the normalised least squares: below [`SPLIT_HZ`]`[0]`, between, above `[1]`.
+pub const BANDS: usize = 3;
+
+/// Corners of the band split, Hz: the floors' 1-3 Hz band, where a falling spectrum puts most
+/// of its power, from the 3-10 and 10-30 Hz bands and those from the top.
+pub const SPLIT_HZ: [f64; 2] = [4.0, 16.0];
+
+/// Samples per block of the `f32` sums: 64 terms add at most `64 u` of relative error before
+/// they are folded into the window's sums.
+pub const BLOCK: u32 = 64;
+
+/// The first-order effect of the held voltage's images on the sampled payload, as a
+/// correction of the voltage: `[c0, cd, ci]` with `v_eff = (1 - c0) v - cd v' - ci int v`.
+///
+/// The sampled response to a held voltage is `sum_n G(j W_n) H(j W_n) / T` over the images
+/// `W_n = w + n ws`; for `n != 0`, `G(j W) ~ KE / (L M j W)` (coil and payload inertia) and
+/// `H(j W_n) / T ~ w / W_n` times the baseband hold, so the images add
+/// `-s KE (T^2 / 12) / (L M)` (the sum of `1 / W_n^2` is `T^2 / 12`) to the baseband's
+/// `G(s)`. Moved to the voltage side through `(L s + R)(M s^2 + C0 s + K) / KE`, that is
+/// `-(T^2 / 12)(L s + R)(M s^2 + C0 s + K) / (L M s)`: a gain `(R C0 + L K) / (L M)`, a lead
+/// `R / L + C0 / M` and an integral `R K / (L M)`, each times `T^2 / 12` (the `s^2` term is the
+/// hold's own `(w T)^2 / 12`, left out). On the reference plant at 2 kHz: 1.2e-4, 1.1e-5 s and
+/// 0.0128 /s: at 1 Hz the integral is 2e-3 of the voltage in quadrature, which, uncorrected,
+/// biased the velocity gain by -1 % in closed loop.
+pub fn alias_correction(p: &crate::params::PlantParams, fs_hz: f64) -> [f64; 3] {
+    let t2 = 1.0 / (12.0 * fs_hz * fs_hz);
+    let (l, r, m) = (p.inductance_h, p.resistance_ohm, p.mass_kg);
+    let (k, c0) = (p.stiffness_n_per_m(), p.damping_n_s_per_m);
+    [t2 * (r * c0 + l * k) / (l * m), t2 * (r / l + c0 / m), t2 * r * k / (l * m)]
+}
+
+/// Configuration of the estimator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EstimatorConfig {
+    /// High-pass corner of the estimation band (three sections), Hz, `[0.05, 20]`.
+    pub band_low_hz: f32,
+    /// Low-pass corner of the estimation band (two sections), Hz, `[1, 0.1 fs]`, above
+    /// `band_low_hz`.
+    pub band_high_hz: f32,
+    /// Memory of the estimate (time constant of the forgetting), s, `[0.1, 3600]`.
+    pub memory_s: f32,
+    /// Period of the solve, s, `[0.01, 10]` (at least one block).
+    pub window_s: f32,
+    /// Tikhonov weight relative to the mean eigenvalue of `R`, `[0, 1]`.
+    pub regularisation: f32,
+    /// Bound on every relative deviation, `(0, 10]`.
+    pub max_deviation: f32,
+}
+
+impl EstimatorConfig {
+    /// Defaults.
+    /// - `band_low_hz = 0.5`: a decade above the conditioner's 0.05 Hz corners (their start
+    ///   transient does not reach the estimate), below the floors' 0.7 Hz bottom.
+    /// - `band_high_hz = 60`: above the 30-50 Hz band, where `(w T)^2 / 12` is 3.5e-3 at the
+    ///   corner and falls as `f^2` below it.
+    /// - `memory_s = 8`: a few times the 1-3 Hz band's periods times the windows needed for a
+    ///   stable solve; a payload change does not move the gains it estimates.
+    /// - `window_s = 0.128`: 256 samples at 2 kHz, four blocks.
+    /// - `regularisation = 1e-4`, `max_deviation = 0.9`.
+    pub const DEFAULT: Self = Self {
+        band_low_hz: 1.5,
+        band_high_hz: 60.0,
+        memory_s: 8.0,
+        window_s: 0.128,
+        regularisation: 1.0e-4,
+        max_deviation: 0.9,
+    };
+
+    /// Validate against the sampling rate; the first bad field is named with its range.
+    pub fn validate(&self, fs_hz: f64) -> Result<EstimatorParams, ParamError> {
+        in_range("fs_hz", fs_hz, 1.0, 1.0e6, "finite and in [1, 1e6] Hz")?;
+        let lo = in_range("estimator_band_low_hz", self.band_low_hz as f64, 0.05, 20.0, "finite and in [0.05, 20] Hz")?;
+        let hi = in_range(
+            "estimator_band_high_hz",
+            self.band_high_hz as f64,
+            1.0,
+            0.1 * fs_hz,
+            "finite and in [1, 0.1 fs] Hz",
+        )?;
+        if hi <= 2.0 * lo {
+            return Err(ParamError {
+                field: "estimator_band_high_hz",
+                value: hi,
+                allowed: "above twice estimator_band_low_hz",
+            });
+        }
+        in_range("estimator_memory_s", self.memory_s as f64, 0.1, 3600.0, "finite and in [0.1, 3600] s")?;
+        let window = in_range("estimator_window_s", self.window_s as f64, 0.01, 10.0, "finite and in [0.01, 10] s")?;
+        let window_samples = libm::round(window * fs_hz) as u32;
+        if window_samples < BLOCK {
+            return Err(ParamError {
+                field: "estimator_window_s",
+                value: window,
+                allowed: "at least 64 samples (one block) at the sampling rate",
+            });
+        }
+        in_range("estimator_regularisation", self.regularisation as f64, 0.0, 1.0, "finite and in [0, 1]")?;
+        in_range(
+            "estimator_max_deviation",
+            self.max_deviation as f64,
+            f64::MIN_POSITIVE,
+            10.0,
+            "finite and in (0, 10]",
+        )?;
+        let t = 1.0 / fs_hz;
+        let two_pi = 2.0 * core::f64::consts::PI;
+        Ok(EstimatorParams {
+            high_pass: Section::high_pass(two_pi * lo, t),
+            integrator: Section::leaky_integrator(two_pi * lo, t),
+            low_pass: Section::leaky_integrator(two_pi * hi, t),
+            low_pass_derivative: Section::high_pass(two_pi * hi, t),
+            split_low: {
+                let w = two_pi * SPLIT_HZ[0];
+                let li = Section::leaky_integrator(w, t);
+                Section { b0: li.b0 * w as f32, b1: li.b1 * w as f32, a1: li.a1 }
+            },
+            split_high: Section::high_pass(two_pi * SPLIT_HZ[1], t),
+            w_high: (two_pi * hi) as f32,
+            window_samples,
+            forget: libm::exp(-window / self.memory_s as f64) as f32,
+            regularisation: self.regularisation,
+            max_deviation: self.max_deviation,
+        })
+    }
+}
+
+impl Default for EstimatorConfig {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
+/// A validated [`EstimatorConfig`]; only [`EstimatorConfig::validate`] makes one.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EstimatorParams {
+    high_pass: Section,
+    /// `1 / (s + w_low)` (the high-pass over `s`).
+    integrator: Section,
+    /// `1 / (s + w_high)`; times `w_high` the low-pass.
+    low_pass: Section,
+    /// `s / (s + w_high)`: times `w_high`, `s` times the low-pass.
+    low_pass_derivative: Section,
+    /// The band split: `w / (s + w)` at `SPLIT_HZ[0]`, `s / (s + w)` at `SPLIT_HZ[1]`.
+    split_low: Section,
+    split_high: Section,
+    w_high: f32,
+    window_samples: u32,
+    forget: f32,
+    regularisation: f32,
+    max_deviation: f32,
+}
+
+/// Number of estimated parameters: the three gains, the images' integral coefficient and the
+/// payload's mass (its terms `m1 j1 + m2 a1`).
+pub const PARAMETERS: usize = GAINS + 2;
+
+/// Symmetric normal equations (full storage, the upper triangle used) and their right-hand
+/// side, over [`PARAMETERS`] regressors.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Normal {
+    r: [[f32; PARAMETERS]; PARAMETERS],
+    p: [f32; PARAMETERS],
+}
+
+impl Normal {
+    #[inline]
+    fn push(&mut self, phi: &[f32; PARAMETERS], e: f32) {
+        for i in 0..PARAMETERS {
+            for j in i..PARAMETERS {
+                self.r[i][j] += phi[i] * phi[j];
+            }
+            self.p[i] += phi[i] * e;
+        }
+    }
+
+    /// `self <- self + scale other`.
+    fn add_scaled(&mut self, other: &Normal, scale: f32) {
+        for i in 0..PARAMETERS {
+            for j in i..PARAMETERS {
+                self.r[i][j] += scale * other.r[i][j];
+            }
+            self.p[i] += scale * other.p[i];
+        }
+    }
+
+    fn fold(&mut self, other: &Normal, keep: f32) {
+        for i in 0..PARAMETERS {
+            for j in i..PARAMETERS {
+                self.r[i][j] = keep * self.r[i][j] + other.r[i][j];
+            }
+            self.p[i] = keep * self.p[i] + other.p[i];
+        }
+    }
+
+    /// `(R + rho I)^-1 p` by `LDL^T`, `rho = regularisation trace / n`; `None` if a pivot is
+    /// not positive (nothing excited) or the result is not finite.
+    fn solve(&self, regularisation: f32) -> Option<[f32; PARAMETERS]> {
+        const N: usize = PARAMETERS;
+        let trace: f32 = (0..N).map(|i| self.r[i][i]).sum();
+        if !(trace > 0.0 && trace.is_finite()) {
+            return None;
+        }
+        let rho = regularisation * trace * (1.0 / N as f32) + trace * 1.0e-12;
+        // L (unit lower, below the diagonal) and D, from the symmetric A = R + rho I.
+        let mut l = [[0.0f32; N]; N];
+        let mut d = [0.0f32; N];
+        for j in 0..N {
+            let mut dj = self.r[j][j] + rho;
+            for k in 0..j {
+                dj -= l[j][k] * l[j][k] * d[k];
+            }
+            if !(dj > 0.0) {
+                return None;
+            }
+            d[j] = dj;
+            for i in j + 1..N {
+                let mut a = self.r[j][i];
+                for k in 0..j {
+                    a -= l[i][k] * l[j][k] * d[k];
+                }
+                l[i][j] = a / dj;
+            }
+        }
+        let mut z = self.p;
+        for i in 0..N {
+            for k in 0..i {
+                z[i] -= l[i][k] * z[k];
+            }
+        }
+        let mut x = [0.0f32; N];
+        for i in (0..N).rev() {
+            let mut xi = z[i] / d[i];
+            for k in i + 1..N {
+                xi -= l[k][i] * x[k];
+            }
+            x[i] = xi;
+        }
+        x.iter().all(|v| v.is_finite()).then_some(x)
+    }
+}
+
+/// One acceleration's band-limited motion: `F a`, `F / s a`, `F / s^2 a` from `LP^2 a`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct Motion {
+    high: [f32; 3],
+    velocity: f32,
+    displacement: [f32; 2],
+}
+
+impl Motion {
+    /// `[F a, F / s a, F / s^2 a]` from `a` already low-passed twice.
+    #[inline]
+    fn step(&mut self, p: &EstimatorParams, low: f32) -> [f32; GAINS] {
+        let h1 = p.high_pass.step(&mut self.high[0], low);
+        let h2 = p.high_pass.step(&mut self.high[1], h1);
+        let a = p.high_pass.step(&mut self.high[2], h2);
+        let v = p.integrator.step(&mut self.velocity, h2);
+        let i1 = p.integrator.step(&mut self.displacement[0], h1);
+        let x = p.integrator.step(&mut self.displacement[1], i1);
+        [a, v, x]
+    }
+}
+
+/// Filter states of the estimator (all `f32`, zero at rest).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+struct States {
+    /// Commands `u[k-1], u[k-2], u[k-3]`.
+    commands: [f32; 3],
+    v_low: [f32; 2],
+    voltage: Motion,
+    v_derivative: f32,
+    v_derivative_high: [f32; 3],
+    base_low: [f32; 2],
+    base: Motion,
+    mass_low: [f32; 2],
+    mass: Motion,
+
+    mass_derivative: f32,
+    jerk_high: [f32; 3],
+}
+
+/// The estimator: filters, sums, and the latest estimate.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FeedforwardEstimator {
+    params: EstimatorParams,
+    /// The model's `[Kab, Kvb, Kpb]`, volts per `m/s^2, m/s, m`.
+    model: [f32; GAINS],
+    /// The model's payload terms `[m1, m2]` (`L M / KE`, `R M / KE`).
+    payload: [f32; 2],
+    /// [`alias_correction`] of the model.
+    alias: [f32; 3],
+    states: States,
+    /// The band split of every regressor and the residual: states of the low-pass and the
+    /// high-pass section of each of the `PARAMETERS + 1` signals.
+    split: [[f32; 4]; PARAMETERS + 1],
+    block: [Normal; BANDS],
+    window: [Normal; BANDS],
+    total: [Normal; BANDS],
+    in_block: u32,
+    in_window: u32,
+    windows: u32,
+    deviation: [f32; GAINS],
+}
+
+impl FeedforwardEstimator {
+    /// An estimator around the model's base gains `[Kab, Kvb, Kpb]` and payload terms
+    /// `[L M / KE, R M / KE]`.
+    pub fn new(
+        params: EstimatorParams,
+        model: [f64; GAINS],
+        payload: [f64; 2],
+        alias: [f64; 3],
+    ) -> Result<Self, ParamError> {
+        for (g, name) in model.iter().zip(GAIN_NAMES) {
+            in_range(name, *g, f64::MIN_POSITIVE, 1.0e12, "a finite positive model gain")?;
+        }
+        Ok(Self {
+            params,
+            model: model.map(|g| g as f32),
+            payload: payload.map(|g| g as f32),
+            alias: alias.map(|g| g as f32),
+            states: States::default(),
+            split: [[0.0; 4]; PARAMETERS + 1],
+            block: [Normal::default(); BANDS],
+            window: [Normal::default(); BANDS],
+            total: [Normal::default(); BANDS],
+            in_block: 0,
+            in_window: 0,
+            windows: 0,
+            deviation: [0.0; GAINS],
+        })
+    }
+
+    /// The relative deviations of `[Kab, Kvb, Kpb]` from the model's (0 until the first
+    /// solve).
+    pub fn deviation(&self) -> &[f32; GAINS] {
+        &self.deviation
+    }
+
+    /// The estimated gains `[Kab, Kvb, Kpb]`.
+    pub fn gains(&self) -> [f32; GAINS] {
+        core::array::from_fn(|j| self.model[j] * (1.0 + self.deviation[j]))
+    }
+
+    /// Windows solved since construction or reset.
+    pub fn windows(&self) -> u32 {
+        self.windows
+    }
+
+    /// One period: the accelerations sampled now (m/s^2) and the command computed from them
+    /// (volts, as sent). With `accumulate` false the filters run but nothing is summed (the
+    /// start, a hold-off). Returns `false` on a non-finite value (the estimator has then
+    /// restarted: filters, sums and estimate).
+    #[inline]
+    pub fn step(&mut self, acc_base_mps2: f32, acc_mass_mps2: f32, command_v: f32, accumulate: bool) -> bool {
+        let p = &self.params;
+        let s = &mut self.states;
+        let [u1, u2, u3] = s.commands;
+        let applied = (13.0 * (u1 + u2) - (command_v + u3)) * (1.0 / 24.0);
+        s.commands = [command_v, u1, u2];
+        let wl = p.w_high;
+        let low2 = |st: &mut [f32; 2], x: f32| {
+            let y = wl * p.low_pass.step(&mut st[0], x);
+            wl * p.low_pass.step(&mut st[1], y)
+        };
+        let high3 = |st: &mut [f32; 3], x: f32| {
+            let y = p.high_pass.step(&mut st[0], x);
+            let y = p.high_pass.step(&mut st[1], y);
+            p.high_pass.step(&mut st[2], y)
+        };
+        // The held voltage's images (the hold's spectrum above Nyquist, sampled back): to first
+        // order they add `-(T^2 / 12)(L s + R)(M s^2 + C0 s + K) / (L M s)` times the voltage's
+        // effect (see `alias_correction`), an integral of `v` that dominates at the lowest
+        // frequencies, where the voltage's own effect on the payload falls as `f^2`.
+        let v_in = wl * p.low_pass.step(&mut s.v_low[0], applied);
+        let v_lp = wl * p.low_pass.step(&mut s.v_low[1], v_in);
+        let vm = s.voltage.step(p, v_lp);
+        let v_d = high3(&mut s.v_derivative_high, wl * p.low_pass_derivative.step(&mut s.v_derivative, v_in));
+        let [c0, cd, ci] = self.alias;
+        let v_f = (1.0 - c0) * vm[0] - cd * v_d;
+        // The images' integral term depends on the plant (`R K / (L M)`): a fourth regressor,
+        // its coefficient estimated relative to the model's.
+        let v_int = -ci * vm[1];
+        // The relative motion `r = a1 - a0`: the regressors `K_j F_j r`; the payload's own
+        // terms `m1 j1 + m2 a1` from the model, the jerk from the first low-pass split into
+        // its derivative part.
+        let b = s.base.step(p, low2(&mut s.base_low, acc_mass_mps2 - acc_base_mps2));
+        let phi = [self.model[0] * b[0], self.model[1] * b[1], self.model[2] * b[2]];
+        let m_in = wl * p.low_pass.step(&mut s.mass_low[0], acc_mass_mps2);
+        let m_lp = wl * p.low_pass.step(&mut s.mass_low[1], m_in);
+        let m_f = high3(&mut s.mass.high, m_lp);
+        let j_f = high3(&mut s.jerk_high, wl * p.low_pass_derivative.step(&mut s.mass_derivative, m_in));
+        let mass_f = self.payload[0] * j_f + self.payload[1] * m_f;
+        let e = v_f + v_int - mass_f - (phi[0] + phi[1] + phi[2]);
+        let phi = [phi[0], phi[1], phi[2], v_int, mass_f];
+        if !(e.is_finite() && phi.iter().all(|x| x.is_finite())) {
+            self.reset();
+            return false;
+        }
+        if !accumulate {
+            return true;
+        }
+        // Three bands, the same four sections on every signal: below (two low-pass
+        // sections), above (two high-pass sections) and between the split corners (the rest);
+        // each band's equations are weighed by their trace at the solve, so a floor whose
+        // power falls as f^-2 does not leave the upper bands to the lowest one's errors.
+        let mut bands = [[0.0f32; PARAMETERS + 1]; BANDS];
+        for (i, x) in phi.iter().chain(core::iter::once(&e)).enumerate() {
+            let [l0, l1, h0, h1] = &mut self.split[i];
+            let l = p.split_low.step(l1, p.split_low.step(l0, *x));
+            let h = p.split_high.step(h1, p.split_high.step(h0, *x));
+            bands[0][i] = l;
+            bands[1][i] = *x - l - h;
+            bands[2][i] = h;
+        }
+        for (acc, b) in self.block.iter_mut().zip(&bands) {
+            let (phi_b, e_b) = b.split_at(PARAMETERS);
+            let phi_b: &[f32; PARAMETERS] = phi_b.try_into().unwrap_or(&[0.0; PARAMETERS]);
+            acc.push(phi_b, e_b[0]);
+        }
+        self.in_block += 1;
+        self.in_window += 1;
+        if self.in_block >= BLOCK || self.in_window >= self.params.window_samples {
+            for (w, b) in self.window.iter_mut().zip(&mut self.block) {
+                w.fold(b, 1.0);
+                *b = Normal::default();
+            }
+            self.in_block = 0;
+        }
+        if self.in_window >= self.params.window_samples {
+            let keep = self.params.forget;
+            let mut combined = Normal::default();
+            for (t, w) in self.total.iter_mut().zip(&mut self.window) {
+                t.fold(w, keep);
+                *w = Normal::default();
+                let trace: f32 = (0..PARAMETERS).map(|i| t.r[i][i]).sum();
+                if trace > 0.0 && trace.is_finite() {
+                    combined.add_scaled(t, 1.0 / trace);
+                }
+            }
+            self.in_window = 0;
+            self.windows = self.windows.saturating_add(1);
+            if let Some(d) = combined.solve(self.params.regularisation) {
+                let m = self.params.max_deviation;
+                self.deviation = core::array::from_fn(|j| d[j].clamp(-m, m));
+            }
+        }
+        true
+    }
+
+    /// Forget the sums from before now (the filters keep running): after a fault elsewhere.
+    pub fn clear_sums(&mut self) {
+        self.block = [Normal::default(); BANDS];
+        self.window = [Normal::default(); BANDS];
+        self.in_block = 0;
+        self.in_window = 0;
+    }
+
+    /// Back to rest: filters, sums, estimate.
+    pub fn reset(&mut self) {
+        self.states = States::default();
+        self.clear_sums();
+        self.total = [Normal::default(); BANDS];
+        self.split = [[0.0; 4]; PARAMETERS + 1];
+        self.windows = 0;
+        self.deviation = [0.0; GAINS];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+
+    #[test]
+    fn config_errors_name_the_field() {
+        let d = EstimatorConfig::DEFAULT;
+        let cases: [(EstimatorConfig, &str); 6] = [
+            (EstimatorConfig { band_low_hz: 0.0, ..d }, "estimator_band_low_hz"),
+            (EstimatorConfig { band_high_hz: 500.0, ..d }, "estimator_band_high_hz"),
+            (EstimatorConfig { band_high_hz: 0.9, band_low_hz: 0.5, ..d }, "estimator_band_high_hz"),
+            (EstimatorConfig { memory_s: f32::NAN, ..d }, "estimator_memory_s"),
+            (EstimatorConfig { window_s: 0.01, ..d }, "estimator_window_s"),
+            (EstimatorConfig { max_deviation: 0.0, ..d }, "estimator_max_deviation"),
+        ];
+        for (cfg, field) in cases {
+            assert_eq!(cfg.validate(2000.0).unwrap_err().field, field, "{cfg:?}");
+        }
+        assert!(d.validate(2000.0).is_ok());
+    }
+
+    #[test]
+    fn ldlt_solves_a_known_system() {
+        // R = A^T A for a well-conditioned A, p = R x: the solve gives x back.
+        let mut n = Normal::default();
+        let rows = [
+            [1.0, 0.2, -0.1, 0.05, 0.1],
+            [0.3, 1.5, 0.2, -0.3, 0.0],
+            [-0.2, 0.1, 0.8, 0.1, -0.2],
+            [0.5, -0.4, 0.3, 0.9, 0.3],
+            [0.1, 0.1, -0.6, 0.2, 1.1],
+            [0.2, -0.3, 0.1, 0.0, 0.4],
+        ];
+        let x = [0.12f32, -0.05, 0.3, -0.2, 0.07];
+        for row in rows {
+            let e: f32 = row.iter().zip(&x).map(|(a, b)| a * b).sum();
+            n.push(&row, e);
+        }
+        let got = n.solve(0.0).unwrap();
+        for (g, w) in got.iter().zip(&x) {
+            assert!((g - w).abs() < 1e-5, "{got:?} vs {x:?}");
+        }
+        assert_eq!(Normal::default().solve(1e-4), None, "nothing excited: no estimate");
+    }
+}
