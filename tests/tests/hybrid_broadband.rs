@@ -1,11 +1,12 @@
 //! The default hybrid under broadband floor motion, against the best fixed controller, and
-//! its adaptation: the claims of the README's "hybrid under broadband motion" table.
+//! its adaptation: the claims of `docs/modes.md` ("The default hybrid") and the evaluate table of
+//! `docs/results.md`.
 //!
 //! - Under a VC-A floor and a flat 1-80 Hz random floor, on the nominal and the drifted
 //!   plant: the hybrid's median |H1| in each band (1-3, 3-10, 10-30, 30-50 Hz) at or below the
 //!   best non-adaptive mode's (linear tuned, skyhook, feedforward) and its max |H1| over
 //!   1-50 Hz <= 0.1.
-//! - The stepped-sine sweep: max |T| no worse than the paper's hybrid's (0.190 / 0.181 in the README).
+//! - The stepped-sine sweep: max |T| no worse than the paper's hybrid's (`docs/results.md`).
 //! - A payload step (+25 % mass mid-run): the mass velocity rms back within 2x of its settled
 //!   value in under 2 s.
 //! - On the drifted plant the learned base law approaches the drifted plant's own

@@ -1,4 +1,4 @@
-//! The hybrid controller in closed loop on the reference plant (issue 3, paper Figs. 11/12):
+//! The hybrid controller in closed loop on the reference plant (paper Figs. 11/12):
 //! takeover, re-learning after a disturbance, robust start, and a fault injected mid-run.
 //!
 //! All runs are the reference scenario (2 kHz, noise on, 16-bit converters, hybrid on at

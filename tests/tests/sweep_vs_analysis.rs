@@ -1,4 +1,4 @@
-//! The time-domain sweep against the closed-form digital loop (issue 4): every point of the
+//! The time-domain sweep against the closed-form digital loop: every point of the
 //! reference sweep for the linear controller within 1 %, uncontrolled within 0.5 %, and
 //! continuous and independent sweeps of the linear controller agreeing.
 //!

@@ -1,7 +1,7 @@
 //! The reference scenario of the digest: rig, controller and plan, built here and only here.
 //!
 //! # Design
-//! The scenario (issue 5) that `havis digest`, the QEMU images, the board image and
+//! The scenario that `havis digest`, the QEMU images, the board image and
 //! `havis live` all run, so that none of them re-implements it: the reference plant's exact
 //! linear 1-DOF model (`PlantParams::REFERENCE`, `LinearPlant`) at [`REFERENCE_RATE_HZ`]; base
 //! moved by `Excitation::reference(10 Hz)` (starting at the top of its stroke); the reference

@@ -27,7 +27,7 @@
 //! - an optional spin budget (`havis live --spin-us`, [`default_spin_us`]: 0, or 50 us with
 //!   `--rt`) busy-polls around the instant the peer's sample is expected before blocking.
 //!   Measured on this 2-core VM shared with four other builds (30 s runs, load average 7-11;
-//!   the README's "Live loop over iceoryx2" has the full table): without `--rt` a spin takes
+//!   `CHANGELOG.md`, "Live loop", has the full table): without `--rt` a spin takes
 //!   CPU from the peer and the other builds; at 2 kHz, spin 0 / 20 / 50 us gave p99 205 /
 //!   312 / 310 us and 740 / 2 065 / 1 658 misses in one series, 117 / 169 / 395 us and
 //!   1 274 / 585 / 2 413 in another: a higher p99 with any spin, no steady gain in misses, so

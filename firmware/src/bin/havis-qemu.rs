@@ -45,7 +45,7 @@ mod image {
 
     /// Calibration loop lengths: 100k and 300k iterations, 400 000 instructions apart,
     /// 320 000 ticks, well inside SysTick's 2^24 range.
-    /// Instruction budget of one reference hybrid step (issue 5).
+    /// Instruction budget of one reference hybrid step.
     const BUDGET_INSTRUCTIONS: u64 = 10_000;
 
     const CAL_N1: u32 = 100_000;

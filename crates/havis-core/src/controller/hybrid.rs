@@ -120,8 +120,7 @@ impl HybridConfig {
     ///   within the bounds of `tests/tests/hybrid_closed_loop.rs`: in the reference sweep max
     ///   |T| 0.190 / 0.181 (nominal / drifted) against 0.190 / 0.180 with every weight
     ///   stepped, median |T| above 1 Hz within 1.3 %; point by point 0.65-1.16 times, the
-    ///   extremes near 46 Hz where |T| is 0.007 (with the earlier Box-Muller noise 0.197 /
-    ///   0.189 against 0.196 / 0.189, medians within 0.1 %, points within 7 %).
+    ///   extremes near 46 Hz where |T| is 0.007.
     pub const DEFAULT: Self = Self {
         learning_rate: 0.02,
         weight_max: 32.0,

@@ -35,12 +35,12 @@
 //!   the reference chain.
 //!
 //! Why not the paper's tanh network on the delay line (`hybrid-paper`,
-//! [`crate::controller::hybrid`]): under broadband motion it was 2-70x worse than the fixed
+//! [`crate::controller::hybrid`]): under broadband motion it is 2-70x worse than the fixed
 //! feedforward between 3 and 30 Hz; its error `V_L` has the right fixed point only where the
 //! mass feedback is stiff (below about 2 Hz), and its 1 136 weights learn from sensor noise
 //! what the fixed law already does. Four weights with the exact gradient do not. The
-//! measurements, and the variants tried on the way, are in the README ("The default hybrid
-//! under broadband motion").
+//! measurements are in `docs/results.md`, the design in `docs/modes.md`, the variants tried
+//! on the way in `CHANGELOG.md`.
 //!
 //! Timing, hold-off, input guard and conditioning are the shared
 //! [`crate::controller::front_end`]; the adaptive part starts at `start_s` (1 s, as the
@@ -126,9 +126,7 @@ impl ResidualConfig {
     ///   filtered-x step must stay small against one over the path's delay, which grows to
     ///   about 220 samples at 0.5 Hz (the overdamped mass-feedback pole): 4 mu x 220 = 0.44.
     ///   Measured in the stepped-sine sweep (max |T| nominal / drifted): 0.0003
-    ///   gives 0.066 / 0.076, 0.0005 0.065 / 0.074, 0.001 0.149 / 0.319, 0.003 0.30 / 0.71
-    ///   (with the earlier Box-Muller noise: 0.092 / 0.108, 0.092 / 0.107, 0.172 / 0.349,
-    ///   0.32 / 1.14);
+    ///   gives 0.066 / 0.076, 0.0005 0.065 / 0.074, 0.001 0.149 / 0.319, 0.003 0.30 / 0.71;
     ///   under broadband floors 0.0003-0.001 differ by less than 10 % in every band.
     /// - `power_time_s = 0.5`: a few periods of the lowest band (1 Hz), short against the
     ///   settling of an evaluation (30 s).
