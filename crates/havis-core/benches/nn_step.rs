@@ -123,7 +123,7 @@ fn best_ns(batches: usize, per: usize, mut f: impl FnMut()) -> f64 {
     best
 }
 
-/// The figures of the README table as best-of-batches (printed before criterion's).
+/// The network step's figures (CHANGELOG.md's benchmark tables) as best-of-batches (printed before criterion's).
 fn best_of_batches() {
     let limits = MlpLimits::new(32.0, 20.0).unwrap();
     fn net_step<const I: usize, const H: usize>(limits: MlpLimits, blocks: usize) -> f64 {
@@ -157,7 +157,7 @@ fn best_of_batches() {
     });
     println!(
         "best of 40 batches: network 70x16 step {a:.0} ns ({a8:.0} ns with {blocks} update blocks), 140x32 {b:.0} ns ({b8:.0} ns), hybrid period (incl. one sinf) {c:.0} ns; AVX2 copy: {}",
-        havis_core::nn::simd::uses_avx2()
+        havis_core::nn::ops::uses_avx2()
     );
 }
 

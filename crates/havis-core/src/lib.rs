@@ -14,7 +14,7 @@
 //! Sign convention (docs/conventions.md): `x0` base displacement, `x1` mass displacement,
 //! `y = x1 - x0`, both positive up; a positive actuator voltage pushes the mass up.
 #![cfg_attr(not(test), no_std)]
-// `unsafe` only in `nn::simd` (run-time AVX2 dispatch on x86-64), which allows it locally.
+// `unsafe` only in `nn::kernel` (AVX2 detection and intrinsics, the M4F `asm!`), which allows it locally.
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 

@@ -17,8 +17,14 @@
 //! - [`arith`]: the arithmetic, defined once: dot products as eight partial sums combined
 //!   in a fixed tree, unfused products and sums, and the activation [`arith::tanh`]
 //!   (`exp2`-based, monotonic by construction, max error 1.7e-7).
-//! - [`simd`]: where that arithmetic runs fast with the same bits: an AVX2 copy chosen at run
-//!   time on x86-64 hosts, hand-scheduled row-pair kernels on the Cortex-M4F.
+//! - [`ops`]: the operations the network calls, on the fastest kernel of the target with the
+//!   same bits (one facade, one choice of kernel).
+//! - [`kernel`]: the leaf kernels, which know no network: run-time AVX2 detection and
+//!   intrinsics on x86-64 hosts, hand-scheduled `asm!` on the Cortex-M4F (the crate's only
+//!   `unsafe`).
+//!
+//! Imports go one way: `mlp`, `delay_line` -> `ops` -> `kernel` -> `fixed`, `arith`; the
+//! definitions (`fixed`, `arith`) import nothing of the others.
 //!
 //! Everything is `f32` but the first layer's sums, allocation-free, panic-free in the per-sample path; the host and the
 //! Cortex-M4F run the same operations in the same order and give bit-identical results
@@ -27,9 +33,10 @@
 pub mod arith;
 pub mod delay_line;
 pub mod fixed;
+pub mod kernel;
 pub mod mlp;
 pub mod normalise;
-pub mod simd;
+pub mod ops;
 
 pub use delay_line::DelayLine;
 pub use mlp::{symmetric_f32, Input, Mlp, MlpLimits, MlpWeights, StepError};

@@ -16,7 +16,7 @@
 //! Then a breakdown of the reference network alone (`Mlp<70, 16>`, seeded, the hybrid's
 //! default update blocks, inputs uniform in `[-1, 1)`, 64 forward/update pairs after 64 warm-up
 //! pairs): `forward_borrowed`, `backward_update_with`, and the activation of 16 units
-//! (`nn::simd::tanh_in_place`), each net of the SysTick-read overhead; then a check of that
+//! (`nn::ops::tanh_in_place`), each net of the SysTick-read overhead; then a check of that
 //! activation kernel against `nn::arith::tanh`, value by value (a difference fails the run).
 //!
 //! Trace mode (semihosting argument `trace`, `scripts/m4_cycles.py` runs it): a short run of
@@ -131,7 +131,7 @@ mod image {
                 *h = core::hint::black_box(*xv) * 1.5;
             }
             let d = t.ticks();
-            havis_core::nn::simd::tanh_in_place(core::hint::black_box(&mut hs));
+            havis_core::nn::ops::tanh_in_place(core::hint::black_box(&mut hs));
             let e = t.ticks();
             core::hint::black_box(&hs);
             if n >= 64 {
@@ -142,7 +142,7 @@ mod image {
         }
         fwd.print("forward_borrowed (1120 MACs + 16 tanh)", overhead);
         upd.print("backward_update_with (70 x 16 / update_blocks weight updates + bounds)", overhead);
-        tanh.print("16 x tanh (nn::simd::tanh_in_place)", overhead);
+        tanh.print("16 x tanh (nn::ops::tanh_in_place)", overhead);
     }
 
     /// Trace mode (`-semihosting-config ...,arg=trace`, used by `scripts/m4_cycles.py`): a
@@ -266,7 +266,7 @@ mod image {
                 net.leak_next_unit(core::hint::black_box(0.9995));
                 trace_mark_out();
                 marks[3]();
-                havis_core::nn::simd::tanh_in_place(core::hint::black_box(&mut hs));
+                havis_core::nn::ops::tanh_in_place(core::hint::black_box(&mut hs));
                 trace_mark_out();
                 core::hint::black_box(&hs);
             }
@@ -336,7 +336,7 @@ mod image {
         let mut n = 0usize;
         let check = |buf: &mut [f32; 16], len: usize, bad: &mut u32, total: &mut u32| {
             let want = buf.map(havis_core::nn::arith::tanh);
-            havis_core::nn::simd::tanh_in_place(&mut buf[..len]);
+            havis_core::nn::ops::tanh_in_place(&mut buf[..len]);
             for (g, w) in buf[..len].iter().zip(&want) {
                 *total += 1;
                 if !(g.to_bits() == w.to_bits() || (g.is_nan() && w.is_nan())) {
@@ -372,7 +372,7 @@ mod image {
         let (mut bad, mut total) = (0u32, 0u32);
         let mut check_inputs = |x: &[f32]| {
             let mut q = [0i16; 7];
-            havis_core::nn::simd::quantise_inputs(x, &mut q[..x.len()]);
+            havis_core::nn::ops::quantise_inputs(x, &mut q[..x.len()]);
             for (qi, xi) in q.iter().zip(x) {
                 total += 1;
                 if *qi != fixed::quantise_input(*xi) {
@@ -404,7 +404,7 @@ mod image {
             let Some(c) = fixed::fit_row(&w, &mut q) else { return false };
             for f in [1.0f32, 1.3, 2.0, 1e6] {
                 let (mut qa, mut qb) = (fixed::Aligned([0i16; 70]), [0i16; 70]);
-                let (sa, oka) = havis_core::nn::simd::quantise_into(&w, c * f, &mut qa.0);
+                let (sa, oka) = havis_core::nn::ops::quantise_into(&w, c * f, &mut qa.0);
                 let (sb, okb) = fixed::quantise_into(&w, c * f, &mut qb);
                 rtotal += 1;
                 if oka != okb || (okb && (sa != sb || qa.0 != qb)) {

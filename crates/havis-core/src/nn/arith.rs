@@ -5,7 +5,7 @@
 //! Bit-identity between the host and the Cortex-M4F needs the same IEEE 754 single-precision
 //! operations in the same order, not scalar code. The order below is chosen so that both run
 //! it fast. Every function here is plain `f32` code, the definition and the portable build;
-//! [`crate::nn::simd`] has target kernels that must give (and are tested to give) its bits:
+//! [`crate::nn::kernel`] has target kernels that must give (and are tested to give) its bits:
 //! - **Dot products** ([`dot`]: the output layer, `h . h`, `g . g`, `x . x`; the first layer
 //!   is integer, [`crate::nn::fixed`]): eight partial sums. Element `i` is multiplied and
 //!   added into lane `i mod 8`, lane by lane in increasing `i` (the last chunk of fewer than

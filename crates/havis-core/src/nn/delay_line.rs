@@ -96,7 +96,7 @@ impl<const SIGNALS: usize, const TAPS: usize> DelayLine<SIGNALS, TAPS> {
         }
         let finite = crate::nn::fixed::all_finite(s);
         let mut q = [0i16; SIGNALS];
-        crate::nn::simd::quantise_inputs(s, &mut q);
+        crate::nn::ops::quantise_inputs(s, &mut q);
         for copy in self.q_even.0.iter_mut() {
             if let Some(slot) = copy.get_mut(self.head) {
                 *slot = q;

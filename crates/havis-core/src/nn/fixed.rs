@@ -54,7 +54,7 @@
 //! times that ([`forward_error_bound`], checked against an `f64` model in the tests). The
 //! bound is a worst case (every rounding the same way): on random networks the error
 //! reaches 2-7 % of it; on the reference hybrid after its takeover the error is at most
-//! 0.36 mV (the bound 4.7 mV; 0.29 mV with the earlier Box-Muller sensor noise), below the
+//! 0.36 mV (the bound 4.7 mV), below the
 //! DAC's step of 0.61 mV at the coil.
 
 /// Fraction bits of a quantised input: inputs are bounded at `+/-16 = 2^4`, so
@@ -113,7 +113,7 @@ pub fn quantise_input(x: f32) -> i16 {
 
 /// `sum_i a_i b_i` over the common length, wrapping in `i32` (exact when the true sum fits,
 /// which the row bound guarantees for the network's rows). The definition; the targets'
-/// kernels ([`crate::nn::simd`]) sum in other orders, which integers allow.
+/// kernels ([`crate::nn::kernel`]) sum in other orders, which integers allow.
 #[inline(always)]
 pub fn dot_q(a: &[i16], b: &[i16]) -> i32 {
     a.iter().zip(b).fold(0i32, |s, (x, y)| s.wrapping_add(*x as i32 * *y as i32))
@@ -134,7 +134,7 @@ pub fn dot_q2(a0: &[i16], a1: &[i16], x: &[i16]) -> [i32; 2] {
 /// `q_i = rne(w_i c)` stored as `i16`: returns `sum |q_i|` (wrapping) and whether every
 /// value was in the `i16` range (otherwise the stored value of that element is its low 16
 /// bits, and the row must not be used). The element-wise definition behind
-/// [`quantise_row`], also the tail of the Cortex-M4F kernel (`nn::simd`), which rounds with
+/// [`quantise_row`], also the tail of the Cortex-M4F kernel (`nn::kernel::m4`), which rounds with
 /// `VCVTR` (to nearest even, the same integer for `|w c| < 2^22`, and out of range beyond).
 #[inline(always)]
 pub fn quantise_into(w: &[f32], c: f32, q: &mut [i16]) -> (u32, bool) {
@@ -149,13 +149,35 @@ pub fn quantise_into(w: &[f32], c: f32, q: &mut [i16]) -> (u32, bool) {
     (sum, ok)
 }
 
+/// A quantiser of one row, `(w, c, q) -> (sum |q_i|, every value in the i16 range)`:
+/// [`quantise_into`] or a kernel with the same values and verdict (`nn::ops::quantise_into`).
+pub trait Quantise<const N: usize>: Fn(&[f32; N], f32, &mut [i16; N]) -> (u32, bool) {}
+impl<const N: usize, F: Fn(&[f32; N], f32, &mut [i16; N]) -> (u32, bool)> Quantise<N> for F {}
+
+/// [`quantise_into`] as a [`Quantise`] of arrays.
+#[inline(always)]
+pub fn quantise_array<const N: usize>(w: &[f32; N], c: f32, q: &mut [i16; N]) -> (u32, bool) {
+    quantise_into(w, c, q)
+}
+
 /// Quantise `w` with multiplier `c` into `q`: `q_i = rne(w_i c)`. Returns `sum |q_i|` if the
 /// row fits the bounds (every value in the `i16` range, `sum <= ROW_L1_MAX`), else `None`
 /// (then `q` holds values that must not be used: the caller refits). (`-32 768` can occur:
 /// it fits the bound, since `x_q` never reaches `-32 768`.)
 #[inline(always)]
 pub fn quantise_row<const N: usize>(w: &[f32; N], c: f32, q: &mut [i16; N]) -> Option<i32> {
-    let (sum, ok) = crate::nn::simd::quantise_into(w, c, q);
+    quantise_row_with(w, c, q, quantise_array)
+}
+
+/// [`quantise_row`] with the quantiser `quantise` (the same result for any [`Quantise`]).
+#[inline(always)]
+pub fn quantise_row_with<const N: usize>(
+    w: &[f32; N],
+    c: f32,
+    q: &mut [i16; N],
+    quantise: impl Quantise<N>,
+) -> Option<i32> {
+    let (sum, ok) = quantise(w, c, q);
     (ok && sum <= ROW_L1_MAX as u32).then_some(sum as i32)
 }
 
@@ -165,6 +187,11 @@ pub fn quantise_row<const N: usize>(w: &[f32; N], c: f32, q: &mut [i16; N]) -> O
 /// `ROW_L1_FIT + n/2` is far below the bound). Returns `c`, or `None` if the row is not
 /// finite (`q` is then zero).
 pub fn fit_row<const N: usize>(w: &[f32; N], q: &mut [i16; N]) -> Option<f32> {
+    fit_row_with(w, q, quantise_array)
+}
+
+/// [`fit_row`] with the quantiser `quantise` (the same result for any [`Quantise`]).
+pub fn fit_row_with<const N: usize>(w: &[f32; N], q: &mut [i16; N], quantise: impl Quantise<N>) -> Option<f32> {
     let (l1, top) = w.iter().fold((0.0f32, 0.0f32), |(s, m), v| (s + v.abs(), if v.abs() > m { v.abs() } else { m }));
     if !l1.is_finite() {
         q.fill(0);
@@ -175,7 +202,7 @@ pub fn fit_row<const N: usize>(w: &[f32; N], q: &mut [i16; N]) -> Option<f32> {
         c = c.min(ROW_L1_FIT as f32 / l1).min((Q_MAX / 2) as f32 / top);
     }
     for _ in 0..64 {
-        if quantise_row(w, c, q).is_some() {
+        if quantise_row_with(w, c, q, &quantise).is_some() {
             return Some(c);
         }
         c *= 0.5;
@@ -199,8 +226,8 @@ pub fn dequant(c: f32) -> f32 {
 
 /// Bound on `|V_N(fixed) - V_N(exact)|` for one input (module docs): `w1` rows, their
 /// multipliers `c`, `w2`, and the input. The `f32` roundings of the rest of the pass (bias,
-/// activation, output sum) come on top; they are the same as before the first layer went
-/// to fixed point, a few `1e-7` relative.
+/// activation, output sum) come on top; they are those of an all-`f32` pass, a few `1e-7`
+/// relative.
 pub fn forward_error_bound<const I: usize, const H: usize>(
     w1: &[[f32; I]; H],
     c: &[f32; H],

@@ -57,7 +57,7 @@
 //! Arithmetic is fixed in [`crate::nn::fixed`] (the first layer: exact integer sums, one
 //! conversion) and [`crate::nn::arith`] (eight-lane dot products with a fixed combination
 //! tree, unfused multiply and add, the activation), and every target runs exactly that
-//! ([`crate::nn::simd`]), so results are bit-identical across targets.
+//! ([`crate::nn::ops`], [`crate::nn::kernel`]), so results are bit-identical across targets.
 //!
 //! ## Update blocks
 //! [`Mlp::with_update_blocks`]: the input weights of one block of hidden units move per step,
@@ -66,15 +66,14 @@
 //! per sample), which leaves the reference sweep's isolation unchanged (see
 //! `HybridConfig::update_blocks`).
 //!
-//! Cost on a Cortex-M4F (70 x 16, 8 update blocks): about 5 050 instructions and 8 200
-//! estimated cycles per hybrid step (8 700 with the first layer in `f32`, 15 800 before the
-//! kernels of [`crate::nn::simd`]): the forward pass about 3 500 cycles (1 120 weights at
-//! ~2 cycles each through `SMLAD`, against ~4.4 in `f32`), the learning step about 3 300 (of
-//! which ~1 200 re-quantise the two moved rows); see `firmware/README.md`.
+//! Cost on a Cortex-M4F (70 x 16, 8 update blocks), by design: the forward pass's 1 120 input
+//! weights at ~2 cycles each through `SMLAD` (against ~4.4 in `f32`), the learning step's
+//! re-quantisation of the two moved rows ~8.5 cycles per weight; the measured instructions
+//! per step are generated into `docs/results.md` (`scripts/results.sh`).
 
 use crate::nn::arith::{axpy, dot};
 use crate::nn::fixed;
-use crate::nn::simd::axpy2;
+use crate::nn::ops::{self, axpy2};
 use crate::params::ParamError;
 use crate::rng::SplitMix64;
 
@@ -285,7 +284,7 @@ pub struct Input<'a, const N: usize> {
 /// dequantisation factors (`d0` as fitted, `d` as used); `false` if the row is not finite.
 #[inline(always)]
 fn refit<const N: usize>(row: &[f32; N], q: &mut [i16; N], c: &mut f32, d0: &mut f32, d: &mut f32) -> bool {
-    let Some(cj) = fixed::fit_row(row, q) else { return false };
+    let Some(cj) = fixed::fit_row_with(row, q, ops::quantise_into) else { return false };
     *c = cj;
     *d0 = fixed::dequant(cj);
     *d = *d0;
@@ -422,7 +421,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         ) else {
             return;
         };
-        match fixed::quantise_row(row, *c, q) {
+        match fixed::quantise_row_with(row, *c, q, ops::quantise_into) {
             Some(sum) if sum >= fixed::ROW_L1_MIN || *c >= fixed::C_MAX => *d = *d0,
             _ => {
                 if !refit(row, q, c, d0, d) {
@@ -540,7 +539,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     /// quantises the `INPUTS` values itself, which [`Mlp::forward_input`] avoids.
     pub fn forward_borrowed(&mut self, x: &[f32; INPUTS]) -> f32 {
         let mut q = fixed::Aligned([0i16; INPUTS]);
-        crate::nn::simd::quantise_inputs(x, &mut q.0);
+        ops::quantise_inputs(x, &mut q.0);
         let finite = fixed::all_finite(x);
         self.forward_input(&Input { x, q: &q.0, finite })
     }
@@ -554,28 +553,28 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
             self.cache = Cache::Empty;
             return f32::NAN;
         }
-        crate::nn::simd::forward(self, input.q, input.finite)
-    }
-
-    /// The first layer's integer sums `dot_q(w1q[j], xq)`, two rows per pass over `xq`:
-    /// the portable path of [`Mlp::forward_lanes`] (the targets' kernels give the same sums,
-    /// [`crate::nn::simd`]).
-    #[inline(always)]
-    pub(crate) fn sums_paired(w1q: &[[i16; INPUTS]; HIDDEN], xq: &[i16; INPUTS], s: &mut [i32; HIDDEN]) {
-        let (pairs, last) = w1q.as_chunks::<2>();
-        let (sp, sl) = s.as_chunks_mut::<2>();
-        for (rows, sj) in pairs.iter().zip(sp.iter_mut()) {
-            *sj = crate::nn::simd::dot_q2(&rows[0], &rows[1], xq);
-        }
-        if let (Some(row), Some(sj)) = (last.first(), sl.first_mut()) {
-            *sj = fixed::dot_q(row, xq);
-        }
+        let (xq, finite) = (input.q, input.finite);
+        // Every closure inlined: the AVX2 copy is the code inlined into `Avx2::run`'s
+        // `#[target_feature]` function (see `ops::on_best_copy`).
+        ops::on_best_copy(
+            #[inline(always)]
+            |k| {
+                self.forward_lanes(
+                    xq,
+                    finite,
+                    #[inline(always)]
+                    |w, x, s| k.row_sums(w, x, s),
+                    #[inline(always)]
+                    |a, b| k.dot(a, b),
+                )
+            },
+        )
     }
 
     /// The forward pass in the arithmetic of [`crate::nn::fixed`] and [`crate::nn::arith`]
-    /// (every target; the host compiles it a second time for AVX2, see [`crate::nn::simd`]).
+    /// (every target; the host compiles it a second time for AVX2, see [`crate::nn::ops::on_best_copy`]).
     ///
-    /// `sums` fills the first layer's integer sums ([`Mlp::sums_paired`] or a kernel with
+    /// `sums` fills the first layer's integer sums ([`fixed::dot_q`] of each row, or a kernel with
     /// the same values), `dot` is [`crate::nn::arith::dot`] or a kernel with the same bits.
     /// Then `a_j = (s_j as f32) d_j + b1_j`, the activation, the output layer.
     #[inline(always)]
@@ -593,7 +592,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         }
         // Guard sum of the pre-activations (sequential, j increasing), then the activations.
         let a_sum = self.h.iter().fold(0.0f32, |s, a| s + a);
-        crate::nn::simd::tanh_in_place(&mut self.h);
+        ops::tanh_in_place(&mut self.h);
         let z = dot(&w.w2, &self.h) + w.b2;
         if !(finite && (a_sum + z).is_finite()) {
             self.cache = Cache::Empty;
@@ -635,7 +634,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         let j = self.leak_cursor % HIDDEN.max(1);
         let w = &mut self.weights;
         if let (Some(row), Some(b1), Some(w2)) = (w.w1.get_mut(j), w.b1.get_mut(j), w.w2.get_mut(j)) {
-            crate::nn::simd::scale(row, keep);
+            ops::scale(row, keep);
             *b1 *= keep;
             *w2 *= keep;
         }
@@ -652,7 +651,10 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     }
 
     fn update(&mut self, x: &[f32; INPUTS], v_l: f32, lr: f32) -> Result<(), StepError> {
-        crate::nn::simd::update(self, x, v_l, lr)
+        ops::on_best_copy(
+            #[inline(always)]
+            |_| self.update_lanes(x, v_l, lr),
+        )
     }
 
     /// The learning step in the arithmetic of [`crate::nn::arith`] (see `forward_lanes`).
@@ -669,7 +671,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
         for ((gj, hj), w2j) in g.iter_mut().zip(&self.h).zip(&self.weights.w2) {
             *gj = *w2j * (1.0 - hj * hj);
         }
-        let x2 = crate::nn::simd::dot_self(x);
+        let x2 = ops::dot_self(x);
         let phi2 = 1.0 + dot(&self.h, &self.h) + (1.0 + x2) * dot(&g, &g); // ||dV_N/dw||^2 >= 1
         let k = lr * v_l / phi2;
         if !k.is_finite() {
@@ -1019,7 +1021,12 @@ mod tests {
                 let x: [f32; NI] = random_input(&mut r, 1.5);
                 let ya = a.forward_borrowed(&x);
                 let xq = x.map(fixed::quantise_input);
-                let yb = b.forward_lanes(&xq, true, Mlp::sums_paired, dot);
+                let by_row = |w1q: &[[i16; NI]; NH], xq: &[i16; NI], s: &mut [i32; NH]| {
+                    for (sj, row) in s.iter_mut().zip(w1q) {
+                        *sj = fixed::dot_q(row, xq);
+                    }
+                };
+                let yb = b.forward_lanes(&xq, true, by_row, dot);
                 assert_eq!(ya.to_bits(), yb.to_bits(), "step {n}");
                 let e = 20.0 * (2.0 * x[0] - x[NI - 1]) - ya;
                 assert_eq!(a.backward_update_with(&x, e, lr), b.update_lanes(&x, e, lr));
@@ -1033,7 +1040,7 @@ mod tests {
                 assert!(a.weights().w1.iter().flatten().any(|w| w.abs() == wmax), "the clamped path was not taken");
             }
         }
-        std::println!("AVX2 copy in use: {}", crate::nn::simd::uses_avx2());
+        std::println!("AVX2 copy in use: {}", ops::uses_avx2());
         run::<70, 16>(0.5, 0.3, 1);
         run::<140, 32>(0.5, 0.3, 1);
         run::<12, 5>(0.02, 32.0, 1);
