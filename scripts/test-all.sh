@@ -31,6 +31,17 @@ cargo clippy --workspace --all-targets -- -D warnings
 RUSTDOCFLAGS="-D warnings" cargo doc --no-deps --workspace --exclude havis-py
 cargo build --release --target thumbv7em-none-eabihf -p havis-core
 
+# The MSRV (`rust-version` in Cargo.toml) with its own toolchain, where rustup can install
+# it; clippy's `incompatible_msrv` (denied in [workspace.lints]) has already checked the
+# standard-library items against it above.
+MSRV=$(sed -n 's/^rust-version = "\(.*\)"/\1/p' Cargo.toml)
+log "MSRV $MSRV: cargo +$MSRV check --workspace --all-targets"
+if rustup toolchain install "$MSRV" --profile minimal >/dev/null 2>&1; then
+    cargo "+$MSRV" check --workspace --all-targets
+else
+    echo "rustup could not install $MSRV here: the MSRV is checked by clippy's incompatible_msrv only"
+fi
+
 log "cargo test (host, release; includes the firmware image in QEMU)"
 cargo test --release 2>&1 | tee -a "$SUMMARY"
 

@@ -38,6 +38,8 @@ mod sweep;
 #[pymodule]
 fn havis(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // Every mode's name, in `Mode::ALL` order (the stub's `Mode` literal is checked against it).
+    m.add("MODES", pyo3::types::PyTuple::new(m.py(), havis_core::controller::Mode::ALL.map(|mode| mode.as_str()))?)?;
     m.add_class::<plant::Plant>()?;
     m.add_class::<mlp::Mlp>()?;
     m.add_function(wrap_pyfunction!(analyze::analyze, m)?)?;

@@ -9,8 +9,8 @@
 //! function behind `havis digest`. The scenario (hybrid controller, linear for 1 s) is built
 //! in one place, `havis_firmware::digest`. The bench image `havis-qemu-bench` runs every
 //! other controller (uncontrolled, linear, skyhook, feedforward, fxlms) in the same rig; each of its
-//! `<label> digest:` lines must equal `havis_firmware::digest::run_mode` on the host. Timing
-//! is reported by the images, not asserted here. Skips loudly only when `qemu-system-arm` is
+//! `<label> digest:` lines must equal `havis_firmware::digest::run_mode` on the host. The mean
+//! instructions per step of the reference steps are held to their budgets (`M4F_BUDGETS`). Skips loudly only when `qemu-system-arm` is
 //! absent.
 
 use std::io::Read;
@@ -117,6 +117,37 @@ fn qemu_image_digest_matches_host() {
     assert!(all.lines().any(|l| l.starts_with("instructions/step: ")), "a timing line");
     assert!(all.lines().any(|l| l.starts_with("takeover 1.5-3 s: ")), "a takeover line");
     assert!(all.lines().any(|l| l.starts_with("budget: ")), "a budget line");
+}
+
+/// M4F instruction budgets of the adapting phase (1-3 s) of the bench image, mean per
+/// control step (QEMU `-icount shift=5`, SysTick x 5/4): the reference step of the paper's
+/// hybrid (`hybrid-70x16`, the target of 6 000 the M4F kernels were written for) and the default `hybrid` (2 500: its
+/// fixed law, path replica and four-weight NLMS; about three times what it measured when the
+/// budget was set, so code placement alone cannot trip it, a regression of its arithmetic can).
+const M4F_BUDGETS: [(&str, u64); 2] = [("hybrid-70x16", 6_000), ("hybrid", 2_500)];
+
+/// The mean of `<label> instructions/step 1-3 s, hybrid: mean N max M over S steps`.
+fn adapting_mean(all: &str, label: &str) -> u64 {
+    let prefix = format!("{label} instructions/step 1-3 s, hybrid: mean ");
+    let line = all.lines().find(|l| l.starts_with(&prefix)).unwrap_or_else(|| panic!("a `{prefix}` line"));
+    let rest = &line[prefix.len()..];
+    let word = rest.split_whitespace().next().unwrap_or_default();
+    word.parse().unwrap_or_else(|e| panic!("`{line}`: mean `{word}` is not a count: {e}"))
+}
+
+#[test]
+fn qemu_bench_reference_steps_within_instruction_budget() {
+    let Some(all) = run_image("havis-qemu-bench", "qemu_bench_reference_steps_within_instruction_budget") else {
+        return;
+    };
+    for (label, budget) in M4F_BUDGETS {
+        let mean = adapting_mean(&all, label);
+        println!("{label}: {mean} instructions/step (budget {budget})");
+        assert!(
+            mean <= budget,
+            "{label}: {mean} instructions per control step on the M4F exceeds the budget of {budget}"
+        );
+    }
 }
 
 /// Every controller of the bench image, by its label there, against the host's

@@ -4,10 +4,10 @@
 //! SplitMix64 (Steele, Lea and Flood 2014): one 64-bit state, a fixed sequence per seed on
 //! every target. Gaussian samples by the ziggurat method ([`SplitMix64::normal`]): `f64`
 //! products and comparisons against constant tables, `libm` only on the rare slow paths, so
-//! host and firmware draw the same bits. It replaced Box-Muller (a `log`, a `sqrt` and a `cos`
-//! per sample, one value of each pair discarded), which was a sixth of a simulated period of
-//! the paper's hybrid on the host; a ziggurat sample takes one 64-bit draw, a product and a
-//! comparison 98.5 % of the time.
+//! host and firmware draw the same bits. A ziggurat sample takes one 64-bit draw, a product and
+//! a comparison 98.5 % of the time, where Box-Muller takes a `log`, a `sqrt` and a `cos` per
+//! sample (one value of each pair discarded): a sixth of a simulated period of the paper's
+//! hybrid on the host.
 
 pub mod ziggurat;
 
@@ -18,7 +18,16 @@ pub struct SplitMix64 {
 }
 
 impl SplitMix64 {
-    /// Seeded generator.
+    /// Seeded generator. The sequence is the reference SplitMix64's (Steele, Lea and Flood
+    /// 2014; its first output for seed 0 is the published test value), the same on every
+    /// target:
+    /// ```
+    /// use havis_core::rng::SplitMix64;
+    ///
+    /// assert_eq!(SplitMix64::new(0).next_u64(), 0xE220_A839_7B1D_CDAF);
+    /// let (mut a, mut b) = (SplitMix64::new(7), SplitMix64::new(7));
+    /// assert_eq!(a.normal().to_bits(), b.normal().to_bits());
+    /// ```
     pub const fn new(seed: u64) -> Self {
         Self { state: seed }
     }

@@ -194,6 +194,23 @@ pub fn parse_gains(s: &str) -> Result<Gains, Error> {
 /// The analog verdict is Routh-Hurwitz on eq. (24)'s full denominator, cross-checked with
 /// the companion-matrix and state-space eigenvalues; the digital one is the spectral radius
 /// of the closed-loop transition matrix. Any failure or non-finite result is an error.
+///
+/// What `havis analyze` prints: the paper's Figure 5 gain set is unstable (a right-half-plane
+/// pair), the same set without its jerk gain is stable:
+/// ```
+/// use havis_core::controller::gains::Gains;
+/// use havis_core::params::PlantParams;
+/// use havis_sim::analysis_report::{analyze, LoopKind};
+///
+/// let fig5 = Gains { kp: 1.0, kv: 1000.0, ka: 10.0, kj: 50.0, kpb: 10285.0, kvb: 10.0, kab: -10.0 };
+/// let freqs: Vec<f64> = (1..=100).map(|i| 0.5 * i as f64).collect();
+/// let r = analyze(&PlantParams::REFERENCE, &fig5, &freqs, LoopKind::Analog)?;
+/// assert!(!r.stable);
+/// assert!(r.poles.iter().any(|[re, _]| *re > 0.0));
+/// let r = analyze(&PlantParams::REFERENCE, &Gains { kj: 0.0, ..fig5 }, &freqs, LoopKind::Analog)?;
+/// assert!(r.stable && r.transmissibility.len() == freqs.len());
+/// # Ok::<(), havis_sim::Error>(())
+/// ```
 pub fn analyze(p: &PlantParams, gains: &Gains, freqs: &[f64], kind: LoopKind) -> Result<AnalysisReport, Error> {
     if let Some((i, v)) = freqs.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v >= 0.0)) {
         return Err(Error::invalid(

@@ -86,6 +86,24 @@ pub struct ContinuousLoop {
 impl ContinuousLoop {
     /// Build from plant parameters and gains, both validated (gains within their range on
     /// the plant, [`Gains::check_range`]).
+    ///
+    /// The passive isolator (no gains) passes the base motion at 0 Hz exactly (`T(0) = KR/KR`)
+    /// and amplifies it near its natural frequency; the tuned mass feedback is stable:
+    /// ```
+    /// use havis_core::analysis::continuous::ContinuousLoop;
+    /// use havis_core::controller::gains::Gains;
+    /// use havis_core::params::PlantParams;
+    ///
+    /// let p = PlantParams::REFERENCE;
+    /// let passive = ContinuousLoop::new(&p, &Gains::ZERO)?;
+    /// assert_eq!(passive.transmissibility(0.0), 1.0);
+    /// assert!(passive.transmissibility(p.natural_frequency_hz()) > 3.0);
+    ///
+    /// let fed_back = ContinuousLoop::new(&p, &Gains { kv: 1000.0, ka: 10.0, ..Gains::ZERO })?;
+    /// assert!(fed_back.stability()?.stable);
+    /// assert!(fed_back.transmissibility(10.0) < passive.transmissibility(10.0));
+    /// # Ok::<(), havis_core::analysis::AnalysisError>(())
+    /// ```
     pub fn new(p: &PlantParams, g: &Gains) -> Result<Self, AnalysisError> {
         let model = LinearModel::new(p)?;
         g.check_range(p)?;

@@ -81,6 +81,22 @@ impl LockIn {
     }
 
     /// Complex amplitude `(2/N) sum x e^{-j w k}` (phase relative to a cosine at k = 0).
+    ///
+    /// Over whole periods a cosine's amplitude and a DC offset's rejection are exact to
+    /// rounding:
+    /// ```
+    /// use havis_core::analysis::lockin::{whole_periods_len, LockIn};
+    ///
+    /// let (f, fs) = (7.5, 2000.0);
+    /// let n = whole_periods_len(f, fs, 4000, 100_000).expect("whole periods");
+    /// let mut l = LockIn::new(f, fs);
+    /// for k in 0..n {
+    ///     let t = k as f64 / fs;
+    ///     l.push(0.3 + 2.0 * (2.0 * core::f64::consts::PI * f * t).cos());
+    /// }
+    /// let a = l.amplitude();
+    /// assert!((a.re - 2.0).abs() < 1e-9 && a.im.abs() < 1e-9, "{a}");
+    /// ```
     pub fn amplitude(&self) -> Complex<f64> {
         if self.k == 0 {
             Complex::new(0.0, 0.0)

@@ -32,6 +32,21 @@ pub const DEFAULT_TOML: &str = include_str!("../default.toml");
 
 impl Scenario {
     /// Parse and validate a scenario from TOML text. `file` names the source in errors.
+    ///
+    /// Keys left out keep the reference scenario's values; a value out of range is refused
+    /// with its file, line and key:
+    /// ```
+    /// use havis_sim::config::Scenario;
+    ///
+    /// let s = Scenario::from_toml("[sweep]\nstart_hz = 2.0\n", Some("my.toml"))?;
+    /// assert_eq!(s.sweep.start_hz, 2.0);
+    /// assert_eq!(s.sweep.stop_hz, Scenario::reference().sweep.stop_hz);
+    ///
+    /// let e = Scenario::from_toml("[sweep]\nstart_hz = -1.0\n", Some("my.toml")).unwrap_err();
+    /// assert_eq!((e.file.as_deref(), e.line), (Some("my.toml"), Some(2)));
+    /// assert!(e.to_string().contains("sweep.start_hz"), "{e}");
+    /// # Ok::<(), havis_sim::config::ConfigError>(())
+    /// ```
     pub fn from_toml(text: &str, file: Option<&str>) -> Result<Self, ConfigError> {
         let scenario: Scenario = toml::from_str(text).map_err(|e| ConfigError::from_toml(&e, text, file))?;
         scenario.validate().map_err(|e| e.located(text, file))?;
