@@ -191,24 +191,42 @@ fn write_results(files: &OutputFiles, r: &SweepResult, status: &RunStatus) -> an
     Ok(())
 }
 
+/// The frequencies of the terminal table: the sweep's points nearest to these, at most one
+/// each (a decade in 1-2-5 steps over the paper's 0.5-50 Hz; the full grid is in the files).
+const TABLE_HZ: [f64; 7] = [0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0];
+
+/// Terminal width the table keeps within.
+const TABLE_WIDTH: usize = 100;
+
+/// |T| per curve at a few frequencies (rows: curves), then the summary per curve. Fits
+/// [`TABLE_WIDTH`] columns whatever the number of curves; every point is in sweep.csv/json.
 fn print_table(out: &mut impl Write, r: &SweepResult) -> std::io::Result<()> {
-    write!(out, "{:>8}", "f [Hz]")?;
-    for c in &r.curves {
-        write!(out, " {:>20}", c.name())?;
+    let mut cols: Vec<usize> = Vec::new();
+    for target in TABLE_HZ {
+        let nearest = (0..r.freq_hz.len())
+            .min_by(|&i, &j| (r.freq_hz[i] - target).abs().total_cmp(&(r.freq_hz[j] - target).abs()));
+        if let Some(i) = nearest.filter(|i| !cols.contains(i)) {
+            cols.push(i);
+        }
+    }
+    cols.sort_unstable();
+    let name_w = r.curves.iter().map(|c| c.name().len()).max().unwrap_or(5).clamp(5, 30);
+    // name, then one 9-wide column per frequency, then a 9-wide flag: <= 30 + 8 * 9 + 9.
+    let max_cols = (TABLE_WIDTH - name_w - 9) / 9;
+    cols.truncate(max_cols);
+    writeln!(out, "|T| at selected frequencies (every point: sweep.csv, sweep.json)")?;
+    write!(out, "{:<name_w$}", "curve")?;
+    for &i in &cols {
+        write!(out, " {:>8}", format!("{} Hz", r.freq_hz[i]))?;
     }
     writeln!(out)?;
-    for (i, f) in r.freq_hz.iter().enumerate() {
-        write!(out, "{f:>8.2}")?;
-        for c in &r.curves {
-            // An unstable loop's |T| is not a steady state: said next to every value.
-            let cell = if c.stable {
-                format!("{:.4}", c.transmissibility[i])
-            } else {
-                format!("{:.4} UNSTABLE", c.transmissibility[i])
-            };
-            write!(out, " {cell:>20}")?;
+    for c in &r.curves {
+        write!(out, "{:<name_w$}", c.name())?;
+        for &i in &cols {
+            write!(out, " {:>8.4}", c.transmissibility[i])?;
         }
-        writeln!(out)?;
+        // An unstable loop's |T| is not a steady state: said on its row.
+        writeln!(out, "{}", if c.stable { "" } else { " UNSTABLE" })?;
     }
     let (lo, hi) = (r.freq_hz.first().copied().unwrap_or(0.0), r.freq_hz.last().copied().unwrap_or(0.0));
     for c in &r.curves {

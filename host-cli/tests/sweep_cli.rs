@@ -44,6 +44,15 @@ fn small_sweep_writes_every_file_and_a_readable_log() {
     }
     assert!(stdout.contains("max |T| uncontrolled_nominal") && stdout.contains("max |T| hybrid_nominal"), "{stdout}");
     assert!(!stdout.contains("WARNING"), "the tuned reference loops are stable: {stdout}");
+    // The table and the summary fit a 100-column terminal (every point is in the files).
+    let from_table = stdout.lines().skip_while(|l| !l.starts_with("|T| at selected frequencies"));
+    let wide: Vec<&str> = from_table.take_while(|l| !l.starts_with("files:")).filter(|l| l.len() > 100).collect();
+    assert!(wide.is_empty(), "lines wider than 100 columns: {wide:?}\n{stdout}");
+    // Columns at the points nearest 0.5-1-2-5-10-20-50 Hz, each once: 1, 2 and 3 Hz here.
+    assert!(
+        stdout.lines().any(|l| l.split_whitespace().collect::<Vec<_>>() == ["curve", "1", "Hz", "2", "Hz", "3", "Hz"]),
+        "{stdout}"
+    );
     // Steps simulated, from the summary line "... N closed-loop steps ...".
     let steps: u64 = stdout
         .lines()

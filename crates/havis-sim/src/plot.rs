@@ -98,6 +98,33 @@ fn dash_legend<DB: DrawingBackend>(x: i32, y: i32, style: ShapeStyle) -> Sample<
     legend_sample(x, y, style, true)
 }
 
+/// Width of the legend strip beside a chart, px: the longest label ("hybrid-paper
+/// (drifted)", 22 characters at 20 pt, about 11 px each) after a sample and its gap.
+const LEGEND_STRIP_PX: u32 = 300;
+
+/// One legend row: its label, line style, and whether the line is dashed.
+type LegendEntry = (String, ShapeStyle, bool);
+
+/// Draw a legend in `area`, a strip beside the chart, so that it never covers data: one row
+/// per entry from `top_px` down, a sample in the entry's style and its label.
+fn side_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    path: &Path,
+    entries: &[LegendEntry],
+    font_pt: u32,
+    top_px: i32,
+) -> Result<(), PlotError> {
+    let e = err(path);
+    let row = font_pt as i32 * 3 / 2;
+    for (k, (label, style, dashed)) in entries.iter().enumerate() {
+        let y = top_px + k as i32 * row;
+        area.draw(&legend_sample(8, y + row / 2, *style, *dashed)).map_err(&e)?;
+        area.draw(&Text::new(label.clone(), (8 + LEGEND_PX + 10, y + row / 4), (FONT, font_pt).into_font()))
+            .map_err(&e)?;
+    }
+    Ok(())
+}
+
 /// Split `(x, y)` points into runs of drawable points (finite, and > 0 for log axes).
 fn segments(x: &[f64], y: &[f64], log_y: bool) -> Vec<Vec<(f64, f64)>> {
     let mut out = vec![Vec::new()];
@@ -234,53 +261,34 @@ fn log_log_chart<'a, DB: DrawingBackend + 'a>(
 pub fn sweep_png(path: &Path, result: &SweepResult, title: &str) -> Result<(), PlotError> {
     register_font();
     let e = err(path);
-    let root = BitMapBackend::new(path, SIZE_PX).into_drawing_area();
+    let root = BitMapBackend::new(path, (SIZE_PX.0 + LEGEND_STRIP_PX, SIZE_PX.1)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
+    let (plot, strip) = root.split_horizontally(SIZE_PX.0);
     // Frequency axis: the swept range with a little air (a decade-aligned one wastes half the
     // width on 50-100 Hz); |T| axis: whole decades, always showing 1 and the 0.63 line.
     let (f_lo, f_hi) = finite_span(result.freq_hz.iter().copied()).map_or((0.4, 60.0), |(a, b)| (a * 0.8, b * 1.25));
     let (t_lo, t_hi) =
         log_range(result.curves.iter().flat_map(|c| c.transmissibility.iter().copied()), &[PAPER_BOUND, 1.0]);
     let look = LogLog::transmissibility(title, 30);
-    let mut chart = log_log_chart(&root, path, &look, (f_lo, f_hi), (t_lo, t_hi))?;
+    let mut chart = log_log_chart(&plot, path, &look, (f_lo, f_hi), (t_lo, t_hi))?;
 
     let bound = ShapeStyle::from(&RGBColor(120, 120, 120)).stroke_width(2);
-    chart
-        .draw_series(DashedLineSeries::new([(f_lo, PAPER_BOUND), (f_hi, PAPER_BOUND)], 4, 8, bound))
-        .map_err(&e)?
-        .label(format!("|T| = {PAPER_BOUND} (paper, hybrid)"))
-        .legend(move |(x, y)| dash_legend(x, y, bound));
+    chart.draw_series(DashedLineSeries::new([(f_lo, PAPER_BOUND), (f_hi, PAPER_BOUND)], 4, 8, bound)).map_err(&e)?;
+    let mut legend: Vec<LegendEntry> = vec![(format!("|T| = {PAPER_BOUND} (paper)"), bound, true)];
 
     for c in &result.curves {
         let style = ShapeStyle::from(&mode_colour(&c.mode)).stroke_width(3);
         let dashed = c.plant != "nominal";
-        let mut labelled = false;
         for seg in segments(&result.freq_hz, &c.transmissibility, true) {
-            let anno = if dashed {
-                chart.draw_series(DashedLineSeries::new(seg, 10, 6, style)).map_err(&e)?
+            if dashed {
+                chart.draw_series(DashedLineSeries::new(seg, 10, 6, style)).map_err(&e)?;
             } else {
-                chart.draw_series(LineSeries::new(seg, style)).map_err(&e)?
-            };
-            if !labelled {
-                labelled = true;
-                anno.label(format!("{} ({})", c.mode, c.plant)).legend(move |(x, y)| {
-                    if dashed {
-                        dash_legend(x, y, style)
-                    } else {
-                        solid_legend(x, y, style)
-                    }
-                });
+                chart.draw_series(LineSeries::new(seg, style)).map_err(&e)?;
             }
         }
+        legend.push((format!("{} ({})", c.mode, c.plant), style, dashed));
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 20))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(&e)?;
+    side_legend(&strip, path, &legend, 20, 80)?;
     root.present().map_err(&e)?;
     Ok(())
 }
@@ -549,9 +557,11 @@ fn draw_trace(
 pub fn evaluate_png(path: &Path, ev: &crate::evaluate::Evaluation) -> Result<(), PlotError> {
     register_font();
     let e = err(path);
-    let root = BitMapBackend::new(path, (SIZE_PX.0, SIZE_PX.1 * 3 / 2)).into_drawing_area();
+    let root = BitMapBackend::new(path, (SIZE_PX.0 + LEGEND_STRIP_PX, SIZE_PX.1 * 3 / 2)).into_drawing_area();
     root.fill(&WHITE).map_err(&e)?;
-    let (top, bottom) = root.split_vertically(SIZE_PX.1 * 3 / 4);
+    let (figures, strip) = root.split_horizontally(SIZE_PX.0);
+    let (top, bottom) = figures.split_vertically(SIZE_PX.1 * 3 / 4);
+    let (strip_top, strip_bottom) = strip.split_vertically(SIZE_PX.1 * 3 / 4);
     let (f_lo, f_hi) = (0.8, 100.0);
     let in_band = |f: f64| (1.0..=80.0).contains(&f);
     let (h_lo, h_hi) = log_range(
@@ -570,6 +580,7 @@ pub fn evaluate_png(path: &Path, ev: &crate::evaluate::Evaluation) -> Result<(),
         light_grid: false,
     };
     let mut chart = log_log_chart(&top, path, &look, (f_lo, f_hi), (h_lo, h_hi))?;
+    let mut legend: Vec<LegendEntry> = Vec::new();
     for c in &ev.curves {
         let mode = c.mode.as_str().to_string();
         let style = ShapeStyle::from(&mode_colour(&mode)).stroke_width(2);
@@ -582,33 +593,16 @@ pub fn evaluate_png(path: &Path, ev: &crate::evaluate::Evaluation) -> Result<(),
             .zip(&c.freq_hz)
             .map(|((h, g), f)| if *g >= 0.9 && in_band(*f) { *h } else { f64::NAN })
             .collect();
-        let mut labelled = false;
         for seg in segments(&c.freq_hz, &h, true) {
-            let anno = if dashed {
-                chart.draw_series(DashedLineSeries::new(seg, 8, 5, style)).map_err(&e)?
+            if dashed {
+                chart.draw_series(DashedLineSeries::new(seg, 8, 5, style)).map_err(&e)?;
             } else {
-                chart.draw_series(LineSeries::new(seg, style)).map_err(&e)?
-            };
-            if !labelled {
-                labelled = true;
-                anno.label(format!("{} ({})", mode, c.plant.as_str())).legend(move |(x, y)| {
-                    if dashed {
-                        dash_legend(x, y, style)
-                    } else {
-                        solid_legend(x, y, style)
-                    }
-                });
+                chart.draw_series(LineSeries::new(seg, style)).map_err(&e)?;
             }
         }
+        legend.push((format!("{} ({})", mode, c.plant.as_str()), style, dashed));
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 18))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::LowerLeft)
-        .draw()
-        .map_err(&e)?;
+    side_legend(&strip_top, path, &legend, 18, 70)?;
 
     // Bottom: 1/3-octave velocities (um/s) against the VC lines.
     let to_um = |v: f64| v * 1e6;
@@ -639,6 +633,7 @@ pub fn evaluate_png(path: &Path, ev: &crate::evaluate::Evaluation) -> Result<(),
         }
     }
     let band = &ev.band_hz;
+    let mut legend: Vec<LegendEntry> = Vec::new();
     if let Some(c) = ev.curves.first() {
         let floor = ShapeStyle::from(&BLACK).stroke_width(3);
         chart
@@ -646,9 +641,8 @@ pub fn evaluate_png(path: &Path, ev: &crate::evaluate::Evaluation) -> Result<(),
                 band.iter().zip(&c.floor_band_velocity_mps).map(|(f, v)| (*f, to_um(*v))),
                 floor,
             ))
-            .map_err(&e)?
-            .label("floor (base)")
-            .legend(move |(x, y)| solid_legend(x, y, floor));
+            .map_err(&e)?;
+        legend.push(("floor (base)".into(), floor, false));
     }
     let sensor = ShapeStyle::from(&RGBColor(120, 120, 120)).stroke_width(2);
     chart
@@ -658,34 +652,26 @@ pub fn evaluate_png(path: &Path, ev: &crate::evaluate::Evaluation) -> Result<(),
             4,
             sensor,
         ))
-        .map_err(&e)?
-        .label("sensor noise floor")
-        .legend(move |(x, y)| dash_legend(x, y, sensor));
+        .map_err(&e)?;
+    legend.push(("sensor noise floor".into(), sensor, true));
     let mut labelled = Vec::new();
     for c in &ev.curves {
         let mode = c.mode.as_str().to_string();
         let style = ShapeStyle::from(&mode_colour(&mode)).stroke_width(2);
         let pts: Vec<(f64, f64)> =
             band.iter().zip(&c.payload_band_velocity_mps).map(|(f, v)| (*f, to_um(*v))).collect();
-        let anno = if c.plant.as_str() != "nominal" {
-            chart.draw_series(DashedLineSeries::new(pts, 8, 5, style)).map_err(&e)?
+        if c.plant.as_str() != "nominal" {
+            chart.draw_series(DashedLineSeries::new(pts, 8, 5, style)).map_err(&e)?;
         } else {
-            chart.draw_series(LineSeries::new(pts, style)).map_err(&e)?
-        };
+            chart.draw_series(LineSeries::new(pts, style)).map_err(&e)?;
+        }
         // One legend entry per mode (the line style says the plant).
         if !labelled.contains(&c.mode) {
             labelled.push(c.mode);
-            anno.label(format!("payload: {mode}")).legend(move |(x, y)| solid_legend(x, y, style));
+            legend.push((format!("payload: {mode}"), style, false));
         }
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 16))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::LowerLeft)
-        .draw()
-        .map_err(&e)?;
+    side_legend(&strip_bottom, path, &legend, 16, 60)?;
     root.present().map_err(&e)?;
     Ok(())
 }
