@@ -333,9 +333,15 @@ fn sweep_curves_carry_the_verdict_and_the_table_says_unstable() {
         let col = |name: &str| header.iter().position(|h| *h == name).unwrap_or_else(|| panic!("{name}: {header:?}"));
         assert_eq!(row[col("stable_uncontrolled_nominal")], "1");
         assert_eq!(row[col("stable_linear_nominal")], if linear_stable { "1" } else { "0" });
-        // The printed table: UNSTABLE next to the unstable loop's |T| only.
-        let table_row = r.stdout.lines().find(|l| l.trim_start().starts_with("5.00")).unwrap();
-        assert_eq!(table_row.contains("UNSTABLE"), !linear_stable, "{table_row}");
-        assert_eq!(table_row.matches("UNSTABLE").count(), usize::from(!linear_stable), "{table_row}");
+        // The printed table (a row per curve): UNSTABLE on the unstable loop's row only.
+        let row_of = |name: &str| {
+            r.stdout
+                .lines()
+                .find(|l| l.split_whitespace().next() == Some(name))
+                .unwrap_or_else(|| panic!("a table row of {name}: {}", r.stdout))
+        };
+        let linear = row_of("linear_nominal");
+        assert_eq!(linear.contains("UNSTABLE"), !linear_stable, "{linear}");
+        assert!(!row_of("uncontrolled_nominal").contains("UNSTABLE"), "{}", r.stdout);
     }
 }
