@@ -89,7 +89,7 @@ pub fn scenario(config: Option<&Bound<'_, PyAny>>) -> PyResult<(Scenario, String
     let path: PathBuf = c
         .extract()
         .map_err(|_| PyTypeError::new_err("config: expected None, a path (str or os.PathLike) or TOML text (str)"))?;
-    let text = std::fs::read_to_string(&path)
+    let text = havis_sim::input::read_text_capped(&path, havis_sim::input::MAX_SCENARIO_BYTES)
         .map_err(|e| PyOSError::new_err(format!("config {}: cannot read: {e}", path.display())))?;
     let name = path.display().to_string();
     let sc = Scenario::from_toml(&text, Some(&name)).map_err(|e| PyValueError::new_err(e.to_string()))?;

@@ -36,9 +36,6 @@ enum Action {
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     match a.action {
         Action::Recover { input, output } => {
-            if !input.is_file() {
-                bail!("{}: no such file", input.display());
-            }
             let same = match (input.canonicalize(), output.canonicalize()) {
                 (Ok(i), Ok(o)) => i == o,
                 _ => false,
@@ -46,8 +43,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             if same {
                 bail!("OUTPUT must differ from INPUT ({}): the input is kept as it is", input.display());
             }
-            let r =
-                havis_sim::mcap_log::recover_file(&input, &output).map_err(|e| anyhow!("{}: {e}", input.display()))?;
+            let r = havis_sim::mcap_log::recover_file(&input, &output).map_err(|e| anyhow!("{e}"))?;
             println!("recovered {} -> {}: {r}", input.display(), output.display());
             if r.messages == 0 {
                 eprintln!(

@@ -27,6 +27,7 @@ pub mod config;
 pub mod error;
 pub mod estimate;
 pub mod evaluate;
+pub mod input;
 pub mod lockin;
 pub mod mcap_log;
 pub mod output;

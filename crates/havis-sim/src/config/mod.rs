@@ -41,7 +41,7 @@ impl Scenario {
     /// Read, parse and validate a scenario file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let text = crate::input::read_text_capped(path, crate::input::MAX_SCENARIO_BYTES).map_err(|e| ConfigError {
             file: Some(name.clone()),
             line: None,
             column: None,

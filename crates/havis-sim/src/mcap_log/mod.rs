@@ -30,8 +30,9 @@ mod recover;
 mod scan;
 mod writer;
 
-pub use reader::{read_log, read_log_file, LogData};
-pub use recover::{recover_file, recover_to, RecoverReport, RECOVERED_METADATA};
+pub use reader::{read_file, read_log, read_log_file, LogData};
+pub use recover::{recover_file, recover_to, RecoverError, RecoverReport, RECOVERED_METADATA};
+pub use scan::MAX_CHUNK_BYTES;
 pub use writer::{sim_time_ns, LogWriter};
 
 use core::fmt;

@@ -135,7 +135,34 @@ pub fn read_log(bytes: &[u8]) -> Result<LogData, LogError> {
     Ok(out)
 }
 
-/// Read a log file (see [`read_log`]).
+/// The bytes of the MCAP file `path`: only a regular file is opened, and its 8-byte magic is
+/// checked before the rest is read (a large file that is not MCAP costs 8 bytes, not its
+/// size in memory). The buffer is the file's size as its metadata says, never a size a
+/// record declares.
+pub fn read_file(path: &Path) -> Result<Vec<u8>, LogError> {
+    use std::io::Read;
+    let mut f = crate::input::open_regular(path)?;
+    let size = f.metadata()?.len();
+    let mut magic = [0u8; 8];
+    let mut got = 0;
+    while got < magic.len() {
+        match f.read(&mut magic[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e.into()),
+        }
+    }
+    if magic[..got] != mcap::MAGIC[..] {
+        return Err(LogError::Mcap(mcap::McapError::BadMagic));
+    }
+    let mut bytes = Vec::with_capacity(usize::try_from(size).unwrap_or(0));
+    bytes.extend_from_slice(&magic);
+    f.read_to_end(&mut bytes)?;
+    Ok(bytes)
+}
+
+/// Read a log file (see [`read_log`] and [`read_file`]).
 pub fn read_log_file(path: &Path) -> Result<LogData, LogError> {
-    read_log(&std::fs::read(path)?)
+    read_log(&read_file(path)?)
 }

@@ -11,10 +11,12 @@
 //! one saying the run is incomplete, so that a recovered log is never taken for a complete
 //! run.
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
 
 use mcap::records::{MessageHeader, Metadata, Record};
 use mcap::{Compression, WriteOptions};
@@ -150,22 +152,91 @@ pub fn recover_to<W: Write + Seek>(bytes: &[u8], source: &str, w: W) -> Result<(
     Ok((w, r))
 }
 
-/// Recover the file `input` into a new file `output` (written as `output` only once
-/// complete: first to a temporary name beside it, then renamed).
-pub fn recover_file(input: &Path, output: &Path) -> Result<RecoverReport, LogError> {
-    let bytes = std::fs::read(input)?;
-    let tmp = crate::output::partial_path(output);
-    let f = BufWriter::new(File::create(&tmp)?);
-    let res = recover_to(&bytes, &input.display().to_string(), f);
-    match res {
-        Ok((w, r)) => {
-            w.into_inner().map_err(|e| LogError::Io(e.into_error()))?.sync_all()?;
-            std::fs::rename(&tmp, output)?;
-            Ok(r)
-        }
-        Err(e) => {
-            let _ = std::fs::remove_file(&tmp);
-            Err(e)
+/// Why [`recover_file`] failed: the input could not be read, or the output not written.
+#[derive(Debug)]
+pub enum RecoverError {
+    /// Reading the input (or the input is not MCAP).
+    Input(PathBuf, LogError),
+    /// Creating, writing or renaming the output (the OS error of the first failed write).
+    Output(PathBuf, LogError),
+}
+
+impl core::fmt::Display for RecoverError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            Self::Input(p, e) => write!(f, "input {}: {e}", p.display()),
+            Self::Output(p, e) => write!(f, "output {}: {e}", p.display()),
         }
     }
+}
+
+impl std::error::Error for RecoverError {}
+
+/// A writer that keeps the first I/O error it saw: the `mcap` writer answers every call after
+/// a failed one with "attempted another write after a write method failed", and that first
+/// error (ENOSPC, EIO) is what a user needs.
+struct FirstError<W> {
+    inner: W,
+    first: Rc<RefCell<Option<std::io::Error>>>,
+}
+
+impl<W> FirstError<W> {
+    fn keep<T>(&self, r: std::io::Result<T>) -> std::io::Result<T> {
+        if let Err(e) = &r {
+            let mut f = self.first.borrow_mut();
+            if f.is_none() {
+                *f = Some(match e.raw_os_error() {
+                    Some(code) => std::io::Error::from_raw_os_error(code),
+                    None => std::io::Error::new(e.kind(), e.to_string()),
+                });
+            }
+        }
+        r
+    }
+}
+
+impl<W: Write> Write for FirstError<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let r = self.inner.write(buf);
+        self.keep(r)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        let r = self.inner.flush();
+        self.keep(r)
+    }
+}
+
+impl<W: Seek> Seek for FirstError<W> {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        let r = self.inner.seek(pos);
+        self.keep(r)
+    }
+}
+
+/// Recover the file `input` into a new file `output` (written as `output` only once
+/// complete: first to a temporary name beside it, then renamed). Only a regular file is
+/// read, its magic checked first ([`super::read_file`]).
+pub fn recover_file(input: &Path, output: &Path) -> Result<RecoverReport, RecoverError> {
+    let bytes = super::read_file(input).map_err(|e| RecoverError::Input(input.to_path_buf(), e))?;
+    let out_err = |e: LogError| RecoverError::Output(output.to_path_buf(), e);
+    let tmp = crate::output::partial_path(output);
+    let file = File::create(&tmp).map_err(|e| out_err(e.into()))?;
+    let first = Rc::new(RefCell::new(None));
+    let w = BufWriter::new(FirstError { inner: file, first: first.clone() });
+    let res = recover_to(&bytes, &input.display().to_string(), w).and_then(|(w, r)| {
+        let f = w.into_inner().map_err(|e| LogError::Io(e.into_error()))?;
+        f.inner.sync_all()?;
+        Ok(r)
+    });
+    let res = res.and_then(|r| {
+        std::fs::rename(&tmp, output)?;
+        Ok(r)
+    });
+    res.map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        match first.borrow_mut().take() {
+            Some(io) => out_err(LogError::Io(io)),
+            None => out_err(e),
+        }
+    })
 }
