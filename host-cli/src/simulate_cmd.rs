@@ -180,11 +180,19 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         }
     }
     let wall_s = wall.elapsed().as_secs_f64();
-    let status = if run.finished() {
+    let mut status = if run.finished() {
         RunStatus::complete()
     } else {
         RunStatus::interrupted(crate::interrupt::signal_name(), format!("t = {t_reached:.4} s of {duration_s} s"))
     };
+    // A result that is not a number is a failed run, not a complete one (a record of two
+    // samples leaves no sample in the RMS window).
+    let broken = RMS_COLUMNS.iter().find(|n| !stats.rms(n).is_finite()).map(|&n| {
+        format!("the RMS of {n} over {t0:.4}-{t1:.4} s is {} ({index} samples simulated): no result", stats.rms(n))
+    });
+    if let (Some(b), true) = (&broken, status.complete) {
+        status = RunStatus { complete: false, interrupted_by: None, interrupted_at: Some(format!("error: {b}")) };
+    }
     log.finish_run(&status).map_err(log_err)?;
     let switch = mode.adapts().then_some(setup.hybrid.hybrid_start_s as f64);
     let title = format!("havis simulate: {mode} on the {} plant, {what}", plant.as_str());
@@ -194,6 +202,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let written = files.finish(&status).map_err(|e| anyhow!("{e}"))?;
     let mut o = std::io::stdout().lock();
     let paths = written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
+    if let (Some(b), None) = (&broken, &status.interrupted_by) {
+        bail!("simulate: {b}; files left partial: {paths}");
+    }
     if !status.complete {
         writeln!(o, "{index} samples, 0 to {t_reached:.3} s of {duration_s} s")?;
         writeln!(o, "files: {paths}")?;

@@ -221,24 +221,40 @@ fn closed_loop(
 }
 
 /// Settle, then lock in over whole periods (as the sweep does): `(|T|, steps)`.
-fn measure(setup: &Setup, cl: &mut AnyLoop, f_hz: f64, sink: &mut impl FnMut(&Sample)) -> Result<(f64, u64), Error> {
+fn measure(
+    setup: &Setup,
+    cl: &mut AnyLoop,
+    f_hz: f64,
+    sink: &mut impl FnMut(&Sample),
+    cancel: &AtomicBool,
+) -> Result<Option<(f64, u64)>, Error> {
     let sw = &setup.scenario.sweep;
     let settle = setup.samples(sw.settle_s);
-    cl.run(settle, &mut *sink);
+    if !crate::sweep::run_until(cl, settle, cancel, &mut *sink) {
+        return Ok(None);
+    }
     let n = window_len(setup.samples(sw.window_s) as usize, f_hz, setup.fs_hz)
         .map_err(|source| Error::LockIn { freq_hz: f_hz, source })?;
     let (mut l0, mut l1) = (LockIn::new(f_hz, setup.fs_hz), LockIn::new(f_hz, setup.fs_hz));
-    cl.run(n as u64, |s| {
+    let whole = crate::sweep::run_until(cl, n as u64, cancel, |s| {
         sink(s);
         l0.push(s.plant.x0);
         l1.push(s.plant.x1);
     });
-    Ok((abs(l1.amplitude()) / abs(l0.amplitude()), settle + n as u64))
+    Ok(whole.then(|| (abs(l1.amplitude()) / abs(l0.amplitude()), settle + n as u64)))
 }
 
 /// One mode on one drawn plant. `Err` only for what no plant could change (a controller
 /// that cannot be built, a window that cannot be found): the run stops.
 pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Error> {
+    static NEVER: AtomicBool = AtomicBool::new(false);
+    run_mode_until(setup, draw, mode, &NEVER)?
+        .ok_or_else(|| Error::Invalid { key: "cancel".into(), message: "a run that cannot be cancelled was".into() })
+}
+
+/// [`run_mode`], stopped within [`crate::sweep::STOP_CHECK_SAMPLES`] samples of `cancel`
+/// being set (`Ok(None)`: cancelled, nothing kept of this run).
+pub fn run_mode_until(setup: &Setup, draw: &Draw, mode: Mode, cancel: &AtomicBool) -> Result<Option<ModeRun>, Error> {
     let scn = &setup.scenario;
     let (p, noise) = draw.apply(scn);
     let mut run = ModeRun {
@@ -252,7 +268,7 @@ pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Error
     if let Err(e) = p.validate() {
         run.status = Status::PlantRefused;
         run.detail = format!("plant.{e}");
-        return Ok(run);
+        return Ok(Some(run));
     }
     match DigitalLoop::new(&loop_plant(scn, p), &setup.coeffs, &mode_gains(setup, mode)).and_then(|l| l.verdict()) {
         Ok(st) => {
@@ -260,13 +276,13 @@ pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Error
             if !st.stable {
                 run.status = Status::Unstable;
                 run.detail = format!("the {} loop is unstable (spectral radius {:.6})", mode.as_str(), 1.0 + st.margin);
-                return Ok(run);
+                return Ok(Some(run));
             }
         }
         Err(e) => {
             run.status = Status::VerdictFailed;
             run.detail = format!("stability of the {} loop: {e}", mode.as_str());
-            return Ok(run);
+            return Ok(Some(run));
         }
     }
     let sensors = SensorConfig { noise_rms_mps2: noise, ..setup.sensors };
@@ -277,14 +293,14 @@ pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Error
         SweepForm::Continuous => {
             let mut cl = match built(freqs[0]) {
                 Ok(cl) => cl,
-                Err(e) => return Ok(refused(run, crate::error::chain(&e))),
+                Err(e) => return Ok(Some(refused(run, crate::error::chain(&e)))),
             };
             let mut sink = |s: &Sample| faults = faults.max(s.control.faults);
             for (i, &f) in freqs.iter().enumerate() {
                 if i > 0 {
                     run.steps += cl.step_excitation(setup.excitation(f), &mut sink);
                 }
-                let (t, n) = measure(setup, &mut cl, f, &mut sink)?;
+                let Some((t, n)) = measure(setup, &mut cl, f, &mut sink, cancel)? else { return Ok(None) };
                 run.transmissibility.push(t);
                 run.steps += n;
             }
@@ -293,11 +309,11 @@ pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Error
             for &f in freqs {
                 let mut cl = match built(f) {
                     Ok(cl) => cl,
-                    Err(e) => return Ok(refused(run, crate::error::chain(&e))),
+                    Err(e) => return Ok(Some(refused(run, crate::error::chain(&e)))),
                 };
                 let mut point_faults = 0u32;
-                let (t, n) =
-                    measure(setup, &mut cl, f, &mut |s: &Sample| point_faults = point_faults.max(s.control.faults))?;
+                let mut sink = |s: &Sample| point_faults = point_faults.max(s.control.faults);
+                let Some((t, n)) = measure(setup, &mut cl, f, &mut sink, cancel)? else { return Ok(None) };
                 faults = faults.saturating_add(point_faults);
                 run.transmissibility.push(t);
                 run.steps += n;
@@ -312,7 +328,7 @@ pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Error
         run.status = Status::Faulted;
         run.detail = format!("|T| = {} at {} Hz", run.transmissibility[i], freqs[i]);
     }
-    Ok(run)
+    Ok(Some(run))
 }
 
 fn refused(mut run: ModeRun, e: String) -> ModeRun {
@@ -379,7 +395,10 @@ pub fn run_plants(setup: &Setup, indices: Range<u64>, opts: RunOptions<'_>) -> R
                         return;
                     }
                     let d = draw(&setup.scenario, i);
-                    let _ = tx.send(run_mode(setup, &d, modes[m]).map(|r| (i, m, d, r)));
+                    // A run cut by the stop is dropped: its plant is not among the finished.
+                    if let Some(res) = run_mode_until(setup, &d, modes[m], cancel).transpose() {
+                        let _ = tx.send(res.map(|r| (i, m, d, r)));
+                    }
                 })
             };
             match pool {
@@ -593,6 +612,19 @@ fn band_max(t: &[f64], band: &[usize]) -> (f64, usize) {
 /// Aggregate per-plant results of plants `indices` (any order, each at most once) into the
 /// report. Runs the nominal plant itself (the curve drawn on top of the bands).
 pub fn aggregate(setup: &Setup, runs: &[PlantRun], indices: Range<u64>) -> Result<RobustnessReport, Error> {
+    static NEVER: AtomicBool = AtomicBool::new(false);
+    aggregate_until(setup, runs, indices, &NEVER)
+}
+
+/// [`aggregate`], whose runs of the nominal plant stop within
+/// [`crate::sweep::STOP_CHECK_SAMPLES`] samples of `cancel` being set (the nominal |T| is
+/// then NaN: an interrupted run's report).
+pub fn aggregate_until(
+    setup: &Setup,
+    runs: &[PlantRun],
+    indices: Range<u64>,
+    cancel: &AtomicBool,
+) -> Result<RobustnessReport, Error> {
     let scn = &setup.scenario;
     let u = &scn.uncertainty;
     let mut runs: Vec<&PlantRun> = runs.iter().collect();
@@ -622,9 +654,11 @@ pub fn aggregate(setup: &Setup, runs: &[PlantRun], indices: Range<u64>) -> Resul
     let done = runs.len() as u64;
     let mut reports = Vec::new();
     for (m, &mode) in modes.iter().enumerate() {
-        let nominal = run_mode(setup, &nominal_draw, mode)?;
-        let nominal_t =
-            if nominal.transmissibility.len() == nf { nominal.transmissibility } else { vec![f64::NAN; nf] };
+        let nominal = run_mode_until(setup, &nominal_draw, mode, cancel)?;
+        let nominal_t = match nominal {
+            Some(n) if n.transmissibility.len() == nf => n.transmissibility,
+            _ => vec![f64::NAN; nf],
+        };
         let counted: Vec<&PlantRun> = runs
             .iter()
             .copied()

@@ -144,19 +144,47 @@ pub fn run_verdict(setup: &Setup, mode: Mode, variant: PlantVariant) -> Result<S
     l.verdict().map_err(|e| Error::analysis(what())(e))
 }
 
-/// Settle, then lock in over whole periods: `(|T|, steps)`.
-fn measure(setup: &Setup, cl: &mut AnyLoop, f_hz: f64, col: &mut Collector) -> Result<(f64, u64), Error> {
+/// Samples simulated between two looks at the stop flag inside a settling or a window:
+/// 4096, 2 s of simulated time at 2 kHz and a few ms of wall time at the loop's speed
+/// (0.3-3 M steps/s), so a stop is honoured within milliseconds whatever `settle_s` is.
+pub const STOP_CHECK_SAMPLES: u64 = 4096;
+
+/// `cl.run(n, sink)` in blocks of [`STOP_CHECK_SAMPLES`]; `false` if `cancel` was set
+/// before all `n` samples ran.
+pub fn run_until(cl: &mut AnyLoop, n: u64, cancel: &AtomicBool, mut sink: impl FnMut(&Sample)) -> bool {
+    let mut left = n;
+    while left > 0 {
+        if cancel.load(Ordering::Relaxed) {
+            return false;
+        }
+        let k = left.min(STOP_CHECK_SAMPLES);
+        cl.run(k, &mut sink);
+        left -= k;
+    }
+    true
+}
+
+/// Settle, then lock in over whole periods: `(|T|, steps)`; `None` if cancelled.
+fn measure(
+    setup: &Setup,
+    cl: &mut AnyLoop,
+    f_hz: f64,
+    col: &mut Collector,
+    cancel: &AtomicBool,
+) -> Result<Option<(f64, u64)>, Error> {
     let settle = setup.samples(setup.scenario.sweep.settle_s);
-    cl.run(settle, |s| col.push(s));
+    if !run_until(cl, settle, cancel, |s| col.push(s)) {
+        return Ok(None);
+    }
     let n = window_len(setup.samples(setup.scenario.sweep.window_s) as usize, f_hz, setup.fs_hz)
         .map_err(|source| Error::LockIn { freq_hz: f_hz, source })?;
     let (mut l0, mut l1) = (LockIn::new(f_hz, setup.fs_hz), LockIn::new(f_hz, setup.fs_hz));
-    cl.run(n as u64, |s| {
+    let whole = run_until(cl, n as u64, cancel, |s| {
         col.push(s);
         l0.push(s.plant.x0);
         l1.push(s.plant.x1);
     });
-    Ok((abs(l1.amplitude()) / abs(l0.amplitude()), settle + n as u64))
+    Ok(whole.then(|| (abs(l1.amplitude()) / abs(l0.amplitude()), settle + n as u64)))
 }
 
 /// Run the sweep of `setup`'s scenario, logging to `log` if given.
@@ -199,7 +227,9 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
                         if i > 0 {
                             steps += cl.step_excitation(setup.excitation(f), |s| col.push(s));
                         }
-                        let (tr, n) = measure(setup, &mut cl, f, &mut col)?;
+                        let Some((tr, n)) = measure(setup, &mut cl, f, &mut col, cancel)? else {
+                            return Ok(());
+                        };
                         steps += n;
                         let samples = std::mem::take(&mut col.out);
                         let t_end_s = cl.rig.plant().time_s();
@@ -223,14 +253,18 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
                     }
                     let (mode, variant) = runs[r];
                     let f = freqs[i];
-                    let res = (|| -> Result<PointMsg, Error> {
+                    let res = (|| -> Result<Option<PointMsg>, Error> {
                         let mut cl = setup.closed_loop(mode, variant, setup.excitation(f))?;
                         let mut col = Collector { keep, decimation, index: 0, out: Vec::new() };
-                        let (tr, steps) = measure(setup, &mut cl, f, &mut col)?;
+                        let Some((tr, steps)) = measure(setup, &mut cl, f, &mut col, cancel)? else {
+                            return Ok(None);
+                        };
                         let t_end_s = cl.rig.plant().time_s();
-                        Ok(PointMsg { run: r, point: i, t_end_s, transmissibility: tr, steps, samples: col.out })
+                        Ok(Some(PointMsg { run: r, point: i, t_end_s, transmissibility: tr, steps, samples: col.out }))
                     })();
-                    let _ = tx.send(res);
+                    if let Some(res) = res.transpose() {
+                        let _ = tx.send(res);
+                    }
                 });
             }
         });
