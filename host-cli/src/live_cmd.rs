@@ -10,9 +10,11 @@
 //! `digest: <16 hex>` line is this command's stdout; reports go to stderr.
 //!
 //! Reliability, as for every command:
-//! - `--out DIR` (default `out`) is checked, and the earlier run's `live.mcap` removed, before
-//!   anything starts; the monitor writes `DIR/live.partial.mcap` and renames it to
-//!   `DIR/live.mcap` when the run completed;
+//! - `--out DIR` (default `out`) is checked and locked (a second run on it is refused by
+//!   name and pid) before anything starts; the monitor writes into `DIR/.live-<pid>/`, and
+//!   its log becomes `DIR/live.mcap` only when all three processes succeeded, else
+//!   `DIR/live.partial.mcap` (an earlier complete `live.mcap` stays); the controller's
+//!   digest line is printed only for a run that succeeded;
 //! - each `havis live` run gets its own service prefix, `havis/live/<pid>`, unless `--service`
 //!   says otherwise; a second plant or controller on a service in use is refused by name;
 //! - the children run in their own process group (a terminal's Ctrl-C reaches this process
@@ -42,7 +44,7 @@ use havis_live::controller::ControllerOpts;
 use havis_live::monitor::MonitorOpts;
 use havis_live::plant::PlantOpts;
 use havis_live::Clock;
-use havis_sim::output::OutputFiles;
+use havis_sim::output::{OutputFiles, RunStatus};
 
 use crate::interrupt;
 
@@ -103,10 +105,11 @@ struct Common {
     /// Wait for the other processes this long at start, s.
     #[arg(long, default_value_t = 10.0)]
     start_timeout: f64,
-    /// Subscribers to wait for at the start: plant, sensor subscribers before the first
-    /// sample; controller, command subscribers before its publisher is created.
-    #[arg(long, default_value_t = 1)]
-    subscribers: usize,
+    /// Subscribers to wait for at the start (`live plant` / `live controller` only; `havis
+    /// live` sets 2 itself): plant, sensor subscribers before the first sample; controller,
+    /// command subscribers before its publisher is created. 1 to the service's maximum.
+    #[arg(long)]
+    subscribers: Option<usize>,
     /// Realtime plant: periods without a command after which the controller counts as lost
     /// (0 V applied until it answers again).
     #[arg(long, default_value_t = 2, value_name = "N")]
@@ -160,14 +163,31 @@ impl Common {
         if !(self.start_timeout > 0.0 && self.start_timeout <= 600.0) {
             bail!("--start-timeout must be in (0, 600] s");
         }
+        if let Some(n) = self.subscribers.filter(|n| !(1..=havis_live::transport::MAX_SUBSCRIBERS).contains(n)) {
+            bail!(
+                "--subscribers {n}: must be in [1, {}] (the service's maximum)",
+                havis_live::transport::MAX_SUBSCRIBERS
+            );
+        }
         if let Some(s) = self.spin_us.filter(|s| *s > havis_live::transport::MAX_SPIN_US) {
             bail!("--spin-us {s}: must be in [0, {}] us", havis_live::transport::MAX_SPIN_US);
         }
-        Ok(match (self.steps, self.clock()?) {
+        let steps = match (self.steps, self.clock()?) {
             (Some(n), _) => n,
             (None, Clock::Lockstep) => havis_core::reference::RunPlan::REFERENCE.steps as u64,
             (None, Clock::Realtime) => (self.duration * self.rate).round() as u64,
-        })
+        };
+        if steps == 0 {
+            bail!(
+                "--duration {} s at --rate {} Hz: a run of {} samples does nothing (as --steps 0); give at least \
+                 one sample period, {} s",
+                self.duration,
+                self.rate,
+                steps,
+                1.0 / self.rate
+            );
+        }
+        Ok(steps)
     }
     /// Upper bound of a run's wall time.
     fn max_wall(&self) -> anyhow::Result<Duration> {
@@ -245,7 +265,7 @@ fn plant(c: &Common) -> anyhow::Result<ExitCode> {
         steps: c.steps()?,
         cmd_timeout: Duration::from_millis(c.timeout_ms.unwrap_or(1000)),
         start_timeout: Duration::from_secs_f64(c.start_timeout),
-        subscribers: c.subscribers,
+        subscribers: c.subscribers.unwrap_or(1),
         lost_after: c.lost_after_periods,
         give_up: Duration::from_millis(c.give_up_ms),
         spin: c.spin(),
@@ -280,7 +300,7 @@ fn controller(c: &Common) -> anyhow::Result<ExitCode> {
         timeout: c.timeout_ms.map(Duration::from_millis).unwrap_or(default_timeout),
         start_timeout: Duration::from_secs_f64(c.start_timeout),
         give_up: Duration::from_millis(c.give_up_ms),
-        subscribers: c.subscribers,
+        subscribers: c.subscribers.unwrap_or(1),
         spin: c.spin(),
         stop: interrupt::flag(),
     };
@@ -330,10 +350,13 @@ fn monitor(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn spawn(role: &str, args: &[String]) -> anyhow::Result<Child> {
+fn spawn(role: &str, args: &[String], capture: bool) -> anyhow::Result<Child> {
     let exe = std::env::current_exe().context("own executable")?;
     let mut cmd = Command::new(exe);
     cmd.arg("live").arg(role).args(args);
+    if capture {
+        cmd.stdout(std::process::Stdio::piped());
+    }
     // Own process group: a terminal's Ctrl-C reaches the orchestrator only, which forwards it.
     cmd.process_group(0);
     // SAFETY: the closure runs in the child between fork and exec and only calls prctl(2)
@@ -375,11 +398,36 @@ fn stop(children: &mut [(&str, Child)], sig: libc::c_int, grace: Duration) {
     }
 }
 
+/// Move the monitor's log (final or partial name) out of the staging directory to the run's
+/// partial name, then end the run's files with `status`; the staging directory goes.
+fn settle_log(files: &OutputFiles, staging: &Path, status: &RunStatus) -> anyhow::Result<Vec<PathBuf>> {
+    let name = havis_live::monitor::FILE;
+    let staged = [staging.join(name), havis_sim::output::partial_path(&staging.join(name))];
+    if let Some(p) = staged.iter().find(|p| p.exists()) {
+        std::fs::rename(p, files.partial(name))
+            .with_context(|| format!("move {} to {}", p.display(), files.partial(name).display()))?;
+    }
+    let _ = std::fs::remove_dir_all(staging);
+    files.finish(status).map_err(|e| anyhow!("{e}"))
+}
+
 fn all(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
     c.clock()?;
+    if let Some(n) = c.subscribers {
+        bail!(
+            "--subscribers {n}: `havis live` sets it for its own processes (2: the controller and the monitor \
+             read the samples, the plant and the monitor the commands); it is for `havis live plant|controller`"
+        );
+    }
     let max_wall = c.max_wall()?;
-    // Before anything starts: a bad --out fails now, and no file of an earlier run stays.
+    // Before anything starts: a bad --out fails now, the directory is this run's (locked),
+    // and an earlier run's partial file goes.
     let files = OutputFiles::prepare(out, &[havis_live::monitor::FILE]).map_err(|e| anyhow!("{e}"))?;
+    // The monitor writes into a directory of this run's own; its log reaches `--out` as
+    // `live.mcap` only when every process succeeded (the one output rule), else as
+    // `live.partial.mcap`, and an earlier complete `live.mcap` is never replaced by it.
+    let staging = files.dir().join(format!(".live-{}", std::process::id()));
+    std::fs::create_dir_all(&staging).with_context(|| format!("create {}", staging.display()))?;
     let mut c = c.clone();
     let service =
         c.service.get_or_insert_with(|| format!("{}/{}", havis_live::transport::DEFAULT_PREFIX, std::process::id()));
@@ -387,7 +435,7 @@ fn all(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
     let deadline = Instant::now() + max_wall + Duration::from_secs(5);
     let base = c.args();
     let mut mon_args = base.clone();
-    mon_args.extend(["--out".into(), files.dir().display().to_string()]);
+    mon_args.extend(["--out".into(), staging.display().to_string()]);
     let mut children: Vec<(&str, Child)> = Vec::new();
     let mut failed = None;
     // Two subscribers of each stream: the sensor samples go to the controller and the
@@ -396,9 +444,20 @@ fn all(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
     ctl_args.extend(["--subscribers".into(), "2".into()]);
     let mut plant_args = base.clone();
     plant_args.extend(["--subscribers".into(), "2".into()]);
+    // The controller's stdout (its digest line) is held back until the run is known good: a
+    // digest of a failed run is not the run's digest.
+    let mut digest_reader = None;
     for (role, args) in [("monitor", &mon_args), ("controller", &ctl_args), ("plant", &plant_args)] {
-        match spawn(role, args) {
-            Ok(ch) => children.push((role, ch)),
+        match spawn(role, args, role == "controller") {
+            Ok(mut ch) => {
+                if let Some(so) = ch.stdout.take() {
+                    digest_reader = Some(std::thread::spawn(move || {
+                        use std::io::BufRead;
+                        std::io::BufReader::new(so).lines().map_while(Result::ok).collect::<Vec<String>>()
+                    }));
+                }
+                children.push((role, ch))
+            }
             Err(e) => {
                 failed = Some(format!("{e:#}"));
                 break;
@@ -435,16 +494,42 @@ fn all(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
             }
         }
     }
+    let digest = |ok: bool| {
+        let lines = digest_reader.map(|h| h.join().unwrap_or_default()).unwrap_or_default();
+        if ok {
+            for l in lines {
+                println!("{l}");
+            }
+        } else if !lines.is_empty() {
+            eprintln!("live: the controller's digest is withheld: the run did not complete");
+        }
+    };
     if let Some(sig) = interrupt::signal() {
         // Forward the signal (SIGHUP as SIGTERM: the children have no terminal to lose).
         let fwd = if sig == libc::SIGINT { libc::SIGINT } else { libc::SIGTERM };
         eprintln!("live: {} received: stopping the {} processes", interrupt::name(sig), children.len());
         stop(&mut children, fwd, Duration::from_secs(5));
+        digest(false);
+        let st = RunStatus::interrupted(interrupt::name(sig), "stopped by the signal");
+        for p in settle_log(&files, &staging, &st)? {
+            eprintln!("live: left {}", p.display());
+        }
         return Ok(interrupt::exit_code());
     }
     stop(&mut children, libc::SIGTERM, Duration::from_secs(2));
+    digest(failed.is_none());
     match failed {
-        Some(f) => bail!("live: {f}"),
-        None => Ok(ExitCode::SUCCESS),
+        Some(f) => {
+            let st = RunStatus { complete: false, interrupted_by: None, interrupted_at: Some(format!("error: {f}")) };
+            let left = settle_log(&files, &staging, &st)?;
+            let left: Vec<String> = left.iter().map(|p| p.display().to_string()).collect();
+            bail!("live: {f}{}", if left.is_empty() { String::new() } else { format!("; left {}", left.join(", ")) })
+        }
+        None => {
+            for p in settle_log(&files, &staging, &RunStatus::complete())? {
+                eprintln!("live: wrote {}", p.display());
+            }
+            Ok(ExitCode::SUCCESS)
+        }
     }
 }

@@ -11,9 +11,14 @@
 //!    progress and keeps every plant that finished;
 //! 4. the results are aggregated ([`havis_sim::robustness::aggregate`]) and written as
 //!    `robustness.json`, `robustness.csv` and `robustness.png`; one summary line per mode.
+//!    The output rule of every command ([`havis_sim::output::OutputFiles`]): the files are
+//!    written as `robustness.partial.*` and renamed only when every plant finished; an
+//!    interrupted run leaves its partial files (`"complete": false`, `"interrupted_by"`)
+//!    beside an earlier complete run's, which it never overwrites; `--out` is locked while
+//!    the run writes it.
 //!
 //! `--plant INDEX` runs plant INDEX alone (the worst plant of a report, say): the same draw,
-//! the same numbers. Wall time is printed, never written: the files depend only on the
+//! the same numbers; an INDEX outside the population (`[0, samples)`) is refused. Wall time is printed, never written: the files depend only on the
 //! scenario and the plants, not on threads or timing.
 //!
 //! Exit status: 0 done, 128 + signal when interrupted (files hold the finished plants), 2 bad
@@ -26,8 +31,8 @@ use std::time::Instant;
 
 use anyhow::{anyhow, Context};
 use havis_sim::config::Scenario;
-use havis_sim::output::prepare_out_dir;
-use havis_sim::robustness::{aggregate, run_plants, RobustnessReport, RunOptions};
+use havis_sim::output::{write_json_with_status, OutputFiles, RunStatus};
+use havis_sim::robustness::{aggregate_until, run_plants, RobustnessReport, RunOptions};
 use havis_sim::setup::Setup;
 
 /// Arguments of `havis robustness`.
@@ -53,7 +58,8 @@ pub struct Args {
 fn scenario(a: &Args) -> anyhow::Result<Scenario> {
     let mut s = match &a.config {
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read --config {}", p.display()))?;
+            let text = havis_sim::input::read_text_capped(p, havis_sim::input::MAX_SCENARIO_BYTES)
+                .with_context(|| format!("cannot read --config {}", p.display()))?;
             Scenario::from_toml(&text, Some(&p.display().to_string())).map_err(|e| anyhow!("{e}"))?
         }
         None => Scenario::reference(),
@@ -65,16 +71,26 @@ fn scenario(a: &Args) -> anyhow::Result<Scenario> {
     Ok(s)
 }
 
+/// The files `havis robustness` writes.
+const FILES: [&str; 3] = ["robustness.json", "robustness.csv", "robustness.png"];
+
 /// Run `havis robustness`.
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let scn = scenario(&a)?;
-    let out = prepare_out_dir(&a.out).map_err(|e| anyhow!("{e}"))?;
-    let setup = Setup::new(&scn).map_err(|e| anyhow!(e))?;
     let u = &scn.uncertainty;
     let indices = match a.plant {
-        Some(i) => i..i.saturating_add(1),
+        Some(i) if i >= u.samples => {
+            anyhow::bail!(
+                "--plant {i}: the population has {} plant(s) (uncertainty.samples), so INDEX must be in [0, {}]",
+                u.samples,
+                u.samples.saturating_sub(1)
+            )
+        }
+        Some(i) => i..i + 1,
         None => 0..u.samples,
     };
+    let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!("{e}"))?;
+    let setup = Setup::new(&scn).map_err(|e| anyhow!(e))?;
     let total = (indices.end - indices.start) as usize;
     let mut stdout = std::io::stdout().lock();
     if let Some(t) = &setup.tuned {
@@ -122,11 +138,22 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         b.finish_and_clear();
     }
     let outcome = outcome.map_err(|e| anyhow!(e))?;
-    let report = aggregate(&setup, &outcome.runs, indices).map_err(|e| anyhow!(e))?;
-    report.write_json(&out.join("robustness.json")).map_err(|e| anyhow!("{e}"))?;
-    report.write_csv(&out.join("robustness.csv")).map_err(|e| anyhow!("{e}"))?;
+    let report = aggregate_until(&setup, &outcome.runs, indices, cancel).map_err(|e| anyhow!(e))?;
+    // Complete only if nothing was cut: the plants, and the nominal runs of the report.
+    let completed = outcome.completed && !crate::interrupt::requested();
+    let status = if completed {
+        RunStatus::complete()
+    } else {
+        RunStatus::interrupted(
+            crate::interrupt::signal_name(),
+            format!("{} of {} plants", report.plants_done, report.samples),
+        )
+    };
+    write_json_with_status(&files.partial("robustness.json"), &report, &status).map_err(|e| anyhow!("{e}"))?;
+    report.write_csv(&files.partial("robustness.csv")).map_err(|e| anyhow!("{e}"))?;
     let title = format!("havis robustness: |X1/X0| over {} plant(s), nominal controllers", report.plants_done);
-    havis_sim::plot::robustness_png(&out.join("robustness.png"), &report, &title).map_err(|e| anyhow!("{e}"))?;
+    havis_sim::plot::robustness_png(&files.partial("robustness.png"), &report, &title).map_err(|e| anyhow!("{e}"))?;
+    let written = files.finish(&status).map_err(|e| anyhow!("{e}"))?;
     print_summary(&mut stdout, &report)?;
     let threads_used = threads.unwrap_or_else(rayon_threads);
     writeln!(
@@ -139,12 +166,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         threads_used,
         outcome.steps as f64 / wall.max(1e-9) / 1e6
     )?;
-    let files: Vec<String> = ["robustness.json", "robustness.csv", "robustness.png"]
-        .iter()
-        .map(|f| out.join(f).display().to_string())
-        .collect();
-    writeln!(stdout, "files: {}", files.join(", "))?;
-    if !outcome.completed {
+    let names: Vec<String> = written.iter().map(|f| f.display().to_string()).collect();
+    writeln!(stdout, "files: {}", names.join(", "))?;
+    if !completed {
         writeln!(
             stdout,
             "INTERRUPTED after {} of {} plants; the files hold the finished plants",

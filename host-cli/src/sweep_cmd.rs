@@ -54,7 +54,8 @@ pub struct Args {
 fn scenario(a: &Args) -> anyhow::Result<(Scenario, String)> {
     let (mut s, text) = match &a.config {
         Some(p) => {
-            let text = std::fs::read_to_string(p).with_context(|| format!("cannot read --config {}", p.display()))?;
+            let text = havis_sim::input::read_text_capped(p, havis_sim::input::MAX_SCENARIO_BYTES)
+                .with_context(|| format!("cannot read --config {}", p.display()))?;
             (Scenario::from_toml(&text, Some(&p.display().to_string())).map_err(|e| anyhow!("{e}"))?, text)
         }
         None => (Scenario::reference(), havis_sim::config::DEFAULT_TOML.to_string()),
@@ -85,17 +86,15 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let (scn, text) = scenario(&a)?;
     let stop = crate::interrupt::install();
     let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!("{e}"))?;
-    let out = files.dir().to_path_buf();
     let setup = Setup::new(&scn).map_err(|e| anyhow!(e))?;
     let mut stdout = std::io::stdout().lock();
     if let Some(t) = &setup.tuned {
         let g: Vec<String> = t.by_name.iter().map(|(k, v)| format!("{k}={v:.6}")).collect();
         writeln!(stdout, "linear gains tuned at {} Hz: {}", t.target_hz, g.join(", "))?;
-        // Complete as soon as it is written: straight to its final name.
+        // Renamed with the other files, and only when the sweep completes (the one rule).
         let part = files.partial("tuned_gains.json");
         std::fs::write(&part, serde_json::to_string_pretty(t)?)
-            .and_then(|_| std::fs::rename(&part, out.join("tuned_gains.json")))
-            .with_context(|| format!("cannot write {}", out.join("tuned_gains.json").display()))?;
+            .with_context(|| format!("cannot write {}", part.display()))?;
     }
     let hg: Vec<String> = havis_core::controller::gains::Gains::NAMES
         .iter()

@@ -11,15 +11,22 @@
 //! milliseconds rather than after a 10-minute sweep.
 //!
 //! Complete and incomplete runs ([`OutputFiles`], [`RunStatus`]), the same for every command:
-//! - at start, every file the command may write (its final name and its `.partial` name)
-//!   is removed from the output directory, so no file of an earlier run lies next to the new
-//!   ones;
+//! - a run owns its output directory while it writes it: [`OutputFiles::prepare`] creates
+//!   [`LOCK_FILE`] in it with `create_new` (holding its pid; removed when the run ends, and
+//!   taken over when the pid it names is no longer alive, so a killed run leaves no lasting
+//!   lock), and a second run on the same directory is refused with an error naming the
+//!   directory and the other run's pid;
+//! - at start, the `.partial` files of an earlier run are removed; the final-named files of
+//!   an earlier complete run are left alone until this run completes, so an interrupted or
+//!   failed run never destroys a complete one;
 //! - every file is written under its partial name, `sweep.csv` as `sweep.partial.csv`
 //!   ([`partial_path`]; a log from its creation, results at the end) and renamed to its final
 //!   name only when the run completed. A run stopped by a signal leaves `*.partial.*` files
 //!   (finished and readable, holding what was done); a run killed outright (SIGKILL, power
 //!   loss) leaves a partial log without its footer, which `havis mcap recover` repairs. A
-//!   file without `.partial.` in its name is always from a complete run;
+//!   file without `.partial.` in its name is always from a complete run; when a run
+//!   completes, its files replace the earlier run's (rename is atomic) and an earlier run's
+//!   file this run did not write is removed, so the final names are one run's;
 //! - JSON results also say it inside: `"complete"`, and for an interrupted run
 //!   `"interrupted_by"` (the signal) and `"interrupted_at"` (how far it got); MCAP logs
 //!   carry the same as the metadata record `run` ([`crate::mcap_log::RUN_METADATA`]).
@@ -98,8 +105,12 @@ fn io_err<'a>(path: &'a Path, action: &'static str) -> impl FnOnce(std::io::Erro
     move |source| OutputError { path: path.to_path_buf(), action, source }
 }
 
-/// Name of the probe file [`prepare_out_dir`] writes and removes.
+/// Prefix of the probe file [`prepare_out_dir`] writes and removes; the process id follows
+/// (`.havis-write-probe.<pid>`), so that two runs never remove each other's.
 pub const PROBE_FILE: &str = ".havis-write-probe";
+
+/// Name of the lock file of an output directory (holds the pid of the run writing it).
+pub const LOCK_FILE: &str = ".havis.lock";
 
 /// Create `dir` (and parents) if needed and prove it writable by writing and removing a probe
 /// file. Call before any work; the error names the path and the failing step.
@@ -112,10 +123,76 @@ pub fn prepare_out_dir(dir: &Path) -> Result<PathBuf, OutputError> {
             source: std::io::Error::other("not a directory"),
         });
     }
-    let probe = dir.join(PROBE_FILE);
+    let probe = dir.join(format!("{PROBE_FILE}.{}", std::process::id()));
     fs::write(&probe, b"probe").map_err(io_err(&probe, "write a file in the output directory"))?;
     fs::remove_file(&probe).map_err(io_err(&probe, "remove the probe file"))?;
     Ok(dir.to_path_buf())
+}
+
+/// The exclusive lock of an output directory, held as long as this value lives.
+#[derive(Debug)]
+pub struct DirLock {
+    path: PathBuf,
+}
+
+/// Whether process `pid` is alive, where the OS can say (Linux `/proc`); `true` where it
+/// cannot, so that an unknown holder is never overridden.
+fn alive(pid: u32) -> bool {
+    if !Path::new("/proc/self").exists() {
+        return true;
+    }
+    Path::new(&format!("/proc/{pid}")).exists()
+}
+
+impl DirLock {
+    /// Take the lock of `dir` (see the module doc); refused if another live process holds
+    /// it. The lock file is created with `create_new` (atomic: of two runs, one creates it);
+    /// one left by a run that died (its pid gone) is taken over.
+    pub fn acquire(dir: &Path) -> Result<Self, OutputError> {
+        let path = dir.join(LOCK_FILE);
+        for _ in 0..16 {
+            match fs::OpenOptions::new().write(true).create_new(true).open(&path) {
+                Ok(mut f) => {
+                    f.write_all(format!("{}\n", std::process::id()).as_bytes())
+                        .map_err(io_err(&path, "write the lock file"))?;
+                    return Ok(Self { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let text = fs::read_to_string(&path).unwrap_or_default();
+                    let pid = text.trim().parse::<u32>().ok();
+                    match pid {
+                        // A holder that died (SIGKILL, power loss): its lock is stale.
+                        Some(p) if !alive(p) => {
+                            let _ = fs::remove_file(&path);
+                        }
+                        // Being written by its creator right now: look again.
+                        None if text.is_empty() => std::thread::sleep(std::time::Duration::from_millis(20)),
+                        _ => {
+                            let who = pid.map_or("another run".to_owned(), |p| format!("another run (pid {p})"));
+                            return Err(OutputError {
+                                path: dir.to_path_buf(),
+                                action: "use as output directory",
+                                source: std::io::Error::new(
+                                    std::io::ErrorKind::WouldBlock,
+                                    format!(
+                                        "{who} is writing it (lock file {LOCK_FILE}); wait for it or give another --out"
+                                    ),
+                                ),
+                            });
+                        }
+                    }
+                }
+                Err(e) => return Err(OutputError { path, action: "create the lock file", source: e }),
+            }
+        }
+        Err(OutputError { path, action: "lock", source: std::io::Error::other("the lock file keeps changing") })
+    }
+}
+
+impl Drop for DirLock {
+    fn drop(&mut self) {
+        let _ = fs::remove_file(&self.path);
+    }
 }
 
 /// The mark of a file whose run has not completed, put before its extension.
@@ -171,26 +248,28 @@ impl RunStatus {
     }
 }
 
-/// The files one command writes into its output directory (see the module doc).
+/// The files one command writes into its output directory (see the module doc), and the
+/// directory's lock while the value lives.
 #[derive(Clone, Debug)]
 pub struct OutputFiles {
     dir: PathBuf,
     names: Vec<String>,
+    _lock: std::sync::Arc<DirLock>,
 }
 
 impl OutputFiles {
-    /// [`prepare_out_dir`] on `dir`, then remove every name and its partial name
-    /// (left by an earlier run). Call before any work.
+    /// [`prepare_out_dir`] on `dir`, take its lock ([`DirLock`]), then remove the partial
+    /// name of every name (left by an earlier run). Call before any work.
     pub fn prepare(dir: &Path, names: &[&str]) -> Result<Self, OutputError> {
         let dir = prepare_out_dir(dir)?;
-        let me = Self { dir, names: names.iter().map(|n| (*n).to_owned()).collect() };
+        let lock = DirLock::acquire(&dir)?;
+        let me = Self { dir, names: names.iter().map(|n| (*n).to_owned()).collect(), _lock: std::sync::Arc::new(lock) };
         for n in &me.names {
-            for p in [me.dir.join(n), partial_path(&me.dir.join(n))] {
-                match fs::remove_file(&p) {
-                    Ok(()) => {}
-                    Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-                    Err(e) => return Err(OutputError { path: p, action: "remove the earlier run's", source: e }),
-                }
+            let p = partial_path(&me.dir.join(n));
+            match fs::remove_file(&p) {
+                Ok(()) => {}
+                Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                Err(e) => return Err(OutputError { path: p, action: "remove the earlier run's", source: e }),
             }
         }
         Ok(me)
@@ -209,16 +288,25 @@ impl OutputFiles {
     }
 
     /// End the run: if `status.complete`, rename every partial file that exists to its
-    /// final name. Returns the paths of the files the run left, in declaration order.
+    /// final name (and remove an earlier run's final file this run did not write); else
+    /// leave them partial and every final-named file as it was. Returns the paths of the
+    /// files the run left, in declaration order.
     pub fn finish(&self, status: &RunStatus) -> Result<Vec<PathBuf>, OutputError> {
         let mut left = Vec::new();
         for n in &self.names {
             let part = partial_path(&self.dir.join(n));
+            let fin = self.dir.join(n);
             if !part.exists() {
+                if status.complete {
+                    match fs::remove_file(&fin) {
+                        Ok(()) => {}
+                        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+                        Err(e) => return Err(OutputError { path: fin, action: "remove the earlier run's", source: e }),
+                    }
+                }
                 continue;
             }
             if status.complete {
-                let fin = self.dir.join(n);
                 fs::rename(&part, &fin).map_err(io_err(&part, "rename to its final name"))?;
                 left.push(fin);
             } else {
@@ -384,33 +472,58 @@ mod tests {
         let d = tmp("nested").join("a/b");
         assert_eq!(prepare_out_dir(&d).unwrap(), d);
         assert!(d.is_dir());
-        assert!(!d.join(PROBE_FILE).exists(), "probe removed");
+        assert_eq!(fs::read_dir(&d).unwrap().count(), 0, "probe removed");
         fs::remove_dir_all(d.parent().unwrap().parent().unwrap()).unwrap();
     }
 
     #[test]
-    fn stale_files_go_at_start_and_partials_are_renamed_only_when_complete() {
+    fn partials_go_at_start_finals_only_when_complete() {
         let d = tmp("partial");
         fs::create_dir_all(&d).unwrap();
-        for n in ["a.csv", "a.partial.csv", "b.json", "other.txt"] {
+        for n in ["a.csv", "a.partial.csv", "b.json", "c.png", "other.txt"] {
             fs::write(d.join(n), b"old").unwrap();
         }
         let files = OutputFiles::prepare(&d, &["a.csv", "b.json", "c.png"]).unwrap();
-        assert!(!d.join("a.csv").exists() && !d.join("a.partial.csv").exists() && !d.join("b.json").exists());
-        assert!(d.join("other.txt").exists(), "only the command's own files are removed");
+        assert!(!d.join("a.partial.csv").exists(), "an earlier partial goes at start");
+        assert!(d.join("a.csv").exists() && d.join("b.json").exists(), "an earlier complete run stays");
+        assert!(d.join("other.txt").exists(), "only the command's own files are touched");
         fs::write(files.partial("a.csv"), b"new").unwrap();
         let st = RunStatus::interrupted("SIGTERM", "1 of 2 points");
         write_json_with_status(&files.partial("b.json"), &sample(), &st).unwrap();
         let left = files.finish(&st).unwrap();
         assert_eq!(left, vec![d.join("a.partial.csv"), d.join("b.partial.json")]);
+        assert_eq!(fs::read(d.join("a.csv")).unwrap(), b"old", "an interrupted run overwrites nothing");
         let v: serde_json::Value = serde_json::from_str(&fs::read_to_string(&left[1]).unwrap()).unwrap();
         assert_eq!((v["complete"].clone(), v["interrupted_by"].clone()), (false.into(), "SIGTERM".into()));
         assert_eq!(v["curves"][0]["mode"], "uncontrolled");
         let left = files.finish(&RunStatus::complete()).unwrap();
         assert_eq!(left, vec![d.join("a.csv"), d.join("b.json")]);
+        assert_eq!(fs::read(d.join("a.csv")).unwrap(), b"new");
         assert!(!d.join("a.partial.csv").exists());
+        assert!(!d.join("c.png").exists(), "the earlier run's file this run did not write goes");
         assert_eq!(partial_path(Path::new("x/live.mcap")), Path::new("x/live.partial.mcap"));
         assert_eq!(partial_path(Path::new("x/notes")), Path::new("x/notes.partial"));
+        drop(files);
+        assert!(!d.join(LOCK_FILE).exists(), "the lock goes with its run");
+        fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn a_second_run_on_one_dir_is_refused_by_name_and_pid() {
+        let d = tmp("lock");
+        let first = OutputFiles::prepare(&d, &["a.csv"]).unwrap();
+        let e = DirLock::acquire(&d).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains(&d.display().to_string()), "{msg}");
+        assert!(msg.contains(&format!("pid {}", std::process::id())), "{msg}");
+        drop(first);
+        // A lock left by a process that is gone (pid beyond Linux's pid_max, 2^22) is stale.
+        if Path::new("/proc/self").exists() {
+            fs::write(d.join(LOCK_FILE), "4194305\n").unwrap();
+            drop(OutputFiles::prepare(&d, &["a.csv"]).unwrap());
+        }
+        let again = OutputFiles::prepare(&d, &["a.csv"]).unwrap();
+        drop(again);
         fs::remove_dir_all(&d).unwrap();
     }
 
