@@ -35,6 +35,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let Some(path) = a.check else { return Ok(ExitCode::from(2)) };
     match Scenario::from_file(&path) {
         Ok(s) => {
+            // The run's own derivations (gain tuning, discretisation, the loops' designs):
+            // what `havis sweep` would refuse at its start, refused here too.
+            if let Err(e) = havis_sim::setup::Setup::new(&s) {
+                eprintln!("{}: {}", path.display(), havis_sim::error::chain(&e));
+                return Ok(ExitCode::from(1));
+            }
             let sw = &s.sweep;
             writeln!(
                 out,

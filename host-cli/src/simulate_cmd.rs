@@ -136,6 +136,15 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         }
         None => {
             let freq_hz = a.freq.unwrap_or(10.0);
+            // A frequency too low for any allowed duration: say so, not an empty range.
+            let min = havis_sim::trace::min_duration_s(freq_hz);
+            if freq_hz > 0.0 && min > havis_sim::trace::MAX_DURATION_S {
+                bail!(
+                    "--freq {freq_hz}: two periods take {min} s, more than the {} s a run may last: give --freq >= {} Hz",
+                    havis_sim::trace::MAX_DURATION_S,
+                    2.0 / havis_sim::trace::MAX_DURATION_S
+                );
+            }
             let freq_steps = match (a.step_at, a.step_to) {
                 (Some(t), Some(f)) => vec![(t, f)],
                 _ => vec![],

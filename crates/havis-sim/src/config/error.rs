@@ -35,7 +35,7 @@ impl ConfigError {
     /// A `havis-core` parameter error, its field prefixed with the TOML section
     /// (`prefix` = `"plant."` turns `mass_kg` into `plant.mass_kg`).
     pub fn param(prefix: &str, e: ParamError) -> Self {
-        Self::at(format!("{prefix}{}", e.field), format!("= {}: must be {}", e.value, e.allowed))
+        Self::at(format!("{prefix}{}", e.field), format!("= {}: must be {}", super::validate::num(e.value), e.allowed))
     }
 
     /// Translate a `toml`/`serde` error: its span gives the line and the key path.
@@ -47,8 +47,17 @@ impl ConfigError {
             }
             None => (None, None),
         };
-        let key = e.span().and_then(|s| key_path_at(text, s.start));
-        Self { file: file.map(str::to_owned), line, column, key, message: e.message().trim().to_owned() }
+        let mut key = e.span().and_then(|s| key_path_at(text, s.start));
+        let mut message = e.message().trim().to_owned();
+        // A repeated key: its span is the key itself; say which.
+        if message.starts_with("duplicate key") {
+            let name = e.span().and_then(|s| text.get(s)).map(|k| k.trim().trim_matches('"').to_owned());
+            if let Some(name) = name.filter(|n| !n.is_empty() && !message.contains(n.as_str())) {
+                message = format!("duplicate key `{name}`: each key may appear once in its table");
+                key = key.or(Some(name));
+            }
+        }
+        Self { file: file.map(str::to_owned), line, column, key, message }
     }
 
     /// Fill in the file and, when the key is present in `text`, its line and column.

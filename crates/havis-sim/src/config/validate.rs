@@ -38,12 +38,68 @@ pub const MAX_SWEEP_POINTS: usize = 10_000;
 /// `T` up to 1e3 s is < 1e-12 relative, so 1e-9 only rejects genuinely fractional values.
 pub const INTEGER_TOL: f64 = 1e-9;
 
+/// Longest settling or lock-in window of one sweep point, s: one hour, 720 times the
+/// reference's 5 s settling; at 2 kHz that is 7.2 M samples per point, seconds of wall time,
+/// where 1e7 s would be 20 G samples (hours) for a single point.
+pub const MAX_POINT_S: f64 = 3600.0;
+
+/// How far a `[plant]` parameter may be from its reference value, as a factor either way:
+/// 1e6. The isolator of the reference is 72 kg on 3 air springs; a million times heavier or
+/// stiffer (or a millionth) is no longer a plant the controller's 1-20 kHz loop and its
+/// plant-scaled gain ranges can describe: at 1e300 kg the gain ranges collapse to [0, 0] and
+/// at 1e300 Pa the discretisation needs ||A T|| of 1e294.
+pub const PLANT_FACTOR: f64 = 1e6;
+
+/// `v` as text, compact: shortest round-trip form, in exponent notation when that is shorter
+/// (1e300, not 301 digits).
+pub fn num(v: f64) -> String {
+    let plain = v.to_string();
+    let exp = format!("{v:e}");
+    if exp.len() < plain.len() {
+        exp
+    } else {
+        plain
+    }
+}
+
 fn check(ok: bool, key: &str, value: f64, allowed: &str) -> Result<(), ConfigError> {
     if ok {
         Ok(())
     } else {
-        Err(ConfigError::at(key, format!("= {value}: must be {allowed}")))
+        Err(ConfigError::at(key, format!("= {}: must be {allowed}", num(value))))
     }
+}
+
+/// Each numeric `[plant]` key within [`PLANT_FACTOR`] of its reference value (same sign).
+fn plant_in_reach(p: &havis_core::params::PlantParams) -> Result<(), ConfigError> {
+    let (Ok(serde_json::Value::Object(got)), Ok(serde_json::Value::Object(reference))) =
+        (serde_json::to_value(p), serde_json::to_value(havis_core::params::PlantParams::REFERENCE))
+    else {
+        return Ok(());
+    };
+    for (key, r) in &reference {
+        let (Some(r), Some(v)) = (r.as_f64(), got.get(key).and_then(serde_json::Value::as_f64)) else { continue };
+        if r == 0.0 {
+            continue;
+        }
+        let (lo, hi) = ((r / PLANT_FACTOR).abs(), (r * PLANT_FACTOR).abs());
+        let ok = v.is_finite() && v.signum() == r.signum() && (lo..=hi).contains(&v.abs());
+        if !ok {
+            let range =
+                if r > 0.0 { format!("[{}, {}]", num(lo), num(hi)) } else { format!("[{}, {}]", num(-hi), num(-lo)) };
+            return Err(ConfigError::at(
+                format!("plant.{key}"),
+                format!(
+                    "= {}: must be in {range} (within a factor {} of the reference plant's {}): beyond it the \
+                     controller design and the plant's discretisation are numerically impossible",
+                    num(v),
+                    num(PLANT_FACTOR),
+                    num(r)
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
@@ -76,6 +132,17 @@ impl Scenario {
         )?;
         positive("sweep.step_hz", s.step_hz)?;
         let steps = (s.stop_hz - s.start_hz) / s.step_hz;
+        // Before anything counts the points: 1e-20 Hz steps would overflow the count.
+        check(
+            steps.is_finite() && steps.round() < MAX_SWEEP_POINTS as f64,
+            "sweep.step_hz",
+            s.step_hz,
+            &format!(
+                ">= (stop_hz - start_hz) / {} = {} Hz, for at most {MAX_SWEEP_POINTS} points",
+                MAX_SWEEP_POINTS - 1,
+                num((s.stop_hz - s.start_hz) / (MAX_SWEEP_POINTS - 1) as f64)
+            ),
+        )?;
         check(
             near_integer(steps),
             "sweep.stop_hz",
@@ -91,7 +158,9 @@ impl Scenario {
         positive("sweep.max_amplitude_m", s.max_amplitude_m)?;
         positive("sweep.max_accel_mps2", s.max_accel_mps2)?;
         non_negative("sweep.settle_s", s.settle_s)?;
+        check(s.settle_s <= MAX_POINT_S, "sweep.settle_s", s.settle_s, &format!("in [0, {MAX_POINT_S}] s"))?;
         positive("sweep.window_s", s.window_s)?;
+        check(s.window_s <= MAX_POINT_S, "sweep.window_s", s.window_s, &format!("in (0, {MAX_POINT_S}] s"))?;
         let n = s.window_s * fs;
         check(
             near_integer(n),
@@ -111,6 +180,7 @@ impl Scenario {
         distinct("sweep.plants", &s.plants, PlantVariant::as_str, &PlantVariant::ALL.map(|p| p.as_str()))?;
 
         self.plant.params().validate().map_err(|e| ConfigError::param("plant.", e))?;
+        plant_in_reach(&self.plant.params())?;
         // BaseParams already names its fields `base.*`.
         self.plant.base.validate().map_err(|e| ConfigError::param("plant.", e))?;
 
