@@ -86,6 +86,7 @@ pub fn load_record(s: &Scenario) -> anyhow::Result<Option<RecordInfo>> {
         accel_column,
         wav_full_scale_mps2: *wav_full_scale_mps2,
         band_top_hz: s.evaluate.h1_band_hz[1].max(80.0),
+        max_abs_mps2: s.sensors.adc_full_scale_mps2,
     };
     Ok(Some(scan_record(file, &fmt)?))
 }

@@ -20,7 +20,6 @@
 //! the core's [`havis_core::base_motion::record`] rules (linear interpolation, mean removed),
 //! so a file and the same samples as an array play the same bits.
 
-use std::fs::File;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 
@@ -138,6 +137,9 @@ pub struct RecordFormat<'a> {
     pub wav_full_scale_mps2: Option<f64>,
     /// Highest frequency the evaluation reports, Hz (the rate must be >= 2x it).
     pub band_top_hz: f64,
+    /// Largest |acceleration| accepted, m/s^2: the accelerometer's range
+    /// (`sensors.adc_full_scale_mps2`), beyond which the sensor the controller reads clips.
+    pub max_abs_mps2: f64,
 }
 
 /// Where the samples are in a record file.
@@ -172,6 +174,26 @@ pub struct RecordInfo {
     pub samples: u64,
     /// Mean acceleration (removed in playback), m/s^2.
     pub mean_mps2: f64,
+    /// The file as it was checked: size, bytes, and modification time. A file that differs
+    /// when it is read for a run is refused ([`Samples::open`]).
+    pub stamp: Stamp,
+}
+
+/// Size and modification time of a file, to see that it did not change.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Stamp {
+    /// Size, bytes.
+    pub len: u64,
+    /// Modification time, if the OS gives one.
+    pub modified: Option<std::time::SystemTime>,
+}
+
+impl Stamp {
+    fn of(path: &Path, file: &str) -> Result<Self, RecordError> {
+        let f = crate::input::open_regular(path).map_err(io_err(file))?;
+        let m = f.metadata().map_err(io_err(file))?;
+        Ok(Self { len: m.len(), modified: m.modified().ok() })
+    }
 }
 
 impl RecordInfo {
@@ -185,7 +207,12 @@ impl RecordInfo {
 pub fn scan_record(path: &Path, fmt: &RecordFormat<'_>) -> Result<RecordInfo, RecordError> {
     let file = path.display().to_string();
     let is_wav = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("wav"));
-    let info = if is_wav { scan_wav(path, &file, fmt)? } else { scan_csv(path, &file, fmt)? };
+    let stamp = Stamp::of(path, &file)?;
+    let mut info = if is_wav { scan_wav(path, &file, fmt)? } else { scan_csv(path, &file, fmt)? };
+    if Stamp::of(path, &file)? != stamp {
+        return Err(RecordError::File { file, message: "changed while it was being checked".into() });
+    }
+    info.stamp = stamp;
     let need = MIN_RATE_FACTOR * fmt.band_top_hz;
     if info.rate_hz < need {
         return Err(RecordError::File {
@@ -223,13 +250,20 @@ fn csv_lines(
     path: &Path,
     file: &str,
 ) -> Result<impl Iterator<Item = Result<(usize, String), RecordError>>, RecordError> {
-    let f = File::open(path).map_err(io_err(file))?;
+    let f = crate::input::open_regular(path).map_err(io_err(file))?;
     let file = file.to_string();
-    Ok(BufReader::new(f).lines().enumerate().filter_map(move |(i, l)| match l {
-        Ok(l) if l.trim().is_empty() || l.starts_with('#') => None,
-        Ok(l) => Some(Ok((i + 1, l))),
-        Err(source) => Some(Err(RecordError::Io { file: file.clone(), source })),
-    }))
+    Ok(BufReader::new(f)
+        .lines()
+        .enumerate()
+        .map(|(i, l)| {
+            // A UTF-8 byte-order mark (spreadsheets on Windows write one) is not part of the header.
+            (i, if i == 0 { l.map(|l| l.strip_prefix('\u{feff}').map(str::to_owned).unwrap_or(l)) } else { l })
+        })
+        .filter_map(move |(i, l)| match l {
+            Ok(l) if l.trim().is_empty() || l.starts_with('#') => None,
+            Ok(l) => Some(Ok((i + 1, l))),
+            Err(source) => Some(Err(RecordError::Io { file: file.clone(), source })),
+        }))
 }
 
 fn cell(l: &str, c: usize, what: &str, line: usize, file: &str) -> Result<f64, RecordError> {
@@ -268,6 +302,17 @@ fn scan_csv(path: &Path, file: &str, fmt: &RecordFormat<'_>) -> Result<RecordInf
         if tv <= t_prev {
             return Err(line_err(i, format!("time {tv} s is not after the previous {t_prev} s: must increase")));
         }
+        if av.abs() > fmt.max_abs_mps2 {
+            return Err(line_err(
+                i,
+                format!(
+                    "acceleration {} m/s^2 is beyond the accelerometer's range, +-{} m/s^2 \
+                     (sensors.adc_full_scale_mps2)",
+                    crate::config::num(av),
+                    fmt.max_abs_mps2
+                ),
+            ));
+        }
         if n == 0 {
             t_first = tv;
         }
@@ -305,6 +350,7 @@ fn scan_csv(path: &Path, file: &str, fmt: &RecordFormat<'_>) -> Result<RecordInf
         rate_hz,
         samples: n,
         mean_mps2: sum / n as f64,
+        stamp: Stamp::default(),
     })
 }
 
@@ -321,12 +367,20 @@ fn scan_wav(path: &Path, file: &str, fmt: &RecordFormat<'_>) -> Result<RecordInf
         rate_hz: spec.sample_rate as f64,
         samples: 0,
         mean_mps2: 0.0,
+        stamp: Stamp::default(),
     };
     let (mut n, mut sum) = (0u64, 0.0);
     for (i, x) in Samples::open(&info)?.enumerate() {
         let x = x?;
         if !x.is_finite() {
             return Err(bad(format!("sample {i} is {x}: must be finite")));
+        }
+        if x.abs() > fmt.max_abs_mps2 {
+            return Err(bad(format!(
+                "sample {i} is {} m/s^2: beyond the accelerometer's range, +-{} m/s^2 (sensors.adc_full_scale_mps2)",
+                crate::config::num(x),
+                fmt.max_abs_mps2
+            )));
         }
         (n, sum) = (n + 1, sum + x);
     }
@@ -339,12 +393,27 @@ fn scan_wav(path: &Path, file: &str, fmt: &RecordFormat<'_>) -> Result<RecordInf
 /// The samples of a checked record file, in order, m/s^2, read as they are needed.
 pub struct Samples {
     inner: Box<dyn Iterator<Item = Result<f64, RecordError>> + Send>,
+    /// Samples the check counted, and those given so far.
+    expected: u64,
+    given: u64,
+    file: String,
 }
 
 impl Samples {
-    /// Open a checked record file from its first sample.
+    /// Open a checked record file from its first sample. A file whose size or modification
+    /// time is no longer what [`scan_record`] saw is refused, and one that ends before its
+    /// checked sample count gives an error there: a record is checked once and then held
+    /// stable, never read as new data.
     pub fn open(info: &RecordInfo) -> Result<Self, RecordError> {
         let file = info.path.display().to_string();
+        if info.stamp != Stamp::default() && Stamp::of(&info.path, &file)? != info.stamp {
+            return Err(RecordError::File {
+                file,
+                message: "changed since it was checked (size or modification time): a record must stay as it \
+                          was for the whole run"
+                    .into(),
+            });
+        }
         let inner: Box<dyn Iterator<Item = Result<f64, RecordError>> + Send> = match info.layout {
             Layout::Csv { accel, .. } => {
                 let f = file.clone();
@@ -376,14 +445,32 @@ impl Samples {
                 }
             }
         };
-        Ok(Self { inner })
+        Ok(Self { inner, expected: info.samples, given: 0, file })
     }
 }
 
 impl Iterator for Samples {
     type Item = Result<f64, RecordError>;
     fn next(&mut self) -> Option<Self::Item> {
-        self.inner.next()
+        // A stamp-less info (built while checking) has no count to hold the file to.
+        if self.expected > 0 && self.given >= self.expected {
+            return None;
+        }
+        match self.inner.next() {
+            Some(x) => {
+                self.given += 1;
+                Some(x)
+            }
+            None if self.given < self.expected => {
+                let msg = format!(
+                    "ended after {} of its {} checked samples: it changed during the run",
+                    self.given, self.expected
+                );
+                self.given = self.expected;
+                Some(Err(RecordError::File { file: self.file.clone(), message: msg }))
+            }
+            None => None,
+        }
     }
 }
 
@@ -478,6 +565,7 @@ mod tests {
         accel_column: "accel_mps2",
         wav_full_scale_mps2: Some(2.0),
         band_top_hz: 80.0,
+        max_abs_mps2: f64::INFINITY,
     };
 
     fn write(name: &str, text: &str) -> std::path::PathBuf {
@@ -576,5 +664,29 @@ mod tests {
         assert_eq!(r.accel_mps2[3], 300.0 / 32768.0 * 2.0);
         let e = read_record(&p, &RecordFormat { wav_full_scale_mps2: None, ..FMT }).unwrap_err().to_string();
         assert!(e.contains("wav_full_scale_mps2"), "{e}");
+    }
+
+    #[test]
+    fn a_record_is_held_to_what_was_checked() {
+        // 1 kHz, 50 samples; a BOM before the header is not part of its first name.
+        let rows: String = (0..50).map(|i| format!("{},{}\n", i as f64 * 1e-3, (i % 7) as f64 * 0.1)).collect();
+        let p = write("bom.csv", &format!("\u{feff}t_s,accel_mps2\n{rows}"));
+        let info = scan_record(&p, &FMT).unwrap();
+        assert_eq!(info.samples, 50);
+        assert_eq!(Samples::open(&info).unwrap().count(), 50);
+        // Beyond the accelerometer's range: refused with the line, compactly.
+        let big = write("big.csv", &format!("t_s,accel_mps2\n0,0\n0.001,1e298\n0.002,0\n"));
+        let e = scan_record(&big, &RecordFormat { max_abs_mps2: 19.6, ..FMT }).unwrap_err().to_string();
+        assert!(e.contains(":3") && e.contains("1e298") && e.contains("19.6"), "{e}");
+        // Changed after the check (cut to half): refused when a run opens it.
+        std::fs::write(&p, format!("t_s,accel_mps2\n{}", &rows[..rows.len() / 2])).unwrap();
+        let e = Samples::open(&info).err().expect("a changed record is refused").to_string();
+        assert!(e.contains("changed since it was checked"), "{e}");
+        // Cut while being read (same size and time faked by a stale stamp): the missing
+        // samples are an error, not the end of the record.
+        let short = RecordInfo { stamp: Stamp::of(&p, "bom.csv").unwrap(), ..info.clone() };
+        let read: Vec<_> = Samples::open(&short).unwrap().collect();
+        let last = read.last().unwrap().as_ref().unwrap_err().to_string();
+        assert!(last.contains("of its 50 checked samples"), "{last}");
     }
 }

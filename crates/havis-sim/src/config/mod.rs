@@ -19,6 +19,7 @@ mod plant;
 mod types;
 mod uncertainty;
 mod validate;
+pub use validate::num;
 
 pub use base_motion::{vc_level_mps, Evaluate, Excitation, SensorPreset, Tone, VC_CLASSES};
 pub use error::ConfigError;

@@ -50,12 +50,13 @@ pub const MAX_POINT_S: f64 = 3600.0;
 /// at 1e300 Pa the discretisation needs ||A T|| of 1e294.
 pub const PLANT_FACTOR: f64 = 1e6;
 
-/// `v` as text, compact: shortest round-trip form, in exponent notation when that is shorter
-/// (1e300, not 301 digits).
+/// `v` as text, compact: shortest round-trip form, in exponent notation when the plain form
+/// is long and the exponent form shorter (1e300, not 301 digits).
 pub fn num(v: f64) -> String {
     let plain = v.to_string();
     let exp = format!("{v:e}");
-    if exp.len() < plain.len() {
+    // Plain up to 10 characters (40000, 0.0005), so that ordinary values read as written.
+    if plain.len() > 10 && exp.len() < plain.len() {
         exp
     } else {
         plain
