@@ -22,7 +22,15 @@ const DEFAULT_GRID: &str = "0.5:50:0.5";
 
 fn frequencies(freq_hz: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<f64>> {
     let f: Vec<f64> = match freq_hz {
-        Some(a) => args::vector(a, "freq_hz")?,
+        Some(a) => {
+            let f = args::vector(a, "freq_hz")?;
+            if f.is_empty() {
+                return Err(pyo3::exceptions::PyValueError::new_err(
+                    "freq_hz: an empty array: give at least one frequency (or None for the default grid)",
+                ));
+            }
+            f
+        }
         None => parse_freq_grid(DEFAULT_GRID).map_err(sim_err)?.points(),
     };
     Ok(f)

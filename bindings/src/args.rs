@@ -6,6 +6,8 @@
 //! and lists what is allowed.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 use havis_core::controller::gains::Gains;
 use havis_sim::config::{Mode, PlantVariant, Scenario, SweepForm};
@@ -125,4 +127,39 @@ where
         PyValueError::new_err(format!("{what}: expected a 1-D array of numbers ({})", e.value(obj.py())))
     })?;
     Ok(a.as_array().iter().copied().collect())
+}
+
+/// How often a long call looks at Python's signals: 20 ms, well under the 0.1 s a user
+/// notices, and 50 cheap `PyErr_CheckSignals` calls a second.
+const SIGNAL_POLL: Duration = Duration::from_millis(20);
+
+/// Run `work` on a thread of its own with the GIL released, while this thread looks at
+/// Python's signals every [`SIGNAL_POLL`]: Ctrl-C (a `KeyboardInterrupt`, or any exception a
+/// signal handler raises) sets the flag `work` is given, and once `work` has returned (it
+/// stops at its next check of the flag) the exception is raised. A panic in `work` is
+/// re-raised here.
+pub fn interruptible<T: Send>(py: Python<'_>, work: impl FnOnce(&AtomicBool) -> T + Send) -> PyResult<T> {
+    let cancel = AtomicBool::new(false);
+    let mut pending: Option<PyErr> = None;
+    let joined = std::thread::scope(|s| {
+        let h = s.spawn(|| work(&cancel));
+        while !h.is_finished() {
+            if pending.is_none() {
+                if let Err(e) = py.check_signals() {
+                    pending = Some(e);
+                    cancel.store(true, Ordering::SeqCst);
+                }
+            }
+            py.detach(|| std::thread::sleep(SIGNAL_POLL));
+        }
+        h.join()
+    });
+    let out = match joined {
+        Ok(v) => v,
+        Err(p) => std::panic::resume_unwind(p),
+    };
+    match pending {
+        Some(e) => Err(e),
+        None => Ok(out),
+    }
 }

@@ -68,13 +68,13 @@ pub fn evaluate<'py>(
         (None, None) => None,
         _ => return Err(PyValueError::new_err("base_acceleration and fs_hz go together: give both or neither")),
     };
-    let ev = py
-        .detach(move || -> Result<Evaluation, havis_sim::Error> {
-            let setup = Setup::new(&scenario)?;
-            let (p, stop) = (AtomicU64::new(0), AtomicBool::new(false));
-            run_evaluate(&setup, view.map(RecordInput::Samples), &EvalOptions { progress: &p, stop: &stop, log: None })
-        })
-        .map_err(sim_err)?;
+    // Ctrl-C stops the runs at their next sample and raises KeyboardInterrupt.
+    let ev = crate::args::interruptible(py, move |stop: &AtomicBool| -> Result<Evaluation, havis_sim::Error> {
+        let setup = Setup::new(&scenario)?;
+        let p = AtomicU64::new(0);
+        run_evaluate(&setup, view.map(RecordInput::Samples), &EvalOptions { progress: &p, stop, log: None })
+    })?
+    .map_err(sim_err)?;
     to_dict(py, ev)
 }
 

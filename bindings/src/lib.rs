@@ -38,6 +38,9 @@ mod sweep;
 #[pymodule]
 fn havis(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    // Load numpy's C API now: loaded lazily, its first use could come while a Ctrl-C is
+    // pending, and then the import fails inside numpy's bindings as a panic.
+    drop(numpy::PyArray1::<f64>::zeros(m.py(), 0, false));
     m.add_class::<plant::Plant>()?;
     m.add_class::<mlp::Mlp>()?;
     m.add_function(wrap_pyfunction!(analyze::analyze, m)?)?;

@@ -170,6 +170,14 @@ impl Mlp {
     /// Weights move by lr * error * g / ||g||^2, g = dV_N/dw at x (then clamped to
     /// +/- weight_max); no step when the output is clamped and the error pushes further.
     fn train_step(&mut self, x: &Bound<'_, PyAny>, error: f32, lr: f32) -> PyResult<f32> {
+        if !(lr.is_finite() && lr > 0.0 && lr < 2.0) {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "lr = {lr}: must be in (0, 2), the stable NLMS range"
+            )));
+        }
+        if !error.is_finite() {
+            return Err(pyo3::exceptions::PyValueError::new_err(format!("error = {error}: must be finite")));
+        }
         with_net!(&mut self.net, n, I => {
             let x = input::<I>(x)?;
             n.forward(&x);

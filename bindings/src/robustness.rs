@@ -22,7 +22,8 @@ use std::sync::atomic::AtomicBool;
 
 use havis_sim::config::Scenario;
 use havis_sim::robustness::{
-    aggregate, decode_runs, encode_runs, fingerprint, run_plants, scenario_toml, PlantRun, RobustnessReport, RunOptions,
+    aggregate, aggregate_until, decode_runs, encode_runs, fingerprint, run_plants, scenario_toml, PlantRun,
+    RobustnessReport, RunOptions,
 };
 use havis_sim::setup::Setup;
 use numpy::PyArray1;
@@ -53,10 +54,14 @@ fn threads_arg(threads: Option<i64>) -> PyResult<Option<usize>> {
     }
 }
 
-fn run_local(setup: &Setup, indices: Range<u64>, threads: Option<usize>) -> Result<Vec<PlantRun>, havis_sim::Error> {
-    let cancel = AtomicBool::new(false);
+fn run_local(
+    setup: &Setup,
+    indices: Range<u64>,
+    threads: Option<usize>,
+    cancel: &AtomicBool,
+) -> Result<Vec<PlantRun>, havis_sim::Error> {
     let mut progress = |_: usize, _: usize| {};
-    Ok(run_plants(setup, indices, RunOptions { cancel: &cancel, progress: &mut progress, threads })?.runs)
+    Ok(run_plants(setup, indices, RunOptions { cancel, progress: &mut progress, threads })?.runs)
 }
 
 /// A JSON value as Python: objects as dicts, arrays of numbers as numpy arrays (float64,
@@ -138,14 +143,22 @@ pub fn robustness<'py>(
     let threads = threads_arg(threads)?;
     let n = scenario.uncertainty.samples;
     let report = match client {
-        None => py
-            .detach(move || -> Result<RobustnessReport, havis_sim::Error> {
-                let setup = Setup::new(&scenario)?;
-                let runs = run_local(&setup, 0..n, threads)?;
-                aggregate(&setup, &runs, 0..n)
-            })
-            .map_err(sim_err)?,
+        // Ctrl-C stops the plants in progress within a few ms and raises KeyboardInterrupt.
+        None => args::interruptible(py, move |cancel| -> Result<RobustnessReport, havis_sim::Error> {
+            let setup = Setup::new(&scenario)?;
+            let runs = run_local(&setup, 0..n, threads, cancel)?;
+            aggregate_until(&setup, &runs, 0..n, cancel)
+        })?
+        .map_err(sim_err)?,
         Some(client) => {
+            for m in ["map", "gather", "nthreads"] {
+                if !client.hasattr(m)? {
+                    return Err(pyo3::exceptions::PyTypeError::new_err(format!(
+                        "client: expected None or a dask.distributed.Client (with .{m}()), got {}",
+                        client.get_type().name()?
+                    )));
+                }
+            }
             let text = scenario_toml(&scenario).map_err(sim_err)?;
             let chunk = match chunk_size {
                 Some(0) => return Err(PyValueError::new_err("chunk_size = 0: must be >= 1 (or None)")),
@@ -218,7 +231,7 @@ pub fn robustness_run<'py>(
     let bytes = py
         .detach(move || -> Result<Vec<u8>, havis_sim::Error> {
             let setup = Setup::new(&scenario)?;
-            let runs = run_local(&setup, start..stop, threads)?;
+            let runs = run_local(&setup, start..stop, threads, &AtomicBool::new(false))?;
             Ok(encode_runs(&scenario, &runs))
         })
         .map_err(sim_err)?;

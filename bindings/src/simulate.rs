@@ -77,9 +77,13 @@ fn columns<'py>(py: Python<'py>, trace: Trace) -> PyResult<Bound<'py, PyDict>> {
 ///     (at the next upper turning point of the base), times increasing.
 ///   base_acceleration: a 1-D float64 numpy array of base acceleration, m/s^2, sampled at
 ///     fs_hz: drives the base instead of the sine (freq_hz, duration_s and freq_steps are
-///     then not used: the record's length sets the duration). Borrowed, not copied; played
-///     onto the plant by linear interpolation with its mean removed.
-///   fs_hz: the record's sampling rate, Hz (with base_acceleration).
+///     then not used: the record's length sets the duration). Borrowed, not copied: writing
+///     into the array while simulate runs (another thread) changes the result, so pass
+///     a.copy() if that may happen. Played onto the plant by linear interpolation with its
+///     mean removed.
+///   fs_hz: the record's sampling rate, Hz (with base_acceleration); the rule of `havis
+///     simulate --record`: at least 2x the top of the evaluated band (evaluate.h1_band_hz,
+///     80 Hz at least), at most the record player's maximum.
 ///
 /// Returns one float64 array per column, one value per sample: t (s), x0, x0_dot,
 /// x0_ddot (base, m, m/s, m/s^2), x1, x1_dot, x1_ddot (mass), v_l, v_n, v (linear, network
@@ -115,7 +119,8 @@ pub fn simulate<'py>(
     let fs = fs_hz.ok_or_else(|| PyValueError::new_err("base_acceleration needs fs_hz, its sampling rate in Hz"))?;
     let (mode, plant) = (args::mode(mode)?, args::variant(plant)?);
     let (scenario, _) = args::scenario(config)?;
-    let view = record_view(&acc, fs, 0.0)?;
+    // The rate rule of `havis simulate --record`: >= 2x the top of the evaluated band.
+    let view = record_view(&acc, fs, scenario.evaluate.h1_band_hz[1].max(80.0))?;
     let trace = py
         .detach(move || -> Result<Trace, havis_sim::Error> {
             let setup = Setup::new(&scenario)?;

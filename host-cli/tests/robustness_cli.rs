@@ -137,7 +137,10 @@ fn ctrl_c_keeps_the_finished_plants() {
     let status = child.wait().unwrap();
     let stdout = rest.join("\n");
     assert_eq!(status.code(), Some(130), "{stdout}");
-    let r = json(&d.join("out").join("robustness.json"));
+    // Interrupted: the partial files, saying so; nothing final-named.
+    assert!(!d.join("out").join("robustness.json").exists());
+    let r = json(&d.join("out").join("robustness.partial.json"));
+    assert_eq!((r["complete"].clone(), r["interrupted_by"].clone()), (false.into(), "SIGINT".into()));
     let done = r["plants_done"].as_u64().unwrap();
     assert!(done > 0 && done < 5000, "{done}");
     assert_eq!(r["completed"], false);

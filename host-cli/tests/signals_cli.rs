@@ -92,7 +92,8 @@ fn sigterm_during_a_sweep_leaves_a_readable_log_and_files_marked_incomplete() {
     let d = tmp("sweep-term");
     let out = d.join("out");
     std::fs::create_dir_all(&out).unwrap();
-    // An earlier run's files: none may survive next to the new ones.
+    // An earlier run's files: its final-named ones stay as they were (an interrupted run
+    // never replaces a complete one), its partial ones go.
     for f in ["sweep.csv", "sweep.json", "sweep.png", "sweep.mcap", "sweep.partial.mcap"] {
         std::fs::write(out.join(f), "old run").unwrap();
     }
@@ -125,13 +126,13 @@ fn sigterm_during_a_sweep_leaves_a_readable_log_and_files_marked_incomplete() {
         assert!(out.join(f).metadata().unwrap().len() > 0, "{f}");
     }
     for f in ["sweep.csv", "sweep.json", "sweep.png", "sweep.mcap"] {
-        assert!(!out.join(f).exists(), "{f} of the earlier run (or a final name) is still there");
+        assert_eq!(std::fs::read_to_string(out.join(f)).unwrap(), "old run", "{f}: the earlier run's, untouched");
     }
     let j = json(&out.join("sweep.partial.json"));
     assert_eq!(j["complete"], false);
     assert_eq!(j["interrupted_by"], "SIGTERM");
     assert_eq!(j["interrupted_at"], format!("{points} of {total} points"));
-    assert!(out.join("tuned_gains.json").exists(), "complete when written");
+    assert!(out.join("tuned_gains.partial.json").exists() && !out.join("tuned_gains.json").exists());
     assert_eq!(std::fs::read_to_string(out.join("notes.txt")).unwrap(), "mine", "other files are left alone");
     std::fs::remove_dir_all(&d).ok();
 }
@@ -226,7 +227,8 @@ fn simulate_stops_on_sigterm_and_sighup_with_its_log_closed() {
         // The run stops between two simulated seconds: the log holds every sample it reports.
         let n: usize = stdout.lines().find_map(|l| l.split_once(" samples, ")?.0.parse().ok()).unwrap();
         assert_eq!(data.count(TOPIC_PLANT), n, "{stdout}");
-        assert!(!out.join("simulate.png").exists() && !out.join("simulate.mcap").exists());
+        assert_eq!(std::fs::read_to_string(out.join("simulate.png")).unwrap(), "old run", "earlier run kept");
+        assert!(!out.join("simulate.mcap").exists());
         assert!(out.join("simulate.partial.png").exists());
         std::fs::remove_dir_all(&d).ok();
     }
@@ -239,18 +241,20 @@ fn evaluate_stops_on_sigint_with_partial_files() {
     std::fs::create_dir_all(&out).unwrap();
     std::fs::write(out.join("evaluate.json"), "old run").unwrap();
     let mut p = Proc::start(havis().args(["evaluate", "--duration", "600", "--out"]).arg(&out));
-    // Started once the stale file is gone (removed at start, after the input checks).
+    // Started once it holds the directory's lock (taken after the input checks).
     let t = Instant::now();
-    while out.join("evaluate.json").exists() {
+    while !out.join(".havis.lock").exists() {
         assert!(p.running() && t.elapsed() < Duration::from_secs(60), "evaluate never started");
         std::thread::sleep(Duration::from_millis(20));
     }
-    std::thread::sleep(Duration::from_millis(3000));
+    // Samples logged (not a wall-time guess, which a loaded machine defeats).
+    wait_for_file(&mut p, &out.join("evaluate.partial.mcap"), 1 << 16, Duration::from_secs(120));
     p.signal("INT");
     let o = p.finish(Duration::from_secs(120));
     let stdout = text(&o.stdout);
     assert_eq!(o.status.code(), Some(130), "{stdout}\n{}", text(&o.stderr));
-    assert!(!out.join("evaluate.csv").exists() && !out.join("evaluate.json").exists());
+    assert!(!out.join("evaluate.csv").exists());
+    assert_eq!(std::fs::read_to_string(out.join("evaluate.json")).unwrap(), "old run", "earlier run kept");
     // Stopped after a first estimate: partial files that say so; before one: only the log, said.
     if out.join("evaluate.partial.json").exists() {
         let j = json(&out.join("evaluate.partial.json"));
@@ -350,8 +354,10 @@ fn sigterm_to_havis_live_stops_its_three_children_and_closes_the_log() {
         assert!(p.running() && t.elapsed() < Duration::from_secs(30), "children never started: {k:?}");
         std::thread::sleep(Duration::from_millis(20));
     };
-    // Running: the monitor has written its file.
-    wait_for_file(&mut p, &d.join("live.partial.mcap"), 1, Duration::from_secs(30));
+    // Running: the monitor has written its file (in the run's staging directory; it reaches
+    // `--out` when the run ends).
+    let staged = d.join(format!(".live-{}", p.pid())).join("live.partial.mcap");
+    wait_for_file(&mut p, &staged, 1, Duration::from_secs(30));
     std::thread::sleep(Duration::from_millis(500));
     p.signal("TERM");
     let o = p.finish(Duration::from_secs(30));
@@ -382,7 +388,9 @@ fn sigkill_of_havis_live_leaves_no_orphan() {
         assert!(p.running() && t.elapsed() < Duration::from_secs(30), "children never started: {k:?}");
         std::thread::sleep(Duration::from_millis(20));
     };
-    wait_for_file(&mut p, &d.join("live.partial.mcap"), 1, Duration::from_secs(30));
+    // A killed `havis live` cannot move its log: it stays in the run's staging directory.
+    let staged = d.join(format!(".live-{}", p.pid())).join("live.partial.mcap");
+    wait_for_file(&mut p, &staged, 1, Duration::from_secs(30));
     p.signal("KILL");
     let _ = p.finish(Duration::from_secs(10));
     // The children get SIGTERM when their parent dies (PR_SET_PDEATHSIG) and stop.
@@ -391,7 +399,7 @@ fn sigkill_of_havis_live_leaves_no_orphan() {
         assert!(t.elapsed() < Duration::from_secs(30), "children outlived a killed `havis live`: {kids:?}");
         std::thread::sleep(Duration::from_millis(50));
     }
-    let log = read_log_file(&d.join("live.partial.mcap")).unwrap();
+    let log = read_log_file(&staged).unwrap();
     assert!(log.complete, "the monitor closed its log on the way out: {:?}", log.stopped);
     std::fs::remove_dir_all(&d).ok();
 }
