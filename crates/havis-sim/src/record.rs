@@ -675,7 +675,7 @@ mod tests {
         assert_eq!(info.samples, 50);
         assert_eq!(Samples::open(&info).unwrap().count(), 50);
         // Beyond the accelerometer's range: refused with the line, compactly.
-        let big = write("big.csv", &format!("t_s,accel_mps2\n0,0\n0.001,1e298\n0.002,0\n"));
+        let big = write("big.csv", "t_s,accel_mps2\n0,0\n0.001,1e298\n0.002,0\n");
         let e = scan_record(&big, &RecordFormat { max_abs_mps2: 19.6, ..FMT }).unwrap_err().to_string();
         assert!(e.contains(":3") && e.contains("1e298") && e.contains("19.6"), "{e}");
         // Changed after the check (cut to half): refused when a run opens it.
