@@ -31,7 +31,7 @@ use mcap::records::{op, Record};
 use super::LogError;
 
 /// Largest uncompressed chunk read: 256 MiB, 256 times the chunks havis writes
-/// ([`super::writer::CHUNK_SIZE_BYTES`], 1 MiB) and 32 times the largest chunk size the
+/// (`CHUNK_SIZE_BYTES`, 1 MiB) and 32 times the largest chunk size the
 /// reference writers default to; a declared size beyond it is damage, not a buffer size.
 pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
 
