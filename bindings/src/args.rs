@@ -6,6 +6,8 @@
 //! and lists what is allowed.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 use havis_core::controller::gains::Gains;
 use havis_sim::config::{Mode, PlantVariant, Scenario, SweepForm};
@@ -89,7 +91,7 @@ pub fn scenario(config: Option<&Bound<'_, PyAny>>) -> PyResult<(Scenario, String
     let path: PathBuf = c
         .extract()
         .map_err(|_| PyTypeError::new_err("config: expected None, a path (str or os.PathLike) or TOML text (str)"))?;
-    let text = std::fs::read_to_string(&path)
+    let text = havis_sim::input::read_text_capped(&path, havis_sim::input::MAX_SCENARIO_BYTES)
         .map_err(|e| PyOSError::new_err(format!("config {}: cannot read: {e}", path.display())))?;
     let name = path.display().to_string();
     let sc = Scenario::from_toml(&text, Some(&name)).map_err(|e| PyValueError::new_err(e.to_string()))?;
@@ -125,4 +127,39 @@ where
         PyValueError::new_err(format!("{what}: expected a 1-D array of numbers ({})", e.value(obj.py())))
     })?;
     Ok(a.as_array().iter().copied().collect())
+}
+
+/// How often a long call looks at Python's signals: 20 ms, well under the 0.1 s a user
+/// notices, and 50 cheap `PyErr_CheckSignals` calls a second.
+const SIGNAL_POLL: Duration = Duration::from_millis(20);
+
+/// Run `work` on a thread of its own with the GIL released, while this thread looks at
+/// Python's signals every [`SIGNAL_POLL`]: Ctrl-C (a `KeyboardInterrupt`, or any exception a
+/// signal handler raises) sets the flag `work` is given, and once `work` has returned (it
+/// stops at its next check of the flag) the exception is raised. A panic in `work` is
+/// re-raised here.
+pub fn interruptible<T: Send>(py: Python<'_>, work: impl FnOnce(&AtomicBool) -> T + Send) -> PyResult<T> {
+    let cancel = AtomicBool::new(false);
+    let mut pending: Option<PyErr> = None;
+    let joined = std::thread::scope(|s| {
+        let h = s.spawn(|| work(&cancel));
+        while !h.is_finished() {
+            if pending.is_none() {
+                if let Err(e) = py.check_signals() {
+                    pending = Some(e);
+                    cancel.store(true, Ordering::SeqCst);
+                }
+            }
+            py.detach(|| std::thread::sleep(SIGNAL_POLL));
+        }
+        h.join()
+    });
+    let out = match joined {
+        Ok(v) => v,
+        Err(p) => std::panic::resume_unwind(p),
+    };
+    match pending {
+        Some(e) => Err(e),
+        None => Ok(out),
+    }
 }

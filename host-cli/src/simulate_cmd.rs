@@ -136,6 +136,15 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         }
         None => {
             let freq_hz = a.freq.unwrap_or(10.0);
+            // A frequency too low for any allowed duration: say so, not an empty range.
+            let min = havis_sim::trace::min_duration_s(freq_hz);
+            if freq_hz > 0.0 && min > havis_sim::trace::MAX_DURATION_S {
+                bail!(
+                    "--freq {freq_hz}: two periods take {min} s, more than the {} s a run may last: give --freq >= {} Hz",
+                    havis_sim::trace::MAX_DURATION_S,
+                    2.0 / havis_sim::trace::MAX_DURATION_S
+                );
+            }
             let freq_steps = match (a.step_at, a.step_to) {
                 (Some(t), Some(f)) => vec![(t, f)],
                 _ => vec![],
@@ -180,11 +189,19 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         }
     }
     let wall_s = wall.elapsed().as_secs_f64();
-    let status = if run.finished() {
+    let mut status = if run.finished() {
         RunStatus::complete()
     } else {
         RunStatus::interrupted(crate::interrupt::signal_name(), format!("t = {t_reached:.4} s of {duration_s} s"))
     };
+    // A result that is not a number is a failed run, not a complete one (a record of two
+    // samples leaves no sample in the RMS window).
+    let broken = RMS_COLUMNS.iter().find(|n| !stats.rms(n).is_finite()).map(|&n| {
+        format!("the RMS of {n} over {t0:.4}-{t1:.4} s is {} ({index} samples simulated): no result", stats.rms(n))
+    });
+    if let (Some(b), true) = (&broken, status.complete) {
+        status = RunStatus { complete: false, interrupted_by: None, interrupted_at: Some(format!("error: {b}")) };
+    }
     log.finish_run(&status).map_err(log_err)?;
     let switch = mode.adapts().then_some(setup.hybrid.hybrid_start_s as f64);
     let title = format!("havis simulate: {mode} on the {} plant, {what}", plant.as_str());
@@ -194,6 +211,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let written = files.finish(&status).map_err(|e| anyhow!("{e}"))?;
     let mut o = std::io::stdout().lock();
     let paths = written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
+    if let (Some(b), None) = (&broken, &status.interrupted_by) {
+        bail!("simulate: {b}; files left partial: {paths}");
+    }
     if !status.complete {
         writeln!(o, "{index} samples, 0 to {t_reached:.3} s of {duration_s} s")?;
         writeln!(o, "files: {paths}")?;

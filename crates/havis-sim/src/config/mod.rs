@@ -20,6 +20,7 @@ mod plant;
 mod types;
 mod uncertainty;
 mod validate;
+pub use validate::num;
 
 pub use base_motion::{vc_level_mps, Evaluate, Excitation, SensorPreset, Tone, VC_CLASSES};
 pub use design::{read_model_file, Design, DesignModel};
@@ -58,7 +59,7 @@ impl Scenario {
     /// Read, parse and validate a scenario file.
     pub fn from_file(path: &std::path::Path) -> Result<Self, ConfigError> {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+        let text = crate::input::read_text_capped(path, crate::input::MAX_SCENARIO_BYTES).map_err(|e| ConfigError {
             file: Some(name.clone()),
             line: None,
             column: None,
