@@ -13,6 +13,7 @@
 //! (the linear law with the base gains that null eq. (24)'s numerator on the model) and
 //! [`fxlms`] (an adaptive FIR on the base acceleration, filtered-x LMS). [`Mode`] names them.
 
+pub mod excited;
 pub mod feedforward;
 pub mod front_end;
 pub mod fxlms;
