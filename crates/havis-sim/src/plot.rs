@@ -27,11 +27,11 @@ pub const PAPER_BOUND: f64 = 0.63;
 /// Figure size in pixels (readable when scaled to a page width).
 pub const SIZE_PX: (u32, u32) = (1200, 800);
 
-const FONT: &str = "sans-serif";
+pub(crate) const FONT: &str = "sans-serif";
 static FONT_BYTES: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 static REGISTER: Once = Once::new();
 
-fn register_font() {
+pub(crate) fn register_font() {
     REGISTER.call_once(|| {
         // The bytes are a valid TrueType file (checked by the plot tests); a failure here
         // would surface as a text-drawing error from plotters, not as a panic.
@@ -56,7 +56,7 @@ impl fmt::Display for PlotError {
 
 impl std::error::Error for PlotError {}
 
-fn err<E: fmt::Debug>(path: &Path) -> impl Fn(E) -> PlotError + '_ {
+pub(crate) fn err<E: fmt::Debug>(path: &Path) -> impl Fn(E) -> PlotError + '_ {
     move |e| PlotError { path: path.display().to_string(), message: format!("{e:?}") }
 }
 

@@ -1,0 +1,214 @@
+//! The paper's 1-DOF model as the two frequency responses a record measures, in the
+//! parameters a record determines.
+//!
+//! # Design
+//! `(L s + R)(M s^2 + C0 s + K) x1 = (L s + R)(C0 s + K) x0 + KE v` gives, for the payload
+//! acceleration,
+//! - coil path `KE s^2 / ((L s + R)(M s^2 + C0 s + K)) = alpha s^2 / ((1 + tau s)(s^2 + c s + k))`,
+//! - base path `(C0 s + K) / (M s^2 + C0 s + K) = (c s + k) / (s^2 + c s + k)`,
+//! - and, when the coil current is recorded, `1 / (L s + R) = (1 / R) / (1 + tau s)`,
+//!
+//! with `k = K / M`, `c = C0 / M`, `alpha = KE / (M R)`, `tau = L / R`: these four (five
+//! with the current: `R` itself) are what the record determines, so they are what the fit
+//! adjusts ([`Theta`]); the physical parameters follow from them and the known ones
+//! ([`super::fit`]).
+//!
+//! **Sampling.** How the recorded voltage relates to the coil ([`VoltageTiming`]):
+//! `command` is what havis records (the command computed at `t_k`, latched by the DAC and
+//! applied from `t_k+1` over one period, docs/conventions.md and `havis_core::sim`), `held`
+//! the voltage applied over `[t_k, t_k+1)`, `sampled` a voltage measured continuously and
+//! sampled (no hold). For the first two the coil path is the exact zero-order-hold
+//! equivalent `C (z I - Phi)^-1 Gamma` of the state model `[x1, x1', R i]` (matrix
+//! exponential, `havis_core::lti`), times `z^-1` for `command`; for `sampled` it is the
+//! continuous response at `j w`. Leaving the hold and the delay out would bias the fit:
+//! they are 1.5 samples of phase, 0.47 rad at 100 Hz at 2 kHz.
+//!
+//! **The base path** is driven by a random floor, whose Welch estimate is the true response
+//! smoothed by the window's kernel `|W(nu)|^2` ([`HannKernel`]): `E[S_xy] = |W|^2 * (H S_xx)`
+//! exactly for a stationary input, so with `S_xx` flat over the kernel (4 bins) the expected
+//! H1 is `|W|^2 * H`. At the reference resonance (half-power width 1.4 Hz) and 0.12 Hz bins
+//! that is a 1 % bias at the peak, larger than the estimate's scatter: the model is passed
+//! through the same kernel. The coil path needs no kernel: its multisine lines sit on bins.
+
+use std::f64::consts::PI;
+
+use havis_core::lti::expm_and_integral;
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+use realfft::num_complex::Complex;
+
+/// How the recorded coil voltage relates to the voltage on the coil.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum VoltageTiming {
+    /// The command at `t_k`, applied (held) from `t_k+1`: what havis records.
+    Command,
+    /// The voltage held over `[t_k, t_k+1)`.
+    Held,
+    /// A continuously measured voltage, sampled.
+    Sampled,
+}
+
+impl VoltageTiming {
+    /// The name on the command line.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            VoltageTiming::Command => "command",
+            VoltageTiming::Held => "held",
+            VoltageTiming::Sampled => "sampled",
+        }
+    }
+
+    /// From the command-line name.
+    pub fn from_name(s: &str) -> Option<Self> {
+        [VoltageTiming::Command, VoltageTiming::Held, VoltageTiming::Sampled].into_iter().find(|v| v.as_str() == s)
+    }
+
+    /// Delay of the hold and latch at low frequency, samples (used for starting values).
+    pub fn delay_samples(&self) -> f64 {
+        match self {
+            VoltageTiming::Command => 1.5,
+            VoltageTiming::Held => 0.5,
+            VoltageTiming::Sampled => 0.0,
+        }
+    }
+}
+
+/// The parameters a record determines (see the module doc).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Theta {
+    /// `K / M`, s^-2.
+    pub k: f64,
+    /// `C0 / M`, s^-1.
+    pub c: f64,
+    /// `KE / (M R)`, m s^-2 / V per unit of `s^2 / (s^2 + c s + k)`.
+    pub alpha: f64,
+    /// `L / R`, s.
+    pub tau: f64,
+    /// `R`, ohm (only with the coil current recorded).
+    pub r: Option<f64>,
+}
+
+/// The window kernel `|W(nu)|^2` of the periodic Hann window, sampled on a fine grid of
+/// `nu` (bins) and normalised to sum 1.
+#[derive(Clone, Debug)]
+pub struct HannKernel {
+    /// Offsets in bins.
+    pub nu: Vec<f64>,
+    /// Weights (sum 1).
+    pub w: Vec<f64>,
+}
+
+impl HannKernel {
+    /// Half-width of the sampled kernel, bins: outside +/-4 bins `|W|^2` is below 2e-6 of its
+    /// peak (side lobes fall as `nu^-6`).
+    pub const HALF_WIDTH_BINS: f64 = 4.0;
+    /// Grid points per bin: 8 integrate a response varying over a bin to ~1e-4.
+    pub const PER_BIN: usize = 8;
+
+    /// The large-`N` kernel `(0.5 sinc nu + 0.25 sinc (nu - 1) + 0.25 sinc (nu + 1))^2`.
+    pub fn new() -> Self {
+        let sinc = |x: f64| if x.abs() < 1e-12 { 1.0 } else { (PI * x).sin() / (PI * x) };
+        let n = (2.0 * Self::HALF_WIDTH_BINS) as usize * Self::PER_BIN;
+        let nu: Vec<f64> =
+            (0..=n).map(|i| -Self::HALF_WIDTH_BINS + i as f64 / Self::PER_BIN as f64).collect();
+        let raw: Vec<f64> = nu.iter().map(|&v| (0.5 * sinc(v) + 0.25 * sinc(v - 1.0) + 0.25 * sinc(v + 1.0)).powi(2)).collect();
+        let s: f64 = raw.iter().sum();
+        Self { nu, w: raw.iter().map(|r| r / s).collect() }
+    }
+}
+
+impl Default for HannKernel {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// Continuous base path `(c s + k) / (s^2 + c s + k)` at `f_hz`.
+pub fn base_continuous(t: &Theta, f_hz: f64) -> Complex<f64> {
+    let s = Complex::new(0.0, 2.0 * PI * f_hz);
+    (s * t.c + t.k) / (s * s + s * t.c + t.k)
+}
+
+/// Base path as the Welch estimate sees it: [`base_continuous`] smoothed by `kernel` at
+/// resolution `df_hz` (no kernel: the response itself).
+pub fn base_path(t: &Theta, f_hz: &[f64], df_hz: f64, kernel: Option<&HannKernel>) -> Vec<Complex<f64>> {
+    f_hz.iter()
+        .map(|&f| match kernel {
+            None => base_continuous(t, f),
+            Some(k) => k.nu.iter().zip(&k.w).map(|(nu, w)| base_continuous(t, f + nu * df_hz) * *w).sum(),
+        })
+        .collect()
+}
+
+/// Coil paths at `f_hz`: payload acceleration per volt and (with `t.r`) current per volt.
+pub fn coil_paths(t: &Theta, f_hz: &[f64], fs_hz: f64, timing: VoltageTiming) -> (Vec<Complex<f64>>, Vec<Complex<f64>>) {
+    let r_inv = t.r.map(|r| 1.0 / r).unwrap_or(0.0);
+    let continuous = |f: f64| {
+        let s = Complex::new(0.0, 2.0 * PI * f);
+        let e = Complex::new(1.0, 0.0) / (s * t.tau + 1.0);
+        (e * s * s * t.alpha / (s * s + s * t.c + t.k), e * r_inv)
+    };
+    if timing == VoltageTiming::Sampled {
+        return f_hz.iter().map(|&f| continuous(f)).unzip();
+    }
+    // States [x1, x1', j = R i]: x1'' = -k x1 - c x1' + alpha j, tau j' = v - j.
+    #[rustfmt::skip]
+    let a = SMatrix::<f64, 3, 3>::new(
+        0.0, 1.0, 0.0,
+        -t.k, -t.c, t.alpha,
+        0.0, 0.0, -1.0 / t.tau,
+    );
+    let b = SVector::<f64, 3>::new(0.0, 0.0, 1.0 / t.tau);
+    let period = 1.0 / fs_hz;
+    let (phi, psi) = expm_and_integral(&a, period);
+    let gamma = psi * b;
+    let c_acc = Vector3::new(-t.k, -t.c, t.alpha);
+    let phic: Matrix3<Complex<f64>> = phi.map(|v| Complex::new(v, 0.0));
+    let gc: Vector3<Complex<f64>> = gamma.map(|v| Complex::new(v, 0.0));
+    f_hz.iter()
+        .map(|&f| {
+            let z = Complex::from_polar(1.0, 2.0 * PI * f * period);
+            let m = Matrix3::from_diagonal_element(z) - phic;
+            let x = match m.lu().solve(&gc) {
+                Some(x) => x,
+                None => return (Complex::new(f64::NAN, 0.0), Complex::new(f64::NAN, 0.0)),
+            };
+            let delay = if timing == VoltageTiming::Command { z.inv() } else { Complex::new(1.0, 0.0) };
+            let acc = (x[0] * c_acc[0] + x[1] * c_acc[1] + x[2] * c_acc[2]) * delay;
+            (acc, x[2] * r_inv * delay)
+        })
+        .unzip()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const T: Theta = Theta { k: 1233.0, c: 8.99, alpha: 0.12, tau: 0.002, r: Some(3.0) };
+
+    /// The hold equivalent approaches the continuous response times `e^{-j w T d}` at low
+    /// frequency (d = 0.5 held, 1.5 command), and the kernel is normalised and symmetric.
+    #[test]
+    fn hold_equivalent_and_kernel() {
+        let fs = 2000.0;
+        let f = [2.0, 5.0, 20.0];
+        for timing in [VoltageTiming::Held, VoltageTiming::Command] {
+            let (d, i) = coil_paths(&T, &f, fs, timing);
+            let (c, ic) = coil_paths(&T, &f, fs, VoltageTiming::Sampled);
+            for j in 0..f.len() {
+                let shift = Complex::from_polar(1.0, -2.0 * PI * f[j] / fs * timing.delay_samples());
+                // Hold's magnitude sinc(w T / 2) and higher-order phase: (w T)^2 / 24 ~ 1e-4 at 20 Hz.
+                let e = (d[j] / (c[j] * shift) - 1.0).norm();
+                assert!(e < 2e-4, "{timing:?} {} Hz: {e}", f[j]);
+                assert!((i[j] / (ic[j] * shift) - 1.0).norm() < 2e-4);
+            }
+        }
+        let k = HannKernel::new();
+        assert!((k.w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        // Second moment 1/3 bin^2 minus the truncated tails (Hann's |W|^2 second moment).
+        let m2: f64 = k.nu.iter().zip(&k.w).map(|(n, w)| n * n * w).sum();
+        assert!((m2 - 1.0 / 3.0).abs() < 0.01, "{m2}");
+        let b = base_path(&T, &[3.0], 0.1, Some(&k));
+        assert!((b[0] / base_continuous(&T, 3.0) - 1.0).norm() < 0.01);
+    }
+}
