@@ -12,6 +12,7 @@ mod analyze;
 mod config_cmd;
 mod digest;
 mod evaluate_cmd;
+mod identify_cmd;
 mod interrupt;
 mod live_cmd;
 mod mcap_cmd;
@@ -46,6 +47,9 @@ enum Command {
     Robustness(robustness_cmd::Args),
     /// One closed-loop time trace: plot of V_L, V_N, V (paper Figs. 11/12) and an MCAP log.
     Simulate(simulate_cmd::Args),
+    /// From a record to a model: plan the excitation, simulate it, or fit a record's FRFs
+    /// (parameters with 95 % intervals, `[plant]` TOML, plot).
+    Identify(identify_cmd::Args),
     /// Digest of the firmware sampling loop on the reference SIL scenario (one line).
     Digest(digest::Args),
     /// Live loop over iceoryx2: plant, controller and monitor as separate processes.
@@ -61,6 +65,7 @@ fn main() -> ExitCode {
         Command::Config(a) => config_cmd::run(a),
         Command::Digest(a) => digest::run(a),
         Command::Evaluate(a) => evaluate_cmd::run(a),
+        Command::Identify(a) => identify_cmd::run_cmd(a),
         Command::Live(a) => live_cmd::run(a),
         Command::Mcap(a) => mcap_cmd::run(a),
         Command::Robustness(a) => robustness_cmd::run(a),

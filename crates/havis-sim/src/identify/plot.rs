@@ -87,8 +87,13 @@ pub fn identify_png(path: &Path, id: &Identification) -> Result<(), PlotError> {
     // Phases.
     let ph = |v: &[realfft::num_complex::Complex<f64>]| unwrap_deg(&v.iter().map(|g| g.arg().to_degrees()).collect::<Vec<_>>());
     let series = [ph(&coil), ph(&fit_coil), ph(&base), ph(&fit_base)];
-    let (p_lo, p_hi) = series.iter().flatten().filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
-    let (p_lo, p_hi) = if p_hi > p_lo { (p_lo - 10.0, p_hi + 10.0) } else { (-180.0, 180.0) };
+    // The axis spans the fitted phases (a noisy measured phase unwraps far off).
+    let (p_lo, p_hi) = [&series[1], &series[3]]
+        .into_iter()
+        .flatten()
+        .filter(|v| v.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
+    let (p_lo, p_hi) = if p_hi > p_lo { (p_lo - 60.0, p_hi + 60.0) } else { (-180.0, 180.0) };
     let mut c = ChartBuilder::on(&panels[1])
         .margin(12)
         .x_label_area_size(36)
@@ -99,7 +104,8 @@ pub fn identify_png(path: &Path, id: &Identification) -> Result<(), PlotError> {
     for (i, s) in series.iter().enumerate() {
         let col = if i < 2 { blue } else { orange };
         let w = if i % 2 == 0 { 1 } else { 3 };
-        let pts: Vec<(f64, f64)> = f.iter().zip(s).map(|(f, p)| (*f, *p)).filter(|p| p.1.is_finite()).collect();
+        let pts: Vec<(f64, f64)> =
+            f.iter().zip(s).map(|(f, p)| (*f, p.clamp(p_lo, p_hi))).filter(|p| p.1.is_finite()).collect();
         c.draw_series(LineSeries::new(pts, ShapeStyle::from(&col).stroke_width(w))).map_err(&e)?;
     }
     // Coherence, shaded.

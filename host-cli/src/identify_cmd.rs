@@ -1,0 +1,248 @@
+//! `havis identify`: plan the identification experiment, run it in simulation, or estimate a
+//! model from a record.
+//!
+//! # Design
+//! Three actions on the scenario (embedded default or `--config`):
+//! - `--plan`: the coil multisine and its predicted FRF variance
+//!   ([`havis_sim::identify::plan::plan`]), printed and written to `identify-plan.json` and
+//!   `identify-excitation.csv` (one period of the table);
+//! - `--simulate`: the planned run on the scenario's plant (`--mode` the stabilising law,
+//!   `uncontrolled` for open loop; `--plant drifted` for the drifted plant), written to
+//!   `identify-record.csv` (columns `t_s, coil_v, base_accel_mps2, payload_accel_mps2,
+//!   coil_a, excitation_v`), then identified like a record unless `--no-fit`;
+//! - `--record FILE`: a CSV record (`--columns role=name,...` renames columns).
+//!
+//! The estimate ([`havis_sim::identify::identify`]) needs the parameters a record does not
+//! determine (`--known mass_kg=72,resistance_ohm=3`; with `coil_a` in the record only the
+//! mass). It writes `identify.toml` (a `[plant]` every command accepts), `identify.json` and
+//! `identify.png` into `--out`, all three or none. Exit status: 0 done, 2 bad input.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::{anyhow, bail, Context};
+use havis_sim::config::{Mode, PlantVariant, Scenario};
+use havis_sim::identify::plan::{plan, run, to_csv, PlanOptions};
+use havis_sim::identify::record::read_csv;
+use havis_sim::identify::{identify, write_outputs, Channels, Columns, Identification, IdentifyOptions, Known, VoltageTiming};
+use havis_sim::setup::Setup;
+
+/// Arguments of `havis identify`.
+#[derive(clap::Args, Debug)]
+#[command(group(clap::ArgGroup::new("action").required(true).args(["plan", "simulate", "record"])))]
+pub struct Args {
+    /// Scenario file (TOML); without it, the reference.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Print and write the planned excitation and its predicted FRF variance.
+    #[arg(long)]
+    plan: bool,
+    /// Run the planned experiment on the scenario's plant and identify its record.
+    #[arg(long)]
+    simulate: bool,
+    /// Identify a CSV record.
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
+    /// Rename record columns: `role=name,...` (roles t_s, coil_v, base_accel_mps2,
+    /// payload_accel_mps2, coil_a, excitation_v).
+    #[arg(long, value_name = "MAP", default_value = "")]
+    columns: String,
+    /// Parameters the record does not determine: `mass_kg=72,resistance_ohm=3` (or
+    /// force_constant_n_per_a, inductance_h); with the coil current recorded, the mass alone.
+    #[arg(long, value_name = "LIST", default_value = "")]
+    known: String,
+    /// Band, Hz: `LO,HI` (default 1,200).
+    #[arg(long, value_name = "LO,HI")]
+    band: Option<String>,
+    /// What the record's coil_v is: `command` (havis records: applied one sample later,
+    /// held), `held` (applied over the sample period), `sampled` (measured continuously).
+    #[arg(long, default_value = "command")]
+    voltage: String,
+    /// Fit the coil path alone (the base motion counted as noise).
+    #[arg(long)]
+    coil_only: bool,
+    /// Welch segment length (the multisine's period), samples; default from the band.
+    #[arg(long, value_name = "N")]
+    segment: Option<usize>,
+    /// `--simulate`: the stabilising law under the excitation.
+    #[arg(long, default_value = "uncontrolled")]
+    mode: String,
+    /// `--simulate`: `nominal` or `drifted` plant.
+    #[arg(long, default_value = "nominal")]
+    plant: String,
+    /// `--simulate`: record length, s (default: the plan's).
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// `--simulate`: write the record only.
+    #[arg(long)]
+    no_fit: bool,
+    /// `--simulate`: drop the coil current from the record (voltage and accelerations only).
+    #[arg(long)]
+    no_current: bool,
+    /// Output directory.
+    #[arg(long, default_value = "out", value_name = "DIR")]
+    out: PathBuf,
+}
+
+fn band(a: &Args) -> anyhow::Result<(f64, f64)> {
+    match &a.band {
+        None => Ok(PlanOptions::default().band_hz),
+        Some(s) => {
+            let v: Vec<f64> = s
+                .split(',')
+                .map(|x| x.trim().parse::<f64>())
+                .collect::<Result<_, _>>()
+                .map_err(|_| anyhow!("--band {s}: expected LO,HI in Hz"))?;
+            match v[..] {
+                [lo, hi] => Ok((lo, hi)),
+                _ => bail!("--band {s}: expected LO,HI in Hz"),
+            }
+        }
+    }
+}
+
+/// Run `havis identify`.
+pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
+    let s = match &a.config {
+        Some(p) => Scenario::from_file(p).map_err(|e| anyhow!("{e}"))?,
+        None => Scenario::reference(),
+    };
+    let band = band(&a)?;
+    let timing = VoltageTiming::from_name(&a.voltage)
+        .ok_or_else(|| anyhow!("--voltage {}: expected command, held or sampled", a.voltage))?;
+    let known = Known::parse(&a.known).map_err(|e| anyhow!("{e}"))?;
+    let opts = IdentifyOptions { band_hz: band, segment_len: a.segment, timing, base_input: !a.coil_only, known, ..Default::default() };
+    let mut out = std::io::stdout().lock();
+    std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+    let setup = Setup::new(&s).map_err(|e| anyhow!("{e}"))?;
+    let popts = PlanOptions { band_hz: band, ..Default::default() };
+    if a.plan || a.simulate {
+        let p = plan(&s.plant.params(), &setup.sensors, setup.fs_hz, &popts).map_err(|e| anyhow!("{e}"))?;
+        writeln!(
+            out,
+            "excitation: Schroeder multisine, {} lines {:.4}-{:.4} Hz (every {} bins of {} samples = {:.3} s), \
+             {:.4} V each, peak {:.2} V, rms {:.3} V, crest {:.2}; payload stroke <= {:.3} mm",
+            p.lines,
+            p.band_hz.0,
+            p.band_hz.1,
+            havis_sim::identify::plan::LINE_STEP,
+            p.segment_len,
+            p.segment_len as f64 / p.rate_hz,
+            p.line_amplitude_v,
+            p.peak_v,
+            p.rms_v,
+            p.crest_factor,
+            p.stroke_bound_m * 1e3
+        )?;
+        writeln!(out, "record: {:.1} s ({} averages); predicted relative std of the coil path per line, worst of each octave:", p.duration_s, p.averages)?;
+        for (lo, hi, r) in &p.predicted_rel_std {
+            writeln!(out, "  {lo:>8.3}-{hi:>8.3} Hz  {:.2e}", r)?;
+        }
+        writeln!(out, "target {:.0e} per line: {}", popts.target_rel_std, if p.meets_target { "met" } else { "NOT met within the longest run" })?;
+        if a.plan {
+            let json = serde_json::to_string_pretty(&p)?;
+            std::fs::write(a.out.join("identify-plan.json"), json)?;
+            let mut csv = String::from("t_s,excitation_v\n");
+            for (i, v) in p.table.iter().enumerate() {
+                csv.push_str(&format!("{},{}\n", i as f64 / p.rate_hz, v));
+            }
+            std::fs::write(a.out.join("identify-excitation.csv"), csv)?;
+            writeln!(out, "wrote {}, {}", a.out.join("identify-plan.json").display(), a.out.join("identify-excitation.csv").display())?;
+            return Ok(ExitCode::SUCCESS);
+        }
+        let mode = Mode::from_name(&a.mode).ok_or_else(|| anyhow!("--mode {}: unknown", a.mode))?;
+        let variant = match a.plant.as_str() {
+            "nominal" => PlantVariant::Nominal,
+            "drifted" => PlantVariant::Drifted,
+            o => bail!("--plant {o}: expected nominal or drifted"),
+        };
+        let t0 = Instant::now();
+        let mut ch = run(&setup, &p, mode, variant, a.duration).map_err(|e| anyhow!("{e}"))?;
+        if a.no_current {
+            ch.coil_a = None;
+        }
+        let path = a.out.join("identify-record.csv");
+        let tmp = a.out.join("identify-record.partial.csv");
+        std::fs::write(&tmp, to_csv(&ch))?;
+        std::fs::rename(&tmp, &path)?;
+        writeln!(out, "simulated {:.1} s ({} plant, {mode}) in {:.1} s: {}", ch.duration_s(), a.plant, t0.elapsed().as_secs_f64(), path.display())?;
+        if a.no_fit {
+            return Ok(ExitCode::SUCCESS);
+        }
+        return fit_and_write(&mut out, &ch, &path.display().to_string(), &opts, &s, &a);
+    }
+    let Some(rec) = &a.record else { return Ok(ExitCode::from(2)) };
+    let cols = Columns::default().with_renames(&a.columns).map_err(|e| anyhow!("{e}"))?;
+    let t0 = Instant::now();
+    let ch = read_csv(rec, &cols).map_err(|e| anyhow!("{e}"))?;
+    writeln!(out, "read {} ({} samples at {} Hz) in {:.2} s", rec.display(), ch.len(), ch.rate_hz, t0.elapsed().as_secs_f64())?;
+    fit_and_write(&mut out, &ch, &rec.display().to_string(), &opts, &s, &a)
+}
+
+fn fit_and_write(
+    out: &mut impl Write,
+    ch: &Channels,
+    source: &str,
+    opts: &IdentifyOptions,
+    s: &Scenario,
+    a: &Args,
+) -> anyhow::Result<ExitCode> {
+    let t0 = Instant::now();
+    let id = identify(ch, source, opts, &s.plant.params()).map_err(|e| anyhow!("{e}"))?;
+    let fit_s = t0.elapsed().as_secs_f64();
+    print_identification(out, &id)?;
+    let files = write_outputs(&a.out, &id).map_err(|e| anyhow!("{e}"))?;
+    writeln!(out, "identified in {fit_s:.2} s; wrote {}", files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))?;
+    Ok(ExitCode::SUCCESS)
+}
+
+fn print_identification(out: &mut impl Write, id: &Identification) -> anyhow::Result<()> {
+    let f = &id.frfs;
+    writeln!(
+        out,
+        "{}: {:.1} s at {} Hz, {} averages of {} samples ({:.4} Hz bins){}; band {}-{} Hz",
+        id.source,
+        id.duration_s,
+        id.rate_hz,
+        f.averages,
+        f.segment_len,
+        f.resolution_hz,
+        if f.instrumental { ", excitation as instrument" } else { "" },
+        id.options.band_hz.0,
+        id.options.band_hz.1
+    )?;
+    writeln!(out, "{}", id.fit.determines)?;
+    writeln!(out, "{:<24} {:>13} {:>27}  source", "parameter", "value", "95 % interval")?;
+    for p in &id.fit.params {
+        writeln!(out, "{:<24} {:>13.6e} [{:>12.6e}, {:>12.6e}]  {}", p.name, p.value, p.ci95.0, p.ci95.1, p.source)?;
+    }
+    writeln!(
+        out,
+        "fit: chi2/dof {:.3} ({} dof), {} evaluations; coil path on {} ({} bins)",
+        id.fit.residual_variance,
+        id.fit.dof,
+        id.fit.evaluations,
+        if id.fit.periodic { "the multisine's lines" } else { "every third bin (random excitation)" },
+        id.fit.coil_bins.len()
+    )?;
+    writeln!(out, "{:<8} {:>17} {:>12} {:>10} {:>10}", "path", "band (Hz)", "error", "chi2/dof", "coherence")?;
+    for b in &id.fit.bands {
+        writeln!(
+            out,
+            "{:<8} {:>8.2}-{:>8.2} {:>11.3e} {:>10.2} {:>10.4}{}",
+            b.path,
+            b.band_hz.0,
+            b.band_hz.1,
+            b.error,
+            b.chi2_per_dof,
+            b.coherence,
+            if b.misfit { "  MISFIT" } else { "" }
+        )?;
+    }
+    for w in &id.warnings {
+        writeln!(out, "warning: {w}")?;
+    }
+    Ok(())
+}
