@@ -247,7 +247,7 @@ pub fn identify(ch: &Channels, source: &str, opts: &IdentifyOptions, template: &
         if !(snr >= MIN_SNR) {
             return Err(tag(IdentifyError::new(format!(
                 "record {source}, column coil_v: no excitation in {b_lo:.3}-{b_hi:.3} Hz (median |G|^2/var {snr:.3} < {MIN_SNR}): \
-                 the coil path there is noise; excite the band or narrow --band"
+                 the coil path there is noise (no excitation, or the base moves with the coil); excite the band or narrow --band"
             ))
             .in_column("coil_v")
             .in_band((b_lo, b_hi))));
