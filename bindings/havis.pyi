@@ -164,6 +164,66 @@ def evaluate(
     duration_s: float | None = None,
 ) -> Evaluation: ...
 
+class IdentifyParam(TypedDict):
+    name: str
+    value: float
+    std: float
+    ci95: tuple[float, float]
+    source: Literal["fit", "known"]
+
+class IdentifyBand(TypedDict):
+    path: Literal["coil", "base", "current"]
+    band_hz: tuple[float, float]
+    error: float
+    chi2_per_dof: float
+    dof: int
+    coherence: float
+    misfit: bool
+
+class IdentifyFit(TypedDict):
+    k: float
+    c: float
+    alpha: float
+    tau: float
+    params: list[IdentifyParam]
+    bands: list[IdentifyBand]
+    coil_bins: list[int]
+    periodic: bool
+    chi2: float
+    dof: int
+    residual_variance: float
+    evaluations: int
+    termination: str
+    determines: str
+
+class Identification(TypedDict):
+    source: str
+    samples: int
+    rate_hz: float
+    duration_s: float
+    options: dict[str, object]
+    frfs: dict[str, object]
+    fit: IdentifyFit
+    warnings: list[str]
+    plant: dict[str, float]
+    toml: str
+
+def identify(
+    fs_hz: float,
+    coil_v: npt.NDArray[np.float64],
+    base_accel_mps2: npt.NDArray[np.float64],
+    payload_accel_mps2: npt.NDArray[np.float64],
+    coil_a: npt.NDArray[np.float64] | None = None,
+    excitation_v: npt.NDArray[np.float64] | None = None,
+    known: Mapping[str, float] | None = None,
+    band_hz: tuple[float, float] | None = None,
+    voltage: Literal["command", "held", "sampled"] = "command",
+    base_input: bool = True,
+    segment_len: int | None = None,
+    plant: Plant | None = None,
+    out_dir: str | os.PathLike[str] | None = None,
+) -> Identification: ...
+
 class RobustnessMode(TypedDict):
     mode: Mode
     nominal_transmissibility: npt.NDArray[np.float64]

@@ -22,6 +22,7 @@ use pyo3::prelude::*;
 mod analyze;
 mod args;
 mod evaluate;
+mod identify;
 mod mcap;
 mod mlp;
 mod plant;
@@ -45,6 +46,7 @@ fn havis(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(simulate::simulate_bench, m)?)?;
     m.add_function(wrap_pyfunction!(sweep::sweep, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(identify::identify, m)?)?;
     m.add_function(wrap_pyfunction!(mcap::read_mcap, m)?)?;
     m.add_function(wrap_pyfunction!(robustness::robustness, m)?)?;
     m.add_function(wrap_pyfunction!(robustness::robustness_run, m)?)?;
