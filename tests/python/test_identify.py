@@ -73,7 +73,7 @@ def test_bad_records_raise_naming_the_column_or_band():
     y_nan[10] = np.nan
     with pytest.raises(ValueError, match="payload_accel_mps2: sample 10"):
         havis.identify(FS, v, b, y_nan, known={"mass_kg": M, "resistance_ohm": R})
-    with pytest.raises(ValueError, match="no excitation in 256.000-400.000 Hz"):
+    with pytest.raises(ValueError, match="no excitation in 128.000-256.000 Hz"):
         havis.identify(FS, v, b, y, known={"mass_kg": M, "resistance_ohm": R}, band_hz=(2.0, 400.0), voltage="sampled")
     with pytest.raises(ValueError, match="give 2 known parameters"):
         havis.identify(FS, v, b, y, band_hz=(2.0, 150.0))

@@ -530,8 +530,8 @@ struct Mapping {
     inv: SMatrix<f64, 6, 6>,
     /// Known values in their rows (after the fitted rows).
     known: Vec<(usize, f64)>,
-    /// Columns of `u` given.
-    given_cols: Vec<usize>,
+    /// Columns of `u` given, with their values (reported exactly, not through `exp(ln v)`).
+    given_cols: Vec<(usize, f64)>,
     n_fit: usize,
     determines: String,
 }
@@ -566,7 +566,7 @@ impl Mapping {
                 rows.push(r);
                 known.push((rows.len() - 1, v.ln()));
                 given.push(name);
-                given_cols.push(col);
+                given_cols.push((col, v));
             }
         }
         let what = if with_r {
@@ -609,7 +609,8 @@ impl Mapping {
         let u = self.inv * rhs;
         (0..6)
             .map(|i| {
-                let value = u[i].exp();
+                let given = self.given_cols.iter().find(|(c, _)| *c == i).map(|(_, v)| *v);
+                let value = given.unwrap_or_else(|| u[i].exp());
                 let mut var = 0.0;
                 for a in 0..self.n_fit {
                     for b in 0..self.n_fit {
@@ -617,7 +618,7 @@ impl Mapping {
                     }
                 }
                 let std = value * var.max(0.0).sqrt();
-                let is_known = self.given_cols.contains(&i);
+                let is_known = given.is_some();
                 ParamRow {
                     name: NAMES6[i],
                     value,
