@@ -18,7 +18,9 @@ use pyo3::types::PyDict;
 use crate::plant::Plant;
 
 fn array(name: &str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<Vec<f64>> {
-    a.as_slice().map(|s| s.to_vec()).map_err(|_| PyValueError::new_err(format!("{name}: must be a contiguous 1-D float64 array")))
+    a.as_slice()
+        .map(|s| s.to_vec())
+        .map_err(|_| PyValueError::new_err(format!("{name}: must be a contiguous 1-D float64 array")))
 }
 
 /// Identify the isolator from a record, as `havis identify --record` does.
@@ -69,8 +71,9 @@ pub fn identify<'py>(
     };
     let spec: Vec<String> = known.unwrap_or_default().iter().map(|(k, v)| format!("{k}={v}")).collect();
     let known = Known::parse(&spec.join(",")).map_err(|e| PyValueError::new_err(e.to_string()))?;
-    let timing = VoltageTiming::from_name(voltage)
-        .ok_or_else(|| PyValueError::new_err(format!("voltage = '{voltage}': expected 'command', 'held' or 'sampled'")))?;
+    let timing = VoltageTiming::from_name(voltage).ok_or_else(|| {
+        PyValueError::new_err(format!("voltage = '{voltage}': expected 'command', 'held' or 'sampled'"))
+    })?;
     let mut opts = IdentifyOptions { segment_len, timing, base_input, known, ..Default::default() };
     if let Some(b) = band_hz {
         opts.band_hz = b;

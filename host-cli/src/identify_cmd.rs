@@ -26,7 +26,9 @@ use anyhow::{anyhow, bail, Context};
 use havis_sim::config::{Mode, PlantVariant, Scenario};
 use havis_sim::identify::plan::{plan, run, to_csv, PlanOptions};
 use havis_sim::identify::record::read_csv;
-use havis_sim::identify::{identify, write_outputs, Channels, Columns, Identification, IdentifyOptions, Known, VoltageTiming};
+use havis_sim::identify::{
+    identify, write_outputs, Channels, Columns, Identification, IdentifyOptions, Known, VoltageTiming,
+};
 use havis_sim::setup::Setup;
 
 /// Arguments of `havis identify`.
@@ -113,7 +115,14 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
     let timing = VoltageTiming::from_name(&a.voltage)
         .ok_or_else(|| anyhow!("--voltage {}: expected command, held or sampled", a.voltage))?;
     let known = Known::parse(&a.known).map_err(|e| anyhow!("{e}"))?;
-    let opts = IdentifyOptions { band_hz: band, segment_len: a.segment, timing, base_input: !a.coil_only, known, ..Default::default() };
+    let opts = IdentifyOptions {
+        band_hz: band,
+        segment_len: a.segment,
+        timing,
+        base_input: !a.coil_only,
+        known,
+        ..Default::default()
+    };
     let mut out = std::io::stdout().lock();
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
     let setup = Setup::new(&s).map_err(|e| anyhow!("{e}"))?;
@@ -136,11 +145,20 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
             p.crest_factor,
             p.stroke_bound_m * 1e3
         )?;
-        writeln!(out, "record: {:.1} s ({} averages); predicted relative std of the coil path per line, worst of each octave:", p.duration_s, p.averages)?;
+        writeln!(
+            out,
+            "record: {:.1} s ({} averages); predicted relative std of the coil path per line, worst of each octave:",
+            p.duration_s, p.averages
+        )?;
         for (lo, hi, r) in &p.predicted_rel_std {
             writeln!(out, "  {lo:>8.3}-{hi:>8.3} Hz  {:.2e}", r)?;
         }
-        writeln!(out, "target {:.0e} per line: {}", popts.target_rel_std, if p.meets_target { "met" } else { "NOT met within the longest run" })?;
+        writeln!(
+            out,
+            "target {:.0e} per line: {}",
+            popts.target_rel_std,
+            if p.meets_target { "met" } else { "NOT met within the longest run" }
+        )?;
         if a.plan {
             let json = serde_json::to_string_pretty(&p)?;
             std::fs::write(a.out.join("identify-plan.json"), json)?;
@@ -149,7 +167,12 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
                 csv.push_str(&format!("{},{}\n", i as f64 / p.rate_hz, v));
             }
             std::fs::write(a.out.join("identify-excitation.csv"), csv)?;
-            writeln!(out, "wrote {}, {}", a.out.join("identify-plan.json").display(), a.out.join("identify-excitation.csv").display())?;
+            writeln!(
+                out,
+                "wrote {}, {}",
+                a.out.join("identify-plan.json").display(),
+                a.out.join("identify-excitation.csv").display()
+            )?;
             return Ok(ExitCode::SUCCESS);
         }
         let mode = Mode::from_name(&a.mode).ok_or_else(|| anyhow!("--mode {}: unknown", a.mode))?;
@@ -167,7 +190,14 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
         let tmp = a.out.join("identify-record.partial.csv");
         std::fs::write(&tmp, to_csv(&ch))?;
         std::fs::rename(&tmp, &path)?;
-        writeln!(out, "simulated {:.1} s ({} plant, {mode}) in {:.1} s: {}", ch.duration_s(), a.plant, t0.elapsed().as_secs_f64(), path.display())?;
+        writeln!(
+            out,
+            "simulated {:.1} s ({} plant, {mode}) in {:.1} s: {}",
+            ch.duration_s(),
+            a.plant,
+            t0.elapsed().as_secs_f64(),
+            path.display()
+        )?;
         if a.no_fit {
             return Ok(ExitCode::SUCCESS);
         }
@@ -177,7 +207,14 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
     let cols = Columns::default().with_renames(&a.columns).map_err(|e| anyhow!("{e}"))?;
     let t0 = Instant::now();
     let ch = read_csv(rec, &cols).map_err(|e| anyhow!("{e}"))?;
-    writeln!(out, "read {} ({} samples at {} Hz) in {:.2} s", rec.display(), ch.len(), ch.rate_hz, t0.elapsed().as_secs_f64())?;
+    writeln!(
+        out,
+        "read {} ({} samples at {} Hz) in {:.2} s",
+        rec.display(),
+        ch.len(),
+        ch.rate_hz,
+        t0.elapsed().as_secs_f64()
+    )?;
     fit_and_write(&mut out, &ch, &rec.display().to_string(), &opts, &s, &a)
 }
 
@@ -194,7 +231,11 @@ fn fit_and_write(
     let fit_s = t0.elapsed().as_secs_f64();
     print_identification(out, &id)?;
     let files = write_outputs(&a.out, &id).map_err(|e| anyhow!("{e}"))?;
-    writeln!(out, "identified in {fit_s:.2} s; wrote {}", files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))?;
+    writeln!(
+        out,
+        "identified in {fit_s:.2} s; wrote {}",
+        files.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+    )?;
     Ok(ExitCode::SUCCESS)
 }
 

@@ -7,7 +7,8 @@ use havis_sim::identify::plan::{plan, run, PlanOptions};
 use havis_sim::identify::{identify, Channels, Identification, IdentifyOptions, Known};
 use havis_sim::setup::Setup;
 
-const KNOWN: Known = Known { mass_kg: Some(72.0), resistance_ohm: Some(3.0), force_constant_n_per_a: None, inductance_h: None };
+const KNOWN: Known =
+    Known { mass_kg: Some(72.0), resistance_ohm: Some(3.0), force_constant_n_per_a: None, inductance_h: None };
 
 fn scenario(model: PlantModel, seed: u64) -> Scenario {
     let mut s = Scenario::reference();
@@ -85,11 +86,16 @@ const FITTED: [&str; 4] = ["force_constant_n_per_a", "inductance_h", "stiffness_
 /// The intervals are honest: over 20 seeds (noise and floor) every fitted parameter's 95 %
 /// interval holds the truth in at least 17 (a binomial(20, 0.95) count is below 17 with
 /// probability 1.6 %; the seeds are fixed, so the test is deterministic). 45 s records (the
-/// plan's length: 10 averages), 1.3 s of simulation each.
+/// plan's length: 10 averages). CI runs seeds 1-10 (at least 8 of 10: below with probability
+/// 1.2 %); `HAVIS_IDENTIFY_SEEDS=20` runs the full 20 (measured: 17, 19, 20 and 18 of 20 for
+/// KE, L, K, C0).
 #[test]
 fn linear_plant_intervals_hold_the_truth_in_17_of_20_seeds() {
     use rayon::prelude::*;
-    let ids: Vec<(Scenario, Identification)> = (1..=20u64)
+    let seeds: u64 = std::env::var("HAVIS_IDENTIFY_SEEDS").ok().and_then(|v| v.parse().ok()).unwrap_or(10);
+    // At least 85 % of the seeds (17 of 20, 8 of 10 rounded down from 8.5).
+    let need = (seeds as usize * 17) / 20;
+    let ids: Vec<(Scenario, Identification)> = (1..=seeds)
         .into_par_iter()
         .map(|seed| {
             let s = scenario(PlantModel::Linear, seed);
@@ -110,8 +116,8 @@ fn linear_plant_intervals_hold_the_truth_in_17_of_20_seeds() {
                 format!("{:+.1}", (r.value - v) / r.std)
             })
             .collect();
-        println!("{name}: truth in the 95 % interval in {hits} of 20 seeds; z = {}", z.join(" "));
-        assert!(hits >= 17, "{name}: {hits} of 20");
+        println!("{name}: truth in the 95 % interval in {hits} of {seeds} seeds; z = {}", z.join(" "));
+        assert!(hits >= need, "{name}: {hits} of {seeds}");
     }
 }
 

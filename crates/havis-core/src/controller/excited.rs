@@ -88,7 +88,13 @@ impl<C: Controller, T: AsRef<[f32]>> Controller for Excited<C, T> {
 ///
 /// Errors: `N < 4`, `k_lo = 0`, `k_lo > k_hi`, `k_hi >= N / 2`, `step = 0`, `peak` not finite
 /// and > 0.
-pub fn schroeder_multisine(out: &mut [f32], k_lo: usize, k_hi: usize, step: usize, peak: f32) -> Result<f64, ParamError> {
+pub fn schroeder_multisine(
+    out: &mut [f32],
+    k_lo: usize,
+    k_hi: usize,
+    step: usize,
+    peak: f32,
+) -> Result<f64, ParamError> {
     let n = out.len();
     if n < 4 || k_lo == 0 || k_lo > k_hi || k_hi >= n / 2 || step == 0 {
         return Err(ParamError {

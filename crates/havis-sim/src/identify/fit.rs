@@ -78,9 +78,10 @@ impl Known {
             let (name, value) = item
                 .split_once('=')
                 .ok_or_else(|| IdentifyError::new(format!("--known `{item}`: expected name=value")))?;
-            let v: f64 = value.trim().parse().map_err(|_| {
-                IdentifyError::new(format!("--known {name}: `{}` is not a number", value.trim()))
-            })?;
+            let v: f64 = value
+                .trim()
+                .parse()
+                .map_err(|_| IdentifyError::new(format!("--known {name}: `{}` is not a number", value.trim())))?;
             if !(v.is_finite() && v > 0.0) {
                 return Err(IdentifyError::new(format!("--known {name} = {v}: must be finite and > 0")));
             }
@@ -253,13 +254,7 @@ struct Problem {
 
 impl Problem {
     fn theta(&self, p: &DVector<f64>) -> Theta {
-        Theta {
-            k: p[0].exp(),
-            c: p[1].exp(),
-            alpha: p[2].exp(),
-            tau: p[3].exp(),
-            r: self.with_r.then(|| p[4].exp()),
-        }
+        Theta { k: p[0].exp(), c: p[1].exp(), alpha: p[2].exp(), tau: p[3].exp(), r: self.with_r.then(|| p[4].exp()) }
     }
 
     /// The coil path as the estimator sees it (smoothed when the excitation is random).
@@ -422,8 +417,13 @@ pub fn fit(fr: &Frfs, opts: &FitOptions) -> Result<FitResult, IdentifyError> {
     let stride: Vec<usize> = in_band(fr, band).into_iter().step_by(BIN_STRIDE).collect();
     let coil_bins = if periodic { &lines } else { &stride };
     let coil = PathData::collect(fr, coil_bins, |k| fr.coil(k), &fr.coil_var);
-    let base = if opts.base_input { PathData::collect(fr, &stride, |k| fr.base(k), &fr.base_var) } else { PathData::default() };
-    let current = if with_r { PathData::collect(fr, coil_bins, |k| fr.current(k), &fr.current_var) } else { PathData::default() };
+    let base = if opts.base_input {
+        PathData::collect(fr, &stride, |k| fr.base(k), &fr.base_var)
+    } else {
+        PathData::default()
+    };
+    let current =
+        if with_r { PathData::collect(fr, coil_bins, |k| fr.current(k), &fr.current_var) } else { PathData::default() };
     let n_params = if with_r { 5 } else { 4 };
     if coil.f.len() < 2 * n_params {
         return Err(IdentifyError::new(format!(
@@ -499,10 +499,10 @@ pub fn fit(fr: &Frfs, opts: &FitOptions) -> Result<FitResult, IdentifyError> {
     let s2 = chi2 / dof as f64;
     let j = pr.jacobian_at(&p);
     let jtj = j.transpose() * &j;
-    let cov = jtj
-        .try_inverse()
-        .ok_or_else(|| IdentifyError::new("the fit's information matrix is singular: a parameter is not determined by the band").in_band(band))?
-        * s2;
+    let cov = jtj.try_inverse().ok_or_else(|| {
+        IdentifyError::new("the fit's information matrix is singular: a parameter is not determined by the band")
+            .in_band(band)
+    })? * s2;
     let theta = pr.theta(&p);
     let params = mapping.rows(&p, &cov);
     let bands = band_quality(&pr, &theta, band);
@@ -536,7 +536,8 @@ struct Mapping {
     determines: String,
 }
 
-const NAMES6: [&str; 6] = ["mass_kg", "resistance_ohm", "force_constant_n_per_a", "inductance_h", "stiffness_n_per_m", "damping_n_s_per_m"];
+const NAMES6: [&str; 6] =
+    ["mass_kg", "resistance_ohm", "force_constant_n_per_a", "inductance_h", "stiffness_n_per_m", "damping_n_s_per_m"];
 
 impl Mapping {
     fn new(k: &Known, with_r: bool) -> Result<Self, IdentifyError> {
@@ -670,14 +671,14 @@ fn band_quality(pr: &Problem, t: &Theta, band: (f64, f64)) -> Vec<BandQuality> {
         for (lo, hi) in octave_bands(band) {
             let inb = |x: f64| (x >= lo && x < hi) || (hi == band.1 && x == hi);
             let (mut num, mut den, mut chi2, mut n, mut coh) = (0.0, 0.0, 0.0, 0usize, Vec::new());
-            for i in 0..d.f.len() {
+            for (i, m) in model.iter().enumerate() {
                 if !inb(d.f[i]) {
                     continue;
                 }
                 let g2 = if d.coh[i].is_finite() { d.coh[i] } else { 0.0 };
-                num += g2 * (d.g[i] - model[i]).norm_sqr();
+                num += g2 * (d.g[i] - m).norm_sqr();
                 den += g2 * d.g[i].norm_sqr();
-                chi2 += ((d.g[i] - model[i]) * d.w[i]).norm_sqr();
+                chi2 += ((d.g[i] - m) * d.w[i]).norm_sqr();
                 n += 2;
                 coh.push(d.coh[i]);
             }
@@ -713,7 +714,10 @@ mod tests {
         // Without current two knowns are needed, and R with L fix the same scale.
         let e = Mapping::new(&Known::parse("mass_kg=72").unwrap(), false).err().unwrap().to_string();
         assert!(e.contains("give 2 known parameters"), "{e}");
-        let e = Mapping::new(&Known::parse("resistance_ohm=3,inductance_h=0.006").unwrap(), false).err().unwrap().to_string();
+        let e = Mapping::new(&Known::parse("resistance_ohm=3,inductance_h=0.006").unwrap(), false)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("fix the same scale"), "{e}");
         assert!(Mapping::new(&Known::parse("mass_kg=72").unwrap(), true).is_ok());
         assert!(Mapping::new(&Known::parse("force_constant_n_per_a=25,inductance_h=0.006").unwrap(), false).is_ok());

@@ -142,7 +142,7 @@ fn inverse(m: &[[C; 2]; 2], q: usize) -> Option<[[C; 2]; 2]> {
     }
     let det = m[0][0] * m[1][1] - m[0][1] * m[1][0];
     let scale = m[0][0].norm() * m[1][1].norm() + m[0][1].norm() * m[1][0].norm();
-    if !(det.norm() > 1e-12 * scale) {
+    if det.norm().is_nan() || det.norm() <= 1e-12 * scale {
         return None;
     }
     let d = det.inv();

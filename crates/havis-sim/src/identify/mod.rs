@@ -177,10 +177,16 @@ impl Identification {
             plant: &'a Plant,
         }
         let plant = Plant { model: PlantModel::Linear, params: self.plant, base: Default::default() };
-        let body = toml::to_string(&File { plant: &plant }).map_err(|e| IdentifyError::new(format!("identify.toml: {e}")))?;
+        let body =
+            toml::to_string(&File { plant: &plant }).map_err(|e| IdentifyError::new(format!("identify.toml: {e}")))?;
         let mut head = format!(
             "# Identified by `havis identify` from {} ({:.1} s at {} Hz, band {}-{} Hz).\n# {}.\n",
-            self.source, self.duration_s, self.rate_hz, self.options.band_hz.0, self.options.band_hz.1, self.fit.determines
+            self.source,
+            self.duration_s,
+            self.rate_hz,
+            self.options.band_hz.0,
+            self.options.band_hz.1,
+            self.fit.determines
         );
         head.push_str("# Stiffness K is carried by volume_m3 (the spring geometry of the template kept).\n");
         for p in &self.fit.params {
@@ -213,7 +219,8 @@ fn plant_from(template: &PlantParams, fit: &FitResult) -> Result<PlantParams, Id
         p.volume_m3 = p.pressure_pa * a * p.heat_ratio * a / air;
     } else {
         // Stiffer parts alone exceed K: carry it in the bellows with the air term kept.
-        p.bellows_stiffness_n_per_m = k - p.actuator_stiffness_n_per_m - (p.air_stiffness_n_per_m() - p.bellows_stiffness_n_per_m);
+        p.bellows_stiffness_n_per_m =
+            k - p.actuator_stiffness_n_per_m - (p.air_stiffness_n_per_m() - p.bellows_stiffness_n_per_m);
     }
     p.validate().map_err(|e| IdentifyError::new(format!("the identified plant is not valid: plant.{e}")))?;
     Ok(p)
@@ -221,7 +228,12 @@ fn plant_from(template: &PlantParams, fit: &FitResult) -> Result<PlantParams, Id
 
 /// Identify a record (see the module doc). `source` names it in messages; `template` gives
 /// the parameters a record does not determine (geometry, voltage limit).
-pub fn identify(ch: &Channels, source: &str, opts: &IdentifyOptions, template: &PlantParams) -> Result<Identification, IdentifyError> {
+pub fn identify(
+    ch: &Channels,
+    source: &str,
+    opts: &IdentifyOptions,
+    template: &PlantParams,
+) -> Result<Identification, IdentifyError> {
     let tag = |e: IdentifyError| if e.file.is_none() { e.in_file(source) } else { e };
     ch.check(source, &opts.full_scale).map_err(tag)?;
     let (lo, hi) = opts.band_hz;
@@ -233,18 +245,21 @@ pub fn identify(ch: &Channels, source: &str, opts: &IdentifyOptions, template: &
         .in_band((lo, hi))));
     }
     let n = opts.segment_len.unwrap_or_else(|| plan::segment_for(ch.rate_hz, lo));
-    let frfs = frf::estimate(ch, n, opts.base_input)
-        .map_err(|e| tag(IdentifyError { message: format!("record {source}: {} for the band from {lo} Hz", e.message), ..e }.in_band((lo, hi))))?;
+    let frfs = frf::estimate(ch, n, opts.base_input).map_err(|e| {
+        tag(IdentifyError { message: format!("record {source}: {} for the band from {lo} Hz", e.message), ..e }
+            .in_band((lo, hi)))
+    })?;
     let mut warnings = Vec::new();
     for (b_lo, b_hi) in fit::octave_bands((lo, hi)) {
-        let ks: Vec<usize> = (0..frfs.freqs_hz.len()).filter(|&k| frfs.freqs_hz[k] >= b_lo && frfs.freqs_hz[k] <= b_hi).collect();
+        let ks: Vec<usize> =
+            (0..frfs.freqs_hz.len()).filter(|&k| frfs.freqs_hz[k] >= b_lo && frfs.freqs_hz[k] <= b_hi).collect();
         if ks.is_empty() {
             continue;
         }
         let snr: Vec<f64> = ks.iter().map(|&k| frfs.coil(k).norm_sqr() / frfs.coil_var[k]).collect();
         let coh: Vec<f64> = ks.iter().map(|&k| frfs.coherence[k]).collect();
         let (snr, coh) = (fit_median(snr), fit_median(coh));
-        if !(snr >= MIN_SNR) {
+        if snr.is_nan() || snr < MIN_SNR {
             return Err(tag(IdentifyError::new(format!(
                 "record {source}, column coil_v: no excitation in {b_lo:.3}-{b_hi:.3} Hz (median |G|^2/var {snr:.3} < {MIN_SNR}): \
                  the coil path there is noise (no excitation, or the base moves with the coil); excite the band or narrow --band"

@@ -158,11 +158,7 @@ pub fn plan(plant: &PlantParams, sensors: &SensorConfig, rate_hz: f64, o: &PlanO
     let predicted: Vec<(f64, f64, f64)> = super::fit::octave_bands((lo, hi))
         .into_iter()
         .map(|(a_lo, a_hi)| {
-            let w = f
-                .iter()
-                .zip(&rel1)
-                .filter(|(x, _)| **x >= a_lo && **x <= a_hi)
-                .fold(0.0f64, |m, (_, v)| m.max(*v));
+            let w = f.iter().zip(&rel1).filter(|(x, _)| **x >= a_lo && **x <= a_hi).fold(0.0f64, |m, (_, v)| m.max(*v));
             (a_lo, a_hi, (w / k_eff).sqrt())
         })
         .collect();

@@ -54,13 +54,25 @@ pub fn identify_png(path: &Path, id: &Identification) -> Result<(), PlotError> {
     // The coil path where it was measured (the multisine's lines); NaN (a gap) elsewhere.
     let coil: Vec<_> = idx
         .iter()
-        .map(|&k| if id.fit.coil_bins.binary_search(&k).is_ok() { fr.coil(k) } else { realfft::num_complex::Complex::new(f64::NAN, f64::NAN) })
+        .map(|&k| {
+            if id.fit.coil_bins.binary_search(&k).is_ok() {
+                fr.coil(k)
+            } else {
+                realfft::num_complex::Complex::new(f64::NAN, f64::NAN)
+            }
+        })
         .collect();
     let base: Vec<_> = idx.iter().map(|&k| fr.base(k)).collect();
     let blue = RGBColor(31, 119, 180);
     let orange = RGBColor(255, 127, 14);
     // Magnitudes.
-    let mags = coil.iter().chain(&base).chain(&fit_coil).chain(&fit_base).map(|g| g.norm()).filter(|v| v.is_finite() && *v > 0.0);
+    let mags = coil
+        .iter()
+        .chain(&base)
+        .chain(&fit_coil)
+        .chain(&fit_base)
+        .map(|g| g.norm())
+        .filter(|v| v.is_finite() && *v > 0.0);
     let (mut m_lo, mut m_hi) = mags.fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
     if !(m_lo.is_finite() && m_hi > m_lo) {
         (m_lo, m_hi) = (1e-3, 10.0);
@@ -74,18 +86,29 @@ pub fn identify_png(path: &Path, id: &Identification) -> Result<(), PlotError> {
         .build_cartesian_2d((lo..hi).log_scale(), (m_lo / 2.0..m_hi * 2.0).log_scale())
         .map_err(&e)?;
     c.configure_mesh().x_desc("Frequency (Hz)").y_desc("|G|").label_style((FONT, 16)).draw().map_err(&e)?;
-    for (meas, fit, col, name) in [(&coil, &fit_coil, blue, "coil V -> payload (m/s^2/V)"), (&base, &fit_base, orange, "base -> payload")] {
-        let pts: Vec<(f64, f64)> = f.iter().zip(meas.iter()).map(|(f, g)| (*f, g.norm())).filter(|p| p.1.is_finite() && p.1 > 0.0).collect();
+    for (meas, fit, col, name) in
+        [(&coil, &fit_coil, blue, "coil V -> payload (m/s^2/V)"), (&base, &fit_base, orange, "base -> payload")]
+    {
+        let pts: Vec<(f64, f64)> =
+            f.iter().zip(meas.iter()).map(|(f, g)| (*f, g.norm())).filter(|p| p.1.is_finite() && p.1 > 0.0).collect();
         c.draw_series(LineSeries::new(pts, ShapeStyle::from(&col).stroke_width(1))).map_err(&e)?;
-        let pts: Vec<(f64, f64)> = f.iter().zip(fit.iter()).map(|(f, g)| (*f, g.norm())).filter(|p| p.1.is_finite() && p.1 > 0.0).collect();
+        let pts: Vec<(f64, f64)> =
+            f.iter().zip(fit.iter()).map(|(f, g)| (*f, g.norm())).filter(|p| p.1.is_finite() && p.1 > 0.0).collect();
         c.draw_series(LineSeries::new(pts, ShapeStyle::from(&col).stroke_width(3)))
             .map_err(&e)?
             .label(name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], ShapeStyle::from(&col).stroke_width(3)));
     }
-    c.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).label_font((FONT, 16)).draw().map_err(&e)?;
+    c.configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font((FONT, 16))
+        .draw()
+        .map_err(&e)?;
     // Phases.
-    let ph = |v: &[realfft::num_complex::Complex<f64>]| unwrap_deg(&v.iter().map(|g| g.arg().to_degrees()).collect::<Vec<_>>());
+    let ph = |v: &[realfft::num_complex::Complex<f64>]| {
+        unwrap_deg(&v.iter().map(|g| g.arg().to_degrees()).collect::<Vec<_>>())
+    };
     let series = [ph(&coil), ph(&fit_coil), ph(&base), ph(&fit_base)];
     // The axis spans the fitted phases (a noisy measured phase unwraps far off).
     let (p_lo, p_hi) = [&series[1], &series[3]]
@@ -115,15 +138,22 @@ pub fn identify_png(path: &Path, id: &Identification) -> Result<(), PlotError> {
         .y_label_area_size(70)
         .build_cartesian_2d((lo..hi).log_scale(), 0.0..1.05)
         .map_err(&e)?;
-    c.configure_mesh().x_desc("Frequency (Hz)").y_desc("multiple coherence").label_style((FONT, 16)).draw().map_err(&e)?;
-    let pts: Vec<(f64, f64)> = idx.iter().map(|&k| (fr.freqs_hz[k], fr.coherence[k])).filter(|p| p.1.is_finite()).collect();
+    c.configure_mesh()
+        .x_desc("Frequency (Hz)")
+        .y_desc("multiple coherence")
+        .label_style((FONT, 16))
+        .draw()
+        .map_err(&e)?;
+    let pts: Vec<(f64, f64)> =
+        idx.iter().map(|&k| (fr.freqs_hz[k], fr.coherence[k])).filter(|p| p.1.is_finite()).collect();
     let half = fr.resolution_hz / 2.0;
     let shade = RGBColor(120, 120, 120).mix(0.35).filled();
     c.draw_series(pts.iter().map(|(f, g)| Rectangle::new([(f - half, 0.0), (f + half, *g)], shade))).map_err(&e)?;
     c.draw_series(LineSeries::new(pts, ShapeStyle::from(&BLACK).stroke_width(1))).map_err(&e)?;
     // Misfit bands, marked in red under the coherence.
     for b in id.fit.bands.iter().filter(|b| b.misfit) {
-        c.draw_series(std::iter::once(Rectangle::new([(b.band_hz.0, 0.0), (b.band_hz.1, 0.05)], RED.filled()))).map_err(&e)?;
+        c.draw_series(std::iter::once(Rectangle::new([(b.band_hz.0, 0.0), (b.band_hz.1, 0.05)], RED.filled())))
+            .map_err(&e)?;
     }
     root.present().map_err(&e)?;
     Ok(())

@@ -5,7 +5,7 @@
 //! A record is five channels at one rate ([`Channels`]): coil voltage, base and payload
 //! accelerations (required), the coil current and the excitation (optional; the excitation is
 //! the instrument of a closed-loop estimate, see [`super::frf`]). A CSV record has a header
-//! row of names; the defaults are [`Columns::DEFAULT`] and each role can be renamed
+//! row of names; the defaults are [`Columns::ROLES`] and each role can be renamed
 //! (`coil_v=V1`). Every value is checked before any work: a missing column names the file, the
 //! role and the columns the file has; a cell that is not a finite number names the file, the
 //! line and the column; the time column must be strictly increasing and uniform (within
@@ -55,7 +55,8 @@ pub struct Columns {
 
 impl Columns {
     /// The role names, which are also the default column names.
-    pub const ROLES: [&'static str; 6] = ["t_s", "coil_v", "base_accel_mps2", "payload_accel_mps2", "coil_a", "excitation_v"];
+    pub const ROLES: [&'static str; 6] =
+        ["t_s", "coil_v", "base_accel_mps2", "payload_accel_mps2", "coil_a", "excitation_v"];
 
     /// The default names (the roles' own).
     pub fn default_names() -> Self {
@@ -147,9 +148,12 @@ pub fn parse_csv(text: &str, file: &str, cols: &Columns) -> Result<Channels, Ide
                     .in_column(name)
             })?;
             let v: f64 = cell.parse().map_err(|_| {
-                IdentifyError::new(format!("record {file}, line {}, column `{name}`: `{cell}` is not a number", lineno + 1))
-                    .in_file(file)
-                    .in_column(name)
+                IdentifyError::new(format!(
+                    "record {file}, line {}, column `{name}`: `{cell}` is not a number",
+                    lineno + 1
+                ))
+                .in_file(file)
+                .in_column(name)
             })?;
             if !v.is_finite() {
                 return Err(IdentifyError::new(format!(
@@ -177,17 +181,18 @@ pub fn parse_csv(text: &str, file: &str, cols: &Columns) -> Result<Channels, Ide
 
 /// The rate of a strictly increasing, uniform time column.
 fn uniform_rate(t: &[f64], file: &str, name: &str) -> Result<f64, IdentifyError> {
-    let bad = |m: String| IdentifyError::new(format!("record {file}, column `{name}`: {m}")).in_file(file).in_column(name);
+    let bad =
+        |m: String| IdentifyError::new(format!("record {file}, column `{name}`: {m}")).in_file(file).in_column(name);
     if t.len() < 2 {
         return Err(bad(format!("{} rows: a record needs many samples", t.len())));
     }
     let mean = (t[t.len() - 1] - t[0]) / (t.len() - 1) as f64;
-    if !(mean > 0.0) {
+    if mean.is_nan() || mean <= 0.0 {
         return Err(bad("time must increase".into()));
     }
     for (j, w) in t.windows(2).enumerate() {
         let step = w[1] - w[0];
-        if !(step > 0.0) || ((step - mean) / mean).abs() > TIME_STEP_TOL {
+        if step.is_nan() || step <= 0.0 || ((step - mean) / mean).abs() > TIME_STEP_TOL {
             return Err(bad(format!(
                 "rows {} and {}: step {step} s against the mean {mean} s: time must increase uniformly (within {TIME_STEP_TOL})",
                 j + 2,
@@ -243,7 +248,8 @@ impl Channels {
     /// Check lengths, finiteness and clipping; `file` names the record in errors.
     pub fn check(&self, file: &str, fs: &FullScale) -> Result<(), IdentifyError> {
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
-            return Err(IdentifyError::new(format!("record {file}: rate {} Hz must be finite and > 0", self.rate_hz)).in_file(file));
+            return Err(IdentifyError::new(format!("record {file}: rate {} Hz must be finite and > 0", self.rate_hz))
+                .in_file(file));
         }
         let n = self.len();
         let mut chans: Vec<(&str, &[f64], f64)> = vec![
@@ -258,7 +264,9 @@ impl Channels {
             chans.push(("excitation_v", e, fs.coil_v));
         }
         for (name, x, full) in chans {
-            let err = |m: String| IdentifyError::new(format!("record {file}, column {name}: {m}")).in_file(file).in_column(name);
+            let err = |m: String| {
+                IdentifyError::new(format!("record {file}, column {name}: {m}")).in_file(file).in_column(name)
+            };
             if x.len() != n {
                 return Err(err(format!("{} samples, coil_v has {n}", x.len())));
             }
