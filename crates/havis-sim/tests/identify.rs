@@ -317,3 +317,28 @@ fn outputs_are_all_or_nothing_and_the_toml_is_a_scenario() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A random (not periodic) coil excitation: no lines are found, the coil path is fitted on
+/// every third bin through the window's kernel, and the truth is still within 4 sigma (one
+/// realisation; 4 sigma: two-sided probability 6e-5 per parameter).
+#[test]
+fn random_coil_excitation_uses_the_kernel() {
+    let s = scenario(PlantModel::Linear, 9);
+    let setup = Setup::new(&s).unwrap();
+    let mut p = plan(&s.plant.params(), &setup.sensors, setup.fs_hz, &PlanOptions::default()).unwrap();
+    // White noise, 2 V rms, as long as the record (never repeats within it).
+    let mut rng = havis_core::rng::SplitMix64::new(99);
+    p.table = (0..100_000).map(|_| (2.0 * rng.normal()) as f32).collect();
+    let mut ch = run(&setup, &p, Mode::Uncontrolled, PlantVariant::Nominal, Some(45.1)).unwrap();
+    ch.coil_a = None;
+    ch.excitation_v = None;
+    let id = ident(&ch, &s, &known_opts());
+    println!("random coil excitation:");
+    report(&id, &s.plant.params());
+    assert!(!id.fit.periodic);
+    for name in FITTED {
+        let v = truth(&s.plant.params()).iter().find(|t| t.0 == name).unwrap().1;
+        let r = id.fit.param(name).unwrap();
+        assert!((r.value - v).abs() < 4.0 * r.std, "{name}: {} vs {v} +/- {}", r.value, r.std);
+    }
+}

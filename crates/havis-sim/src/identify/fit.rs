@@ -37,7 +37,7 @@ use nalgebra_lm::{DMatrix, DVector, Dyn, Owned};
 use realfft::num_complex::Complex;
 
 use super::frf::Frfs;
-use super::model::{base_path, coil_paths, HannKernel, Theta, VoltageTiming};
+use super::model::{base_path, coil_path_smoothed, coil_paths, HannKernel, Theta, VoltageTiming};
 use super::IdentifyError;
 
 type C = Complex<f64>;
@@ -259,13 +259,11 @@ impl Problem {
 
     /// The coil path as the estimator sees it (smoothed when the excitation is random).
     fn coil_model(&self, t: &Theta, f: &[f64]) -> Vec<C> {
-        if !self.coil_kernel {
-            return coil_paths(t, f, self.fs, self.timing).0;
+        if self.coil_kernel {
+            coil_path_smoothed(t, f, self.fs, self.timing, self.df, &self.kernel)
+        } else {
+            coil_paths(t, f, self.fs, self.timing).0
         }
-        let k = &self.kernel;
-        let fine: Vec<f64> = f.iter().flat_map(|f| k.nu.iter().map(move |nu| f + nu * self.df)).collect();
-        let (g, _) = coil_paths(t, &fine, self.fs, self.timing);
-        g.chunks(k.nu.len()).map(|c| c.iter().zip(&k.w).map(|(g, w)| g * *w).sum()).collect()
     }
 
     fn len(&self) -> usize {

@@ -157,16 +157,13 @@ impl Identification {
     /// The fitted FRFs (coil, base) at `f_hz`, as the estimator sees them.
     pub fn model_frfs(&self, f_hz: &[f64]) -> (Vec<Complex<f64>>, Vec<Complex<f64>>) {
         let t = self.fit.theta();
+        let k = model::HannKernel::new();
         let c = if self.fit.periodic {
             model::coil_paths(&t, f_hz, self.rate_hz, self.options.timing).0
         } else {
-            let k = model::HannKernel::new();
-            let df = self.frfs.resolution_hz;
-            let fine: Vec<f64> = f_hz.iter().flat_map(|f| k.nu.iter().map(move |nu| f + nu * df)).collect();
-            let g = model::coil_paths(&t, &fine, self.rate_hz, self.options.timing).0;
-            g.chunks(k.nu.len()).map(|c| c.iter().zip(&k.w).map(|(g, w)| g * *w).sum()).collect()
+            model::coil_path_smoothed(&t, f_hz, self.rate_hz, self.options.timing, self.frfs.resolution_hz, &k)
         };
-        let b = model::base_path(&t, f_hz, self.frfs.resolution_hz, Some(&model::HannKernel::new()));
+        let b = model::base_path(&t, f_hz, self.frfs.resolution_hz, Some(&k));
         (c, b)
     }
 

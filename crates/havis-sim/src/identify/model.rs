@@ -185,6 +185,21 @@ pub fn coil_paths(
         .unzip()
 }
 
+/// The coil path (payload acceleration per volt) smoothed by `kernel` at resolution `df_hz`:
+/// how the Welch estimate sees it under a random (not line) excitation.
+pub fn coil_path_smoothed(
+    t: &Theta,
+    f_hz: &[f64],
+    fs_hz: f64,
+    timing: VoltageTiming,
+    df_hz: f64,
+    kernel: &HannKernel,
+) -> Vec<Complex<f64>> {
+    let fine: Vec<f64> = f_hz.iter().flat_map(|f| kernel.nu.iter().map(move |nu| f + nu * df_hz)).collect();
+    let (g, _) = coil_paths(t, &fine, fs_hz, timing);
+    g.chunks(kernel.nu.len()).map(|c| c.iter().zip(&kernel.w).map(|(g, w)| g * *w).sum()).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
