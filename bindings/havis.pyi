@@ -8,7 +8,7 @@ import numpy.typing as npt
 
 __version__: str
 
-Mode = Literal["uncontrolled", "linear", "skyhook", "feedforward", "fxlms", "hybrid-paper", "hybrid"]
+Mode = Literal["uncontrolled", "linear", "skyhook", "feedforward", "fxlms", "hybrid-paper", "hybrid", "hybrid-fixed"]
 MODES: tuple[Mode, ...]
 Variant = Literal["nominal", "drifted"]
 Config = str | os.PathLike[str] | None

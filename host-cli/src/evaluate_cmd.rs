@@ -219,6 +219,28 @@ fn print_table(out: &mut impl Write, ev: &Evaluation) -> std::io::Result<()> {
             c.faults
         )?;
     }
+    // Per band: the median |H1|, its ratio to the oracle (hybrid-fixed designed on the
+    // simulated plant) and to the fixed law (hybrid-fixed), and the actuator's authority.
+    writeln!(out, "\nmedian |H1| per band 1-3 / 3-10 / 10-30 / 30-50 Hz; x oracle; x fixed law; coil rms, at limit")?;
+    let cells = |v: &[f64], digits: usize| -> String {
+        if v.is_empty() {
+            "-".into()
+        } else {
+            v.iter().map(|x| format!("{x:.digits$}")).collect::<Vec<_>>().join(" ")
+        }
+    };
+    for c in &ev.curves {
+        writeln!(
+            out,
+            "{:<22} {:<32} x{:<24} x{:<24} {:.2} V {:.1} %",
+            format!("{}/{}", c.mode, c.plant.as_str()),
+            c.band_median_h1.iter().map(|x| format!("{x:.1e}")).collect::<Vec<_>>().join(" "),
+            cells(&c.oracle_ratio, 2),
+            cells(&c.fixed_ratio, 2),
+            c.coil_rms_v,
+            100.0 * c.saturated_fraction
+        )?;
+    }
     let floor = ev.sensor_floor_band_velocity_mps.iter().cloned().fold(0.0, f64::max);
     writeln!(
         out,

@@ -156,15 +156,19 @@ fn qemu_bench_reference_steps_within_instruction_budget() {
 #[test]
 fn qemu_bench_digests_match_host_for_every_mode() {
     let Some(all) = run_image("havis-qemu-bench", "qemu_bench_digests_match_host_for_every_mode") else { return };
-    for (label, mode) in [
-        ("uncontrolled", Mode::Uncontrolled),
-        ("linear", Mode::Linear),
-        ("hybrid-70x16", Mode::HybridPaper),
-        ("skyhook", Mode::Skyhook),
-        ("feedforward", Mode::Feedforward),
-        ("fxlms-64", Mode::Fxlms),
-        ("hybrid", Mode::Hybrid),
-    ] {
+    // Every mode, through an exhaustive match: a new mode without its bench label does not
+    // compile here.
+    let label = |mode: Mode| match mode {
+        Mode::Uncontrolled => "uncontrolled",
+        Mode::Linear => "linear",
+        Mode::HybridPaper => "hybrid-70x16",
+        Mode::Skyhook => "skyhook",
+        Mode::Feedforward => "feedforward",
+        Mode::Fxlms => "fxlms-64",
+        Mode::Hybrid => "hybrid",
+        Mode::HybridFixed => "hybrid-fixed",
+    };
+    for (label, mode) in Mode::ALL.map(|m| (label(m), m)) {
         let prefix = format!("{label} digest: ");
         let img = all.lines().find(|l| l.starts_with(&prefix)).unwrap_or_else(|| panic!("a {prefix} line"));
         let host = DigestLine(run_mode(mode, NoTicks, u32::MAX).digest).to_string();

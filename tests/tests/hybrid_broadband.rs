@@ -14,13 +14,11 @@
 
 use std::sync::atomic::{AtomicBool, AtomicU64};
 
-use havis_core::analysis::lockin::{whole_periods_len, LockIn};
 use havis_core::controller::feedforward::ModelFeedforward;
-use havis_core::controller::residual::{ResidualHybrid, COMMAND_DELAY_SAMPLES};
-use havis_core::controller::{Controller, Mode};
+use havis_core::controller::residual::ResidualHybrid;
+use havis_core::controller::Mode;
 use havis_core::plant::driven::DrivenPlant;
 use havis_core::sim::{ClosedLoop, SilRig};
-use havis_core::Complex;
 use havis_sim::config::{Excitation, PlantVariant, Scenario, SensorPreset};
 use havis_sim::evaluate::{evaluate, EvalCurve, EvalOptions};
 use havis_sim::mcap_log::LogWriter;
@@ -159,59 +157,28 @@ fn after_a_payload_step_the_mass_motion_is_back_within_twice_its_settled_rms_in_
     assert_eq!(lp.controller.faults(), 0);
 }
 
-/// The controller's base law `V / a0` at `f_hz` with the mass at rest (no error, so no
-/// learning: the law it has learned), by lock-in after the conditioner settles.
-fn base_law(mut c: ResidualHybrid, fs: f64, f_hz: f64) -> Complex<f64> {
-    let w = 2.0 * std::f64::consts::PI * f_hz;
-    // 0.01 m/s^2 (0.11 mm at 1.5 Hz: about 1 V, inside the limit, so the guard never
-    // trips), from the top of the stroke (no velocity step for the integrators).
-    let a0 = |k: u64| -0.01 * (w * k as f64 / fs).cos();
-    let faults = c.faults();
-    let settle = (40.0 * fs) as u64;
-    for k in 0..settle {
-        c.compute(a0(k) as f32, 0.0);
-        c.learn();
-    }
-    let n = whole_periods_len(f_hz, fs, (4.0 * fs) as u64, (40.0 * fs) as u64).unwrap();
-    let (mut la, mut lv) = (LockIn::new(f_hz, fs), LockIn::new(f_hz, fs));
-    for k in settle..settle + n {
-        la.push(a0(k));
-        let o = c.compute(a0(k) as f32, 0.0);
-        c.learn();
-        lv.push((o.v_l + o.v_n) as f64);
-    }
-    assert_eq!(c.faults(), faults, "the law must be measured as learned, not after a restart");
-    lv.amplitude() / la.amplitude()
-}
-
-/// The ideal feedforward of plant `p` for a base acceleration, acting 1.5 samples late.
-fn ideal(p: &havis_core::params::PlantParams, fs: f64, f_hz: f64) -> Complex<f64> {
-    let ff = ModelFeedforward::for_plant(p).unwrap();
-    let s = Complex::new(0.0, 2.0 * std::f64::consts::PI * f_hz);
-    let th = s.im * COMMAND_DELAY_SAMPLES / fs;
-    -(Complex::new(ff.kpb, 0.0) / (s * s) + Complex::new(ff.kvb, 0.0) / s + ff.kab) * Complex::new(th.cos(), th.sin())
-}
-
 #[test]
-fn on_the_drifted_plant_the_learned_base_law_approaches_the_drifted_feedforward() {
+fn on_the_drifted_plant_the_estimated_base_gains_approach_the_drifted_feedforward() {
+    // The indirect adaptation estimates Kab, Kvb, Kpb themselves: after 60 s under the flat
+    // floor they are compared with the closed form of the drifted plant (stiffness -15 %,
+    // damping -30 %, payload +25 %: Kvb -26.8 %, Kpb -15 %, Kab -30 %), and on the nominal
+    // plant with the model's own.
     let s = Scenario::reference();
-    let (nominal, drifted) = (s.plant.params(), s.plant.params_for(PlantVariant::Drifted));
-    let (mut lp, fs) = residual_loop(&drifted);
-    let untrained = lp.controller.clone();
-    velocity_rms(&mut lp, fs, 60.0);
-    println!("weights {:?}", lp.controller.weights());
-    // Up to the resonance, where the spring force (Kpb, Kvb) is the base path and the drift
-    // (stiffness -15 %, damping -30 %) is what the fixed law gets wrong. (At 10 Hz the
-    // learned law halves the gap to this closed form; the measured H1 there is 0.002, so
-    // what is left is what the closed form leaves out, not a learning error.)
-    for f in [1.5, 2.5, 4.0] {
-        let want = ideal(&drifted, fs, f);
-        let rel = |h: Complex<f64>| (h - want).norm() / want.norm();
-        let (learned, fixed) = (rel(base_law(lp.controller.clone(), fs, f)), rel(base_law(untrained.clone(), fs, f)));
-        let model = rel(ideal(&nominal, fs, f));
-        println!("{f} Hz: base law vs the drifted plant's feedforward: learned {learned:.4}, fixed {fixed:.4} (the model's own {model:.4})");
-        // The fixed law is the model's (its error is the drift: 18-19 % here); the learning
-        // must remove at least two thirds of it at every frequency (measured: 82-93 %).
-        assert!(learned < fixed / 3.0, "{f} Hz: learned {learned} vs fixed {fixed}");
+    for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
+        let truth = s.plant.params_for(variant);
+        let (mut lp, fs) = residual_loop(&truth);
+        velocity_rms(&mut lp, fs, 60.0);
+        let t = ModelFeedforward::for_plant(&truth).unwrap();
+        let want = [t.kab, t.kvb, t.kpb];
+        let got = lp.controller.base_gains();
+        let rel: Vec<f64> = got.iter().zip(&want).map(|(g, w)| (*g as f64 - w) / w).collect();
+        println!("{variant:?}: estimated [Kab, Kvb, Kpb] {got:?}, closed form {want:?}, relative error {rel:?}");
+        // Measured: Kpb within 1e-4, Kvb within 6e-3 (drifted; 2e-4 nominal), Kab within
+        // 0.12 on the drifted plant under this flat floor (Kab matters above 30 Hz only, where
+        // the floor is weakest in displacement). The fixed law's error is the drift itself.
+        assert!(rel[2].abs() < 1e-3, "{variant:?} Kpb {rel:?}");
+        assert!(rel[1].abs() < 1e-2, "{variant:?} Kvb {rel:?}");
+        assert!(rel[0].abs() < 0.15, "{variant:?} Kab {rel:?}");
+        assert_eq!(lp.controller.faults(), 0);
     }
 }

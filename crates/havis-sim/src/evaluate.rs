@@ -23,7 +23,7 @@ use havis_core::controller::Mode;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::config::{Decimation, PlantVariant};
+use crate::config::{Decimation, DesignModel, PlantVariant};
 use crate::estimate::third_octave::{ThirdOctave, NOMINAL_HZ};
 use crate::estimate::vc;
 use crate::estimate::welch::{Welch, WelchResult};
@@ -68,10 +68,37 @@ pub struct EvalCurve {
     pub coil_rms_v: f64,
     /// Controller faults counted over the run.
     pub faults: u32,
+    /// Fraction of measured samples with the command at the coil's voltage limit (the
+    /// actuator's authority: above a few percent every controller degrades).
+    pub saturated_fraction: f64,
+    /// Median |H1| in each of [`RATIO_BANDS_HZ`].
+    pub band_median_h1: Vec<f64>,
+    /// `band_median_h1` over the oracle's on the same plant (`hybrid-fixed` designed on the
+    /// simulated plant), per band; empty when no oracle ran.
+    pub oracle_ratio: Vec<f64>,
+    /// `band_median_h1` over the fixed law's (`hybrid-fixed` on the design model) on the same
+    /// plant, per band; empty when it did not run.
+    pub fixed_ratio: Vec<f64>,
     /// Welch averages.
     pub averages: usize,
     /// Samples measured.
     pub samples: u64,
+}
+
+/// The bands of the per-band medians and ratios, Hz.
+pub const RATIO_BANDS_HZ: [[f64; 2]; 4] = [[1.0, 3.0], [3.0, 10.0], [10.0, 30.0], [30.0, 50.0]];
+
+/// Median |H1| of a curve in each of [`RATIO_BANDS_HZ`] (NaN for a band without bins).
+pub fn band_medians(freq_hz: &[f64], h1_abs: &[f64]) -> Vec<f64> {
+    RATIO_BANDS_HZ
+        .iter()
+        .map(|[lo, hi]| {
+            let mut v: Vec<f64> =
+                freq_hz.iter().zip(h1_abs).filter(|(f, _)| (*lo..*hi).contains(*f)).map(|(_, h)| *h).collect();
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        })
+        .collect()
 }
 
 /// A whole evaluation.
@@ -94,6 +121,10 @@ pub struct Evaluation {
     pub sensor_floor_band_velocity_mps: Vec<f64>,
     /// The curves, in the order of `[evaluate] modes` x `plants`.
     pub curves: Vec<EvalCurve>,
+    /// The oracle on each plant: `hybrid-fixed` designed on the simulated plant (`[design]
+    /// model = "truth"`), run beside the curves when the scenario's design is not already the
+    /// truth; every curve's `oracle_ratio` is against it.
+    pub oracle: Vec<EvalCurve>,
     /// True when every curve ran to its end (false: interrupted).
     pub complete: bool,
 }
@@ -264,6 +295,8 @@ pub fn run_curve(
     let mut fine = Welch::new(band_segment_len(setup, measure), setup.fs_hz)
         .map_err(|source| Error::Welch { context: "1/3 octaves".into(), source })?;
     let (mut v2, mut faults, mut done) = (0.0, 0u32, 0u64);
+    let mut at_limit = 0u64;
+    let limit = setup.scenario.plant.params().voltage_limit_v;
     let slot_s = run as f64 * (settle + measure) as f64 / setup.fs_hz;
     let keep = setup.scenario.logging.decimation;
     let mut batch = Vec::with_capacity(if opts.log.is_some() { LOG_BATCH } else { 0 });
@@ -288,6 +321,9 @@ pub fn run_curve(
             welch.push(a0, a1);
             fine.push(a0, a1);
             v2 += s.v_applied * s.v_applied;
+            if s.v_applied.abs() >= 0.999 * limit {
+                at_limit += 1;
+            }
             done += 1;
         }
         if k % 4096 == 4095 {
@@ -297,7 +333,8 @@ pub fn run_curve(
     opts.progress.fetch_add((settle + measure) % 4096, Ordering::Relaxed);
     let what = |source| Error::Welch { context: format!("{} on the {} plant", mode, plant.as_str()), source };
     let (w, wf) = (welch.result().map_err(what)?, fine.result().map_err(what)?);
-    let curve = curve_from(setup, mode, plant, w, wf, v2, faults, done)?;
+    let mut curve = curve_from(setup, mode, plant, w, wf, v2, faults, done)?;
+    curve.saturated_fraction = if done > 0 { at_limit as f64 / done as f64 } else { 0.0 };
     if let Some(log) = opts.log {
         log.samples(&mut batch);
         let point = EvalPoint {
@@ -350,6 +387,10 @@ fn curve_from(
         floor_band_velocity_mps: floor.velocity_rms_mps,
         coil_rms_v: if samples > 0 { (v2 / samples as f64).sqrt() } else { 0.0 },
         faults,
+        saturated_fraction: 0.0,
+        band_median_h1: band_medians(&freq_hz, &h1_abs),
+        oracle_ratio: Vec::new(),
+        fixed_ratio: Vec::new(),
         averages: w.averages,
         samples,
         freq_hz,
@@ -384,7 +425,37 @@ pub fn evaluate(setup: &Setup, record: Option<RecordInput<'_>>, opts: &EvalOptio
         .collect();
     let curves: Result<Vec<EvalCurve>, Error> =
         jobs.par_iter().map(|&job| run_curve(setup, job, record, opts)).collect();
-    let curves = curves?;
+    let mut curves = curves?;
+    // The references: the oracle on every plant (unless the design already is the truth, when
+    // `hybrid-fixed` itself is the oracle), and the fixed law's curve where it ran.
+    let truth_design = setup.scenario.design.model == DesignModel::Truth;
+    let oracle: Vec<EvalCurve> = if truth_design || opts.stop.load(Ordering::Relaxed) {
+        Vec::new()
+    } else {
+        let oracle_setup = setup.with_design(DesignModel::Truth)?;
+        // The references are not curves of the log (its slots and results are the curves').
+        // Nor of the progress, whose total counts the curves.
+        let done = AtomicU64::new(0);
+        let unlogged = EvalOptions { log: None, progress: &done, stop: opts.stop };
+        let n = jobs.len();
+        let o: Result<Vec<EvalCurve>, Error> = e
+            .plants
+            .par_iter()
+            .enumerate()
+            .map(|(i, &p)| run_curve(&oracle_setup, (n + i, Mode::HybridFixed, p), record, &unlogged))
+            .collect();
+        o?
+    };
+    let reference = |m: Mode, p: PlantVariant, pool: &[EvalCurve]| {
+        pool.iter().find(|c| c.mode == m && c.plant == p).map(|c| c.band_median_h1.clone())
+    };
+    let fixed: Vec<Option<Vec<f64>>> = curves.iter().map(|c| reference(Mode::HybridFixed, c.plant, &curves)).collect();
+    for (c, f) in curves.iter_mut().zip(fixed) {
+        let o = if truth_design { f.clone() } else { reference(Mode::HybridFixed, c.plant, &oracle) };
+        let ratio = |r: &[f64]| c.band_median_h1.iter().zip(r).map(|(a, b)| a / b).collect::<Vec<f64>>();
+        c.oracle_ratio = o.map(|r| ratio(&r)).unwrap_or_default();
+        c.fixed_ratio = f.map(|r| ratio(&r)).unwrap_or_default();
+    }
     let bands = ThirdOctave::from_psd(&[0.0; 2001], 0.05).map_err(Error::ThirdOctave)?;
     let measured = curves.first().map_or(0, |c| c.samples);
     Ok(Evaluation {
@@ -397,6 +468,7 @@ pub fn evaluate(setup: &Setup, record: Option<RecordInput<'_>>, opts: &EvalOptio
         sensor_floor_band_velocity_mps: sensor_floor(setup),
         complete: !opts.stop.load(Ordering::Relaxed),
         curves,
+        oracle,
     })
 }
 

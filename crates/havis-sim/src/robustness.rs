@@ -292,7 +292,7 @@ pub fn run_mode_until(setup: &Setup, draw: &Draw, mode: Mode, cancel: &AtomicBoo
     let mut faults = 0u32;
     let design = match setup.design_for(&p) {
         Ok(d) => d,
-        Err(e) => return Ok(refused(run, crate::error::chain(&e))),
+        Err(e) => return Ok(Some(refused(run, crate::error::chain(&e)))),
     };
     let built = |f: f64| closed_loop(setup, &design, mode, &p, sensors, setup.excitation(f));
     match scn.sweep.form {

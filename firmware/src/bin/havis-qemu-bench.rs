@@ -51,7 +51,7 @@ mod image {
     use havis_core::nn::{symmetric_f32, Mlp, MlpLimits};
     use havis_core::reference::{
         feedforward_controller, fxlms_controller, hybrid_controller, linear_controller, residual_controller,
-        skyhook_controller,
+        residual_controller_with, skyhook_controller,
     };
     use havis_core::rng::SplitMix64;
     use havis_firmware::digest::{run_scenario, DigestRun};
@@ -489,6 +489,9 @@ mod image {
         ok &= r.as_ref().map(|r| report("fxlms-64", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
         let r = residual_controller(fs).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
         ok &= r.as_ref().map(|r| report("hybrid", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
+        let r = residual_controller_with(fs, havis_core::controller::residual::Adaptation::Off)
+            .map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
+        ok &= r.as_ref().map(|r| report("hybrid-fixed", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
         parts(&mut systick);
         ok &= tanh_kernel_matches();
         ok &= quantise_kernels_match();

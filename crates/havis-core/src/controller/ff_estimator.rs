@@ -101,18 +101,23 @@ pub struct EstimatorConfig {
 
 impl EstimatorConfig {
     /// Defaults.
-    /// - `band_low_hz = 0.5`: a decade above the conditioner's 0.05 Hz corners (their start
-    ///   transient does not reach the estimate), below the floors' 0.7 Hz bottom.
-    /// - `band_high_hz = 60`: above the 30-50 Hz band, where `(w T)^2 / 12` is 3.5e-3 at the
-    ///   corner and falls as `f^2` below it.
-    /// - `memory_s = 8`: a few times the 1-3 Hz band's periods times the windows needed for a
-    ///   stable solve; a payload change does not move the gains it estimates.
+    /// - `band_low_hz = 1.5`: well above the conditioner's 0.05 Hz corners (their start
+    ///   transient does not reach the estimate); at 0.5 Hz the drifted plant's velocity gain
+    ///   came out 0.6 % off (the images' correction uses the model's mass and stiffness, and it
+    ///   grows as `1 / f` below the band).
+    /// - `band_high_hz = 35`: inside the 30-50 Hz band, where the bilinear map's
+    ///   `(w T)^2 / 12` is 1.2e-3 at the corner and falls as `f^2` below it; at 60 Hz, machinery
+    ///   tones near 57 Hz (2.7e-3 there) steered the 10-50 Hz gains and left the nominal plant
+    ///   1.3x above its fixed law (drawn floors, `tests/tests/hybrid_family.rs`).
+    /// - `memory_s = 30`: the gains a floor does not move; at 8 s the estimate's own noise
+    ///   showed at the 1e-4 level of the nominal plant's mid-band (1.37x the fixed law on one
+    ///   drawn floor, 1.22x at 30 s with the 60 Hz band, 1.07x with both).
     /// - `window_s = 0.128`: 256 samples at 2 kHz, four blocks.
     /// - `regularisation = 1e-4`, `max_deviation = 0.9`.
     pub const DEFAULT: Self = Self {
         band_low_hz: 1.5,
-        band_high_hz: 60.0,
-        memory_s: 8.0,
+        band_high_hz: 35.0,
+        memory_s: 30.0,
         window_s: 0.128,
         regularisation: 1.0e-4,
         max_deviation: 0.9,
@@ -261,7 +266,7 @@ impl Normal {
             for k in 0..j {
                 dj -= l[j][k] * l[j][k] * d[k];
             }
-            if !(dj > 0.0) {
+            if dj.is_nan() || dj <= 0.0 {
                 return None;
             }
             d[j] = dj;

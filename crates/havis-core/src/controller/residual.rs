@@ -1,11 +1,11 @@
 //! The default hybrid: the model-based feedforward law, compensated for the conditioner and
-//! the command delay, plus an adaptive residual on four base references that learns what the
-//! model misses, trained by filtered-x NLMS on the payload's motion.
+//! the command delay, with its base gains re-estimated online (indirect adaptation); the same
+//! law without adaptation is the `hybrid-fixed` mode.
 //!
 //! # Design
 //! `V = sat(V_L + V_N)`, volts at the coil, once per sample:
 //! - `V_L`, the fixed law, from the first sample on: eq. (23) with the mass gains of the
-//!   scenario and the base gains of [`ModelFeedforward`] on the controller's nominal model
+//!   scenario and the base gains of [`ModelFeedforward`] on the controller's design model
 //!   (the "feedforward" mode's law, the best fixed controller under broadband floors), plus
 //!   two model-based corrections:
 //!   - the conditioner's high-passed integrators: their displacement leads the true one by
@@ -15,6 +15,16 @@
 //!   - the command delay of [`COMMAND_DELAY_SAMPLES`]: `V(t) = V*(t + d) ~ V* + d V*'`, i.e.
 //!     `Kvb += d Kpb`, `Kab += d Kvb` and a base-jerk term `-d Kab j0` (`j0` the band-limited
 //!     derivative of the base acceleration).
+//! - `V_N` with [`Adaptation::Indirect`] (the default): the same compensated law's change for
+//!   the estimated change of its three base gains, `-(dKab Phi_a + dKvb Phi_v + dKpb Phi_p)`,
+//!   `Phi_a = a0 + d j0`, `Phi_v = v0 + d a0 + 2 wc x0`, `Phi_p = x0 + d v0 + 4 wc X`; the
+//!   gains come from [`FeedforwardEstimator`] (the applied voltage regressed on the relative
+//!   motion, see [`crate::controller::ff_estimator`]), which runs in [`Controller::learn`]
+//!   after the command left. The mass feedback is not adapted, so the loop's poles are the
+//!   fixed law's whatever the estimate: the base gains are a feedforward.
+//!
+//! The rest of this note is the filtered-x learner, kept for the ablation
+//! ([`Adaptation::FilteredX`]; [`Adaptation::Off`] is `hybrid-fixed`):
 //! - `V_N = sum_j w_j r_j` over [`REFERENCES`] base signals, normalised by
 //!   [`RESIDUAL_SCALES`]: the displacement, velocity, acceleration and jerk of the base
 //!   acceleration high-passed twice at [`WEIGHTING_CORNER_HZ`] (so that nothing below the
@@ -50,8 +60,7 @@
 //! the command is clipped (anti-windup); a [`DivergenceGuard`] turns a path stuck at the
 //! limit into a fault, and after `max_divergences` the adaptive part stays off until reset.
 //!
-//! Cost on the Cortex-M4F (QEMU `-icount`, `havis-qemu-bench`): 861 instructions per step
-//! with the adaptive part on, 676 before; 776 bytes of state.
+//! Cost on the Cortex-M4F: `havis-qemu-bench` prints it (docs/results.md).
 
 use crate::analysis::digital::LoopPlant;
 use crate::conditioning::{idx, Chain, ConditionerCoeffs, Section};
