@@ -176,7 +176,9 @@ impl Mlp {
             )));
         }
         if !error.is_finite() {
-            return Err(pyo3::exceptions::PyValueError::new_err(format!("error = {error}: must be finite")));
+            return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                "error = {error}: non-finite, must be finite"
+            )));
         }
         with_net!(&mut self.net, n, I => {
             let x = input::<I>(x)?;

@@ -117,6 +117,9 @@ def test_python_report_is_the_cli_json(local, havis_cli, tmp_path):
     )
     assert r.returncode == 0, r.stderr
     cli = as_arrays(json.loads((tmp_path / "out" / "robustness.json").read_text()))
+    # The file carries the output rule's `complete` flag (every command's files do); the
+    # report itself is the same.
+    assert cli.pop("complete") is True
     same(cli, local)
 
 

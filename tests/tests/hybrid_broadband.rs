@@ -31,15 +31,10 @@ type Loop = ClosedLoop<DrivenPlant<AnySource<'static>>, ResidualHybrid>;
 /// The four bands of the issue, Hz.
 const BANDS: [(f64, f64); 4] = [(1.0, 3.0), (3.0, 10.0), (10.0, 30.0), (30.0, 50.0)];
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
+/// The evaluation's own per-band medians (`havis_sim::evaluate::RATIO_BANDS_HZ`, the bands
+/// of [`BANDS`]).
 fn band_medians(c: &EvalCurve) -> [f64; 4] {
-    BANDS.map(|(lo, hi)| {
-        median(c.freq_hz.iter().zip(&c.h1_abs).filter(|(f, _)| (lo..hi).contains(*f)).map(|(_, h)| *h).collect())
-    })
+    std::array::from_fn(|b| c.band_median_h1[b])
 }
 
 fn evaluation(excitation: Excitation) -> Vec<EvalCurve> {

@@ -16,6 +16,11 @@
 //! moves by up to 8 % between two realisations of the same law (measured here: the hybrid on
 //! the nominal plant against its fixed law, 0.77-1.12 over eight floors, where the estimator
 //! holds the model's gains to 1e-4), so the nominal bound is 1.1 x 1.08.
+//!
+//! CI runs the first 3 seeds. Known short (`HAVIS_FAMILY_SEEDS=16` fails at the fifth): a weak
+//! floor (2.2e-3 m/s^2 rms, slope -0.68) leaves the nominal plant 1.22x its fixed law at
+//! 30-50 Hz, where that floor's displacement is smallest; the drifted plant stays within 1.15x
+//! of the oracle there.
 
 use std::sync::atomic::{AtomicBool, AtomicU64};
 
@@ -30,15 +35,10 @@ use havis_sim::source::RecordInput;
 const BANDS: [(f64, f64); 4] = [(1.0, 3.0), (3.0, 10.0), (10.0, 30.0), (30.0, 50.0)];
 const FS: f64 = 2000.0;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
-
+/// The evaluation's own per-band medians (`havis_sim::evaluate::RATIO_BANDS_HZ`, the bands
+/// of [`BANDS`]).
 fn band_medians(c: &EvalCurve) -> [f64; 4] {
-    BANDS.map(|(lo, hi)| {
-        median(c.freq_hz.iter().zip(&c.h1_abs).filter(|(f, _)| (lo..hi).contains(*f)).map(|(_, h)| *h).collect())
-    })
+    std::array::from_fn(|b| c.band_median_h1[b])
 }
 
 /// A drawn floor: `(description, samples)`.
