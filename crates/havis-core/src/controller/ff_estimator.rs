@@ -25,21 +25,30 @@
 //!   (`HP / s` is a leaky integrator), so an offset of either accelerometer never reaches a
 //!   regressor (`F / s^2` still has one zero at DC), and the equation holds between the
 //!   filtered signals as between the raw ones (the bilinear map warps `s` by `(w T)^2 / 12`:
-//!   2e-4 at 20 Hz; the band's top keeps it small). The payload's own terms `m1 j1 + m2 a1`
-//!   are taken from the model and subtracted (their error, a mass change times `a1`, is second
-//!   order once the payload is isolated).
-//! - **Least squares**: the regressors `phi_j = K_j,model F_j r` (volts) and the residual
-//!   `e = F v - F (m1 j1 + m2 a1) - sum_j phi_j` accumulate `R = sum phi phi^T`, `p = sum phi e`
-//!   in blocks of [`BLOCK`] samples (so an `f32` sum never runs over more than 64 terms before it
-//!   is folded into the window's), the windows into exponentially forgotten totals
-//!   (`memory_s`), and the estimate solves `(R + rho I) delta = p` by `LDL^T` at the end of every
-//!   window, `rho = regularisation * trace(R) / 3` (a direction the floor does not excite, such
-//!   as the third under a pure tone, stays at the model's value). The estimate is bounded by
+//!   2e-4 at 20 Hz; the band's top keeps it small).
+//! - **The held voltage's images**: sampled back, the hold's spectrum above Nyquist adds, to
+//!   first order, a gain, a lead and an integral of the voltage to its effect
+//!   ([`alias_correction`]); the gain and the lead are applied with the model's values, the
+//!   integral (dominant at the lowest frequencies) is a regressor of its own.
+//! - **Least squares**: five regressors, volts: `K_j,model F_j r` for the three gains, the
+//!   images' integral, and the payload's own terms `m1 j1 + m2 a1` (the mass, a nuisance
+//!   parameter: small once the payload is isolated); the residual `e` is the filtered voltage
+//!   less all five at the model's values, so the solution is the relative deviations. Every
+//!   regressor and `e` are split into three bands by the same sections (below, between and
+//!   above [`SPLIT_HZ`]); each band accumulates its own `R = sum phi phi^T`, `p = sum phi e` in
+//!   blocks of [`BLOCK`] samples (an `f32` sum never runs over more than 64 terms before it is
+//!   folded into the window's), the windows into exponentially forgotten totals
+//!   (`memory_s`); at the end of every window the bands' totals are added, each divided by its
+//!   trace (so a floor whose power falls as f^-2 does not leave the upper bands to the lowest
+//!   one's errors), and `(R + rho I) delta = p` is solved by `LDL^T`,
+//!   `rho = regularisation * trace(R) / 5` (a direction the floor does not excite, such as the
+//!   third under a pure tone, stays at the model's value). The estimate is bounded by
 //!   `max_deviation`.
 //!
-//! Cost: 24 first-order sections, 9 multiply-accumulates and a 3x3 solve per window; no
-//! allocation, no panic; a non-finite value restarts the estimate (the caller counts the fault).
-//! Units: volts for the signals and the residual, `delta` dimensionless.
+//! Cost: about 40 first-order sections and 60 multiply-accumulates a period, a 5x5 solve per
+//! window (the QEMU bench prints the mean and the worst step); no allocation, no panic; a
+//! non-finite value restarts the estimate (the caller counts the fault). Units: volts for the
+//! signals and the residual, `delta` dimensionless.
 
 use crate::conditioning::Section;
 use crate::params::{in_range, ParamError};
