@@ -142,6 +142,10 @@ class EvalCurve(TypedDict):
     floor_class: str | None
     coil_rms_v: float
     faults: int
+    saturated_fraction: float
+    band_median_h1: npt.NDArray[np.float64]
+    oracle_ratio: npt.NDArray[np.float64]
+    fixed_ratio: npt.NDArray[np.float64]
     averages: int
     samples: int
 

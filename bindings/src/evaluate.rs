@@ -39,7 +39,11 @@ use crate::simulate::record_view;
 /// "complete", and "curves": a list of dicts with "mode", "plant", "freq_hz", "h1_abs",
 /// "coherence", "payload_band_velocity_mps", "floor_band_velocity_mps" (arrays), "max_h1",
 /// "max_h1_hz", "payload_rms_velocity_mps", "floor_rms_velocity_mps", "payload_class",
-/// "floor_class" (str or None), "coil_rms_v", "faults", "averages", "samples".
+/// "floor_class" (str or None), "coil_rms_v", "faults", "saturated_fraction" (of the
+/// measured samples at the coil's limit), "band_median_h1", "oracle_ratio", "fixed_ratio"
+/// (arrays over the bands 1-3 / 3-10 / 10-30 / 30-50 Hz: the median |H1|, and its ratio to
+/// the oracle, `hybrid-fixed` designed on the simulated plant, and to the fixed law,
+/// `hybrid-fixed`; empty where that reference did not run), "averages", "samples".
 #[pyfunction]
 #[pyo3(signature = (config=None, base_acceleration=None, fs_hz=None, modes=None, plants=None, duration_s=None))]
 pub fn evaluate<'py>(
@@ -106,6 +110,10 @@ fn to_dict(py: Python<'_>, ev: Evaluation) -> PyResult<Bound<'_, PyDict>> {
         e.set_item("floor_class", c.floor_class)?;
         e.set_item("coil_rms_v", c.coil_rms_v)?;
         e.set_item("faults", c.faults)?;
+        e.set_item("saturated_fraction", c.saturated_fraction)?;
+        e.set_item("band_median_h1", PyArray1::from_vec(py, c.band_median_h1))?;
+        e.set_item("oracle_ratio", PyArray1::from_vec(py, c.oracle_ratio))?;
+        e.set_item("fixed_ratio", PyArray1::from_vec(py, c.fixed_ratio))?;
         e.set_item("averages", c.averages)?;
         e.set_item("samples", c.samples)?;
         curves.append(e)?;
