@@ -81,8 +81,8 @@ pub const BLOCK: u32 = 64;
 /// `-(T^2 / 12)(L s + R)(M s^2 + C0 s + K) / (L M s)`: a gain `(R C0 + L K) / (L M)`, a lead
 /// `R / L + C0 / M` and an integral `R K / (L M)`, each times `T^2 / 12` (the `s^2` term is the
 /// hold's own `(w T)^2 / 12`, left out). On the reference plant at 2 kHz: 1.2e-4, 1.1e-5 s and
-/// 0.0128 /s: at 1 Hz the integral is 2e-3 of the voltage in quadrature, which, uncorrected,
-/// biased the velocity gain by -1 % in closed loop.
+/// 0.0128 /s: at 1 Hz the integral is 2e-3 of the voltage in quadrature, enough to bias the
+/// velocity gain by about 1 % if it were left out.
 pub fn alias_correction(p: &crate::params::PlantParams, fs_hz: f64) -> [f64; 3] {
     let t2 = 1.0 / (12.0 * fs_hz * fs_hz);
     let (l, r, m) = (p.inductance_h, p.resistance_ohm, p.mass_kg);
@@ -111,16 +111,14 @@ pub struct EstimatorConfig {
 impl EstimatorConfig {
     /// Defaults.
     /// - `band_low_hz = 1.5`: well above the conditioner's 0.05 Hz corners (their start
-    ///   transient does not reach the estimate); at 0.5 Hz the drifted plant's velocity gain
-    ///   came out 0.6 % off (the images' correction uses the model's mass and stiffness, and it
-    ///   grows as `1 / f` below the band).
+    ///   transient does not reach the estimate), and where the images' correction, which grows
+    ///   as `1 / f` and is taken with the model's mass and stiffness, is still small.
     /// - `band_high_hz = 35`: inside the 30-50 Hz band, where the bilinear map's
-    ///   `(w T)^2 / 12` is 1.2e-3 at the corner and falls as `f^2` below it; at 60 Hz, machinery
-    ///   tones near 57 Hz (2.7e-3 there) steered the 10-50 Hz gains and left the nominal plant
-    ///   1.3x above its fixed law (drawn floors, `tests/tests/hybrid_family.rs`).
-    /// - `memory_s = 30`: the gains a floor does not move; at 8 s the estimate's own noise
-    ///   showed at the 1e-4 level of the nominal plant's mid-band (1.37x the fixed law on one
-    ///   drawn floor, 1.22x at 30 s with the 60 Hz band, 1.07x with both).
+    ///   `(w T)^2 / 12` is 1.2e-3 at the corner and falls as `f^2` below it, so that strong
+    ///   tones near the top of the floor band (2.7e-3 at 57 Hz) do not steer the gains.
+    /// - `memory_s = 30`: the gains are the plant's, which a floor does not move; the longer
+    ///   the memory, the smaller the estimate's own noise against the nominal plant's 1e-4
+    ///   mid-band residual.
     /// - `window_s = 0.128`: 256 samples at 2 kHz, four blocks.
     /// - `regularisation = 1e-4`, `max_deviation = 0.9`.
     pub const DEFAULT: Self = Self {
@@ -333,13 +331,15 @@ struct States {
     /// Commands `u[k-1], u[k-2], u[k-3]`.
     commands: [f32; 3],
     v_low: [f32; 2],
-    voltage: Motion,
+    /// The voltage's three high-pass sections and its in-band integral (`F v`, `F / s v`).
+    v_high: [f32; 3],
+    v_integral: f32,
     v_derivative: f32,
     v_derivative_high: [f32; 3],
     base_low: [f32; 2],
     base: Motion,
     mass_low: [f32; 2],
-    mass: Motion,
+    mass_high: [f32; 3],
 
     mass_derivative: f32,
     jerk_high: [f32; 3],
@@ -440,7 +440,9 @@ impl FeedforwardEstimator {
         // frequencies, where the voltage's own effect on the payload falls as `f^2`.
         let v_in = wl * p.low_pass.step(&mut s.v_low[0], applied);
         let v_lp = wl * p.low_pass.step(&mut s.v_low[1], v_in);
-        let vm = s.voltage.step(p, v_lp);
+        let vh1 = p.high_pass.step(&mut s.v_high[0], v_lp);
+        let vh2 = p.high_pass.step(&mut s.v_high[1], vh1);
+        let vm = [p.high_pass.step(&mut s.v_high[2], vh2), p.integrator.step(&mut s.v_integral, vh2)];
         let v_d = high3(&mut s.v_derivative_high, wl * p.low_pass_derivative.step(&mut s.v_derivative, v_in));
         let [c0, cd, ci] = self.alias;
         let v_f = (1.0 - c0) * vm[0] - cd * v_d;
@@ -454,7 +456,7 @@ impl FeedforwardEstimator {
         let phi = [self.model[0] * b[0], self.model[1] * b[1], self.model[2] * b[2]];
         let m_in = wl * p.low_pass.step(&mut s.mass_low[0], acc_mass_mps2);
         let m_lp = wl * p.low_pass.step(&mut s.mass_low[1], m_in);
-        let m_f = high3(&mut s.mass.high, m_lp);
+        let m_f = high3(&mut s.mass_high, m_lp);
         let j_f = high3(&mut s.jerk_high, wl * p.low_pass_derivative.step(&mut s.mass_derivative, m_in));
         let mass_f = self.payload[0] * j_f + self.payload[1] * m_f;
         let e = v_f + v_int - mass_f - (phi[0] + phi[1] + phi[2]);
