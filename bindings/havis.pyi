@@ -276,6 +276,24 @@ def robustness_run(start: int, stop: int, config: Config = None, threads: int | 
 def robustness_aggregate(
     config: Config, results: Sequence[bytes], samples: int | None = None
 ) -> RobustnessReport: ...
+def family(
+    config: Config = None,
+    floors: int | None = None,
+    classes: Sequence[str] | None = None,
+    population: int | None = None,
+    seed: int | None = None,
+    levels_mps2: tuple[float, float] | None = None,
+    modes: Sequence[Mode] | None = None,
+    settle_s: float | None = None,
+    duration_s: float | None = None,
+    client: object | None = None,
+) -> dict[str, object]:
+    """The floor family (`havis family`): family.json's content; client: Dask or None."""
+
+def family_run(floor: int, config: Config = None, options: str | None = None) -> bytes:
+    """One floor's rows for family_report (a Dask task); options: JSON text."""
+
+def family_report(config: Config, options: str, results: Sequence[bytes]) -> dict[str, object]: ...
 def read_mcap(path: str | os.PathLike[str]) -> dict[str, object]:
     """topic -> {field: float64 array | list[str], "log_time_ns": uint64 array};
     plus "_metadata" (dict[str, dict[str, str]]) and "_complete" (bool)."""

@@ -5,12 +5,14 @@
 # Sections (each runs the release binary and reads the files it writes):
 #   sweep       `havis sweep --no-log`: max |T| per curve, and over 3-50 Hz        (~10 s)
 #   evaluate    `havis evaluate --no-log`: VC-A floor, H1 per band, payload class  (~15-80 s)
+#   family      `havis family`: 10 drawn floors x nominal, drifted (~20 s), then the same on
+#               the rig and nonlinear models (~2 min), every ratio to the oracle
 #   digest      `havis digest`                                                     (~1 s)
 #   firmware    `havis-qemu-bench` in QEMU: instructions per step, RAM per mode     (~1-3 min
 #               with its build; only when qemu-system-arm is installed)
 #   robustness  `havis robustness --samples N` (off by default: 1 000 plants take minutes)
 #
-# Usage: scripts/results.sh [--no-sweep] [--no-evaluate] [--no-digest] [--no-firmware]
+# Usage: scripts/results.sh [--no-sweep] [--no-evaluate] [--no-family] [--no-digest] [--no-firmware]
 #                           [--robustness N] [--out FILE] [--help]
 # The default run (sweep, evaluate, digest, firmware when QEMU is there) takes a few minutes
 # on 2 cores. A section left out keeps nothing of an earlier file: the output is what was
@@ -19,12 +21,13 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
 
-SWEEP=1 EVALUATE=1 DIGEST=1 FIRMWARE=auto ROBUST=0 OUT=docs/results.md
+SWEEP=1 EVALUATE=1 FAMILY=1 DIGEST=1 FIRMWARE=auto ROBUST=0 OUT=docs/results.md
 usage() { sed -n '2,18p' "$0" | sed 's/^# \{0,1\}//'; }
 while [ $# -gt 0 ]; do
     case "$1" in
         --no-sweep) SWEEP=0 ;;
         --no-evaluate) EVALUATE=0 ;;
+        --no-family) FAMILY=0 ;;
         --no-digest) DIGEST=0 ;;
         --no-firmware) FIRMWARE=0 ;;
         --firmware) FIRMWARE=1 ;;
@@ -66,6 +69,14 @@ fi
 if [ "$EVALUATE" = 1 ]; then
     echo "results.sh: havis evaluate" >&2
     "$BIN" evaluate --no-log --out "$WORK/evaluate" >"$WORK/evaluate.txt"
+fi
+if [ "$FAMILY" = 1 ]; then
+    echo "results.sh: havis family (linear, rig, nonlinear)" >&2
+    "$BIN" family --out "$WORK/family" >"$WORK/family.txt"
+    for model in rig nonlinear; do
+        "$BIN" config --print-default | sed "0,/^model = \"linear\"/s//model = \"$model\"/" >"$WORK/$model.toml"
+        "$BIN" family --config "$WORK/$model.toml" --out "$WORK/family-$model" >"$WORK/family-$model.txt"
+    done
 fi
 if [ "$DIGEST" = 1 ]; then
     "$BIN" digest >"$WORK/digest.txt"

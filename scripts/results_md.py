@@ -98,6 +98,62 @@ def evaluate_section(work):
     return out + [""]
 
 
+def wall_line(text):
+    """The `N closed-loop steps in T s wall ...` line of a command's output."""
+    return next((l for l in text.splitlines() if " s wall" in l), "")
+
+
+def family_section(work):
+    p = work / "family" / "family.json"
+    if not p.exists():
+        return []
+    d = json.loads(p.read_text())
+    pair = lambda w, m: "-" if w is None else f"{sig(w, 2)} / {sig(m, 2)}"  # noqa: E731
+    out = [
+        "## Floor family (`havis family`)",
+        "",
+        f"{len(d['floors'])} drawn floors x {len(d['plants'])} plants, {d['settle_s']:g} s settled and "
+        f"{d['duration_s']:g} s measured per curve; median |H1| per band (1-3 / 3-10 / 10-30 / 30-50 Hz)",
+        "as a ratio to the oracle, to the fixed law (`hybrid-fixed`) and to the plain feedforward on the",
+        "same floor and plant: worst / median over the bands counted (inside the coil's authority, above",
+        "the sensors' noise; counts in the table). Floors:",
+        "",
+    ]
+    out += [f"- {f['class']}: {f['description']}" for f in d["floors"]]
+    out += [
+        "",
+        "| floors | plant | mode | cases inside | bands | x oracle | x fixed law | x feedforward |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in d["summary"]:
+        if r["mode"] == "hybrid-fixed" and r["class"] != "all":
+            continue
+        out.append(
+            f"| {r['class']} | {r['plant_kind']} | {r['mode']} | {r['inside']}/{r['cases']} | {r['bands']} | "
+            f"{pair(r['oracle_worst'], r['oracle_median'])} | {pair(r['fixed_worst'], r['fixed_median'])} | "
+            f"{pair(r['feedforward_worst'], r['feedforward_median'])} |"
+        )
+    out += ["", "The default hybrid's criteria:", ""] + [f"- {c}" for c in d["criteria"]]
+    out += ["", f"Wall time: {wall_line((work / 'family.txt').read_text())}.", ""]
+    for model in ("rig", "nonlinear"):
+        q = work / f"family-{model}" / "family.json"
+        if not q.exists():
+            continue
+        m = json.loads(q.read_text())
+        out += [f"The same family on the `{model}` plant model (all floors):", ""]
+        out += ["| plant | mode | cases inside | bands | x oracle | x fixed law | x feedforward |", "|---|---|---|---|---|---|---|"]
+        for r in m["summary"]:
+            if r["class"] == "all":
+                out.append(
+                    f"| {r['plant_kind']} | {r['mode']} | {r['inside']}/{r['cases']} | {r['bands']} | "
+                    f"{pair(r['oracle_worst'], r['oracle_median'])} | {pair(r['fixed_worst'], r['fixed_median'])} | "
+                    f"{pair(r['feedforward_worst'], r['feedforward_median'])} |"
+                )
+        out += [""] + [f"- {c}" for c in m["criteria"]]
+        out += ["", f"Wall time: {wall_line((work / f'family-{model}.txt').read_text())}.", ""]
+    return out
+
+
 def digest_section(work):
     p = work / "digest.txt"
     if not p.exists():
@@ -182,6 +238,7 @@ def main():
     body = (
         sweep_section(work)
         + evaluate_section(work)
+        + family_section(work)
         + digest_section(work)
         + bench_section(work)
         + robustness_section(work, samples)

@@ -13,7 +13,7 @@
 //! across the boundary.
 //!
 //! One file per Python name: [`plant`], [`analyze`], [`simulate`], [`sweep`], [`evaluate`], [`mcap`],
-//! [`mlp`], [`robustness`] (with its two Dask halves); [`args`] holds the shared argument
+//! [`mlp`], [`robustness`] and [`family`] (each with its two Dask halves); [`args`] holds the shared argument
 //! parsing (gains, modes, scenarios).
 #![forbid(unsafe_code)]
 
@@ -22,6 +22,7 @@ use pyo3::prelude::*;
 mod analyze;
 mod args;
 mod evaluate;
+mod family;
 mod identify;
 mod mcap;
 mod mlp;
@@ -34,7 +35,7 @@ mod sweep;
 ///
 /// Plant(**params), analyze(gains, freq_hz, ...), simulate(mode, freq_hz, duration_s, ...),
 /// sweep(config, form, modes, plants), evaluate(config, base_acceleration, fs_hz, ...),
-/// robustness(config, samples, client), read_mcap(path), Mlp(inputs, hidden, seed).
+/// robustness(config, samples, client), family(config, floors, population, client), read_mcap(path), Mlp(inputs, hidden, seed).
 /// Arrays are numpy; units are SI (m, s, kg, N, V, Hz).
 #[pymodule]
 fn havis(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -52,6 +53,9 @@ fn havis(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sweep::sweep, m)?)?;
     m.add_function(wrap_pyfunction!(evaluate::evaluate, m)?)?;
     m.add_function(wrap_pyfunction!(identify::identify, m)?)?;
+    m.add_function(wrap_pyfunction!(family::family, m)?)?;
+    m.add_function(wrap_pyfunction!(family::family_run, m)?)?;
+    m.add_function(wrap_pyfunction!(family::family_report, m)?)?;
     m.add_function(wrap_pyfunction!(mcap::read_mcap, m)?)?;
     m.add_function(wrap_pyfunction!(robustness::robustness, m)?)?;
     m.add_function(wrap_pyfunction!(robustness::robustness_run, m)?)?;

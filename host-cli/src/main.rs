@@ -12,6 +12,7 @@ mod analyze;
 mod config_cmd;
 mod digest;
 mod evaluate_cmd;
+mod family_cmd;
 mod identify_cmd;
 mod interrupt;
 mod live_cmd;
@@ -42,6 +43,9 @@ enum Command {
     /// Every mode on every plant under broadband base motion (VC-A floor by default): H1,
     /// 1/3-octave payload velocity and VC class, plot, CSV/JSON.
     Evaluate(evaluate_cmd::Args),
+    /// Every mode on a drawn family of floors (slopes, levels, tones, VC, NLNM/NHNM shapes,
+    /// records) and plants, against the oracle, the fixed law and the feedforward.
+    Family(family_cmd::Args),
     /// Monte Carlo over plant uncertainty (`[uncertainty]`): |T| bands, max |T|, spec pass
     /// fraction, worst and unstable plants; JSON, CSV, plot.
     Robustness(robustness_cmd::Args),
@@ -65,6 +69,7 @@ fn main() -> ExitCode {
         Command::Config(a) => config_cmd::run(a),
         Command::Digest(a) => digest::run(a),
         Command::Evaluate(a) => evaluate_cmd::run(a),
+        Command::Family(a) => family_cmd::run(a),
         Command::Identify(a) => identify_cmd::run_cmd(a),
         Command::Live(a) => live_cmd::run(a),
         Command::Mcap(a) => mcap_cmd::run(a),

@@ -20,6 +20,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Mutex;
 
 use havis_core::controller::Mode;
+use havis_core::params::PlantParams;
 use rayon::prelude::*;
 use serde::Serialize;
 
@@ -282,12 +283,24 @@ pub fn band_segment_len(setup: &Setup, samples: u64) -> usize {
 /// One curve: settle, then measure.
 pub fn run_curve(
     setup: &Setup,
+    job: (usize, Mode, PlantVariant),
+    record: Option<RecordInput<'_>>,
+    opts: &EvalOptions<'_>,
+) -> Result<EvalCurve, Error> {
+    run_curve_on(setup, job, &setup.scenario.plant.params_for(job.2), record, opts)
+}
+
+/// [`run_curve`] on a plant of parameters `truth` (a drawn plant of `[uncertainty]`); `plant`
+/// only labels the curve.
+pub fn run_curve_on(
+    setup: &Setup,
     (run, mode, plant): (usize, Mode, PlantVariant),
+    truth: &PlantParams,
     record: Option<RecordInput<'_>>,
     opts: &EvalOptions<'_>,
 ) -> Result<EvalCurve, Error> {
     let src = source::build(&setup.scenario, setup.node_rate_hz(), record)?;
-    let mut cl = setup.driven_loop(mode, plant, src, setup.evaluation_sensors())?;
+    let mut cl = setup.driven_loop_on(mode, truth, src, setup.evaluation_sensors())?;
     let (settle, measure) = run_lengths(setup, cl.rig.plant().len_periods())?;
     let sensors = setup.evaluation_sensors();
     let mut welch = Welch::new(segment_len(setup), setup.fs_hz)

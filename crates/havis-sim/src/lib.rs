@@ -19,6 +19,7 @@
 //! - [`trace`]: one closed-loop time trace, column-wise.
 //! - [`record`]: recorded base acceleration from CSV/WAV files, checked before any work.
 //! - [`evaluate`]: every mode on every plant under broadband base motion, H1 and 1/3 octaves.
+//! - [`family`]: every mode on a drawn family of floors and plants, against the oracle.
 //! - [`identify`]: from a record to a model: FRFs, fitted parameters with intervals, `[plant]`.
 //! - [`robustness`]: Monte Carlo of the stepped sine over a drawn plant population.
 #![forbid(unsafe_code)]
@@ -28,6 +29,7 @@ pub mod config;
 pub mod error;
 pub mod estimate;
 pub mod evaluate;
+pub mod family;
 pub mod identify;
 pub mod input;
 pub mod lockin;

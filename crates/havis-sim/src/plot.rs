@@ -72,7 +72,8 @@ fn mode_colour(mode: &str) -> RGBColor {
         Some(Mode::Fxlms) => RGBColor(148, 103, 189),
         Some(Mode::HybridPaper) => RGBColor(140, 86, 75),
         Some(Mode::Hybrid) => RGBColor(214, 39, 40),
-        _ => RGBColor(227, 119, 194),
+        Some(Mode::HybridFixed) => RGBColor(188, 189, 34),
+        None => RGBColor(227, 119, 194),
     }
 }
 
@@ -751,6 +752,114 @@ pub fn robustness_png(path: &Path, r: &crate::robustness::RobustnessReport, titl
         .map_err(&e)?;
     root.present().map_err(&e)?;
     Ok(())
+}
+
+/// The floor family (`family.png`): per (floor, plant) case, each mode's worst counted band
+/// ratio to the oracle (top) and to its fixed law (bottom), on a log axis with the
+/// criteria's lines (1, 1.1, 2); cases outside the coil's authority hollow. Cases are in the
+/// report's order (floor by floor, class by class), the classes named under the axis.
+pub fn family_png(path: &Path, r: &crate::family::FamilyReport) -> Result<(), PlotError> {
+    use havis_core::controller::Mode;
+    register_font();
+    let e = err(path);
+    let root = BitMapBackend::new(path, (SIZE_PX.0 + LEGEND_STRIP_PX, SIZE_PX.1 * 3 / 2)).into_drawing_area();
+    root.fill(&WHITE).map_err(&e)?;
+    let (figures, strip) = root.split_horizontally(SIZE_PX.0);
+    let (top, bottom) = figures.split_vertically(SIZE_PX.1 * 3 / 4);
+    // Case number of each (floor, plant), in the report's order.
+    let mut keys: Vec<(usize, usize)> = r.cases.iter().map(|c| (c.floor, c.plant)).collect();
+    keys.dedup();
+    let x_of = |c: &crate::family::FamilyCase| keys.iter().position(|k| *k == (c.floor, c.plant)).unwrap_or(0) as f64;
+    // Noise-limited bands are left out inside the limits (as in the report); outside them
+    // every band is drawn (hollow), so a saturated case is seen.
+    let worst = |v: &[f64], c: &crate::family::FamilyCase| {
+        v.iter()
+            .enumerate()
+            .filter(|(b, x)| {
+                !(c.inside_limits && c.noise_limited.get(*b).copied().unwrap_or(false)) && x.is_finite() && **x > 0.0
+            })
+            .map(|(_, x)| *x)
+            .fold(f64::NAN, f64::max)
+    };
+    let modes: Vec<Mode> = {
+        let mut m: Vec<Mode> = r.cases.iter().map(|c| c.mode).collect();
+        m.sort();
+        m.dedup();
+        m
+    };
+    type Pick = fn(&crate::family::FamilyCase) -> &Vec<f64>;
+    let panels: [(&DrawingArea<_, _>, &str, Pick); 2] = [
+        (&top, "worst band ratio to the oracle (hybrid-fixed designed on the simulated plant)", |c| &c.oracle_ratio),
+        (&bottom, "worst band ratio to the fixed law (hybrid-fixed on the design model)", |c| &c.fixed_ratio),
+    ];
+    for (k, (area, what, pick)) in panels.into_iter().enumerate() {
+        let values: Vec<f64> = r.cases.iter().map(|c| worst(pick(c), c)).collect();
+        let (lo, hi) = log_range(values.iter().copied(), &[0.8, 2.5]);
+        let n = keys.len().max(1) as f64;
+        let caption = if k == 0 {
+            format!("havis family: {} floors x {} plants, design \"{}\"", r.floors.len(), r.plants.len(), r.design)
+        } else {
+            String::new()
+        };
+        let mut chart = ChartBuilder::on(area)
+            .caption(caption, (FONT, 26))
+            .margin(20)
+            .x_label_area_size(50)
+            .y_label_area_size(80)
+            .build_cartesian_2d(-0.5..n - 0.5, (lo..hi).log_scale())
+            .map_err(&e)?;
+        chart
+            .configure_mesh()
+            .x_desc(format!("case (floor, plant): {}", class_spans(r, &keys)))
+            .y_desc(what)
+            .axis_desc_style((FONT, 16))
+            .label_style((FONT, 16))
+            .x_labels(0)
+            .draw()
+            .map_err(&e)?;
+        for (level, grey) in [(1.0, 150u8), (1.1, 120), (2.0, 90)] {
+            let style = ShapeStyle::from(&RGBColor(grey, grey, grey)).stroke_width(1);
+            chart.draw_series(DashedLineSeries::new([(-0.5, level), (n - 0.5, level)], 6, 6, style)).map_err(&e)?;
+        }
+        for &m in &modes {
+            let colour = mode_colour(m.as_str());
+            let pts = r.cases.iter().filter(|c| c.mode == m).filter_map(|c| {
+                let y = worst(pick(c), c);
+                (y.is_finite() && y > 0.0).then(|| (x_of(c), y, c.inside_limits))
+            });
+            chart
+                .draw_series(pts.map(|(x, y, inside)| {
+                    let style = if inside { colour.filled() } else { colour.stroke_width(2) };
+                    Circle::new((x, y), 5, style)
+                }))
+                .map_err(&e)?;
+        }
+    }
+    let mut legend: Vec<LegendEntry> = modes
+        .iter()
+        .map(|m| (m.as_str().to_string(), ShapeStyle::from(&mode_colour(m.as_str())).stroke_width(8), false))
+        .collect();
+    legend.push(("hollow: outside the coil's".into(), ShapeStyle::from(&WHITE), false));
+    legend.push(("authority".into(), ShapeStyle::from(&WHITE), false));
+    legend.push(("lines: 1, 1.1, 2".into(), ShapeStyle::from(&RGBColor(120, 120, 120)), true));
+    side_legend(&strip, path, &legend, 18, 60)?;
+    root.present().map_err(&e)?;
+    Ok(())
+}
+
+/// "slope 0-3, tones 4-7, ...": the case numbers of each floor class.
+fn class_spans(r: &crate::family::FamilyReport, keys: &[(usize, usize)]) -> String {
+    let mut out: Vec<String> = Vec::new();
+    let mut start = 0;
+    for (i, k) in keys.iter().enumerate() {
+        let class = r.floors[k.0].class.as_str();
+        let next = keys.get(i + 1).map(|n| r.floors[n.0].class.as_str());
+        if next != Some(class) {
+            out.push(format!("{class} {start}-{i}"));
+            start = i + 1;
+        }
+    }
+    out.join(", ")
 }
 
 #[cfg(test)]

@@ -318,12 +318,16 @@ impl Setup {
     /// A fresh plant of the configured model driven by a base-acceleration `source` built for
     /// [`Setup::node_rate_hz`] (`[evaluate] substeps` nodes per period).
     pub fn driven_plant<S: AccelSource>(&self, variant: PlantVariant, source: S) -> Result<DrivenPlant<S>, Error> {
-        let p = self.scenario.plant.params_for(variant);
+        self.driven_plant_on(&self.scenario.plant.params_for(variant), source)
+    }
+
+    /// [`Setup::driven_plant`] with the parameters `p` (a drawn plant of `[uncertainty]`).
+    pub fn driven_plant_on<S: AccelSource>(&self, p: &PlantParams, source: S) -> Result<DrivenPlant<S>, Error> {
         let (fs, n) = (self.fs_hz, self.scenario.evaluate.substeps);
         match self.scenario.plant.model {
-            PlantModel::Linear => DrivenPlant::linear(&p, fs, n, source),
-            PlantModel::Nonlinear => DrivenPlant::nonlinear(&p, fs, n, source),
-            PlantModel::Rig => DrivenPlant::rig(&p, &self.scenario.plant.base, fs, n, source),
+            PlantModel::Linear => DrivenPlant::linear(p, fs, n, source),
+            PlantModel::Nonlinear => DrivenPlant::nonlinear(p, fs, n, source),
+            PlantModel::Rig => DrivenPlant::rig(p, &self.scenario.plant.base, fs, n, source),
         }
         .map_err(Error::param("plant."))
     }
@@ -347,8 +351,20 @@ impl Setup {
         source: S,
         sensors: SensorConfig,
     ) -> Result<ClosedLoop<DrivenPlant<S>, AnyController>, Error> {
-        let rig = SilRig::new(self.driven_plant(variant, source)?, sensors).map_err(Error::param("sensors."))?;
-        Ok(ClosedLoop::new(rig, self.controller_on(mode, &self.scenario.plant.params_for(variant))?))
+        self.driven_loop_on(mode, &self.scenario.plant.params_for(variant), source, sensors)
+    }
+
+    /// [`Setup::driven_loop`] on a plant of parameters `truth`, its controller designed on the
+    /// `[design]` model ([`Setup::controller_on`]).
+    pub fn driven_loop_on<S: AccelSource>(
+        &self,
+        mode: Mode,
+        truth: &PlantParams,
+        source: S,
+        sensors: SensorConfig,
+    ) -> Result<ClosedLoop<DrivenPlant<S>, AnyController>, Error> {
+        let rig = SilRig::new(self.driven_plant_on(truth, source)?, sensors).map_err(Error::param("sensors."))?;
+        Ok(ClosedLoop::new(rig, self.controller_on(mode, truth)?))
     }
 
     /// A line for every (controller, plant variant) whose linear loop is unstable at the
