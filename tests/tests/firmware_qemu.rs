@@ -9,9 +9,9 @@
 //! function behind `havis digest`. The scenario (hybrid controller, linear for 1 s) is built
 //! in one place, `havis_firmware::digest`. The bench image `havis-qemu-bench` runs every
 //! other controller (uncontrolled, linear, skyhook, feedforward, fxlms) in the same rig; each of its
-//! `<label> digest:` lines must equal `havis_firmware::digest::run_mode` on the host. The mean
-//! instructions per step of the reference steps are held to their budgets (`M4F_BUDGETS`). Skips loudly only when `qemu-system-arm` is
-//! absent.
+//! `<label> digest:` lines must equal `havis_firmware::digest::run_mode` on the host. The worst
+//! step of every mode's run is held to its instruction budget (`m4f_budget`). Skips loudly
+//! only when `qemu-system-arm` is absent.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -119,46 +119,10 @@ fn qemu_image_digest_matches_host() {
     assert!(all.lines().any(|l| l.starts_with("budget: ")), "a budget line");
 }
 
-/// M4F instruction budgets of the adapting phase (1-3 s) of the bench image, mean per
-/// control step (QEMU `-icount shift=5`, SysTick x 5/4): the reference step of the paper's
-/// hybrid (`hybrid-70x16`, the target of 6 000 the M4F kernels were written for) and the default `hybrid` (2 500: its
-/// fixed law, path replica and four-weight NLMS; about three times what it measured when the
-/// budget was set, so code placement alone cannot trip it, a regression of its arithmetic can).
-const M4F_BUDGETS: [(&str, u64); 2] = [("hybrid-70x16", 6_000), ("hybrid", 2_500)];
-
-/// The mean of `<label> instructions/step 1-3 s, hybrid: mean N max M over S steps`.
-fn adapting_mean(all: &str, label: &str) -> u64 {
-    let prefix = format!("{label} instructions/step 1-3 s, hybrid: mean ");
-    let line = all.lines().find(|l| l.starts_with(&prefix)).unwrap_or_else(|| panic!("a `{prefix}` line"));
-    let rest = &line[prefix.len()..];
-    let word = rest.split_whitespace().next().unwrap_or_default();
-    word.parse().unwrap_or_else(|e| panic!("`{line}`: mean `{word}` is not a count: {e}"))
-}
-
-#[test]
-fn qemu_bench_reference_steps_within_instruction_budget() {
-    let Some(all) = run_image("havis-qemu-bench", "qemu_bench_reference_steps_within_instruction_budget") else {
-        return;
-    };
-    for (label, budget) in M4F_BUDGETS {
-        let mean = adapting_mean(&all, label);
-        println!("{label}: {mean} instructions/step (budget {budget})");
-        assert!(
-            mean <= budget,
-            "{label}: {mean} instructions per control step on the M4F exceeds the budget of {budget}"
-        );
-    }
-}
-
-/// Every controller of the bench image, by its label there, against the host's
-/// `run_mode` (which builds the controller through the mode dispatch, the bench through the
-/// concrete type: the same arithmetic either way).
-#[test]
-fn qemu_bench_digests_match_host_for_every_mode() {
-    let Some(all) = run_image("havis-qemu-bench", "qemu_bench_digests_match_host_for_every_mode") else { return };
-    // Every mode, through an exhaustive match: a new mode without its bench label does not
-    // compile here.
-    let label = |mode: Mode| match mode {
+/// The label of each mode's controller in the bench image, through an exhaustive match: a
+/// new mode without its bench label (and so without its budget) does not compile here.
+fn bench_label(mode: Mode) -> &'static str {
+    match mode {
         Mode::Uncontrolled => "uncontrolled",
         Mode::Linear => "linear",
         Mode::HybridPaper => "hybrid-70x16",
@@ -167,8 +131,74 @@ fn qemu_bench_digests_match_host_for_every_mode() {
         Mode::Fxlms => "fxlms-64",
         Mode::Hybrid => "hybrid",
         Mode::HybridFixed => "hybrid-fixed",
+    }
+}
+
+/// M4F instruction budget of one control step of each mode (QEMU `-icount shift=5`, SysTick x
+/// 5/4), held by the **worst** step: a 2 kHz loop must meet its deadline every period, so a
+/// periodic spike counts as much as a slow mean.
+/// - 2 500 for the default `hybrid` (its fixed law, the estimator's filters and sums every
+///   period, one stage of a window's solve at most in any period) and for every mode that
+///   costs less (the loop alone, the linear laws, the fixed law): the M4F budget of the
+///   default controller (issue 22). The default `hybrid` measured a worst step of about 1 600
+///   when the budget became a maximum, so code placement alone cannot trip it, a regression of
+///   its arithmetic or a periodic step that piles work into one period can.
+/// - 6 000 for the paper's reference step (`hybrid-70x16`, the target the M4F kernels were
+///   written for; about 5 050 every adapting step).
+/// - 10 000 for `fxlms-64` (64-tap FIR, the normalisation's energies and the update every
+///   period; about 4 700 at worst): the budget of every mode, two thirds of the 15 625
+///   instructions of the 500 us deadline at 32 ns.
+fn m4f_budget(mode: Mode) -> u64 {
+    match mode {
+        Mode::HybridPaper => 6_000,
+        Mode::Fxlms => 10_000,
+        Mode::Uncontrolled | Mode::Linear | Mode::Skyhook | Mode::Feedforward | Mode::Hybrid | Mode::HybridFixed => {
+            2_500
+        }
+    }
+}
+
+/// `(mean, max)` of `<label> instructions/step: mean N max M (deadline ...)`: every step of
+/// the run, from the first (nothing is left out as start-up: the linear-only second, the
+/// switch to the adaptive law and every later step are all periods the loop must meet).
+fn whole_run_counts(all: &str, label: &str) -> (u64, u64) {
+    let prefix = format!("{label} instructions/step: mean ");
+    let line = all.lines().find(|l| l.starts_with(&prefix)).unwrap_or_else(|| panic!("a `{prefix}` line"));
+    let words: Vec<&str> = line[prefix.len()..].split_whitespace().collect();
+    let count = |w: Option<&&str>, what: &str| -> u64 {
+        let w = w.copied().unwrap_or_default();
+        w.parse().unwrap_or_else(|e| panic!("`{line}`: {what} `{w}` is not a count: {e}"))
     };
-    for (label, mode) in Mode::ALL.map(|m| (label(m), m)) {
+    assert_eq!(words.get(1), Some(&"max"), "`{line}`: `mean N max M`");
+    (count(words.first(), "mean"), count(words.get(2), "max"))
+}
+
+#[test]
+fn qemu_bench_every_step_of_every_mode_within_instruction_budget() {
+    let Some(all) = run_image("havis-qemu-bench", "qemu_bench_every_step_of_every_mode_within_instruction_budget")
+    else {
+        return;
+    };
+    let mut over = Vec::new();
+    for mode in Mode::ALL {
+        let (label, budget) = (bench_label(mode), m4f_budget(mode));
+        let (mean, max) = whole_run_counts(&all, label);
+        println!("{label}: mean {mean} max {max} instructions/step (budget {budget})");
+        assert!(mean <= max, "{label}: mean {mean} above max {max}: the bench's line is misread");
+        if max > budget {
+            over.push(format!("{label}: worst step {max} (mean {mean}) instructions > budget {budget}"));
+        }
+    }
+    assert!(over.is_empty(), "control steps on the M4F over their budget:\n{}", over.join("\n"));
+}
+
+/// Every controller of the bench image, by its label there, against the host's
+/// `run_mode` (which builds the controller through the mode dispatch, the bench through the
+/// concrete type: the same arithmetic either way).
+#[test]
+fn qemu_bench_digests_match_host_for_every_mode() {
+    let Some(all) = run_image("havis-qemu-bench", "qemu_bench_digests_match_host_for_every_mode") else { return };
+    for (label, mode) in Mode::ALL.map(|m| (bench_label(m), m)) {
         let prefix = format!("{label} digest: ");
         let img = all.lines().find(|l| l.starts_with(&prefix)).unwrap_or_else(|| panic!("a {prefix} line"));
         let host = DigestLine(run_mode(mode, NoTicks, u32::MAX).digest).to_string();

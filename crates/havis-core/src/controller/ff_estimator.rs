@@ -38,17 +38,22 @@
 //!   above [`SPLIT_HZ`]); each band accumulates its own `R = sum phi phi^T`, `p = sum phi e` in
 //!   blocks of [`BLOCK`] samples (an `f32` sum never runs over more than 64 terms before it is
 //!   folded into the window's), the windows into exponentially forgotten totals
-//!   (`memory_s`); at the end of every window the bands' totals are added, each divided by its
+//!   (`memory_s`); after every window the bands' totals are added, each divided by its
 //!   trace (so a floor whose power falls as f^-2 does not leave the upper bands to the lowest
 //!   one's errors), and `(R + rho I) delta = p` is solved by `LDL^T`,
 //!   `rho = regularisation * trace(R) / 5` (a direction the floor does not excite, such as the
 //!   third under a pure tone, stays at the model's value). The estimate is bounded by
 //!   `max_deviation`.
+//! - **The solve in stages**: that work is spread over the [`SOLVE_STAGES`] periods after the
+//!   window's last one, one band's fold a period, then the solve, while the next window
+//!   sums its first block (the window's sums are next written a block later). A period
+//!   carries at most one stage, so the worst period costs little more than a block's end.
 //!
-//! Cost: about 40 first-order sections and 60 multiply-accumulates a period, a 5x5 solve per
-//! window (the QEMU bench prints the mean and the worst step); no allocation, no panic; a
-//! non-finite value restarts the estimate (the caller counts the fault). Units: volts for the
-//! signals and the residual, `delta` dimensionless.
+//! Cost: about 40 first-order sections and 60 multiply-accumulates a period, a block's fold
+//! into the window's sums every 64 periods, one stage of the solve in the four periods after
+//! every window (the QEMU bench prints the mean and the worst step); no allocation, no panic;
+//! a non-finite value restarts the estimate (the caller counts the fault). Units: volts for
+//! the signals and the residual, `delta` dimensionless.
 
 use crate::conditioning::Section;
 use crate::params::{in_range, ParamError};
@@ -69,6 +74,22 @@ pub const SPLIT_HZ: [f64; 2] = [4.0, 16.0];
 /// Samples per block of the `f32` sums: 64 terms add at most `64 u` of relative error before
 /// they are folded into the window's sums.
 pub const BLOCK: u32 = 64;
+
+/// Periods over which a finished window's solve is spread, counted from the period after the
+/// window's last sample: one per band (its window folded into its total, the total divided by
+/// its trace into the combined equations), then the `LDL^T` solve. All of it is about 2 000
+/// instructions on the M4F (QEMU bench), twice the default hybrid's mean period of about
+/// 1 000: in one period it would take that period over the 2 500 budget; one stage a period
+/// adds at most one band's fold or the solve to a period's cost. The estimate moves
+/// `SOLVE_STAGES` periods (2 ms at 2 kHz) after the window's end, nothing against a 30 s
+/// memory.
+pub const SOLVE_STAGES: u32 = BANDS as u32 + 1;
+
+// The stages read a finished window's sums while the next window accumulates its first
+// block: the next fold into those sums comes `min(BLOCK, window_samples) >= BLOCK` periods
+// after the window's end (`validate` requires a window of at least one block), so the stages
+// must end before it.
+const _: () = assert!(SOLVE_STAGES < BLOCK);
 
 /// The first-order effect of the held voltage's images on the sampled payload, as a
 /// correction of the voltage: `[c0, cd, ci]` with `v_eff = (1 - c0) v - cd v' - ci int v`.
@@ -364,6 +385,11 @@ pub struct FeedforwardEstimator {
     total: [Normal; BANDS],
     in_block: u32,
     in_window: u32,
+    /// The finished window's solve, spread over the periods after its end: 0 idle,
+    /// `1..=BANDS` folds band `stage - 1` into its total, `BANDS + 1` solves.
+    stage: u8,
+    /// The bands' totals, each divided by its trace, summed as the stages fold them.
+    combined: Normal,
     windows: u32,
     deviation: [f32; GAINS],
 }
@@ -392,6 +418,8 @@ impl FeedforwardEstimator {
             total: [Normal::default(); BANDS],
             in_block: 0,
             in_window: 0,
+            stage: 0,
+            combined: Normal::default(),
             windows: 0,
             deviation: [0.0; GAINS],
         })
@@ -419,6 +447,8 @@ impl FeedforwardEstimator {
     /// restarted: filters, sums and estimate).
     #[inline]
     pub fn step(&mut self, acc_base_mps2: f32, acc_mass_mps2: f32, command_v: f32, accumulate: bool) -> bool {
+        // A finished window's solve goes on whether or not this period is summed.
+        self.advance_solve();
         let p = &self.params;
         let s = &mut self.states;
         let [u1, u2, u3] = s.commands;
@@ -496,24 +526,45 @@ impl FeedforwardEstimator {
             self.in_block = 0;
         }
         if self.in_window >= self.params.window_samples {
-            let keep = self.params.forget;
-            let mut combined = Normal::default();
-            for (t, w) in self.total.iter_mut().zip(&mut self.window) {
-                t.fold(w, keep);
-                *w = Normal::default();
-                let trace: f32 = (0..PARAMETERS).map(|i| t.r[i][i]).sum();
-                if trace > 0.0 && trace.is_finite() {
-                    combined.add_scaled(t, 1.0 / trace);
-                }
-            }
+            // The window is complete: its solve runs over the next periods (`advance_solve`).
             self.in_window = 0;
-            self.windows = self.windows.saturating_add(1);
-            if let Some(d) = combined.solve(self.params.regularisation) {
-                let m = self.params.max_deviation;
-                self.deviation = core::array::from_fn(|j| d[j].clamp(-m, m));
-            }
+            self.stage = 1;
         }
         true
+    }
+
+    /// One stage of the finished window's solve, if one is pending: stage `b + 1` folds band
+    /// `b`'s window into its forgotten total and adds that total, divided by its trace, to the
+    /// combined equations; stage `BANDS + 1` solves them and bounds the estimate. One stage a
+    /// period, so that no period carries more than one band's fold or the solve (see
+    /// [`SOLVE_STAGES`]).
+    #[inline]
+    fn advance_solve(&mut self) {
+        let stage = self.stage as usize;
+        if stage == 0 {
+            return;
+        }
+        if stage <= BANDS {
+            let b = stage - 1;
+            if b == 0 {
+                self.combined = Normal::default();
+            }
+            let t = &mut self.total[b];
+            t.fold(&self.window[b], self.params.forget);
+            self.window[b] = Normal::default();
+            let trace: f32 = (0..PARAMETERS).map(|i| t.r[i][i]).sum();
+            if trace > 0.0 && trace.is_finite() {
+                self.combined.add_scaled(t, 1.0 / trace);
+            }
+            self.stage += 1;
+            return;
+        }
+        self.stage = 0;
+        self.windows = self.windows.saturating_add(1);
+        if let Some(d) = self.combined.solve(self.params.regularisation) {
+            let m = self.params.max_deviation;
+            self.deviation = core::array::from_fn(|j| d[j].clamp(-m, m));
+        }
     }
 
     /// Forget the sums from before now (the filters keep running): after a fault elsewhere.
@@ -522,6 +573,7 @@ impl FeedforwardEstimator {
         self.window = [Normal::default(); BANDS];
         self.in_block = 0;
         self.in_window = 0;
+        self.stage = 0;
     }
 
     /// Back to rest: filters, sums, estimate.
@@ -555,6 +607,101 @@ mod tests {
             assert_eq!(cfg.validate(2000.0).unwrap_err().field, field, "{cfg:?}");
         }
         assert!(d.validate(2000.0).is_ok());
+    }
+
+    /// The window's solve as it was done in the window's last period: every band folded and
+    /// added, then solved, on a copy of the estimator taken right after that period.
+    fn solve_at_once(e: &FeedforwardEstimator) -> [f32; GAINS] {
+        let mut c = *e;
+        let mut combined = Normal::default();
+        for b in 0..BANDS {
+            c.total[b].fold(&c.window[b], c.params.forget);
+            let trace: f32 = (0..PARAMETERS).map(|i| c.total[b].r[i][i]).sum();
+            if trace > 0.0 && trace.is_finite() {
+                combined.add_scaled(&c.total[b], 1.0 / trace);
+            }
+        }
+        let m = c.params.max_deviation;
+        combined.solve(c.params.regularisation).map_or(c.deviation, |d| core::array::from_fn(|j| d[j].clamp(-m, m)))
+    }
+
+    #[test]
+    fn a_windows_solve_spread_over_its_stages_gives_the_at_once_estimate() {
+        // The reference plant's model: its base gains and payload terms, seeded white
+        // accelerations and a command partly made of them (so the regression has something to
+        // fit) and partly independent (so the estimate moves off zero).
+        let p = crate::params::PlantParams::REFERENCE;
+        let fs = 2000.0;
+        let params = EstimatorConfig::DEFAULT.validate(fs).unwrap();
+        let (l, r, ke, m) = (p.inductance_h, p.resistance_ohm, p.force_constant_n_per_a, p.mass_kg);
+        let mut e = FeedforwardEstimator::new(
+            params,
+            [0.150, 95.53, 10_284.0],
+            [l * m / ke, r * m / ke],
+            alias_correction(&p, fs),
+        )
+        .unwrap();
+        let mut rng = crate::rng::SplitMix64::new(22);
+        let mut period = |e: &mut FeedforwardEstimator| {
+            let a0 = 0.01 * rng.normal() as f32;
+            let a1 = 0.001 * rng.normal() as f32;
+            assert!(e.step(a0, a1, 0.15 * (a1 - a0) + 0.01 * rng.normal() as f32, true));
+        };
+        let window = params.window_samples;
+        // The first window's last period: nothing solved yet.
+        for _ in 0..window {
+            period(&mut e);
+        }
+        assert_eq!((e.stage, e.windows(), *e.deviation()), (1, 0, [0.0; GAINS]), "the window's end, not solved");
+        let want = solve_at_once(&e);
+        assert!(want.iter().all(|d| d.is_finite()) && want != [0.0; GAINS], "a real estimate: {want:?}");
+        // The next periods sum the next window while the stages read this one's sums.
+        for stage in 1..SOLVE_STAGES {
+            period(&mut e);
+            assert_eq!((e.windows(), *e.deviation()), (0, [0.0; GAINS]), "stage {stage} of {SOLVE_STAGES}: not solved");
+        }
+        period(&mut e);
+        assert_eq!(e.windows(), 1, "solved {SOLVE_STAGES} periods after the window's end");
+        // The same operations in the same order: equal to the bit.
+        assert_eq!(e.deviation().map(f32::to_bits), want.map(f32::to_bits));
+        // Over many windows, every window ends `window` periods after the previous one and is
+        // solved `SOLVE_STAGES` periods later, and the next window's sums have not moved the
+        // pending one's. `t`: periods since the first window's end.
+        let (mut t, mut last_end) = (SOLVE_STAGES, 0);
+        while e.windows() < 17 {
+            period(&mut e);
+            t += 1;
+            if e.stage == 1 {
+                assert_eq!(t - last_end, window, "period {t}: a window every {window} periods");
+                last_end = t;
+                let (n, want) = (e.windows(), solve_at_once(&e));
+                for _ in 0..SOLVE_STAGES {
+                    assert_eq!(e.windows(), n, "period {t}: solved early");
+                    period(&mut e);
+                    t += 1;
+                }
+                assert_eq!(e.windows(), n + 1, "period {t}: solved {SOLVE_STAGES} periods after the end");
+                assert_eq!(e.deviation().map(f32::to_bits), want.map(f32::to_bits), "window {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn clearing_the_sums_drops_a_pending_solve() {
+        let p = crate::params::PlantParams::REFERENCE;
+        let params = EstimatorConfig::DEFAULT.validate(2000.0).unwrap();
+        let mut e =
+            FeedforwardEstimator::new(params, [0.150, 95.53, 10_284.0], [1e-3, 1e-2], alias_correction(&p, 2000.0))
+                .unwrap();
+        let mut rng = crate::rng::SplitMix64::new(5);
+        while e.stage != 1 {
+            assert!(e.step(0.01 * rng.normal() as f32, 0.0, 0.1 * rng.normal() as f32, true));
+        }
+        e.clear_sums();
+        for _ in 0..2 * SOLVE_STAGES {
+            assert!(e.step(0.0, 0.0, 0.0, false));
+        }
+        assert_eq!((e.windows(), *e.deviation()), (0, [0.0; GAINS]), "the cleared window is not solved");
     }
 
     #[test]
