@@ -27,6 +27,7 @@ BENCH_LABELS = [
     ("hybrid-70x16", "hybrid-paper (70x16, the reference step)"),
     ("hybrid-140x32", "hybrid-paper at 140x32"),
     ("hybrid", "hybrid (default)"),
+    ("hybrid-fixed", "hybrid-fixed"),
 ]
 """The bench image's labels (firmware/src/bin/havis-qemu-bench.rs) and their names here."""
 
@@ -123,11 +124,12 @@ def bench_section(work):
     for label, name in BENCH_LABELS:
         m = re.search(rf"^{re.escape(label)} instructions/step 0-1 s, linear only: mean (\d+)", text, re.M)
         a = re.search(rf"^{re.escape(label)} instructions/step 1-3 s, hybrid: mean (\d+) max (\d+)", text, re.M)
+        w = re.search(rf"^{re.escape(label)} instructions/step: mean \d+ max (\d+)", text, re.M)
         dg = re.search(rf"^{re.escape(label)} digest: ([0-9a-f]+)", text, re.M)
         if not a:
             continue
         rows.append(
-            f"| {name} | {m.group(1) if m else '-'} | {a.group(1)} | {a.group(2)} | "
+            f"| {name} | {m.group(1) if m else '-'} | {a.group(1)} | {w.group(1) if w else '-'} | "
             f"`{dg.group(1) if dg else '-'}` |"
         )
     if not rows:
@@ -137,12 +139,14 @@ def bench_section(work):
         "## Cortex-M4F (`havis-qemu-bench` in QEMU)",
         "",
         "Instructions per control step (QEMU `mps2-an386`, `-icount shift=5`, SysTick x 5/4): mean",
-        "over the first second (before the adaptive modes start) and over 1-3 s, the maximum of",
-        "1-3 s; the mode's digest (checked against the host by",
-        "`tests/tests/firmware_qemu.rs`, which also holds the reference steps to their budgets).",
+        "over the first second (before the adaptive modes start) and over 1-3 s, the worst step of",
+        "the whole run (0-3 s, every step from the first); the mode's digest (checked against the",
+        "host by `tests/tests/firmware_qemu.rs`, which also holds every mode's worst step to its",
+        "budget: 2 500, `hybrid-paper` 6 000, `fxlms` 10 000; the 140x32 network is a size, not a",
+        "mode, and has none).",
         "Cycle estimates: `python3 scripts/m4_cycles.py`.",
         "",
-        "| controller | 0-1 s mean | 1-3 s mean | 1-3 s max | digest |",
+        "| controller | 0-1 s mean | 1-3 s mean | max, any step | digest |",
         "|---|---|---|---|---|",
         *rows,
         "",

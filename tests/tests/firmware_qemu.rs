@@ -8,8 +8,7 @@
 //! `digest:` line with `havis_firmware::digest::run_reference` run here on the host -- the
 //! function behind `havis digest`. The scenario (hybrid controller, linear for 1 s) is built
 //! in one place, `havis_firmware::digest`. The bench image `havis-qemu-bench` runs every
-//! other controller (uncontrolled, linear, skyhook, feedforward, fxlms) in the same rig; each of its
-//! `<label> digest:` lines must equal `havis_firmware::digest::run_mode` on the host. The worst
+//! mode's controller in the same rig; each of its `<label> digest:` lines must equal `havis_firmware::digest::run_mode` on the host. The worst
 //! step of every mode's run is held to its instruction budget (`m4f_budget`). Skips loudly
 //! only when `qemu-system-arm` is absent.
 

@@ -11,7 +11,10 @@
 //! - `skyhook`, `feedforward`: their gain sets in the linear loop (the cost of `linear`);
 //! - `fxlms-64`: the reference filtered-x LMS (`FxlmsController<128>`, 64 taps; phase
 //!   `0-1 s` is its mass feedback with the reference and the secondary-path replica running,
-//!   `1-3 s` adds the FIR and its update).
+//!   `1-3 s` adds the FIR and its update);
+//! - `hybrid`, `hybrid-fixed`: the default hybrid (`ResidualHybrid`: its estimator's filters
+//!   run from the start, its sums and solves once the adaptation starts, one stage of a
+//!   window's solve in each of the four steps after the window) and its fixed law alone.
 //!
 //! Then a breakdown of the reference network alone (`Mlp<70, 16>`, seeded, the hybrid's
 //! default update blocks, inputs uniform in `[-1, 1)`, 64 forward/update pairs after 64 warm-up
