@@ -35,15 +35,16 @@ use havis_sim::setup::Setup;
 const FIXED_BOUND: f64 = 1.1 * 1.08;
 /// Bound on the ratio to the oracle on a mismatched plant (the goal).
 const ORACLE_BOUND: f64 = 2.0;
-/// Known short: on floors with a strong machinery tone, on plants whose coil differs from the
-/// model, the hybrid misses the goal in the tone's band (measured: 2.6x and 5.1x the oracle at
-/// 3-10 Hz with a 7.6 Hz tone of 0.6x the broadband rms, on population draws 0 and 1; on the
-/// drifted plant, whose coil is the model's, <= 1.2x; other floor classes <= 1.6x on every
-/// plant). Not yet fixed; the suspicion is the images' gain and lead corrections, computed with
-/// the model's coil values while only their integral term is estimated: a tone concentrates
-/// the least-squares weight on one frequency, and the law's error elsewhere in the band is left
-/// to the weak broadband part. On tone floors the hybrid is held to the hard criteria (its
-/// fixed law, the feedforward) and every miss of the goal is printed.
+/// Known short: on floors with a strong machinery tone, on plants whose coil resistance or
+/// inductance differs from the model's, the hybrid misses the goal in the tone's band
+/// (measured: 2.6-6.7x the oracle at 3-10 Hz with a 7.6 Hz tone of 0.6x the broadband rms, on
+/// most of the 20 drawn plants; the same floors on plants that differ only in mass, stiffness,
+/// damping or force constant, and the drifted plant: <= 1.7x; slope floors on plants that
+/// differ only in R and L: <= 1.2x). The shortfall halves with a 120 s estimator memory
+/// (4.6x -> 2.7x on the worst plant) and does not move with the regularisation or the band's
+/// top: an estimation error along directions a dominant tone leaves weakly excited, not yet
+/// removed. On tone floors the hybrid is held to the hard criteria (its fixed law, the
+/// feedforward) and every miss of the goal is printed.
 fn oracle_goal_holds(class: FloorClass) -> bool {
     class != FloorClass::Tones
 }
