@@ -342,3 +342,60 @@ fn random_coil_excitation_uses_the_kernel() {
         assert!((r.value - v).abs() < 4.0 * r.std, "{name}: {} vs {v} +/- {}", r.value, r.std);
     }
 }
+
+/// From records to a design: the drifted plant identified from a 45 s open-loop record (mass
+/// and resistance given), its `identify.toml` taken as `[design] model = FILE`, and
+/// `hybrid-fixed` designed on it run on the drifted plant under a drawn floor: within 1.25x of
+/// the oracle (`hybrid-fixed` designed on the true plant) in every band, where the nominal
+/// design is tens of times above it. 1.25: the fitted stiffness and damping are good to about
+/// 0.1-0.5 % (their 95 % intervals here), and the fixed law's error on the drifted plant grows
+/// about linearly with the model's error (15 % stiffness, 30 % damping give 30-300x); measured
+/// 0.97-1.03x on four floors.
+#[test]
+fn a_design_on_the_identified_model_is_near_the_oracle() {
+    use havis_sim::config::{DesignModel, SensorPreset};
+    use havis_sim::evaluate::{evaluate, EvalOptions};
+    use havis_sim::family::floors::{draw, synthesise, FloorClass};
+    use havis_sim::identify::write_outputs;
+    use havis_sim::record::RecordView;
+    use havis_sim::source::RecordInput;
+    use std::sync::atomic::{AtomicBool, AtomicU64};
+
+    let s = scenario(PlantModel::Linear, 3);
+    let setup = Setup::new(&s).unwrap();
+    let drifted = s.plant.params_for(PlantVariant::Drifted);
+    let o = PlanOptions::default();
+    let p = plan(&drifted, &setup.sensors, setup.fs_hz, &o).unwrap();
+    let mut ch = run(&setup, &p, Mode::Uncontrolled, PlantVariant::Drifted, Some(45.1)).unwrap();
+    ch.coil_a = None;
+    ch.excitation_v = None;
+    let known = Known { mass_kg: Some(drifted.mass_kg), resistance_ohm: Some(drifted.resistance_ohm), ..KNOWN };
+    let id = identify(&ch, "drifted.csv", &IdentifyOptions { known, ..Default::default() }, &s.plant.params()).unwrap();
+    report(&id, &drifted);
+    let dir = std::env::temp_dir().join(format!("havis-identify-design-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    write_outputs(&dir, &id).unwrap();
+
+    let floor = synthesise(&draw(FloorClass::Slope, 0, 1, 11, [5e-3, 5e-3]), 2000.0, 90.0);
+    let run_on = |design: DesignModel| {
+        let mut e = s.clone();
+        e.design.model = design;
+        e.evaluate.modes = vec![Mode::HybridFixed];
+        e.evaluate.plants = vec![PlantVariant::Drifted];
+        e.evaluate.sensors = SensorPreset::Seismic;
+        e.evaluate.settle_s = 10.0;
+        let setup = Setup::new(&e).unwrap();
+        let (progress, stop) = (AtomicU64::new(0), AtomicBool::new(false));
+        let rec = RecordInput::Samples(RecordView { accel_mps2: &floor, rate_hz: 2000.0 });
+        evaluate(&setup, Some(rec), &EvalOptions { progress: &progress, stop: &stop, log: None }).unwrap()
+    };
+    let identified = run_on(DesignModel::File(dir.join("identify.toml").display().to_string()));
+    let nominal = run_on(DesignModel::Nominal);
+    let (to_oracle, nominal_to_oracle) = (&identified.curves[0].oracle_ratio, &nominal.curves[0].oracle_ratio);
+    println!("identified design / oracle {to_oracle:.3?}; nominal design / oracle {nominal_to_oracle:.3?}");
+    for (b, r) in to_oracle.iter().enumerate() {
+        assert!(*r <= 1.25 && *r >= 0.8, "band {b}: the identified design {r:.3}x the oracle");
+        assert!(nominal_to_oracle[b] > 5.0 * r, "band {b}: the nominal design only {:.3}x", nominal_to_oracle[b]);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
