@@ -168,12 +168,13 @@ fn on_the_drifted_plant_the_estimated_base_gains_approach_the_drifted_feedforwar
         let got = lp.controller.base_gains();
         let rel: Vec<f64> = got.iter().zip(&want).map(|(g, w)| (*g as f64 - w) / w).collect();
         println!("{variant:?}: estimated [Kab, Kvb, Kpb] {got:?}, closed form {want:?}, relative error {rel:?}");
-        // Measured: Kpb within 1e-4, Kvb within 6e-3 (drifted; 2e-4 nominal), Kab within
-        // 0.12 on the drifted plant under this flat floor (Kab matters above 30 Hz only, where
-        // the floor is weakest in displacement). The fixed law's error is the drift itself.
-        assert!(rel[2].abs() < 1e-3, "{variant:?} Kpb {rel:?}");
-        assert!(rel[1].abs() < 1e-2, "{variant:?} Kvb {rel:?}");
-        assert!(rel[0].abs() < 0.15, "{variant:?} Kab {rel:?}");
+        // Measured (the payload's two terms estimated apart): Kpb within 2e-5, Kvb within
+        // 5e-4, Kab within 8e-4 on both plants under this flat floor (with one payload term at
+        // the model's L / R: Kvb 6e-3 and Kab 0.12 on the drifted plant). Bounds at about 4x
+        // the measured (a run's scatter); the fixed law's error is the drift itself (15-30 %).
+        assert!(rel[2].abs() < 1e-4, "{variant:?} Kpb {rel:?}");
+        assert!(rel[1].abs() < 2e-3, "{variant:?} Kvb {rel:?}");
+        assert!(rel[0].abs() < 4e-3, "{variant:?} Kab {rel:?}");
         assert_eq!(lp.controller.faults(), 0);
     }
 }

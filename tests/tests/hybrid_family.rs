@@ -15,8 +15,7 @@
 //! the sensors can resolve (the family's limits, [`SATURATION_LIMIT`], [`COHERENCE_LIMIT`];
 //! a test also checks that most bands are counted, so the limits cannot hide a failure):
 //! per band, the hybrid at most 1.1x its fixed law and 1.1x the plain feedforward, times the
-//! estimates' scatter allowance below; within 2x of the oracle on every mismatched plant
-//! (tone floors: a known short case, [`oracle_goal_holds`]). The
+//! estimates' scatter allowance below; within 2x of the oracle on every mismatched plant. The
 //! allowance: a band's median of 90 s Welch estimates at the 1e-4 level moves by up to 8 %
 //! between two realisations of the same law (measured: the hybrid on the nominal plant
 //! against its fixed law, 0.77-1.12 over eight floors, where the estimator holds the model's
@@ -26,28 +25,13 @@ use std::sync::atomic::{AtomicBool, AtomicU64};
 
 use havis_core::controller::Mode;
 use havis_sim::config::{PlantModel, Scenario, SensorPreset};
-use havis_sim::family::{
-    run_family, FamilyOptions, FamilyReport, FamilyRun, FloorClass, COHERENCE_LIMIT, SATURATION_LIMIT,
-};
+use havis_sim::family::{run_family, FamilyOptions, FamilyReport, FamilyRun, COHERENCE_LIMIT, SATURATION_LIMIT};
 use havis_sim::setup::Setup;
 
 /// Bound on the ratio to the fixed law and to the feedforward: 1.1 times the scatter allowance.
 const FIXED_BOUND: f64 = 1.1 * 1.08;
 /// Bound on the ratio to the oracle on a mismatched plant (the goal).
 const ORACLE_BOUND: f64 = 2.0;
-/// Known short: on floors with a strong machinery tone, on plants whose coil resistance or
-/// inductance differs from the model's, the hybrid misses the goal in the tone's band
-/// (measured: 2.6-6.7x the oracle at 3-10 Hz with a 7.6 Hz tone of 0.6x the broadband rms, on
-/// most of the 20 drawn plants; the same floors on plants that differ only in mass, stiffness,
-/// damping or force constant, and the drifted plant: <= 1.7x; slope floors on plants that
-/// differ only in R and L: <= 1.2x). The shortfall halves with a 120 s estimator memory
-/// (4.6x -> 2.7x on the worst plant) and does not move with the regularisation or the band's
-/// top: an estimation error along directions a dominant tone leaves weakly excited, not yet
-/// removed. On tone floors the hybrid is held to the hard criteria (its fixed law, the
-/// feedforward) and every miss of the goal is printed.
-fn oracle_goal_holds(class: FloorClass) -> bool {
-    class != FloorClass::Tones
-}
 
 fn family(model: PlantModel, population: u64, seed: u64) -> FamilyReport {
     let mut s = Scenario::reference();
@@ -95,12 +79,7 @@ fn check(r: &FamilyReport, what: &str) -> (usize, usize) {
             worst_fixed = worst_fixed.max(c.fixed_ratio[b]);
             worst_ff = worst_ff.max(c.feedforward_ratio[b]);
             if plant.params != nominal {
-                if oracle_goal_holds(floor.class) {
-                    assert!(c.oracle_ratio[b] <= ORACLE_BOUND, "{at}: hybrid {:.3}x the oracle", c.oracle_ratio[b]);
-                }
-                if c.oracle_ratio[b] > ORACLE_BOUND {
-                    println!("  SHORT of the goal: {at}: hybrid {:.3}x the oracle", c.oracle_ratio[b]);
-                }
+                assert!(c.oracle_ratio[b] <= ORACLE_BOUND, "{at}: hybrid {:.3}x the oracle", c.oracle_ratio[b]);
                 worst_oracle = worst_oracle.max(c.oracle_ratio[b]);
             }
         }

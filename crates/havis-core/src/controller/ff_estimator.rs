@@ -30,10 +30,12 @@
 //!   first order, a gain, a lead and an integral of the voltage to its effect
 //!   ([`alias_correction`]); the gain and the lead are applied with the model's values, the
 //!   integral (dominant at the lowest frequencies) is a regressor of its own.
-//! - **Least squares**: five regressors, volts: `K_j,model F_j r` for the three gains, the
-//!   images' integral, and the payload's own terms `m1 j1 + m2 a1` (the mass, a nuisance
-//!   parameter: small once the payload is isolated); the residual `e` is the filtered voltage
-//!   less all five at the model's values, so the solution is the relative deviations. Every
+//! - **Least squares**: six regressors, volts: `K_j,model F_j r` for the three gains, the
+//!   images' integral, and the payload's own terms `m1 j1` and `m2 a1` (nuisance parameters,
+//!   each its own: one term with the model's `L / R` biased the gains on a plant whose coil
+//!   differs, in proportion to the payload's motion, which is large while the law is still
+//!   the model's, so the bias decayed only with the memory); the residual `e` is the filtered
+//!   voltage less all six at the model's values, so the solution is the relative deviations. Every
 //!   regressor and `e` are split into three bands by the same sections (below, between and
 //!   above [`SPLIT_HZ`]); each band accumulates its own `R = sum phi phi^T`, `p = sum phi e` in
 //!   blocks of [`BLOCK`] samples (an `f32` sum never runs over more than 64 terms before it is
@@ -41,7 +43,7 @@
 //!   (`memory_s`); after every window the bands' totals are added, each divided by its
 //!   trace (so a floor whose power falls as f^-2 does not leave the upper bands to the lowest
 //!   one's errors), and `(R + rho I) delta = p` is solved by `LDL^T`,
-//!   `rho = regularisation * trace(R) / 5` (a direction the floor does not excite, such as the
+//!   `rho = regularisation * trace(R) / 6` (a direction the floor does not excite, such as the
 //!   third under a pure tone, stays at the model's value). The estimate is bounded by
 //!   `max_deviation`.
 //! - **The solve in stages**: that work is spread over the [`SOLVE_STAGES`] periods after the
@@ -236,8 +238,10 @@ pub struct EstimatorParams {
 }
 
 /// Number of estimated parameters: the three gains, the images' integral coefficient and the
-/// payload's mass (its terms `m1 j1 + m2 a1`).
-pub const PARAMETERS: usize = GAINS + 2;
+/// payload's two terms `m1 j1`, `m2 a1`, each its own (a single mass term with the model's
+/// `m1 / m2 = L / R` biases the gains on a plant whose coil time constant differs, in
+/// proportion to the payload's motion: large while the law is still the model's).
+pub const PARAMETERS: usize = GAINS + 3;
 
 /// Symmetric normal equations (full storage, the upper triangle used) and their right-hand
 /// side, over [`PARAMETERS`] regressors.
@@ -488,9 +492,9 @@ impl FeedforwardEstimator {
         let m_lp = wl * p.low_pass.step(&mut s.mass_low[1], m_in);
         let m_f = high3(&mut s.mass_high, m_lp);
         let j_f = high3(&mut s.jerk_high, wl * p.low_pass_derivative.step(&mut s.mass_derivative, m_in));
-        let mass_f = self.payload[0] * j_f + self.payload[1] * m_f;
-        let e = v_f + v_int - mass_f - (phi[0] + phi[1] + phi[2]);
-        let phi = [phi[0], phi[1], phi[2], v_int, mass_f];
+        let (jerk_f, acc_f) = (self.payload[0] * j_f, self.payload[1] * m_f);
+        let e = v_f + v_int - jerk_f - acc_f - (phi[0] + phi[1] + phi[2]);
+        let phi = [phi[0], phi[1], phi[2], v_int, jerk_f, acc_f];
         if !(e.is_finite() && phi.iter().all(|x| x.is_finite())) {
             self.reset();
             return false;
@@ -709,14 +713,15 @@ mod tests {
         // R = A^T A for a well-conditioned A, p = R x: the solve gives x back.
         let mut n = Normal::default();
         let rows = [
-            [1.0, 0.2, -0.1, 0.05, 0.1],
-            [0.3, 1.5, 0.2, -0.3, 0.0],
-            [-0.2, 0.1, 0.8, 0.1, -0.2],
-            [0.5, -0.4, 0.3, 0.9, 0.3],
-            [0.1, 0.1, -0.6, 0.2, 1.1],
-            [0.2, -0.3, 0.1, 0.0, 0.4],
+            [1.0, 0.2, -0.1, 0.05, 0.1, 0.0],
+            [0.3, 1.5, 0.2, -0.3, 0.0, 0.2],
+            [-0.2, 0.1, 0.8, 0.1, -0.2, 0.1],
+            [0.5, -0.4, 0.3, 0.9, 0.3, -0.1],
+            [0.1, 0.1, -0.6, 0.2, 1.1, 0.3],
+            [0.2, -0.3, 0.1, 0.0, 0.4, 1.2],
+            [0.1, 0.4, -0.2, 0.3, 0.0, -0.5],
         ];
-        let x = [0.12f32, -0.05, 0.3, -0.2, 0.07];
+        let x = [0.12f32, -0.05, 0.3, -0.2, 0.07, 0.15];
         for row in rows {
             let e: f32 = row.iter().zip(&x).map(|(a, b)| a * b).sum();
             n.push(&row, e);
