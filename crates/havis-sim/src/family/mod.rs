@@ -25,9 +25,10 @@
 //!   its references (oracle, fixed law, feedforward) has the coil at its voltage limit in
 //!   more than [`SATURATION_LIMIT`] of the samples (the actuator's authority) or counted a
 //!   fault (a mode that clips where they do not fails on its own, and its ratios show it);
-//!   a band is **noise-limited**
-//!   when the oracle's median coherence there is below [`COHERENCE_LIMIT`] (the payload's
-//!   floor-driven motion is under the sensors' noise: its H1 is a noise estimate). Worst and
+//!   a band is **noise-limited** for a curve when both its and the oracle's median coherence
+//!   there are below [`COHERENCE_LIMIT`] (the payload's floor-driven motion is under the
+//!   sensors' noise in both: the two H1 are noise estimates; a curve the sensors resolve is
+//!   counted against an oracle they do not, whose H1 is unbiased if scattered). Worst and
 //!   median are over the cases inside the limits and the bands not noise-limited; both
 //!   counts are reported.
 //! - **Transport** ([`run_floor`], [`encode_rows`], [`decode_rows`], [`report`]): one floor's
@@ -63,9 +64,9 @@ pub const FAMILY_MODES: [Mode; 5] =
 /// law removes; below it the clipping's error is under the estimates' 8 % scatter).
 pub const SATURATION_LIMIT: f64 = 1e-3;
 
-/// A band where the oracle's median coherence is below this is noise-limited: H1's relative
-/// scatter per bin is `sqrt((1 - g) / (2 g n_avg))`, and at g = 0.5 the payload's motion
-/// driven by the floor is as large as what the sensors add.
+/// A band where both a curve's and the oracle's median coherence are below this is
+/// noise-limited: H1's relative scatter per bin is `sqrt((1 - g) / (2 g n_avg))`, and at
+/// g = 0.5 the payload's motion driven by the floor is as large as what the sensors add.
 pub const COHERENCE_LIMIT: f64 = 0.5;
 
 /// What a family runs.

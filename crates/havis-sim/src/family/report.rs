@@ -38,7 +38,7 @@ pub struct FamilyCase {
     pub fixed_ratio: Vec<f64>,
     /// Ratio to the plain feedforward per band.
     pub feedforward_ratio: Vec<f64>,
-    /// Bands where the oracle's coherence is under [`COHERENCE_LIMIT`].
+    /// Bands where both this curve's and the oracle's coherence are under [`COHERENCE_LIMIT`].
     pub noise_limited: Vec<bool>,
     /// rms coil voltage, V.
     pub coil_rms_v: f64,
@@ -182,8 +182,12 @@ pub fn report(
                 oracle_ratio: to(oracle),
                 fixed_ratio: to(fixed),
                 feedforward_ratio: to(ff),
+                // Neither this curve nor the oracle resolves the band: both H1 are noise.
                 noise_limited: oracle
-                    .map(|o| o.band_coherence.iter().map(|g| g.is_nan() || *g < COHERENCE_LIMIT).collect())
+                    .map(|o| {
+                        let low = |g: &f64| g.is_nan() || *g < COHERENCE_LIMIT;
+                        o.band_coherence.iter().zip(&r.band_coherence).map(|(a, b)| low(a) && low(b)).collect()
+                    })
                     .unwrap_or_default(),
                 coil_rms_v: r.coil_rms_v,
                 saturated_fraction: r.saturated_fraction,
@@ -327,7 +331,7 @@ fn criteria(setup: &Setup, cases: &[FamilyCase], floors: &[FloorSpec], ps: &[Fam
     let noisy: usize =
         hybrid().filter(|c| c.inside_limits).map(|c| c.noise_limited.iter().filter(|x| **x).count()).sum();
     out.push(format!(
-        "not counted: {outside} (floor, plant) cases outside the coil's authority or faulted (> {:.1} % of samples at the limit), {noisy} noise-limited bands (oracle coherence < {COHERENCE_LIMIT})",
+        "not counted: {outside} (floor, plant) cases outside the coil's authority or faulted (> {:.1} % of samples at the limit), {noisy} noise-limited bands (its and the oracle's coherence < {COHERENCE_LIMIT})",
         100.0 * SATURATION_LIMIT
     ));
     out
