@@ -111,9 +111,20 @@ def _simulate_bench(
     freq_steps: Sequence[tuple[float, float]] | None = None,
 ) -> tuple[dict[str, npt.NDArray[np.float64]], float]: ...
 
+class RatioSummary(TypedDict):
+    max: float
+    max_hz: float
+    band_ratio: npt.NDArray[np.float64]
+
 class SweepResult(TypedDict):
     freq_hz: npt.NDArray[np.float64]
     curves: dict[str, npt.NDArray[np.float64]]
+    oracle: dict[str, npt.NDArray[np.float64]]
+    oracle_ratio: dict[str, npt.NDArray[np.float64]]
+    oracle_summary: dict[str, RatioSummary]
+    fixed_ratio: dict[str, npt.NDArray[np.float64]]
+    fixed_summary: dict[str, RatioSummary]
+    ratio_bands_hz: list[list[float]]
     tuned_gains: dict[str, float] | None
     completed: bool
     points_done: int

@@ -10,7 +10,9 @@
 use crate::args::sim_err;
 use std::sync::atomic::AtomicBool;
 
+use havis_sim::evaluate::RATIO_BANDS_HZ;
 use havis_sim::mcap_log::LogWriter;
+use havis_sim::output::{RatioSummary, SweepCurve};
 use havis_sim::setup::Setup;
 use havis_sim::sweep::{run_sweep, SweepOptions, SweepOutcome};
 use numpy::PyArray1;
@@ -29,13 +31,21 @@ use crate::args;
 ///   form: override sweep.form: "continuous" (one run per mode and plant, the network
 ///     learning on from step to step; the paper's experiment) or "independent".
 ///   modes: override sweep.modes, a list of mode names ("uncontrolled", "linear",
-///     "skyhook", "feedforward", "fxlms", "hybrid-paper", "hybrid").
+///     "skyhook", "feedforward", "fxlms", "hybrid-paper", "hybrid", "hybrid-fixed").
 ///   plants: override sweep.plants, a list of "nominal", "drifted".
 ///
 /// Returns a dict: "freq_hz" (array, Hz), "curves" (dict "<mode>_<plant>" -> |X1/X0|
-/// array; NaN where a point was not reached), "tuned_gains" (dict by gain name, or None when
-/// the scenario gives fixed gains), "completed" (bool), "points_done", "points_total",
-/// "steps" (closed-loop steps simulated). Raises ValueError for a bad scenario or override.
+/// array; NaN where a point was not reached), "oracle" (dict "<plant>" -> the oracle's
+/// |X1/X0|: hybrid-fixed designed on that plant; empty with sweep.oracle = false or when
+/// the design model is the truth and hybrid-fixed was swept), "oracle_ratio" and
+/// "fixed_ratio" (dict "<mode>_<plant>" -> |T| over the oracle's, over hybrid-fixed's on the
+/// design model, per frequency; only the curves that have that reference),
+/// "oracle_summary" and "fixed_summary" (dict "<mode>_<plant>" -> {"max", "max_hz",
+/// "band_ratio": the ratio of the band medians over "ratio_bands_hz"}), "ratio_bands_hz"
+/// (the bands of havis evaluate's ratios, Hz), "tuned_gains" (dict by gain name, or None
+/// when the scenario gives fixed gains), "completed" (bool), "points_done", "points_total"
+/// (the oracle's points included), "steps" (closed-loop steps simulated). Raises
+/// ValueError for a bad scenario or override.
 #[pyfunction]
 #[pyo3(signature = (config=None, form=None, modes=None, plants=None))]
 pub fn sweep<'py>(
@@ -73,6 +83,21 @@ pub fn sweep<'py>(
         curves.set_item(c.name(), PyArray1::from_slice(py, &c.transmissibility))?;
     }
     d.set_item("curves", curves)?;
+    // The references (the same Rust result as `havis sweep`'s JSON): the oracle's |T| per
+    // plant, and per curve its ratios per frequency and their summaries.
+    let oracle = PyDict::new(py);
+    for o in &outcome.result.oracle {
+        oracle.set_item(&o.plant, PyArray1::from_slice(py, &o.transmissibility))?;
+    }
+    d.set_item("oracle", oracle)?;
+    let (r, m) = references(py, &outcome.result.curves, |c| (&c.oracle_ratio, c.oracle_summary.as_ref()))?;
+    d.set_item("oracle_ratio", r)?;
+    d.set_item("oracle_summary", m)?;
+    let (r, m) = references(py, &outcome.result.curves, |c| (&c.fixed_ratio, c.fixed_summary.as_ref()))?;
+    d.set_item("fixed_ratio", r)?;
+    d.set_item("fixed_summary", m)?;
+    let bands: Vec<Vec<f64>> = RATIO_BANDS_HZ.iter().map(|b| b.to_vec()).collect();
+    d.set_item("ratio_bands_hz", bands)?;
     match &setup.tuned {
         Some(t) => {
             let g = PyDict::new(py);
@@ -88,4 +113,25 @@ pub fn sweep<'py>(
     d.set_item("points_total", outcome.points_total)?;
     d.set_item("steps", outcome.steps)?;
     Ok(d)
+}
+
+/// The ratios of the curves that have a reference (`pick`: the ratio per frequency and its
+/// summary) as two dicts by curve name: the arrays, and {"max", "max_hz", "band_ratio"}.
+fn references<'py>(
+    py: Python<'py>,
+    curves: &[SweepCurve],
+    pick: impl Fn(&SweepCurve) -> (&Vec<f64>, Option<&RatioSummary>),
+) -> PyResult<(Bound<'py, PyDict>, Bound<'py, PyDict>)> {
+    let (ratios, summaries) = (PyDict::new(py), PyDict::new(py));
+    for c in curves {
+        if let (ratio, Some(s)) = pick(c) {
+            ratios.set_item(c.name(), PyArray1::from_slice(py, ratio))?;
+            let e = PyDict::new(py);
+            e.set_item("max", s.max)?;
+            e.set_item("max_hz", s.max_hz)?;
+            e.set_item("band_ratio", PyArray1::from_slice(py, &s.band_ratio))?;
+            summaries.set_item(c.name(), e)?;
+        }
+    }
+    Ok((ratios, summaries))
 }

@@ -10,7 +10,9 @@
 //!    or `--threads N`), with a progress bar on a terminal; Ctrl-C stops after the runs in
 //!    progress and keeps every plant that finished;
 //! 4. the results are aggregated ([`havis_sim::robustness::aggregate`]) and written as
-//!    `robustness.json`, `robustness.csv` and `robustness.png`; one summary line per mode.
+//!    `robustness.json`, `robustness.csv` and `robustness.png`; one summary line per mode,
+//!    and, unless `[sweep] oracle = false`, one of its ratio to the oracle (hybrid-fixed
+//!    designed on each drawn plant).
 //!    The output rule of every command ([`havis_sim::output::OutputFiles`]): the files are
 //!    written as `robustness.partial.*` and renamed only when every plant finished; an
 //!    interrupted run leaves its partial files (`"complete": false`, `"interrupted_by"`)
@@ -190,6 +192,14 @@ fn rayon_threads() -> usize {
 
 fn print_summary(out: &mut impl Write, r: &RobustnessReport) -> std::io::Result<()> {
     let [lo, hi] = r.spec_band_hz;
+    if let Some(o) = &r.oracle {
+        let excluded = if o.excluded.is_empty() { String::new() } else { format!(", {} excluded", o.excluded.len()) };
+        writeln!(
+            out,
+            "oracle: {} on every plant, counted on {} of {}{excluded}; x oracle = |T| / |T_oracle|",
+            o.mode, o.counted, r.plants_done
+        )?;
+    }
     for m in &r.modes {
         match &m.max_t_quantiles {
             Some(q) => write!(
@@ -219,6 +229,20 @@ fn print_summary(out: &mut impl Write, r: &RobustnessReport) -> std::io::Result<
                 unstable,
                 m.excluded.len() - unstable
             )?;
+        }
+        if let Some(o) = &m.oracle_ratio {
+            match &o.quantiles {
+                Some(q) => write!(
+                    out,
+                    "{:<13} x oracle (max over f): median {:.3}, 5-95 % {:.3}-{:.3}, nominal {:.3}",
+                    "", q.p50, q.p5, q.p95, o.nominal_max_ratio
+                )?,
+                None => write!(out, "{:<13} x oracle: no plant counted", "")?,
+            }
+            match &o.worst {
+                Some(w) => writeln!(out, "; worst {:.3} at {} Hz, plant #{}", w.max_ratio, w.at_hz, w.index)?,
+                None => writeln!(out)?,
+            }
         }
         if let Some(w) = &m.worst {
             writeln!(

@@ -13,7 +13,9 @@
 //!    interrupted), then `sweep.csv`, `sweep.json` and `sweep.png` are written, all as
 //!    partial files (`sweep.partial.csv` ...); a complete sweep renames them to their final names, an interrupted one
 //!    leaves them partial (with `"complete": false`, `interrupted_by`, `interrupted_at` in
-//!    the JSON and the log). The table and one summary line per curve are printed.
+//!    the JSON and the log). The table and one summary line per curve are printed, then,
+//!    in blocks of their own, every curve's ratio to the oracle and to the fixed law (max,
+//!    where, per band).
 //!
 //! Exit status: 0 done, 128 + signal (130 SIGINT, 143 SIGTERM, 129 SIGHUP) interrupted (the
 //! files hold what was finished), 2 bad input.
@@ -25,8 +27,9 @@ use std::time::Instant;
 
 use anyhow::{anyhow, Context};
 use havis_sim::config::{Decimation, Scenario, SweepForm};
+use havis_sim::evaluate::RATIO_BANDS_HZ;
 use havis_sim::mcap_log::LogWriter;
-use havis_sim::output::{OutputFiles, RunStatus, SweepResult};
+use havis_sim::output::{OutputFiles, RatioSummary, RunStatus, SweepCurve, SweepResult};
 use havis_sim::setup::Setup;
 use havis_sim::sweep::{run_sweep, SweepOptions};
 
@@ -48,6 +51,10 @@ pub struct Args {
     /// Do not write the MCAP log.
     #[arg(long)]
     no_log: bool,
+    /// Override `sweep.oracle` to false: do not run the oracle (hybrid-fixed designed on the
+    /// simulated plant), so no curve gets its ratio to it.
+    #[arg(long)]
+    no_oracle: bool,
 }
 
 /// Load and validate the scenario with the command-line overrides applied.
@@ -76,6 +83,9 @@ fn scenario(a: &Args) -> anyhow::Result<(Scenario, String)> {
     }
     if a.no_log {
         s.logging.mcap = false;
+    }
+    if a.no_oracle {
+        s.sweep.oracle = false;
     }
     s.validate().map_err(|e| anyhow!("{e}"))?;
     Ok((s, text))
@@ -115,7 +125,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     } else {
         None
     };
-    let total = scn.sweep.point_count() * scn.sweep.modes.len() * scn.sweep.plants.len();
+    // The oracle's points included (one more run per plant): the bar ends when the work does.
+    let total = havis_sim::sweep::points_total(&setup);
+    let oracle_points = total - scn.sweep.point_count() * scn.sweep.modes.len() * scn.sweep.plants.len();
     let bar = crate::progress::bar(total as u64, "{elapsed_precise} [{bar:40}] {pos}/{len} points ({eta} left)");
     let mut progress = |done: usize, _total: usize| {
         if let Some(b) = &bar {
@@ -147,9 +159,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     print_table(&mut stdout, r)?;
     writeln!(
         stdout,
-        "{} of {} points, {} closed-loop steps in {:.1} s wall ({:.2} M steps/s)",
+        "{} of {} points{}, {} closed-loop steps in {:.1} s wall ({:.2} M steps/s)",
         outcome.points_done,
         outcome.points_total,
+        if oracle_points > 0 { format!(" ({oracle_points} the oracle's)") } else { String::new() },
         outcome.steps,
         wall,
         outcome.steps as f64 / wall / 1e6
@@ -246,5 +259,49 @@ fn print_table(out: &mut impl Write, r: &SweepResult) -> std::io::Result<()> {
             None => writeln!(out, "max |T| {:<22} (no points)", c.name())?,
         }
     }
+    print_ratios(out, r, name_w, "oracle (hybrid-fixed designed on the true plant)", |c| c.oracle_summary.as_ref())?;
+    print_ratios(out, r, name_w, "fixed law (hybrid-fixed on the design model)", |c| c.fixed_summary.as_ref())
+}
+
+/// One block of ratios to a reference: per curve that has one, the max ratio and where,
+/// and the ratio of the band medians per band. A separate block, so the table above keeps
+/// its width: name (<= 30) + 9 + 8 + 4 x 9 <= 83 columns.
+fn print_ratios(
+    out: &mut impl Write,
+    r: &SweepResult,
+    name_w: usize,
+    what: &str,
+    summary: impl Fn(&SweepCurve) -> Option<&RatioSummary>,
+) -> std::io::Result<()> {
+    let rows: Vec<(&SweepCurve, &RatioSummary)> = r.curves.iter().filter_map(|c| summary(c).map(|s| (c, s))).collect();
+    if rows.is_empty() {
+        return Ok(());
+    }
+    writeln!(out, "|T| over the {what}: max, where; ratio of band medians")?;
+    write!(out, "{:<name_w$} {:>8} {:>7}", "curve", "max", "at [Hz]")?;
+    for [lo, hi] in RATIO_BANDS_HZ {
+        write!(out, " {:>8}", format!("{lo}-{hi} Hz"))?;
+    }
+    writeln!(out)?;
+    for (c, s) in rows {
+        write!(out, "{:<name_w$} {:>8} {:>7.1}", c.name(), ratio(s.max), s.max_hz)?;
+        for b in &s.band_ratio {
+            write!(out, " {:>8}", ratio(*b))?;
+        }
+        writeln!(out)?;
+    }
     Ok(())
+}
+
+/// A ratio in at most 8 columns with 3 significant digits (`-` for a band without points).
+fn ratio(x: f64) -> String {
+    if !x.is_finite() {
+        "-".into()
+    } else if x >= 100.0 {
+        format!("{x:.0}")
+    } else if x >= 10.0 {
+        format!("{x:.1}")
+    } else {
+        format!("{x:.3}")
+    }
 }

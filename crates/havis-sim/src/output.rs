@@ -38,8 +38,22 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-/// One |T|(f) curve of a sweep.
+/// A curve's ratio to a reference curve (the oracle's, the fixed law's) on the same plant,
+/// summarised.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RatioSummary {
+    /// Largest ratio over the frequencies (NaN points skipped; NaN when there are none).
+    pub max: f64,
+    /// Where, Hz.
+    pub max_hz: f64,
+    /// Median |T| over the reference's median |T| in each of
+    /// [`crate::evaluate::RATIO_BANDS_HZ`] (the bands of `havis evaluate`'s ratios); NaN
+    /// for a band without sweep points.
+    pub band_ratio: Vec<f64>,
+}
+
+/// One |T|(f) curve of a sweep.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct SweepCurve {
     /// Controller mode (`uncontrolled`, `linear`, `hybrid`).
     pub mode: String,
@@ -50,6 +64,21 @@ pub struct SweepCurve {
     /// The digital-loop verdict of this mode's linear law on this plant (the passive plant
     /// for `uncontrolled`): an unstable loop's |T| is not a steady state.
     pub stable: bool,
+    /// |T| over the oracle's |T| on the same plant at each frequency (the oracle:
+    /// `hybrid-fixed` designed on the simulated plant, [`SweepResult::oracle`]); empty when no
+    /// oracle ran.
+    #[serde(default)]
+    pub oracle_ratio: Vec<f64>,
+    /// The summary of `oracle_ratio` (`null` when no oracle ran).
+    #[serde(default)]
+    pub oracle_summary: Option<RatioSummary>,
+    /// |T| over the fixed law's (`hybrid-fixed` on the design model) on the same plant at
+    /// each frequency; empty when that curve was not swept.
+    #[serde(default)]
+    pub fixed_ratio: Vec<f64>,
+    /// The summary of `fixed_ratio`.
+    #[serde(default)]
+    pub fixed_summary: Option<RatioSummary>,
 }
 
 impl SweepCurve {
@@ -76,6 +105,12 @@ pub struct SweepResult {
     pub freq_hz: Vec<f64>,
     /// One curve per (mode, plant), each as long as `freq_hz`.
     pub curves: Vec<SweepCurve>,
+    /// The oracle on each plant it ran on (mode `hybrid-fixed`, designed on that plant):
+    /// empty when `[sweep] oracle = false`, or when the design model is already the truth and
+    /// `hybrid-fixed` was swept (that curve is then the oracle). Not among the curves: not
+    /// in the plot, the log, or the `T_` columns (its own are `T_oracle_<plant>`).
+    #[serde(default)]
+    pub oracle: Vec<SweepCurve>,
 }
 
 /// Why a result file or the output directory failed.
@@ -344,10 +379,13 @@ impl SweepResult {
         self.curves.iter().find(|c| c.mode == mode && c.plant == plant)
     }
 
-    /// The CSV text: header `freq_hz,T_<mode>_<plant>,...,stable_<mode>_<plant>,...`, one
-    /// row per frequency, values in shortest round-trip form (`NaN` for a missing value),
-    /// `stable_*` 1 (stable) or 0 (unstable) on every row.
+    /// The CSV text: header `freq_hz,T_<mode>_<plant>,...,stable_<mode>_<plant>,...`, then,
+    /// where they exist, `T_oracle_<plant>` (the oracle's |T|), `oracle_ratio_<mode>_<plant>`
+    /// and `fixed_ratio_<mode>_<plant>` (a curve's ratios per frequency); one row per
+    /// frequency, values in shortest round-trip form (`NaN` for a missing value), `stable_*`
+    /// 1 (stable) or 0 (unstable) on every row.
     pub fn to_csv(&self) -> String {
+        let at = |v: &[f64], i: usize| v.get(i).copied().unwrap_or(f64::NAN).to_string();
         let mut s = String::from("freq_hz");
         for c in &self.curves {
             s.push_str(",T_");
@@ -357,15 +395,40 @@ impl SweepResult {
             s.push_str(",stable_");
             s.push_str(&c.name());
         }
+        for o in &self.oracle {
+            s.push_str(",T_oracle_");
+            s.push_str(&o.plant);
+        }
+        let with = |f: fn(&SweepCurve) -> &Vec<f64>| self.curves.iter().filter(move |c| !f(c).is_empty());
+        for c in with(|c| &c.oracle_ratio) {
+            s.push_str(",oracle_ratio_");
+            s.push_str(&c.name());
+        }
+        for c in with(|c| &c.fixed_ratio) {
+            s.push_str(",fixed_ratio_");
+            s.push_str(&c.name());
+        }
         s.push('\n');
         for (i, f) in self.freq_hz.iter().enumerate() {
             s.push_str(&f.to_string());
             for c in &self.curves {
                 s.push(',');
-                s.push_str(&c.transmissibility.get(i).copied().unwrap_or(f64::NAN).to_string());
+                s.push_str(&at(&c.transmissibility, i));
             }
             for c in &self.curves {
                 s.push_str(if c.stable { ",1" } else { ",0" });
+            }
+            for o in &self.oracle {
+                s.push(',');
+                s.push_str(&at(&o.transmissibility, i));
+            }
+            for c in with(|c| &c.oracle_ratio) {
+                s.push(',');
+                s.push_str(&at(&c.oracle_ratio, i));
+            }
+            for c in with(|c| &c.fixed_ratio) {
+                s.push(',');
+                s.push_str(&at(&c.fixed_ratio, i));
             }
             s.push('\n');
         }
@@ -413,14 +476,17 @@ mod tests {
                     plant: "nominal".into(),
                     transmissibility: vec![1.01, 1.03, 1.08],
                     stable: true,
+                    ..Default::default()
                 },
                 SweepCurve {
                     mode: "hybrid".into(),
                     plant: "drifted".into(),
                     transmissibility: vec![0.2, f64::NAN, 0.25],
                     stable: false,
+                    ..Default::default()
                 },
             ],
+            oracle: Vec::new(),
         }
     }
 

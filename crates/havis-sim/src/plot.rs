@@ -777,6 +777,7 @@ mod tests {
             plant: plant.into(),
             transmissibility: freq_hz.iter().map(|&f| g(f)).collect(),
             stable: true,
+            ..Default::default()
         };
         SweepResult {
             curves: vec![
@@ -786,6 +787,7 @@ mod tests {
                 curve("hybrid", "nominal", &|f| if f == 20.0 { f64::NAN } else { 0.5 * one_dof(f, 2.0, 0.7) }),
             ],
             freq_hz,
+            oracle: Vec::new(),
         }
     }
 

@@ -13,7 +13,13 @@
 //!   amplitude rule, continuous or independent form) exactly as [`crate::sweep::run_sweep`]
 //!   does, at `[uncertainty] freq_hz`, with the drawn accelerometer noise (the noise sequence
 //!   keeps the scenario's seed: common random numbers across plants). A controller that
-//!   counted a fault, or a non-finite |T|, marks the run faulted.
+//!   counted a fault, or a non-finite |T|, marks the run faulted. The verdict's gains are
+//!   those of the controller that runs: designed on the `[design]` model of the drawn plant.
+//! - **The oracle** ([`oracle_runs`]): with `[sweep] oracle` (the default), every plant also
+//!   runs `hybrid-fixed` designed on that drawn plant ([`Setup::with_design`] with
+//!   `DesignModel::Truth`, then the same run path), carried in [`PlantRun::oracle`]; when the
+//!   design model already is the truth and `hybrid-fixed` is among the modes, that mode's run
+//!   is the oracle and nothing more runs.
 //! - **Many plants** ([`run_plants`]): every (plant, mode) in parallel (rayon, all cores or
 //!   a given number of threads), finished plants sent to the calling thread (progress);
 //!   cancellation is checked before every run and keeps the plants that finished.
@@ -22,11 +28,15 @@
 //!   the 5/50/95 % bands of |T| at each frequency and the distribution of max |T| over
 //!   `spec_band_hz` over the plants whose loop was stable and unfaulted ("counted"), the
 //!   fraction of all plants run that meet `max |T| <= spec_max_t` (an excluded plant never
-//!   does), the worst counted plant and every excluded one with its full parameters.
+//!   does), the worst counted plant and every excluded one with its full parameters; and
+//!   against the oracle ([`OracleRatio`]): per plant where both runs are counted, the max
+//!   over the frequencies of |T| / |T_oracle|, its percentiles and worst plant, the nominal
+//!   plant's, and the bands of the ratio per frequency.
 //!   Percentiles interpolate linearly between order statistics (numpy's default).
 //! - **Transport** ([`encode_runs`], [`decode_runs`]): per-plant results as JSON with every
-//!   float as its IEEE bits (exact through any process boundary), tagged with a fingerprint
-//!   of the scenario so that results of a different scenario are refused.
+//!   float as its IEEE bits (exact through any process boundary), the oracle's run included,
+//!   tagged with a fingerprint of the scenario so that results of a different scenario are
+//!   refused.
 
 use std::collections::BTreeMap;
 use std::ops::Range;
@@ -45,7 +55,9 @@ use havis_core::sim::{ClosedLoop, Sample, SensorConfig, SilRig};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{nominal_param, set_param, Dist, Mode, PlantModel, Scenario, SweepForm, UNCERTAIN_PARAMS};
+use crate::config::{
+    nominal_param, set_param, DesignModel, Dist, Mode, PlantModel, Scenario, SweepForm, UNCERTAIN_PARAMS,
+};
 use crate::lockin::window_len;
 use crate::output::OutputError;
 use crate::setup::{AnyLoop, Setup};
@@ -187,6 +199,33 @@ pub struct PlantRun {
     pub draw: Draw,
     /// One per `[sweep] modes`, in that order.
     pub modes: Vec<ModeRun>,
+    /// The oracle on this plant: `hybrid-fixed` designed on the drawn plant itself
+    /// ([`oracle_runs`]); `None` when it does not run.
+    pub oracle: Option<ModeRun>,
+}
+
+/// Whether the oracle runs as a run of its own on every plant: with `[sweep] oracle`, unless
+/// the design model already is the truth and `hybrid-fixed` is among the modes (that mode's
+/// run is then the oracle).
+pub fn oracle_runs(scenario: &Scenario) -> bool {
+    scenario.sweep.oracle && !own_oracle(scenario)
+}
+
+/// The index of the mode whose run is the oracle (design model the truth, `hybrid-fixed`
+/// swept), if any.
+fn own_oracle_mode(scenario: &Scenario) -> Option<usize> {
+    (scenario.design.model == DesignModel::Truth)
+        .then(|| scenario.sweep.modes.iter().position(|&m| m == Mode::HybridFixed))
+        .flatten()
+}
+
+fn own_oracle(scenario: &Scenario) -> bool {
+    own_oracle_mode(scenario).is_some()
+}
+
+/// The setup the oracle runs with: the scenario designed on the simulated plant.
+pub fn oracle_setup(setup: &Setup) -> Result<Setup, Error> {
+    setup.with_design(DesignModel::Truth)
 }
 
 /// The loop-analysis plant: the rig when the scenario simulates the rig, else the 1-DOF model.
@@ -272,7 +311,12 @@ pub fn run_mode_until(setup: &Setup, draw: &Draw, mode: Mode, cancel: &AtomicBoo
         run.detail = format!("plant.{e}");
         return Ok(Some(run));
     }
-    match DigitalLoop::new(&loop_plant(scn, p), &setup.coeffs, &mode_gains(setup, mode)).and_then(|l| l.verdict()) {
+    // The controller that runs on this plant, and its gains for the verdict.
+    let design = match setup.design_for(&p) {
+        Ok(d) => d,
+        Err(e) => return Ok(Some(refused(run, crate::error::chain(&e)))),
+    };
+    match DigitalLoop::new(&loop_plant(scn, p), &design.coeffs, &mode_gains(&design, mode)).and_then(|l| l.verdict()) {
         Ok(st) => {
             run.spectral_radius = 1.0 + st.margin;
             if !st.stable {
@@ -290,10 +334,6 @@ pub fn run_mode_until(setup: &Setup, draw: &Draw, mode: Mode, cancel: &AtomicBoo
     let sensors = SensorConfig { noise_rms_mps2: noise, ..setup.sensors };
     let freqs = &scn.uncertainty.freq_hz;
     let mut faults = 0u32;
-    let design = match setup.design_for(&p) {
-        Ok(d) => d,
-        Err(e) => return Ok(Some(refused(run, crate::error::chain(&e)))),
-    };
     let built = |f: f64| closed_loop(setup, &design, mode, &p, sensors, setup.excitation(f));
     match scn.sweep.form {
         SweepForm::Continuous => {
@@ -348,7 +388,11 @@ fn refused(mut run: ModeRun, e: String) -> ModeRun {
 pub fn run_plant(setup: &Setup, index: u64) -> Result<PlantRun, Error> {
     let d = draw(&setup.scenario, index);
     let modes = setup.scenario.sweep.modes.iter().map(|&m| run_mode(setup, &d, m)).collect::<Result<_, _>>()?;
-    Ok(PlantRun { index, draw: d, modes })
+    let oracle = match oracle_runs(&setup.scenario) {
+        true => Some(run_mode(&oracle_setup(setup)?, &d, Mode::HybridFixed)?),
+        false => None,
+    };
+    Ok(PlantRun { index, draw: d, modes, oracle })
 }
 
 /// Options of [`run_plants`].
@@ -375,7 +419,10 @@ pub struct RunOutcome {
 /// Plants `indices` (every mode of each), in parallel.
 pub fn run_plants(setup: &Setup, indices: Range<u64>, opts: RunOptions<'_>) -> Result<RunOutcome, Error> {
     let modes = setup.scenario.sweep.modes.clone();
-    let jobs: Vec<(u64, usize)> = indices.clone().flat_map(|i| (0..modes.len()).map(move |m| (i, m))).collect();
+    // The oracle is one more job per plant (slot `modes.len()`), with its own setup.
+    let oracle = if oracle_runs(&setup.scenario) { Some(oracle_setup(setup)?) } else { None };
+    let slots = modes.len() + usize::from(oracle.is_some());
+    let jobs: Vec<(u64, usize)> = indices.clone().flat_map(|i| (0..slots).map(move |m| (i, m))).collect();
     let total = (indices.end.saturating_sub(indices.start)) as usize;
     let pool = match opts.threads {
         Some(n) => Some(
@@ -393,7 +440,7 @@ pub fn run_plants(setup: &Setup, indices: Range<u64>, opts: RunOptions<'_>) -> R
     let mut first_error = None;
     let mut steps = 0u64;
     std::thread::scope(|scope| {
-        let (jobs, modes, pool) = (&jobs, &modes, &pool);
+        let (jobs, modes, pool, oracle) = (&jobs, &modes, &pool, &oracle);
         scope.spawn(move || {
             let work = move || {
                 jobs.par_iter().for_each_with(tx, |tx, &(i, m)| {
@@ -401,8 +448,13 @@ pub fn run_plants(setup: &Setup, indices: Range<u64>, opts: RunOptions<'_>) -> R
                         return;
                     }
                     let d = draw(&setup.scenario, i);
+                    let (s, mode) = match (modes.get(m), oracle) {
+                        (Some(&mode), _) => (setup, mode),
+                        (None, Some(o)) => (o, Mode::HybridFixed),
+                        (None, None) => return,
+                    };
                     // A run cut by the stop is dropped: its plant is not among the finished.
-                    if let Some(res) = run_mode_until(setup, &d, modes[m], cancel).transpose() {
+                    if let Some(res) = run_mode_until(s, &d, mode, cancel).transpose() {
                         let _ = tx.send(res.map(|r| (i, m, d, r)));
                     }
                 })
@@ -416,11 +468,13 @@ pub fn run_plants(setup: &Setup, indices: Range<u64>, opts: RunOptions<'_>) -> R
             match msg {
                 Ok((i, m, d, r)) => {
                     steps += r.steps;
-                    let e = pending.entry(i).or_insert_with(|| (d, vec![None; modes.len()]));
+                    let e = pending.entry(i).or_insert_with(|| (d, vec![None; slots]));
                     e.1[m] = Some(r);
                     if e.1.iter().all(Option::is_some) {
-                        if let Some((d, rs)) = pending.remove(&i) {
-                            done.push(PlantRun { index: i, draw: d, modes: rs.into_iter().flatten().collect() });
+                        if let Some((d, mut rs)) = pending.remove(&i) {
+                            let oracle = if rs.len() > modes.len() { rs.pop().flatten() } else { None };
+                            let modes = rs.into_iter().flatten().collect();
+                            done.push(PlantRun { index: i, draw: d, modes, oracle });
                             (opts.progress)(done.len(), total);
                         }
                     }
@@ -512,6 +566,56 @@ pub struct Quantiles {
     pub max: f64,
 }
 
+/// The plant with the largest ratio of a mode to the oracle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct WorstRatio {
+    /// Index in the population.
+    pub index: u64,
+    /// Its max over the frequencies of |T| / |T_oracle|.
+    pub max_ratio: f64,
+    /// Where, Hz.
+    pub at_hz: f64,
+    /// Its ratio at every frequency.
+    pub ratio: Vec<f64>,
+    /// Its parameters.
+    pub params: PlantRecord,
+}
+
+/// A mode against the oracle over the population: per plant, its |T| over the oracle's on
+/// the same plant (`hybrid-fixed` designed on that plant), the max over the frequencies.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OracleRatio {
+    /// Plants whose run of this mode and the oracle's are both counted, by index...
+    pub index: Vec<u64>,
+    /// ...and their max over `[uncertainty] freq_hz` of |T| / |T_oracle|.
+    pub max_ratio: Vec<f64>,
+    /// Its percentiles (`null` when no plant was counted).
+    pub quantiles: Option<Quantiles>,
+    /// The counted plant with the largest max ratio (lowest index on ties).
+    pub worst: Option<WorstRatio>,
+    /// The max ratio on the nominal plant.
+    pub nominal_max_ratio: f64,
+    /// 5 % band of the ratio at each frequency over the counted plants.
+    pub p5: Option<Vec<f64>>,
+    /// Median ratio at each frequency.
+    pub p50: Option<Vec<f64>>,
+    /// 95 % band of the ratio at each frequency.
+    pub p95: Option<Vec<f64>>,
+}
+
+/// The oracle's own runs over the population.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct OracleReport {
+    /// The mode that is the oracle (`hybrid-fixed`) and its design model (`truth`).
+    pub mode: String,
+    /// Plants where the oracle's run is counted (stable, unfaulted).
+    pub counted: u64,
+    /// |T| of the oracle on the nominal plant.
+    pub nominal_transmissibility: Vec<f64>,
+    /// Plants where it is not, with the reason (no ratio for them).
+    pub excluded: Vec<Excluded>,
+}
+
 /// One mode over the population.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ModeReport {
@@ -543,6 +647,8 @@ pub struct ModeReport {
     pub worst: Option<WorstPlant>,
     /// Plants left out, by index.
     pub excluded: Vec<Excluded>,
+    /// Against the oracle (`null` with `[sweep] oracle = false`).
+    pub oracle_ratio: Option<OracleRatio>,
 }
 
 /// One uncertain parameter as the run used it.
@@ -585,6 +691,8 @@ pub struct RobustnessReport {
     pub nominal: PlantRecord,
     /// One per `[sweep] modes`.
     pub modes: Vec<ModeReport>,
+    /// The oracle's runs (`null` with `[sweep] oracle = false`).
+    pub oracle: Option<OracleReport>,
 }
 
 /// Percentile `p` (0..=100) of sorted finite `x` by linear interpolation between order
@@ -608,6 +716,25 @@ pub fn percentile(sorted: &[f64], p: f64) -> f64 {
 fn sorted(mut v: Vec<f64>) -> Vec<f64> {
     v.sort_by(f64::total_cmp);
     v
+}
+
+/// The percentiles of `x` (`None` when empty).
+fn quantiles_of(x: &[f64]) -> Option<Quantiles> {
+    (!x.is_empty()).then(|| {
+        let s = sorted(x.to_vec());
+        Quantiles {
+            p5: percentile(&s, 5.0),
+            p50: percentile(&s, 50.0),
+            p95: percentile(&s, 95.0),
+            min: s[0],
+            max: s[s.len() - 1],
+        }
+    })
+}
+
+/// `t / reference` per frequency.
+fn ratio(t: &[f64], reference: &[f64]) -> Vec<f64> {
+    t.iter().zip(reference).map(|(a, b)| a / b).collect()
 }
 
 /// Max of `t` over the indices in `band` with its index (first on ties).
@@ -653,18 +780,39 @@ pub fn aggregate_until(
             modes.len()
         )));
     }
+    let own_run = oracle_runs(scn);
+    if let Some(r) = runs.iter().find(|r| r.oracle.is_some() != own_run) {
+        return Err(Error::Transport(format!(
+            "plant {} {} an oracle run, the scenario {}",
+            r.index,
+            if r.oracle.is_some() { "has" } else { "has no" },
+            if own_run { "runs one" } else { "does not" }
+        )));
+    }
     let nf = u.freq_hz.len();
     let [lo, hi] = u.spec_band_hz;
     let band: Vec<usize> = (0..nf).filter(|&i| (lo..=hi).contains(&u.freq_hz[i])).collect();
     let nominal_draw = Draw::nominal(scn);
     let done = runs.len() as u64;
+    let full = |run: Option<ModeRun>| match run {
+        Some(n) if n.transmissibility.len() == nf => n.transmissibility,
+        _ => vec![f64::NAN; nf],
+    };
+    // The oracle's run on a plant: its own, or the mode that is the oracle; and on the
+    // nominal plant, run here as the modes' are.
+    let own_mode = own_oracle_mode(scn);
+    let oracle_of =
+        |r: &PlantRun| -> Option<ModeRun> { r.oracle.clone().or_else(|| own_mode.map(|k| r.modes[k].clone())) };
+    let oracle_nominal: Option<Vec<f64>> = match (own_run, own_mode) {
+        (true, _) => Some(full(run_mode_until(&oracle_setup(setup)?, &nominal_draw, Mode::HybridFixed, cancel)?)),
+        (false, Some(k)) => Some(full(run_mode_until(setup, &nominal_draw, modes[k], cancel)?)),
+        (false, None) => None,
+    };
+    let counted_oracle =
+        |r: &PlantRun| oracle_of(r).filter(|o| o.status == Status::Ok && o.transmissibility.len() == nf);
     let mut reports = Vec::new();
     for (m, &mode) in modes.iter().enumerate() {
-        let nominal = run_mode_until(setup, &nominal_draw, mode, cancel)?;
-        let nominal_t = match nominal {
-            Some(n) if n.transmissibility.len() == nf => n.transmissibility,
-            _ => vec![f64::NAN; nf],
-        };
+        let nominal_t = full(run_mode_until(setup, &nominal_draw, mode, cancel)?);
         let counted: Vec<&PlantRun> = runs
             .iter()
             .copied()
@@ -679,16 +827,7 @@ pub fn aggregate_until(
         };
         let maxima: Vec<(f64, usize)> = counted.iter().map(|r| band_max(&r.modes[m].transmissibility, &band)).collect();
         let max_t: Vec<f64> = maxima.iter().map(|x| x.0).collect();
-        let quantiles = (!max_t.is_empty()).then(|| {
-            let s = sorted(max_t.clone());
-            Quantiles {
-                p5: percentile(&s, 5.0),
-                p50: percentile(&s, 50.0),
-                p95: percentile(&s, 95.0),
-                min: s[0],
-                max: s[s.len() - 1],
-            }
-        });
+        let quantiles = quantiles_of(&max_t);
         let passed = max_t.iter().filter(|&&t| t <= u.spec_max_t).count() as u64;
         let worst = maxima.iter().enumerate().fold(None::<(usize, f64, usize)>, |best, (k, &(t, i))| match best {
             Some((_, b, _)) if b >= t => best,
@@ -716,6 +855,45 @@ pub fn aggregate_until(
             })
             .collect();
         let [p5, p50, p95] = bands;
+        let oracle_ratio = oracle_nominal.as_ref().map(|on| {
+            let per_plant: Vec<(u64, Vec<f64>, &PlantRun)> = counted
+                .iter()
+                .filter_map(|r| {
+                    counted_oracle(r).map(|o| (r.index, ratio(&r.modes[m].transmissibility, &o.transmissibility), *r))
+                })
+                .collect();
+            let all: Vec<usize> = (0..nf).collect();
+            let maxima: Vec<(f64, usize)> = per_plant.iter().map(|(_, q, _)| band_max(q, &all)).collect();
+            let max_ratio: Vec<f64> = maxima.iter().map(|x| x.0).collect();
+            let worst = maxima.iter().enumerate().fold(None::<(usize, f64, usize)>, |best, (k, &(t, i))| match best {
+                Some((_, b, _)) if b >= t => best,
+                _ => Some((k, t, i)),
+            });
+            let bands = if per_plant.is_empty() {
+                [None, None, None]
+            } else {
+                let columns: Vec<Vec<f64>> =
+                    (0..nf).map(|i| sorted(per_plant.iter().map(|p| p.1[i]).collect())).collect();
+                PERCENTILES.map(|p| Some(columns.iter().map(|c| percentile(c, p)).collect::<Vec<f64>>()))
+            };
+            let [p5, p50, p95] = bands;
+            OracleRatio {
+                index: per_plant.iter().map(|p| p.0).collect(),
+                quantiles: quantiles_of(&max_ratio),
+                worst: worst.map(|(k, t, i)| WorstRatio {
+                    index: per_plant[k].0,
+                    max_ratio: t,
+                    at_hz: u.freq_hz[i],
+                    ratio: per_plant[k].1.clone(),
+                    params: PlantRecord::of(scn, &per_plant[k].2.draw),
+                }),
+                max_ratio,
+                nominal_max_ratio: band_max(&ratio(&nominal_t, on), &all).0,
+                p5,
+                p50,
+                p95,
+            }
+        });
         reports.push(ModeReport {
             mode: mode.as_str().into(),
             nominal_max_t: band_max(&nominal_t, &band).0,
@@ -731,8 +909,25 @@ pub fn aggregate_until(
             pass_fraction: if done > 0 { passed as f64 / done as f64 } else { 0.0 },
             worst,
             excluded,
+            oracle_ratio,
         });
     }
+    let oracle = oracle_nominal.map(|on| OracleReport {
+        mode: format!("{} designed on {}", Mode::HybridFixed.as_str(), DesignModel::Truth.as_str()),
+        counted: runs.iter().filter(|r| counted_oracle(r).is_some()).count() as u64,
+        nominal_transmissibility: on,
+        excluded: runs
+            .iter()
+            .filter_map(|r| oracle_of(r).filter(|o| o.status != Status::Ok).map(|o| (r, o)))
+            .map(|(r, o)| Excluded {
+                index: r.index,
+                reason: o.status.as_str().into(),
+                detail: o.detail.clone(),
+                spectral_radius: o.spectral_radius.is_finite().then_some(o.spectral_radius),
+                params: PlantRecord::of(scn, &r.draw),
+            })
+            .collect(),
+    });
     let p = scn.plant.params();
     let noise = scn.sensors.noise_rms_mps2;
     let parameters = u
@@ -758,6 +953,7 @@ pub fn aggregate_until(
         parameters,
         nominal: PlantRecord::of(scn, &nominal_draw),
         modes: reports,
+        oracle,
     })
 }
 
@@ -778,12 +974,24 @@ impl RobustnessReport {
     }
 
     /// The CSV: one row per frequency; per mode `p5_<mode>`, `p50_<mode>`, `p95_<mode>`,
-    /// `nominal_<mode>` (empty cells where a mode had no counted plant).
+    /// `nominal_<mode>` (empty cells where a mode had no counted plant); then, when the
+    /// oracle ran, `nominal_oracle` and per mode the bands of the ratio to the oracle,
+    /// `oracle_ratio_p5_<mode>`, `oracle_ratio_p50_<mode>`, `oracle_ratio_p95_<mode>`.
     pub fn to_csv(&self) -> String {
         let mut s = String::from("freq_hz");
         for m in &self.modes {
             for c in ["p5", "p50", "p95", "nominal"] {
                 s.push_str(&format!(",{c}_{}", m.mode));
+            }
+        }
+        if self.oracle.is_some() {
+            s.push_str(",nominal_oracle");
+        }
+        let ratios: Vec<(&str, &OracleRatio)> =
+            self.modes.iter().filter_map(|m| m.oracle_ratio.as_ref().map(|o| (m.mode.as_str(), o))).collect();
+        for (name, _) in &ratios {
+            for c in ["p5", "p50", "p95"] {
+                s.push_str(&format!(",oracle_ratio_{c}_{name}"));
             }
         }
         s.push('\n');
@@ -792,6 +1000,16 @@ impl RobustnessReport {
             s.push_str(&f.to_string());
             for m in &self.modes {
                 for v in [m.p5.as_ref(), m.p50.as_ref(), m.p95.as_ref(), Some(&m.nominal_transmissibility)] {
+                    s.push(',');
+                    s.push_str(&cell(v, i));
+                }
+            }
+            if let Some(o) = &self.oracle {
+                s.push(',');
+                s.push_str(&cell(Some(&o.nominal_transmissibility), i));
+            }
+            for (_, o) in &ratios {
+                for v in [o.p5.as_ref(), o.p50.as_ref(), o.p95.as_ref()] {
                     s.push(',');
                     s.push_str(&cell(v, i));
                 }
@@ -844,11 +1062,36 @@ struct WireMode {
     detail: String,
 }
 
+impl WireMode {
+    fn of(m: &ModeRun) -> Self {
+        Self {
+            status: m.status.clone(),
+            t: m.transmissibility.iter().map(|x| x.to_bits()).collect(),
+            radius: m.spectral_radius.to_bits(),
+            faults: m.faults,
+            steps: m.steps,
+            detail: m.detail.clone(),
+        }
+    }
+
+    fn run(self) -> ModeRun {
+        ModeRun {
+            status: self.status,
+            transmissibility: self.t.into_iter().map(f64::from_bits).collect(),
+            spectral_radius: f64::from_bits(self.radius),
+            faults: self.faults,
+            steps: self.steps,
+            detail: self.detail,
+        }
+    }
+}
+
 #[derive(Serialize, Deserialize)]
 struct WirePlant {
     index: u64,
     draw: Vec<u64>,
     modes: Vec<WireMode>,
+    oracle: Option<WireMode>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -858,7 +1101,7 @@ struct Wire {
     plants: Vec<WirePlant>,
 }
 
-const WIRE_FORMAT: &str = "havis-robustness-runs/1";
+const WIRE_FORMAT: &str = "havis-robustness-runs/2";
 
 /// Per-plant results as bytes (JSON, floats as their IEEE bits): exact across processes.
 pub fn encode_runs(scenario: &Scenario, runs: &[PlantRun]) -> Vec<u8> {
@@ -870,18 +1113,8 @@ pub fn encode_runs(scenario: &Scenario, runs: &[PlantRun]) -> Vec<u8> {
             .map(|r| WirePlant {
                 index: r.index,
                 draw: r.draw.0.iter().map(|x| x.to_bits()).collect(),
-                modes: r
-                    .modes
-                    .iter()
-                    .map(|m| WireMode {
-                        status: m.status.clone(),
-                        t: m.transmissibility.iter().map(|x| x.to_bits()).collect(),
-                        radius: m.spectral_radius.to_bits(),
-                        faults: m.faults,
-                        steps: m.steps,
-                        detail: m.detail.clone(),
-                    })
-                    .collect(),
+                modes: r.modes.iter().map(WireMode::of).collect(),
+                oracle: r.oracle.as_ref().map(WireMode::of),
             })
             .collect(),
     };
@@ -910,18 +1143,8 @@ pub fn decode_runs(scenario: &Scenario, bytes: &[u8]) -> Result<Vec<PlantRun>, E
             Ok(PlantRun {
                 index: p.index,
                 draw: Draw(draw),
-                modes: p
-                    .modes
-                    .into_iter()
-                    .map(|m| ModeRun {
-                        status: m.status,
-                        transmissibility: m.t.into_iter().map(f64::from_bits).collect(),
-                        spectral_radius: f64::from_bits(m.radius),
-                        faults: m.faults,
-                        steps: m.steps,
-                        detail: m.detail,
-                    })
-                    .collect(),
+                modes: p.modes.into_iter().map(WireMode::run).collect(),
+                oracle: p.oracle.map(WireMode::run),
             })
         })
         .collect()
@@ -1016,6 +1239,12 @@ noise_rms_mps2 = { dist = "uniform", low = 0.0, high = 0.0 }
             let out = run(&setup, 0..3, None);
             assert!(out.completed);
             let report = aggregate(&setup, &out.runs, 0..3).unwrap();
+            // The oracle on the nominal draw is the sweep's oracle on the nominal plant.
+            let oracle = &sweep.result.oracle[0].transmissibility;
+            for r in &out.runs {
+                assert_eq!(&r.oracle.as_ref().unwrap().transmissibility, oracle, "{form:?} plant {}", r.index);
+            }
+            assert_eq!(&report.oracle.as_ref().unwrap().nominal_transmissibility, oracle);
             for (m, &mode) in scn.sweep.modes.iter().enumerate() {
                 let nominal = &sweep.result.curve(mode.as_str(), "nominal").unwrap().transmissibility;
                 for r in &out.runs {
@@ -1046,6 +1275,9 @@ noise_rms_mps2 = { dist = "uniform", low = 0.0, high = 0.0 }
             chunks.extend(decode_runs(&scn, &encode_runs(&scn, &run(&setup, r, Some(2)).runs)).unwrap());
         }
         assert_eq!(one.runs, all.runs);
+        // The byte encoding keeps every run exactly, the oracle's included.
+        assert!(one.runs.iter().all(|r| r.oracle.as_ref().is_some_and(|o| o.status == Status::Ok)));
+        assert_eq!(decode_runs(&scn, &encode_runs(&scn, &one.runs)).unwrap(), one.runs);
         let a = aggregate(&setup, &one.runs, 0..6).unwrap().to_json().unwrap();
         let b = aggregate(&setup, &all.runs, 0..6).unwrap().to_json().unwrap();
         let c = aggregate(&setup, &chunks, 0..6).unwrap().to_json().unwrap();
@@ -1076,6 +1308,54 @@ noise_rms_mps2 = { dist = "uniform", low = 0.0, high = 0.0 }
         // Missing plants: an incomplete report over the others.
         let part = aggregate(&setup, &one.runs[..4], 0..6).unwrap();
         assert!(!part.completed && part.plants_done == 4);
+    }
+
+    #[test]
+    fn the_oracle_is_hybrid_fixed_designed_on_each_drawn_plant() {
+        let modes = "[sweep]\nmodes = [\"hybrid\", \"hybrid-fixed\"]\n";
+        let text = |extra: &str| {
+            format!(
+                "{}{extra}",
+                SMALL.replace("[sweep]\n", modes).replace("modes = [\"uncontrolled\", \"linear\", \"hybrid\"]\n", "")
+            )
+        };
+        // Draws equal to the nominal plant: the nominal design is the truth, so hybrid-fixed
+        // is its own oracle, bit for bit: ratio exactly 1 on every plant.
+        let scn = Scenario::from_toml(&format!("{}{ZERO_WIDTH}", text("")), None).unwrap();
+        let setup = Setup::new(&scn).unwrap();
+        let out = run(&setup, 0..3, None);
+        let r = aggregate(&setup, &out.runs, 0..3).unwrap();
+        let fixed = r.mode("hybrid-fixed").unwrap().oracle_ratio.clone().unwrap();
+        assert_eq!(fixed.max_ratio, vec![1.0; 3]);
+        assert_eq!(fixed.nominal_max_ratio, 1.0);
+        assert_eq!(fixed.p50.unwrap(), vec![1.0; 2]);
+        // The default spread: the oracle is hybrid-fixed run on a `[design] model = "truth"`
+        // scenario, plant by plant (the same run path), and there that mode is the oracle.
+        let scn = Scenario::from_toml(&text(""), None).unwrap();
+        let truth = Scenario::from_toml(&text("[design]\nmodel = \"truth\"\n"), None).unwrap();
+        let (setup, truth_setup) = (Setup::new(&scn).unwrap(), Setup::new(&truth).unwrap());
+        assert!(oracle_runs(&scn) && !oracle_runs(&truth));
+        let (a, b) = (run(&setup, 0..4, None), run(&truth_setup, 0..4, None));
+        for (x, y) in a.runs.iter().zip(&b.runs) {
+            assert_eq!(x.oracle.as_ref(), Some(&y.modes[1]), "plant {}", x.index);
+            assert!(y.oracle.is_none());
+        }
+        let (ra, rb) = (aggregate(&setup, &a.runs, 0..4).unwrap(), aggregate(&truth_setup, &b.runs, 0..4).unwrap());
+        let own = rb.mode("hybrid-fixed").unwrap().oracle_ratio.clone().unwrap();
+        assert_eq!(own.max_ratio, vec![1.0; 4]);
+        // Against it, the law designed on the nominal model differs on every drawn plant (the
+        // draws move M by -20/+50 %, K, C0 ...): measured 1.03-2.06x at 5 and 10 Hz here (two
+        // frequencies, 1 s settling; the reference grid gives 18-411x, `havis robustness`).
+        // An oracle designed on the nominal model instead would give exactly 1.
+        let nominal_law = ra.mode("hybrid-fixed").unwrap().oracle_ratio.clone().unwrap();
+        assert_eq!(nominal_law.index, vec![0, 1, 2, 3]);
+        assert!(nominal_law.max_ratio.iter().all(|&x| x != 1.0), "{:?}", nominal_law.max_ratio);
+        let q = nominal_law.quantiles.unwrap();
+        assert!(q.max > 1.5, "{q:?}");
+        assert_eq!(q.max, nominal_law.worst.as_ref().unwrap().max_ratio);
+        assert!(q.p5 <= q.p50 && q.p50 <= q.p95 && q.p95 <= q.max);
+        // Results with and without an oracle run do not mix.
+        assert!(aggregate(&truth_setup, &a.runs, 0..4).unwrap_err().to_string().contains("oracle"));
     }
 
     #[test]

@@ -17,6 +17,16 @@
 //! linear law on its plant, computed before any simulation: a verdict that cannot be
 //! computed stops the sweep before it starts.
 //!
+//! References ([`sweep_runs`]): with `[sweep] oracle` (the default) the oracle,
+//! `hybrid-fixed` designed on the simulated plant (`[design] model = "truth"`,
+//! [`Setup::with_design`]), runs on every plant as one more run of the same kind, after the
+//! curves; when the design model already is the truth and `hybrid-fixed` is swept, that
+//! curve is the oracle and nothing more runs. Every curve gets |T| / |T_oracle| per
+//! frequency and its summary ([`ratio_to`]: the max and where, the ratio of the band
+//! medians over `havis evaluate`'s bands), and the same against `hybrid-fixed` on the design
+//! model where that curve was swept. The oracle's points count in the progress
+//! ([`points_total`]) but are not logged: the log's runs and slots are the curves'.
+//!
 //! Logging: workers send each finished point (its decimated samples and result) to the
 //! calling thread, which writes them in (run, point) order so that log time only increases
 //! through the file; run `r` occupies the time slot `[r S, (r+1) S)` with
@@ -37,10 +47,11 @@ use havis_core::plant::Plant;
 use havis_core::sim::Sample;
 use rayon::prelude::*;
 
-use crate::config::{Mode, PlantModel, PlantVariant, SweepForm};
+use crate::config::{DesignModel, Mode, PlantModel, PlantVariant, SweepForm};
+use crate::evaluate::band_medians;
 use crate::lockin::window_len;
 use crate::mcap_log::{sim_time_ns, ControllerSample, ExcitationSample, LogWriter, PlantSample, SweepPoint};
-use crate::output::{SweepCurve, SweepResult};
+use crate::output::{RatioSummary, SweepCurve, SweepResult};
 use crate::setup::{AnyLoop, Setup};
 use crate::Error;
 
@@ -69,9 +80,9 @@ pub struct SweepOutcome {
     pub result: SweepResult,
     /// `false` when cancelled before the end.
     pub completed: bool,
-    /// Points finished.
+    /// Points finished (the oracle's included).
     pub points_done: usize,
-    /// Points in the sweep.
+    /// Points in the sweep: [`points_total`], the oracle's included.
     pub points_total: usize,
     /// Closed-loop steps simulated.
     pub steps: u64,
@@ -132,16 +143,69 @@ pub fn mode_gains(setup: &Setup, mode: Mode) -> Gains {
 /// The digital-loop verdict of a run: [`mode_gains`] on the plant variant, the rig when the
 /// scenario simulates the rig and the 1-DOF model otherwise (the rule of
 /// `Setup::instability_warnings`), through the conditioning the controller runs with.
+/// The gains are those of the controller that runs there: designed on the `[design]` model
+/// ([`Setup::design_for`] the variant's plant).
 pub fn run_verdict(setup: &Setup, mode: Mode, variant: PlantVariant) -> Result<Stability, Error> {
     let p = setup.scenario.plant.params_for(variant);
     let plant = match setup.scenario.plant.model {
         PlantModel::Rig => LoopPlant::Rig(p, setup.scenario.plant.base),
         _ => LoopPlant::OneDof(p),
     };
+    let design = setup.design_for(&p)?;
     let what = || format!("stability of the {} loop on the {} plant", mode.as_str(), variant.as_str());
     let l =
-        DigitalLoop::new(&plant, &setup.coeffs, &mode_gains(setup, mode)).map_err(|e| Error::analysis(what())(e))?;
+        DigitalLoop::new(&plant, &design.coeffs, &mode_gains(&design, mode)).map_err(|e| Error::analysis(what())(e))?;
     l.verdict().map_err(|e| Error::analysis(what())(e))
+}
+
+/// One run of a sweep: a (mode, plant) curve, or the oracle on a plant.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SweepRun {
+    /// Controller mode (`hybrid-fixed` for the oracle).
+    pub mode: Mode,
+    /// Plant variant.
+    pub plant: PlantVariant,
+    /// The oracle's run: designed on the simulated plant, not a curve of the log.
+    pub oracle: bool,
+}
+
+/// The runs of `setup`'s sweep: every (mode, plant) of `[sweep]` in that order, then, when
+/// `[sweep] oracle`, the oracle on every plant, unless the design model is already the truth
+/// and `hybrid-fixed` is swept (that curve is then the oracle).
+pub fn sweep_runs(setup: &Setup) -> Vec<SweepRun> {
+    let sw = &setup.scenario.sweep;
+    let mut runs: Vec<SweepRun> = sw
+        .modes
+        .iter()
+        .flat_map(|&mode| sw.plants.iter().map(move |&plant| SweepRun { mode, plant, oracle: false }))
+        .collect();
+    let own = setup.scenario.design.model == DesignModel::Truth && sw.modes.contains(&Mode::HybridFixed);
+    if sw.oracle && !own {
+        runs.extend(sw.plants.iter().map(|&plant| SweepRun { mode: Mode::HybridFixed, plant, oracle: true }));
+    }
+    runs
+}
+
+/// Points a sweep runs: [`sweep_runs`] x frequencies (the oracle's included: the progress
+/// total).
+pub fn points_total(setup: &Setup) -> usize {
+    sweep_runs(setup).len() * setup.scenario.sweep.point_count()
+}
+
+/// A curve over a reference curve on the same plant: the ratio per frequency and its
+/// summary (max and where; the ratio of the band medians over
+/// [`crate::evaluate::RATIO_BANDS_HZ`]).
+pub fn ratio_to(freq_hz: &[f64], t: &[f64], reference: &[f64]) -> (Vec<f64>, RatioSummary) {
+    let ratio: Vec<f64> = t.iter().zip(reference).map(|(a, b)| a / b).collect();
+    let (mut max, mut max_hz) = (f64::NAN, f64::NAN);
+    for (r, f) in ratio.iter().zip(freq_hz) {
+        if !r.is_nan() && !(*r <= max) {
+            (max, max_hz) = (*r, *f);
+        }
+    }
+    let (a, b) = (band_medians(freq_hz, t), band_medians(freq_hz, reference));
+    let band_ratio = a.iter().zip(&b).map(|(x, y)| x / y).collect();
+    (ratio, RatioSummary { max, max_hz, band_ratio })
 }
 
 /// Samples simulated between two looks at the stop flag inside a settling or a window:
@@ -195,11 +259,14 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
 ) -> Result<SweepOutcome, Error> {
     let sw = &setup.scenario.sweep;
     let freqs = sw.frequencies_hz();
-    let runs: Vec<(Mode, PlantVariant)> =
-        sw.modes.iter().flat_map(|&m| sw.plants.iter().map(move |&p| (m, p))).collect();
+    let runs = sweep_runs(setup);
+    // The oracle's runs follow the curves' and are designed on the simulated plant.
+    let curves_n = runs.iter().filter(|r| !r.oracle).count();
+    let oracle_setup = if runs.len() > curves_n { Some(setup.with_design(DesignModel::Truth)?) } else { None };
+    let setup_of = |r: &SweepRun| if r.oracle { oracle_setup.as_ref().unwrap_or(setup) } else { setup };
     let total = runs.len() * freqs.len();
     let stable: Vec<bool> =
-        runs.iter().map(|&(m, v)| run_verdict(setup, m, v).map(|st| st.stable)).collect::<Result<_, _>>()?;
+        runs.iter().map(|r| run_verdict(setup_of(r), r.mode, r.plant).map(|st| st.stable)).collect::<Result<_, _>>()?;
     let keep = log.is_some();
     let decimation = setup.scenario.logging.decimation;
     let point_s = sw.settle_s + sw.window_s;
@@ -214,10 +281,11 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
     std::thread::scope(|scope| {
         let freqs = &freqs;
         let runs = &runs;
+        let setup_of = &setup_of;
         scope.spawn(move || match sw.form {
-            SweepForm::Continuous => runs.par_iter().enumerate().for_each_with(tx, |tx, (r, &(mode, variant))| {
+            SweepForm::Continuous => runs.par_iter().enumerate().for_each_with(tx, |tx, (r, run)| {
                 let res = (|| -> Result<(), Error> {
-                    let mut cl = setup.closed_loop(mode, variant, setup.excitation(freqs[0]))?;
+                    let mut cl = setup_of(run).closed_loop(run.mode, run.plant, setup.excitation(freqs[0]))?;
                     let mut col = Collector { keep, decimation, index: 0, out: Vec::new() };
                     for (i, &f) in freqs.iter().enumerate() {
                         if cancel.load(Ordering::Relaxed) {
@@ -251,10 +319,10 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
                     if cancel.load(Ordering::Relaxed) {
                         return;
                     }
-                    let (mode, variant) = runs[r];
+                    let run = &runs[r];
                     let f = freqs[i];
                     let res = (|| -> Result<Option<PointMsg>, Error> {
-                        let mut cl = setup.closed_loop(mode, variant, setup.excitation(f))?;
+                        let mut cl = setup_of(run).closed_loop(run.mode, run.plant, setup.excitation(f))?;
                         let mut col = Collector { keep, decimation, index: 0, out: Vec::new() };
                         let Some((tr, steps)) = measure(setup, &mut cl, f, &mut col, cancel)? else {
                             return Ok(None);
@@ -287,8 +355,9 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
             (opts.progress)(done, total);
             pending.insert((msg.run, msg.point), msg);
             while let Some(m) = pending.remove(&next) {
-                if let Some(w) = log.as_deref_mut() {
-                    if let Err(e) = write_point(w, setup, runs[m.run], &m, slot_s, point_s, freqs[m.point]) {
+                // The oracle is not a curve of the log (its runs come last: nothing waits on them).
+                if let Some(w) = log.as_deref_mut().filter(|_| !runs[m.run].oracle) {
+                    if let Err(e) = write_point(w, setup, &runs[m.run], &m, slot_s, point_s, freqs[m.point]) {
                         first_error.get_or_insert(e);
                         cancel.store(true, Ordering::Relaxed);
                     }
@@ -298,27 +367,56 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
         }
         // Cancelled: log what arrived out of order too (still in increasing time).
         for m in pending.into_values() {
-            if let Some(w) = log.as_deref_mut() {
-                let _ = write_point(w, setup, runs[m.run], &m, slot_s, point_s, freqs[m.point]);
+            if let Some(w) = log.as_deref_mut().filter(|_| !runs[m.run].oracle) {
+                let _ = write_point(w, setup, &runs[m.run], &m, slot_s, point_s, freqs[m.point]);
             }
         }
     });
     if let Some(e) = first_error {
         return Err(e);
     }
-    let curves = runs
+    let all: Vec<SweepCurve> = runs
         .iter()
         .zip(t)
         .zip(stable)
-        .map(|((&(m, p), tr), stable)| SweepCurve {
-            mode: m.as_str().into(),
-            plant: p.as_str().into(),
+        .map(|((r, tr), stable)| SweepCurve {
+            mode: r.mode.as_str().into(),
+            plant: r.plant.as_str().into(),
             transmissibility: tr,
             stable,
+            ..Default::default()
         })
         .collect();
+    let (mut curves, oracle) = (all[..curves_n].to_vec(), all[curves_n..].to_vec());
+    // The references: the oracle's curve on the plant (hybrid-fixed's own when the design is
+    // the truth), and the fixed law's where it was swept.
+    let truth_design = setup.scenario.design.model == DesignModel::Truth;
+    let fixed_on = |plant: &str| {
+        curves
+            .iter()
+            .find(|c| c.mode == Mode::HybridFixed.as_str() && c.plant == plant)
+            .map(|c| c.transmissibility.clone())
+    };
+    let refs: Vec<(Option<Vec<f64>>, Option<Vec<f64>>)> = curves
+        .iter()
+        .map(|c| {
+            let own = oracle.iter().find(|o| o.plant == c.plant).map(|o| o.transmissibility.clone());
+            let oracle_t = if truth_design && sw.oracle { own.or_else(|| fixed_on(&c.plant)) } else { own };
+            (oracle_t, fixed_on(&c.plant))
+        })
+        .collect();
+    for (c, (o, f)) in curves.iter_mut().zip(refs) {
+        if let Some(o) = o {
+            let (r, s) = ratio_to(&freqs, &c.transmissibility, &o);
+            (c.oracle_ratio, c.oracle_summary) = (r, Some(s));
+        }
+        if let Some(f) = f {
+            let (r, s) = ratio_to(&freqs, &c.transmissibility, &f);
+            (c.fixed_ratio, c.fixed_summary) = (r, Some(s));
+        }
+    }
     Ok(SweepOutcome {
-        result: SweepResult { freq_hz: freqs, curves },
+        result: SweepResult { freq_hz: freqs, curves, oracle },
         completed: done == total,
         points_done: done,
         points_total: total,
@@ -329,7 +427,7 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
 fn write_point<W: std::io::Write + std::io::Seek>(
     w: &mut LogWriter<W>,
     setup: &Setup,
-    (mode, variant): (Mode, PlantVariant),
+    run: &SweepRun,
     m: &PointMsg,
     slot_s: f64,
     point_s: f64,
@@ -348,11 +446,130 @@ fn write_point<W: std::io::Write + std::io::Seek>(
         w.write_excitation(ns, x).map_err(e)?;
     }
     let point = SweepPoint {
-        mode: mode.as_str().into(),
-        plant: variant.as_str().into(),
+        mode: run.mode.as_str().into(),
+        plant: run.plant.as_str().into(),
         freq_hz: f_hz,
         transmissibility: m.transmissibility,
     };
     w.write_sweep_point(sim_time_ns(offset + m.t_end_s), &point).map_err(e)?;
     w.flush().map_err(e)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Scenario;
+    use crate::mcap_log::{read_log, TOPIC_SWEEP};
+    use crate::output::RunStatus;
+    use std::io::Cursor;
+
+    /// 21 points 2-42 Hz (every ratio band holds at least one) with the reference settling
+    /// and window (a shorter settling leaves transients in the oracle's small |T|, which the
+    /// ratio divides by): 147 s simulated a run, 0.5 s of wall time for the six runs.
+    const SMALL: &str = r#"
+[sweep]
+start_hz = 2.0
+stop_hz = 42.0
+step_hz = 2.0
+settle_s = 5.0
+window_s = 2.0
+modes = ["hybrid", "hybrid-fixed"]
+plants = ["nominal", "drifted"]
+[logging]
+decimation = 50
+"#;
+
+    fn sweep(extra: &str) -> (SweepOutcome, Vec<u8>) {
+        let scn = Scenario::from_toml(&format!("{SMALL}{extra}"), Some("t.toml")).unwrap();
+        let setup = Setup::new(&scn).unwrap();
+        let cancel = AtomicBool::new(false);
+        let mut progress = |_: usize, _: usize| {};
+        let mut log = LogWriter::new(Cursor::new(Vec::new()), "", scn.logging.decimation).unwrap();
+        let o = run_sweep(&setup, SweepOptions { cancel: &cancel, progress: &mut progress }, Some(&mut log)).unwrap();
+        (o, log.finish_run(&RunStatus::complete()).unwrap().into_inner())
+    }
+
+    fn t(r: &SweepResult, mode: &str, plant: &str) -> Vec<f64> {
+        r.curve(mode, plant).unwrap().transmissibility.clone()
+    }
+
+    #[test]
+    fn every_curve_carries_its_ratio_to_the_oracle_which_is_not_logged() {
+        let (o, log) = sweep("");
+        let r = &o.result;
+        assert!(o.completed);
+        // Four curves and the oracle on two plants, 21 points each.
+        assert_eq!((o.points_done, o.points_total), (126, 126));
+        let names: Vec<String> = r.oracle.iter().map(|c| c.name()).collect();
+        assert_eq!(names, ["hybrid-fixed_nominal", "hybrid-fixed_drifted"]);
+        assert!(r.oracle.iter().all(|c| c.stable && c.oracle_ratio.is_empty()));
+        // On the nominal plant the nominal design is the truth: the oracle is hybrid-fixed
+        // run twice, from the same seeds, bit for bit.
+        let fixed_nominal = r.curve("hybrid-fixed", "nominal").unwrap();
+        assert_eq!(r.oracle[0].transmissibility, fixed_nominal.transmissibility);
+        assert!(fixed_nominal.oracle_ratio.iter().all(|&x| x == 1.0), "{:?}", fixed_nominal.oracle_ratio);
+        let s = fixed_nominal.oracle_summary.as_ref().unwrap();
+        assert_eq!((s.max, s.band_ratio.clone()), (1.0, vec![1.0; 4]));
+        // The fixed law against itself: 1 at every point, on both plants.
+        for p in ["nominal", "drifted"] {
+            assert!(r.curve("hybrid-fixed", p).unwrap().fixed_ratio.iter().all(|&x| x == 1.0));
+        }
+        // The ratio is the quotient of the two curves, and its summary the max of it.
+        for c in &r.curves {
+            let oracle = &r.oracle.iter().find(|o| o.plant == c.plant).unwrap().transmissibility;
+            for ((x, a), b) in c.oracle_ratio.iter().zip(&c.transmissibility).zip(oracle) {
+                assert_eq!(*x, a / b);
+            }
+            let s = c.oracle_summary.as_ref().unwrap();
+            let i = r.freq_hz.iter().position(|&f| f == s.max_hz).unwrap();
+            assert_eq!(s.max, c.oracle_ratio[i]);
+            assert!(c.oracle_ratio.iter().all(|&x| x <= s.max), "{}", c.name());
+        }
+        // On the drifted plant the law designed on the nominal model is far from the one
+        // designed on the plant: measured 61x at 14 Hz, band ratios 10.5 / 4.6 / 1.9 / 1.2
+        // (146x at 4 Hz on the reference grid). The adaptive hybrid re-designs its law from
+        // its estimate and comes near the oracle: band ratios 0.94-1.06 on both plants
+        // (asserted < 1.5, the margin for another noise realisation; a learner that does not
+        // converge stays at the fixed law's 4-10x).
+        let drifted = r.curve("hybrid-fixed", "drifted").unwrap().oracle_summary.clone().unwrap();
+        assert!(drifted.max > 10.0, "{drifted:?}");
+        assert!(drifted.band_ratio[..2].iter().all(|&b| b > 3.0), "{drifted:?}");
+        for p in ["nominal", "drifted"] {
+            let h = r.curve("hybrid", p).unwrap().oracle_summary.clone().unwrap();
+            assert!(h.band_ratio.iter().all(|&b| b < 1.5), "hybrid on the {p} plant: {h:?}");
+        }
+        // The log holds the curves' points only (the oracle is a reference, not a curve).
+        let data = read_log(&log).unwrap();
+        assert_eq!(data.count(TOPIC_SWEEP), 4 * 21);
+    }
+
+    #[test]
+    fn the_oracle_is_hybrid_fixed_designed_on_the_truth() {
+        let (nominal_design, _) = sweep("");
+        let (truth, _) = sweep("[design]\nmodel = \"truth\"\n");
+        let (n, tr) = (&nominal_design.result, &truth.result);
+        // Designed on the truth, hybrid-fixed is the oracle: nothing more runs.
+        assert!(tr.oracle.is_empty());
+        assert_eq!(truth.points_total, 84);
+        for (o, p) in n.oracle.iter().zip(["nominal", "drifted"]) {
+            assert_eq!(o.transmissibility, t(tr, "hybrid-fixed", p), "{p}");
+            assert!(tr.curve("hybrid-fixed", p).unwrap().oracle_ratio.iter().all(|&x| x == 1.0));
+        }
+        // Without the oracle: no ratio to it, the fixed law's kept.
+        let scn = Scenario::from_toml(&SMALL.replace("[sweep]\n", "[sweep]\noracle = false\n"), None).unwrap();
+        let setup = Setup::new(&scn).unwrap();
+        assert_eq!(points_total(&setup), 84);
+        let cancel = AtomicBool::new(false);
+        let mut progress = |_: usize, _: usize| {};
+        let o = run_sweep(
+            &setup,
+            SweepOptions { cancel: &cancel, progress: &mut progress },
+            None::<&mut LogWriter<Cursor<Vec<u8>>>>,
+        )
+        .unwrap();
+        assert!(o.result.oracle.is_empty());
+        assert!(o.result.curves.iter().all(|c| c.oracle_ratio.is_empty() && c.oracle_summary.is_none()));
+        assert!(o.result.curves.iter().all(|c| c.fixed_ratio.len() == 21));
+        assert_eq!(t(&o.result, "hybrid", "drifted"), t(n, "hybrid", "drifted"), "the oracle changes no curve");
+    }
 }

@@ -134,6 +134,10 @@ pub struct Sweep {
     /// experiment; the network keeps learning from step to step) or `independent` (every
     /// frequency from a fresh state, in parallel).
     pub form: SweepForm,
+    /// Run the oracle beside the curves: `hybrid-fixed` designed on the simulated plant, on
+    /// every plant of the sweep (every drawn plant of `havis robustness`), so that every
+    /// curve carries its ratio to it. `false` saves one run per plant.
+    pub oracle: bool,
 }
 
 /// How a sweep steps through its frequencies.
@@ -169,6 +173,7 @@ impl Default for Sweep {
             modes: Mode::ALL.to_vec(),
             plants: vec![PlantVariant::Nominal, PlantVariant::Drifted],
             form: SweepForm::Continuous,
+            oracle: true,
         }
     }
 }
