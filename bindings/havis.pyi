@@ -240,6 +240,29 @@ def identify(
     out_dir: str | os.PathLike[str] | None = None,
 ) -> Identification: ...
 
+class RobustnessWorstRatio(TypedDict):
+    index: int
+    max_ratio: float
+    at_hz: float
+    ratio: npt.NDArray[np.float64]
+    params: dict[str, float]
+
+class RobustnessOracleRatio(TypedDict):
+    index: npt.NDArray[np.int64]
+    max_ratio: npt.NDArray[np.float64]
+    quantiles: dict[str, float] | None
+    worst: RobustnessWorstRatio | None
+    nominal_max_ratio: float
+    p5: npt.NDArray[np.float64] | None
+    p50: npt.NDArray[np.float64] | None
+    p95: npt.NDArray[np.float64] | None
+
+class RobustnessOracle(TypedDict):
+    mode: str
+    counted: int
+    nominal_transmissibility: npt.NDArray[np.float64]
+    excluded: list[dict[str, object]]
+
 class RobustnessMode(TypedDict):
     mode: Mode
     nominal_transmissibility: npt.NDArray[np.float64]
@@ -255,6 +278,7 @@ class RobustnessMode(TypedDict):
     pass_fraction: float
     worst: dict[str, object] | None
     excluded: list[dict[str, object]]
+    oracle_ratio: RobustnessOracleRatio | None
 
 class RobustnessReport(TypedDict):
     """The content of robustness.json (havis_sim::robustness::RobustnessReport)."""
@@ -271,6 +295,7 @@ class RobustnessReport(TypedDict):
     parameters: list[dict[str, object]]
     nominal: dict[str, float]
     modes: list[RobustnessMode]
+    oracle: RobustnessOracle | None
 
 def robustness(
     config: Config = None,

@@ -125,8 +125,13 @@ fn report_dict<'py>(py: Python<'py>, r: &RobustnessReport) -> PyResult<Bound<'py
 /// "parameters", "nominal" (the nominal plant), and "modes": one dict per mode with
 /// "mode", "nominal_transmissibility", "p5", "p50", "p95" (bands of |T| per frequency over
 /// the counted plants), "counted", "max_t_index" and "max_t" (max |T| over spec_band_hz of
-/// each counted plant), "max_t_quantiles", "passed", "pass_fraction", "worst" and
-/// "excluded" (unstable or faulted plants, with their parameters). Raises ValueError for a
+/// each counted plant), "max_t_quantiles", "passed", "pass_fraction", "worst",
+/// "excluded" (unstable or faulted plants, with their parameters) and "oracle_ratio" (None
+/// with sweep.oracle = false): per plant counted for the mode and the oracle ("index"), the
+/// max over the frequencies of |T| / |T_oracle| ("max_ratio"), its "quantiles", "worst",
+/// "nominal_max_ratio", and "p5" / "p50" / "p95" of the ratio per frequency; and "oracle"
+/// (hybrid-fixed designed on each drawn plant: "counted", "excluded",
+/// "nominal_transmissibility"). Raises ValueError for a
 /// bad scenario or argument; a worker's error is raised by client.gather. No cancellation
 /// from Python while it runs locally (a KeyboardInterrupt is seen when the call returns).
 #[pyfunction]

@@ -91,6 +91,17 @@ def test_report_content(local):
         w = m["worst"]
         assert w["max_t"] == m["max_t"].max() and w["index"] == m["max_t_index"][m["max_t"].argmax()]
         assert not any(np.isnan(x).any() for x in (m["p5"], m["p50"], m["p95"], m["max_t"]))
+        # Against the oracle (hybrid-fixed designed on each drawn plant): every plant counted,
+        # the quantiles numpy's of the per-plant max ratios, the worst their max.
+        o = m["oracle_ratio"]
+        assert list(o["index"]) == list(range(8)) and o["max_ratio"].shape == (8,)
+        assert o["quantiles"]["p50"] == pytest.approx(np.percentile(o["max_ratio"], 50), rel=1e-12)
+        assert o["worst"]["max_ratio"] == o["max_ratio"].max()
+        assert o["worst"]["at_hz"] in r["freq_hz"] and o["worst"]["ratio"].max() == o["worst"]["max_ratio"]
+        assert np.all(o["p5"] <= o["p50"]) and np.all(o["p50"] <= o["p95"])
+        assert np.isfinite(o["nominal_max_ratio"]) and o["nominal_max_ratio"] > 0
+    assert r["oracle"]["counted"] == 8 and not r["oracle"]["excluded"]
+    assert r["oracle"]["nominal_transmissibility"].shape == (4,)
 
 
 def test_one_thread_chunks_and_a_dask_cluster_give_the_same_bits(local):

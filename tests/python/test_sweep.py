@@ -33,13 +33,27 @@ noise_rms_mps2 = 0.0
 """
 
 # One continuous hybrid run over the reference grid (100 points x 7 s = 1.4 M steps, ~1.5 s
-# on one core): one run of the continuous form keeps a single rayon worker busy, so a
-# second call in another thread has a core of its own.
+# on one core), without the oracle's run: one run of the continuous form keeps a single
+# rayon worker busy, so a second call in another thread has a core of its own.
 ONE_RUN_TOML = """
 [sweep]
 modes = ["hybrid"]
 plants = ["nominal"]
 form = "continuous"
+oracle = false
+"""
+
+# The oracle beside two curves on both plants: 11 points 2-42 Hz (every ratio band holds
+# some), 2 s settling, 1 s window; six runs of 33 s, a fraction of a second.
+ORACLE_TOML = """
+[sweep]
+start_hz = 2.0
+stop_hz = 42.0
+step_hz = 4.0
+settle_s = 2.0
+window_s = 1.0
+modes = ["hybrid", "hybrid-fixed"]
+plants = ["nominal", "drifted"]
 """
 
 
@@ -50,7 +64,8 @@ def test_sweep_agrees_with_the_closed_form():
     # Kv = 500): < 1 %, except where the tuned loop cancels |T| to < 1e-3 (10 Hz, nominal),
     # where the estimate is quantisation over a zero.
     r = havis.sweep(CLOSED_FORM_TOML)
-    assert r["completed"] and r["points_done"] == r["points_total"] == 24
+    # 4 curves and the oracle on 2 plants, 6 points each.
+    assert r["completed"] and r["points_done"] == r["points_total"] == 36
     f = r["freq_hz"]
     assert np.array_equal(f, [2.0, 10.0, 18.0, 26.0, 34.0, 42.0])
     assert sorted(r["curves"]) == ["linear_drifted", "linear_nominal", "uncontrolled_drifted", "uncontrolled_nominal"]
@@ -76,6 +91,48 @@ def test_sweep_equals_the_cli_sweep(havis_cli, small_sweep_toml, tmp_path):
         # Same Rust function, deterministic (seeded noise): identical to JSON rounding.
         np.testing.assert_allclose(py["curves"][f"{c['mode']}_{c['plant']}"], c["transmissibility"], rtol=1e-15)
     assert py["tuned_gains"] == pytest.approx(tuned["by_name"], rel=1e-15)
+
+
+def test_the_oracle_ratios_are_the_cli_sweeps(havis_cli, tmp_path):
+    cfg = tmp_path / "oracle.toml"
+    cfg.write_text(ORACLE_TOML)
+    out = tmp_path / "out"
+    subprocess.run([str(havis_cli), "sweep", "--config", str(cfg), "--out", str(out), "--no-log"],
+                   check=True, capture_output=True)
+    cli = json.loads((out / "sweep.json").read_text())
+    py = havis.sweep(ORACLE_TOML)
+    assert py["points_total"] == 6 * 11
+    assert py["ratio_bands_hz"] == [[1.0, 3.0], [3.0, 10.0], [10.0, 30.0], [30.0, 50.0]]
+    assert sorted(py["oracle"]) == ["drifted", "nominal"]
+    for o in cli["oracle"]:
+        assert o["mode"] == "hybrid-fixed"
+        np.testing.assert_array_equal(py["oracle"][o["plant"]], o["transmissibility"])
+    names = sorted(f"{c['mode']}_{c['plant']}" for c in cli["curves"])
+    assert sorted(py["oracle_ratio"]) == sorted(py["fixed_ratio"]) == names
+    for c in cli["curves"]:
+        name = f"{c['mode']}_{c['plant']}"
+        # The same Rust result through JSON (shortest round-trip floats): equal bits.
+        np.testing.assert_array_equal(py["oracle_ratio"][name], c["oracle_ratio"])
+        np.testing.assert_array_equal(py["fixed_ratio"][name], c["fixed_ratio"])
+        for key in ("oracle_summary", "fixed_summary"):
+            s, want = py[key][name], c[key]
+            assert (s["max"], s["max_hz"]) == (want["max"], want["max_hz"]), (name, key)
+            np.testing.assert_array_equal(s["band_ratio"], want["band_ratio"])
+        # Consistent with the curves: the ratio is |T| over the oracle's on the same plant.
+        np.testing.assert_array_equal(
+            py["oracle_ratio"][name], py["curves"][name] / py["oracle"][c["plant"]]
+        )
+    # On the nominal plant the nominal design is the truth: hybrid-fixed is the oracle.
+    assert np.all(py["oracle_ratio"]["hybrid-fixed_nominal"] == 1.0)
+    assert py["oracle_summary"]["hybrid-fixed_nominal"]["max"] == 1.0
+    # On the drifted plant it is not (measured 22.7x at 22 Hz here; asserted > 2 somewhere).
+    assert py["oracle_summary"]["hybrid-fixed_drifted"]["max"] > 2.0
+    # The CSV carries the same per frequency.
+    rows = (out / "sweep.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    col = [float(r.split(",")[header.index("oracle_ratio_hybrid_drifted")]) for r in rows[1:]]
+    np.testing.assert_array_equal(col, py["oracle_ratio"]["hybrid_drifted"])
+    assert "T_oracle_nominal" in header and "fixed_ratio_hybrid_nominal" in header
 
 
 def test_default_scenario_is_the_reference():
