@@ -130,6 +130,10 @@ class SweepResult(TypedDict):
     points_done: int
     points_total: int
     steps: int
+    oracle_points_done: int
+    oracle_points_total: int
+    oracle_steps: int
+    oracle_notes: list[str]
 
 def sweep(
     config: Config = None,

@@ -43,9 +43,10 @@ use crate::args;
 /// "oracle_summary" and "fixed_summary" (dict "<mode>_<plant>" -> {"max", "max_hz",
 /// "band_ratio": the ratio of the band medians over "ratio_bands_hz"}), "ratio_bands_hz"
 /// (the bands of havis evaluate's ratios, Hz), "tuned_gains" (dict by gain name, or None
-/// when the scenario gives fixed gains), "completed" (bool), "points_done", "points_total"
-/// (the oracle's points included), "steps" (closed-loop steps simulated). Raises
-/// ValueError for a bad scenario or override.
+/// when the scenario gives fixed gains), "completed" (bool), "points_done", "points_total",
+/// "steps" (closed-loop steps simulated), the same of the oracle ("oracle_points_done",
+/// "oracle_points_total", "oracle_steps"), and "oracle_notes" (why an oracle did not run
+/// where it should have). Raises ValueError for a bad scenario or override.
 #[pyfunction]
 #[pyo3(signature = (config=None, form=None, modes=None, plants=None))]
 pub fn sweep<'py>(
@@ -112,6 +113,10 @@ pub fn sweep<'py>(
     d.set_item("points_done", outcome.points_done)?;
     d.set_item("points_total", outcome.points_total)?;
     d.set_item("steps", outcome.steps)?;
+    d.set_item("oracle_points_done", outcome.oracle_points_done)?;
+    d.set_item("oracle_points_total", outcome.oracle_points_total)?;
+    d.set_item("oracle_steps", outcome.oracle_steps)?;
+    d.set_item("oracle_notes", outcome.result.oracle_notes.clone())?;
     Ok(d)
 }
 

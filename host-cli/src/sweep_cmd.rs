@@ -127,10 +127,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
     // The oracle's points included (one more run per plant): the bar ends when the work does.
     let total = havis_sim::sweep::points_total(&setup);
-    let oracle_points = total - scn.sweep.point_count() * scn.sweep.modes.len() * scn.sweep.plants.len();
     let bar = crate::progress::bar(total as u64, "{elapsed_precise} [{bar:40}] {pos}/{len} points ({eta} left)");
-    let mut progress = |done: usize, _total: usize| {
+    let mut progress = |done: usize, total: usize| {
         if let Some(b) = &bar {
+            b.set_length(total as u64);
             b.set_position(done as u64);
         }
     };
@@ -157,16 +157,26 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     write_results(&files, r, &status)?;
     let written = files.finish(&status).map_err(|e| anyhow!("{e}"))?;
     print_table(&mut stdout, r)?;
+    let all_steps = outcome.steps + outcome.oracle_steps;
     writeln!(
         stdout,
-        "{} of {} points{}, {} closed-loop steps in {:.1} s wall ({:.2} M steps/s)",
+        "{} of {} points, {} closed-loop steps in {:.1} s wall ({:.2} M steps/s, the oracle's included)",
         outcome.points_done,
         outcome.points_total,
-        if oracle_points > 0 { format!(" ({oracle_points} the oracle's)") } else { String::new() },
         outcome.steps,
         wall,
-        outcome.steps as f64 / wall / 1e6
+        all_steps as f64 / wall / 1e6
     )?;
+    if outcome.oracle_points_total > 0 {
+        writeln!(
+            stdout,
+            "the oracle: {} of {} points, {} closed-loop steps",
+            outcome.oracle_points_done, outcome.oracle_points_total, outcome.oracle_steps
+        )?;
+    }
+    for n in &r.oracle_notes {
+        writeln!(stdout, "!!! {n}")?;
+    }
     for w in &warnings {
         writeln!(stdout, "!!! WARNING: {w}")?;
     }

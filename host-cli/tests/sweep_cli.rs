@@ -169,4 +169,11 @@ fn an_unstable_gain_set_is_shouted_about() {
     assert!(out.status.success(), "{stdout}");
     assert!(stdout.contains("!!! WARNING: the linear loop is UNSTABLE on the nominal plant"), "{stdout}");
     assert!(String::from_utf8_lossy(&out.stderr).contains("UNSTABLE"));
+    // The oracle (hybrid-fixed on these gains) cannot be built: left out with the reason,
+    // and the curves swept all the same.
+    assert!(stdout.contains("!!! no oracle on the nominal plant: controller.residual.secondary_path"), "{stdout}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("out").join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(json["oracle"].as_array().map(Vec::len), Some(0));
+    assert_eq!(json["oracle_notes"].as_array().map(Vec::len), Some(1), "{json}");
 }

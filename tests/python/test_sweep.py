@@ -64,8 +64,9 @@ def test_sweep_agrees_with_the_closed_form():
     # Kv = 500): < 1 %, except where the tuned loop cancels |T| to < 1e-3 (10 Hz, nominal),
     # where the estimate is quantisation over a zero.
     r = havis.sweep(CLOSED_FORM_TOML)
-    # 4 curves and the oracle on 2 plants, 6 points each.
-    assert r["completed"] and r["points_done"] == r["points_total"] == 36
+    # 4 curves, 6 points each; the oracle on the 2 plants counted apart.
+    assert r["completed"] and r["points_done"] == r["points_total"] == 24
+    assert r["oracle_points_done"] == r["oracle_points_total"] == 12 and not r["oracle_notes"]
     f = r["freq_hz"]
     assert np.array_equal(f, [2.0, 10.0, 18.0, 26.0, 34.0, 42.0])
     assert sorted(r["curves"]) == ["linear_drifted", "linear_nominal", "uncontrolled_drifted", "uncontrolled_nominal"]
@@ -101,7 +102,7 @@ def test_the_oracle_ratios_are_the_cli_sweeps(havis_cli, tmp_path):
                    check=True, capture_output=True)
     cli = json.loads((out / "sweep.json").read_text())
     py = havis.sweep(ORACLE_TOML)
-    assert py["points_total"] == 6 * 11
+    assert (py["points_total"], py["oracle_points_total"]) == (4 * 11, 2 * 11)
     assert py["ratio_bands_hz"] == [[1.0, 3.0], [3.0, 10.0], [10.0, 30.0], [30.0, 50.0]]
     assert sorted(py["oracle"]) == ["drifted", "nominal"]
     for o in cli["oracle"]:

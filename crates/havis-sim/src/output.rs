@@ -111,6 +111,9 @@ pub struct SweepResult {
     /// in the plot, the log, or the `T_` columns (its own are `T_oracle_<plant>`).
     #[serde(default)]
     pub oracle: Vec<SweepCurve>,
+    /// Why an oracle did not run where it should have (cannot be designed or built).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub oracle_notes: Vec<String>,
 }
 
 /// Why a result file or the output directory failed.
@@ -487,6 +490,7 @@ mod tests {
                 },
             ],
             oracle: Vec::new(),
+            oracle_notes: Vec::new(),
         }
     }
 

@@ -788,6 +788,7 @@ mod tests {
             ],
             freq_hz,
             oracle: Vec::new(),
+            oracle_notes: Vec::new(),
         }
     }
 

@@ -25,7 +25,9 @@
 //! frequency and its summary ([`ratio_to`]: the max and where, the ratio of the band
 //! medians over `havis evaluate`'s bands), and the same against `hybrid-fixed` on the design
 //! model where that curve was swept. The oracle's points count in the progress
-//! ([`points_total`]) but are not logged: the log's runs and slots are the curves'.
+//! ([`points_total`]) but are not logged: the log's runs and slots are the curves', and
+//! [`SweepOutcome`] counts them apart. An oracle that cannot be designed or built (gains
+//! that leave the model's loop unsolvable) is left out with a note, not an error.
 //!
 //! Logging: workers send each finished point (its decimated samples and result) to the
 //! calling thread, which writes them in (run, point) order so that log time only increases
@@ -80,19 +82,26 @@ pub struct SweepOutcome {
     pub result: SweepResult,
     /// `false` when cancelled before the end.
     pub completed: bool,
-    /// Points finished (the oracle's included).
+    /// Points of the curves finished.
     pub points_done: usize,
-    /// Points in the sweep: [`points_total`], the oracle's included.
+    /// Points of the curves.
     pub points_total: usize,
-    /// Closed-loop steps simulated.
+    /// Closed-loop steps the curves simulated (what the log's samples come from).
     pub steps: u64,
+    /// Points of the oracle finished.
+    pub oracle_points_done: usize,
+    /// Points of the oracle (0 when it does not run).
+    pub oracle_points_total: usize,
+    /// Closed-loop steps the oracle simulated.
+    pub oracle_steps: u64,
 }
 
 /// Options of a sweep run.
 pub struct SweepOptions<'a> {
     /// Set to stop after the points in progress.
     pub cancel: &'a AtomicBool,
-    /// Called on the calling thread after every finished point with (done, total).
+    /// Called on the calling thread after every finished point with (done, total), the
+    /// oracle's points included.
     pub progress: &'a mut dyn FnMut(usize, usize),
 }
 
@@ -187,7 +196,7 @@ pub fn sweep_runs(setup: &Setup) -> Vec<SweepRun> {
 }
 
 /// Points a sweep runs: [`sweep_runs`] x frequencies (the oracle's included: the progress
-/// total).
+/// total, unless an oracle cannot be built, which [`run_sweep`] then leaves out).
 pub fn points_total(setup: &Setup) -> usize {
     sweep_runs(setup).len() * setup.scenario.sweep.point_count()
 }
@@ -259,10 +268,31 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
 ) -> Result<SweepOutcome, Error> {
     let sw = &setup.scenario.sweep;
     let freqs = sw.frequencies_hz();
-    let runs = sweep_runs(setup);
-    // The oracle's runs follow the curves' and are designed on the simulated plant.
+    let mut runs = sweep_runs(setup);
+    // The oracle's runs follow the curves' and are designed on the simulated plant. A
+    // reference, not a curve: one that cannot be designed or built is left out with a note
+    // (a scenario whose own gains make the model's loop unsolvable still sweeps its curves).
     let curves_n = runs.iter().filter(|r| !r.oracle).count();
-    let oracle_setup = if runs.len() > curves_n { Some(setup.with_design(DesignModel::Truth)?) } else { None };
+    let mut oracle_notes = Vec::new();
+    let oracle_setup = match runs.len() > curves_n {
+        false => None,
+        true => match setup.with_design(DesignModel::Truth) {
+            Ok(o) => Some(o),
+            Err(e) => {
+                oracle_notes.push(format!("the oracle cannot be designed: {}", crate::error::chain(&e)));
+                None
+            }
+        },
+    };
+    runs.retain(|r| {
+        let Some(o) = oracle_setup.as_ref().filter(|_| r.oracle) else { return !r.oracle };
+        let built =
+            o.closed_loop(r.mode, r.plant, setup.excitation(freqs[0])).and_then(|_| run_verdict(o, r.mode, r.plant));
+        if let Err(e) = &built {
+            oracle_notes.push(format!("no oracle on the {} plant: {}", r.plant.as_str(), crate::error::chain(e)));
+        }
+        built.is_ok()
+    });
     let setup_of = |r: &SweepRun| if r.oracle { oracle_setup.as_ref().unwrap_or(setup) } else { setup };
     let total = runs.len() * freqs.len();
     let stable: Vec<bool> =
@@ -277,6 +307,7 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
     let mut t = vec![vec![f64::NAN; freqs.len()]; runs.len()];
     let mut done = 0usize;
     let mut steps_total = 0u64;
+    let (mut oracle_done, mut oracle_steps) = (0usize, 0u64);
     let mut first_error: Option<Error> = None;
     std::thread::scope(|scope| {
         let freqs = &freqs;
@@ -350,9 +381,12 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
                 }
             };
             t[msg.run][msg.point] = msg.transmissibility;
-            steps_total += msg.steps;
-            done += 1;
-            (opts.progress)(done, total);
+            if runs[msg.run].oracle {
+                (oracle_done, oracle_steps) = (oracle_done + 1, oracle_steps + msg.steps);
+            } else {
+                (done, steps_total) = (done + 1, steps_total + msg.steps);
+            }
+            (opts.progress)(done + oracle_done, total);
             pending.insert((msg.run, msg.point), msg);
             while let Some(m) = pending.remove(&next) {
                 // The oracle is not a curve of the log (its runs come last: nothing waits on them).
@@ -415,12 +449,16 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
             (c.fixed_ratio, c.fixed_summary) = (r, Some(s));
         }
     }
+    let curve_points = curves_n * freqs.len();
     Ok(SweepOutcome {
-        result: SweepResult { freq_hz: freqs, curves, oracle },
-        completed: done == total,
+        result: SweepResult { freq_hz: freqs, curves, oracle, oracle_notes },
+        completed: done + oracle_done == total,
         points_done: done,
-        points_total: total,
+        points_total: curve_points,
         steps: steps_total,
+        oracle_points_done: oracle_done,
+        oracle_points_total: total - curve_points,
+        oracle_steps,
     })
 }
 
@@ -498,8 +536,9 @@ decimation = 50
         let (o, log) = sweep("");
         let r = &o.result;
         assert!(o.completed);
-        // Four curves and the oracle on two plants, 21 points each.
-        assert_eq!((o.points_done, o.points_total), (126, 126));
+        // Four curves and the oracle on two plants, 21 points each, counted apart.
+        assert_eq!((o.points_done, o.points_total, o.oracle_points_done, o.oracle_points_total), (84, 84, 42, 42));
+        assert!(o.oracle_steps > 0 && o.result.oracle_notes.is_empty());
         let names: Vec<String> = r.oracle.iter().map(|c| c.name()).collect();
         assert_eq!(names, ["hybrid-fixed_nominal", "hybrid-fixed_drifted"]);
         assert!(r.oracle.iter().all(|c| c.stable && c.oracle_ratio.is_empty()));
@@ -550,7 +589,7 @@ decimation = 50
         let (n, tr) = (&nominal_design.result, &truth.result);
         // Designed on the truth, hybrid-fixed is the oracle: nothing more runs.
         assert!(tr.oracle.is_empty());
-        assert_eq!(truth.points_total, 84);
+        assert_eq!((truth.points_total, truth.oracle_points_total), (84, 0));
         for (o, p) in n.oracle.iter().zip(["nominal", "drifted"]) {
             assert_eq!(o.transmissibility, t(tr, "hybrid-fixed", p), "{p}");
             assert!(tr.curve("hybrid-fixed", p).unwrap().oracle_ratio.iter().all(|&x| x == 1.0));
