@@ -33,6 +33,8 @@ fn noise_free(modes: Vec<Mode>) -> Scenario {
     s.sweep.modes = modes;
     s.sweep.form = SweepForm::Continuous;
     s.sensors.noise_rms_mps2 = 0.0;
+    // These tests check the curves against closed forms: the oracle's runs would only cost.
+    s.sweep.oracle = false;
     s
 }
 

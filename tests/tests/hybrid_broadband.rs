@@ -85,6 +85,7 @@ fn under_a_flat_random_floor_the_hybrid_beats_every_fixed_controller_in_every_ba
 fn the_stepped_sine_maximum_is_no_worse_than_the_papers_hybrid() {
     let mut s = Scenario::reference();
     s.sweep.modes = vec![Mode::HybridPaper, Mode::Hybrid];
+    s.sweep.oracle = false; // the maxima of two curves: the oracle's runs would only cost
     let setup = Setup::new(&s).unwrap();
     let cancel = AtomicBool::new(false);
     let mut progress = |_: usize, _: usize| {};

@@ -40,6 +40,8 @@ fn scenario(modes: Vec<Mode>, form: SweepForm) -> Scenario {
     s.sweep.modes = modes;
     s.sweep.form = form;
     s.sensors.noise_rms_mps2 = 0.0;
+    // Curves against the closed form: the oracle's runs would only cost.
+    s.sweep.oracle = false;
     s
 }
 

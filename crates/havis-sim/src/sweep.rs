@@ -208,7 +208,8 @@ pub fn ratio_to(freq_hz: &[f64], t: &[f64], reference: &[f64]) -> (Vec<f64>, Rat
     let ratio: Vec<f64> = t.iter().zip(reference).map(|(a, b)| a / b).collect();
     let (mut max, mut max_hz) = (f64::NAN, f64::NAN);
     for (r, f) in ratio.iter().zip(freq_hz) {
-        if !r.is_nan() && !(*r <= max) {
+        // The first largest: NaN points skipped, `max` NaN until the first number.
+        if !r.is_nan() && (max.is_nan() || *r > max) {
             (max, max_hz) = (*r, *f);
         }
     }
@@ -425,27 +426,19 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
     // The references: the oracle's curve on the plant (hybrid-fixed's own when the design is
     // the truth), and the fixed law's where it was swept.
     let truth_design = setup.scenario.design.model == DesignModel::Truth;
+    let swept = curves.clone();
     let fixed_on = |plant: &str| {
-        curves
-            .iter()
-            .find(|c| c.mode == Mode::HybridFixed.as_str() && c.plant == plant)
-            .map(|c| c.transmissibility.clone())
+        swept.iter().find(|c| c.mode == Mode::HybridFixed.as_str() && c.plant == plant).map(|c| &c.transmissibility)
     };
-    let refs: Vec<(Option<Vec<f64>>, Option<Vec<f64>>)> = curves
-        .iter()
-        .map(|c| {
-            let own = oracle.iter().find(|o| o.plant == c.plant).map(|o| o.transmissibility.clone());
-            let oracle_t = if truth_design && sw.oracle { own.or_else(|| fixed_on(&c.plant)) } else { own };
-            (oracle_t, fixed_on(&c.plant))
-        })
-        .collect();
-    for (c, (o, f)) in curves.iter_mut().zip(refs) {
+    for c in curves.iter_mut() {
+        let own = oracle.iter().find(|o| o.plant == c.plant).map(|o| &o.transmissibility);
+        let o = if truth_design && sw.oracle { own.or_else(|| fixed_on(&c.plant)) } else { own };
         if let Some(o) = o {
-            let (r, s) = ratio_to(&freqs, &c.transmissibility, &o);
+            let (r, s) = ratio_to(&freqs, &c.transmissibility, o);
             (c.oracle_ratio, c.oracle_summary) = (r, Some(s));
         }
-        if let Some(f) = f {
-            let (r, s) = ratio_to(&freqs, &c.transmissibility, &f);
+        if let Some(f) = fixed_on(&c.plant) {
+            let (r, s) = ratio_to(&freqs, &c.transmissibility, f);
             (c.fixed_ratio, c.fixed_summary) = (r, Some(s));
         }
     }
