@@ -4,9 +4,10 @@
 //! A [`SweepResult`] is one frequency axis and one |T| curve per (mode, plant), each with
 //! the stability verdict of its loop (`stable`). CSV is wide (one row per frequency, one
 //! column `T_<mode>_<plant>` per curve, then one column `stable_<mode>_<plant>` per curve
-//! holding 1 for a stable loop and 0 for an unstable one, so every cell stays a number) for
-//! spreadsheets and gnuplot; JSON is the struct as is (NaN, e.g. an unstable run, becomes
-//! `null`).
+//! holding 1 for a stable loop and 0 for an unstable one, so every cell stays a number, then
+//! the oracle's |T| and every curve's ratios to the oracle and to the fixed law where they
+//! exist) for spreadsheets and gnuplot; JSON is the struct as is (NaN, e.g. an unstable run
+//! or a ratio band without points, becomes `null`).
 //! [`prepare_out_dir`] runs before any simulation, so a typo in `--out` fails in
 //! milliseconds rather than after a 10-minute sweep.
 //!

@@ -211,10 +211,10 @@ pub fn oracle_runs(scenario: &Scenario) -> bool {
     scenario.sweep.oracle && !own_oracle(scenario)
 }
 
-/// The index of the mode whose run is the oracle (design model the truth, `hybrid-fixed`
-/// swept), if any.
+/// The index of the mode whose run is the oracle (`[sweep] oracle`, the design model the
+/// truth, `hybrid-fixed` swept), if any.
 fn own_oracle_mode(scenario: &Scenario) -> Option<usize> {
-    (scenario.design.model == DesignModel::Truth)
+    (scenario.sweep.oracle && scenario.design.model == DesignModel::Truth)
         .then(|| scenario.sweep.modes.iter().position(|&m| m == Mode::HybridFixed))
         .flatten()
 }
@@ -1356,6 +1356,16 @@ noise_rms_mps2 = { dist = "uniform", low = 0.0, high = 0.0 }
         assert!(q.p5 <= q.p50 && q.p50 <= q.p95 && q.p95 <= q.max);
         // Results with and without an oracle run do not mix.
         assert!(aggregate(&truth_setup, &a.runs, 0..4).unwrap_err().to_string().contains("oracle"));
+        // `[sweep] oracle = false`: no oracle run, no ratio, whatever the design model.
+        for extra in ["", "[design]\nmodel = \"truth\"\n"] {
+            let off =
+                Scenario::from_toml(&text(extra).replace("[sweep]\n", "[sweep]\noracle = false\n"), None).unwrap();
+            let setup = Setup::new(&off).unwrap();
+            let out = run(&setup, 0..2, None);
+            assert!(out.runs.iter().all(|r| r.oracle.is_none()));
+            let r = aggregate(&setup, &out.runs, 0..2).unwrap();
+            assert!(r.oracle.is_none() && r.modes.iter().all(|m| m.oracle_ratio.is_none()), "{extra}");
+        }
     }
 
     #[test]
