@@ -111,14 +111,29 @@ def _simulate_bench(
     freq_steps: Sequence[tuple[float, float]] | None = None,
 ) -> tuple[dict[str, npt.NDArray[np.float64]], float]: ...
 
+class RatioSummary(TypedDict):
+    max: float
+    max_hz: float
+    band_ratio: npt.NDArray[np.float64]
+
 class SweepResult(TypedDict):
     freq_hz: npt.NDArray[np.float64]
     curves: dict[str, npt.NDArray[np.float64]]
+    oracle: dict[str, npt.NDArray[np.float64]]
+    oracle_ratio: dict[str, npt.NDArray[np.float64]]
+    oracle_summary: dict[str, RatioSummary]
+    fixed_ratio: dict[str, npt.NDArray[np.float64]]
+    fixed_summary: dict[str, RatioSummary]
+    ratio_bands_hz: list[list[float]]
     tuned_gains: dict[str, float] | None
     completed: bool
     points_done: int
     points_total: int
     steps: int
+    oracle_points_done: int
+    oracle_points_total: int
+    oracle_steps: int
+    oracle_notes: list[str]
 
 def sweep(
     config: Config = None,
@@ -229,6 +244,29 @@ def identify(
     out_dir: str | os.PathLike[str] | None = None,
 ) -> Identification: ...
 
+class RobustnessWorstRatio(TypedDict):
+    index: int
+    max_ratio: float
+    at_hz: float
+    ratio: npt.NDArray[np.float64]
+    params: dict[str, float]
+
+class RobustnessOracleRatio(TypedDict):
+    index: npt.NDArray[np.int64]
+    max_ratio: npt.NDArray[np.float64]
+    quantiles: dict[str, float] | None
+    worst: RobustnessWorstRatio | None
+    nominal_max_ratio: float
+    p5: npt.NDArray[np.float64] | None
+    p50: npt.NDArray[np.float64] | None
+    p95: npt.NDArray[np.float64] | None
+
+class RobustnessOracle(TypedDict):
+    mode: str
+    counted: int
+    nominal_transmissibility: npt.NDArray[np.float64]
+    excluded: list[dict[str, object]]
+
 class RobustnessMode(TypedDict):
     mode: Mode
     nominal_transmissibility: npt.NDArray[np.float64]
@@ -244,6 +282,7 @@ class RobustnessMode(TypedDict):
     pass_fraction: float
     worst: dict[str, object] | None
     excluded: list[dict[str, object]]
+    oracle_ratio: RobustnessOracleRatio | None
 
 class RobustnessReport(TypedDict):
     """The content of robustness.json (havis_sim::robustness::RobustnessReport)."""
@@ -260,6 +299,7 @@ class RobustnessReport(TypedDict):
     parameters: list[dict[str, object]]
     nominal: dict[str, float]
     modes: list[RobustnessMode]
+    oracle: RobustnessOracle | None
 
 def robustness(
     config: Config = None,
