@@ -40,6 +40,9 @@ pub struct FamilyCase {
     pub feedforward_ratio: Vec<f64>,
     /// Bands where both this curve's and the oracle's coherence are under [`COHERENCE_LIMIT`].
     pub noise_limited: Vec<bool>,
+    /// Bands where the oracle's coherence is under [`COHERENCE_LIMIT`] (this curve's may not
+    /// be: then it adds floor-driven motion the sensors resolve over a reference they do not).
+    pub oracle_unresolved: Vec<bool>,
     /// rms coil voltage, V.
     pub coil_rms_v: f64,
     /// Fraction of samples at the coil's limit.
@@ -182,6 +185,9 @@ pub fn report(
                 oracle_ratio: to(oracle),
                 fixed_ratio: to(fixed),
                 feedforward_ratio: to(ff),
+                oracle_unresolved: oracle
+                    .map(|o| o.band_coherence.iter().map(|g| g.is_nan() || *g < COHERENCE_LIMIT).collect())
+                    .unwrap_or_default(),
                 // Neither this curve nor the oracle resolves the band: both H1 are noise.
                 noise_limited: oracle
                     .map(|o| {
