@@ -56,16 +56,32 @@ def sweep_section(work):
         "The reference sweep (continuous form, noise on, `seed = 1`): max |T| over the whole",
         "0.5-50 Hz range and over 3-50 Hz (above the conditioner's low band). The learning",
         "modes' small values (|T| of 0.01 and below) are set by the sensor noise their",
-        "adaptation sees: read them to about the spread of the noise realisation.",
+        "adaptation sees: read them to about the spread of the noise realisation. The ratios:",
+        "|T| over the oracle's (`hybrid-fixed` designed on the simulated plant) and over the",
+        "fixed law's (`hybrid-fixed`), max over the frequencies and per band (1-3 / 3-10 /",
+        "10-30 / 30-50 Hz, ratio of the medians).",
         "",
-        "| curve | max \\|T\\| 0.5-50 Hz | at | max \\|T\\| 3-50 Hz | stable |",
-        "|---|---|---|---|---|",
+        "| curve | max \\|T\\| 0.5-50 Hz | at | max \\|T\\| 3-50 Hz | stable "
+        "| x oracle: max (at); bands | x fixed law: max (at) |",
+        "|---|---|---|---|---|---|---|",
     ]
+
+    def ratio(summary):
+        if not summary:
+            return "-", "-"
+        bands = " / ".join(sig(b, 2) for b in summary["band_ratio"])
+        return f"{sig(summary['max'], 2)} ({summary['max_hz']:g} Hz)", bands
+
     for c in d["curves"]:
         t = c["transmissibility"]
         i = max(range(len(t)), key=lambda k: t[k])
         hi = max(t[k] for k in range(len(t)) if f[k] >= 3.0)
-        out.append(f"| {curve_name(c)} | {t[i]:.3f} | {f[i]:.1f} Hz | {sig(hi)} | {c['stable']} |")
+        o_max, o_bands = ratio(c.get("oracle_summary"))
+        f_max, _ = ratio(c.get("fixed_summary"))
+        out.append(
+            f"| {curve_name(c)} | {t[i]:.3f} | {f[i]:.1f} Hz | {sig(hi)} | {c['stable']} "
+            f"| {o_max}; {o_bands} | {f_max} |"
+        )
     return out + [""]
 
 
@@ -101,7 +117,7 @@ def evaluate_section(work):
 
 def wall_line(text):
     """The `N closed-loop steps in T s wall ...` line of a command's output."""
-    return next((l for l in text.splitlines() if " s wall" in l), "")
+    return next((line for line in text.splitlines() if " s wall" in line), "")
 
 
 def family_section(work):
@@ -142,7 +158,10 @@ def family_section(work):
             continue
         m = json.loads(q.read_text())
         out += [f"The same family on the `{model}` plant model (all floors):", ""]
-        out += ["| plant | mode | cases inside | bands | x oracle | x fixed law | x feedforward |", "|---|---|---|---|---|---|---|"]
+        out += [
+            "| plant | mode | cases inside | bands | x oracle | x fixed law | x feedforward |",
+            "|---|---|---|---|---|---|---|",
+        ]
         for r in m["summary"]:
             if r["class"] == "all":
                 out.append(
