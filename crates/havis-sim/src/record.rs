@@ -20,7 +20,7 @@
 //! the core's [`havis_core::base_motion::record`] rules (linear interpolation, mean removed),
 //! so a file and the same samples as an array play the same bits.
 
-use std::io::{BufRead, BufReader};
+use std::io::BufReader;
 use std::path::{Path, PathBuf};
 
 use havis_core::base_motion::record::{playback_len_nodes, playback_position, playback_value};
@@ -98,13 +98,13 @@ pub const WHOLE_RATE_TOL: f64 = 1e-9;
 #[derive(Debug, Error)]
 pub enum RecordError {
     /// The file cannot be opened or read.
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read: {error}")]
     Io {
         /// The file.
         file: String,
-        /// The cause.
-        #[source]
-        source: std::io::Error,
+        /// The cause, shown in the message (and so not handed out again as `source()`,
+        /// which a chain printer would print a second time).
+        error: std::io::Error,
     },
     /// A problem at a line of a CSV file.
     #[error("{file}:{line}: {message}")]
@@ -242,34 +242,37 @@ pub fn read_record(path: &Path, fmt: &RecordFormat<'_>) -> Result<RecordData, Re
 }
 
 fn io_err(file: &str) -> impl Fn(std::io::Error) -> RecordError + '_ {
-    move |source| RecordError::Io { file: file.into(), source }
+    move |error| RecordError::Io { file: file.into(), error }
 }
 
-/// The data lines of a CSV file: `(1-based line number, text)`, skipping blank and `#` lines.
+/// The data lines of a CSV file: `(1-based line number, text)`, skipping blank and `#` lines;
+/// a line longer than [`crate::input::MAX_LINE_BYTES`] is refused at its number.
 fn csv_lines(
     path: &Path,
     file: &str,
 ) -> Result<impl Iterator<Item = Result<(usize, String), RecordError>>, RecordError> {
+    use crate::input::{CappedLines, LineError, MAX_LINE_BYTES};
     let f = crate::input::open_regular(path).map_err(io_err(file))?;
     let file = file.to_string();
-    Ok(BufReader::new(f)
-        .lines()
-        .enumerate()
-        .map(|(i, l)| {
+    Ok(CappedLines::new(BufReader::new(f), MAX_LINE_BYTES)
+        .map(|l| {
             // A UTF-8 byte-order mark (spreadsheets on Windows write one) is not part of the header.
-            (i, if i == 0 { l.map(|l| l.strip_prefix('\u{feff}').map(str::to_owned).unwrap_or(l)) } else { l })
+            l.map(|(i, l)| (i, if i == 1 { l.strip_prefix('\u{feff}').map(str::to_owned).unwrap_or(l) } else { l }))
         })
-        .filter_map(move |(i, l)| match l {
-            Ok(l) if l.trim().is_empty() || l.starts_with('#') => None,
-            Ok(l) => Some(Ok((i + 1, l))),
-            Err(source) => Some(Err(RecordError::Io { file: file.clone(), source })),
+        .filter_map(move |l| match l {
+            Ok((_, l)) if l.trim().is_empty() || l.starts_with('#') => None,
+            Ok(l) => Some(Ok(l)),
+            Err(LineError::Io { source, .. }) => Some(Err(RecordError::Io { file: file.clone(), error: source })),
+            Err(e) => Some(Err(RecordError::Line { file: file.clone(), line: e.line(), message: e.to_string() })),
         }))
 }
 
 fn cell(l: &str, c: usize, what: &str, line: usize, file: &str) -> Result<f64, RecordError> {
     let line_err = |message: String| RecordError::Line { file: file.into(), line, message };
     let s = l.split(',').nth(c).map(str::trim).ok_or_else(|| line_err(format!("missing the {what} column")))?;
-    let v: f64 = s.parse().map_err(|_| line_err(format!("{what} '{s}' is not a number")))?;
+    let v: f64 = s.parse().map_err(|_| {
+        line_err(format!("{what} '{}' is not a number", crate::input::excerpt(s, crate::input::EXCERPT_CHARS)))
+    })?;
     if v.is_finite() {
         Ok(v)
     } else {
@@ -290,7 +293,8 @@ fn scan_csv(path: &Path, file: &str, fmt: &RecordFormat<'_>) -> Result<RecordInf
     let names: Vec<&str> = header.split(',').map(|s| s.trim().trim_matches('"')).collect();
     let col = |want: &str| {
         names.iter().position(|n| *n == want).ok_or_else(|| {
-            line_err(h_line, format!("no column '{want}' in the header (columns: {})", names.join(", ")))
+            let have = crate::input::excerpt(&names.join(", "), 20 * crate::input::EXCERPT_CHARS);
+            line_err(h_line, format!("no column '{want}' in the header (columns: {have})"))
         })
     };
     let (time, accel) = (col(fmt.time_column)?, col(fmt.accel_column)?);

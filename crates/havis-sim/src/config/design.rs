@@ -86,31 +86,26 @@ struct ModelFile {
     plant: Option<Plant>,
 }
 
+/// Largest design model file read: 1 MiB. A model file (`identify.toml`) is a few hundred
+/// bytes of keys; anything near this is not one.
+pub const MAX_MODEL_BYTES: u64 = 1 << 20;
+
 /// Read the `[plant]` section of a model file; errors name the file and the key.
 pub fn read_model_file(path: &Path) -> Result<Plant, ConfigError> {
     let name = path.display().to_string();
-    let fail = |message: String| ConfigError {
-        file: Some(name.clone()),
-        line: None,
-        column: None,
-        key: Some("design.model".into()),
-        message,
-    };
-    let meta = std::fs::metadata(path).map_err(|e| fail(format!("cannot read the design model: {e}")))?;
-    if !meta.is_file() {
-        return Err(fail("the design model is not a regular file".into()));
-    }
-    // A model file is a few hundred bytes; refuse anything absurd before reading it.
-    if meta.len() > 1 << 20 {
-        return Err(fail(format!("the design model is {} bytes; at most 1 MiB is read", meta.len())));
-    }
-    let text = std::fs::read_to_string(path).map_err(|e| fail(format!("cannot read the design model: {e}")))?;
+    // The error is the scenario's key `design.model` (the caller locates it in the scenario),
+    // with the model file named in the message: a ConfigError whose file is the model and
+    // whose key has no line there would read "not in the file; its default".
+    let fail = |message: String| ConfigError::at("design.model", format!("the design model {name}: {message}"));
+    let text = crate::input::read_text_capped(path, MAX_MODEL_BYTES).map_err(|e| fail(format!("cannot read: {e}")))?;
     let file: ModelFile = toml::from_str(&text).map_err(|e| ConfigError::from_toml(&e, &text, Some(&name)))?;
-    let plant = file.plant.ok_or_else(|| fail("the design model file has no [plant] section".into()))?;
-    plant.params.validate().map_err(|e| ConfigError {
-        key: Some(format!("plant.{}", e.field)),
-        message: format!("{} = {} in the design model: allowed {}", e.field, e.value, e.allowed),
-        ..fail(String::new())
+    let plant = file.plant.ok_or_else(|| fail("has no [plant] section".into()))?;
+    plant.params.validate().map_err(|e| {
+        ConfigError::at(
+            format!("plant.{}", e.field),
+            format!("= {} in the design model: must be {}", crate::config::num(e.value), e.allowed),
+        )
+        .located(&text, Some(&name))
     })?;
     Ok(plant)
 }
@@ -146,10 +141,14 @@ mod tests {
         std::fs::write(&bad, "[plant]\nmass_kg = -1.0\n").unwrap();
         let e = read_model_file(&bad).unwrap_err();
         assert_eq!(e.key.as_deref(), Some("plant.mass_kg"), "{e}");
+        // Located in the model file (line 2), not "not in the file; its default".
+        assert_eq!(e.to_string(), format!("{}:2:11: plant.mass_kg: = -1 in the design model: must be finite and > 0", bad.display()));
         let none = dir.join("none.toml");
         std::fs::write(&none, "[other]\n").unwrap();
         assert!(read_model_file(&none).unwrap_err().to_string().contains("no [plant]"));
-        assert!(read_model_file(&dir).unwrap_err().to_string().contains("not a regular file"));
+        let e = read_model_file(&dir).unwrap_err().to_string();
+        assert_eq!(e.matches("not a regular file").count(), 1, "{e}");
+        assert!(e.starts_with("design.model: the design model ") && !e.contains("its default"), "{e}");
         assert!(read_model_file(&dir.join("missing.toml")).is_err());
         std::fs::remove_dir_all(&dir).ok();
     }

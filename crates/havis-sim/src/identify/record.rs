@@ -104,17 +104,40 @@ impl Default for Columns {
 }
 
 /// Read a CSV record (see the module doc). Errors name the file, the line and the column.
+/// The file is streamed: only a regular file is opened (a FIFO would block), and a line longer
+/// than [`crate::input::MAX_LINE_BYTES`] is refused at its number, so memory is the samples'.
 pub fn read_csv(path: &Path, cols: &Columns) -> Result<Channels, IdentifyError> {
+    use crate::input::{CappedLines, LineError, MAX_LINE_BYTES};
     let file = path.display().to_string();
-    let text = std::fs::read_to_string(path)
+    let f = crate::input::open_regular(path)
         .map_err(|e| IdentifyError::new(format!("record {file}: cannot read: {e}")).in_file(&file))?;
-    parse_csv(&text, &file, cols)
+    let lines = CappedLines::new(std::io::BufReader::new(f), MAX_LINE_BYTES).map(|l| {
+        l.map(|(i, l)| (i, if i == 1 { l.strip_prefix('\u{feff}').map(str::to_owned).unwrap_or(l) } else { l }))
+            .map_err(|e| {
+                let msg = match &e {
+                    LineError::Io { source, .. } => format!("record {file}, line {}: cannot read: {source}", e.line()),
+                    _ => format!("record {file}, line {}: {e}", e.line()),
+                };
+                IdentifyError::new(msg).in_file(&file)
+            })
+    });
+    parse_lines(lines, &file, cols)
 }
 
 /// [`read_csv`] on text already read (`file` names it in errors).
 pub fn parse_csv(text: &str, file: &str, cols: &Columns) -> Result<Channels, IdentifyError> {
-    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#'));
-    let (_, header) = lines.next().ok_or_else(|| IdentifyError::new(format!("record {file}: empty")).in_file(file))?;
+    parse_lines(text.lines().enumerate().map(|(i, l)| Ok((i + 1, l.to_owned()))), file, cols)
+}
+
+/// The CSV rules on `(1-based line, text)` lines.
+fn parse_lines(
+    lines: impl Iterator<Item = Result<(usize, String), IdentifyError>>,
+    file: &str,
+    cols: &Columns,
+) -> Result<Channels, IdentifyError> {
+    let mut lines = lines.filter(|l| l.as_ref().map_or(true, |(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#')));
+    let (_, header) =
+        lines.next().ok_or_else(|| IdentifyError::new(format!("record {file}: empty")).in_file(file))??;
     let names: Vec<&str> = header.split(',').map(|s| s.trim().trim_matches('"')).collect();
     let find = |role: &str, name: &str, required: bool| -> Result<Option<usize>, IdentifyError> {
         match names.iter().position(|n| *n == name) {
@@ -122,7 +145,7 @@ pub fn parse_csv(text: &str, file: &str, cols: &Columns) -> Result<Channels, Ide
             None if !required => Ok(None),
             None => Err(IdentifyError::new(format!(
                 "record {file}: no column `{name}` for {role} (the file has: {}); name it with --columns {role}=NAME",
-                names.join(", ")
+                crate::input::excerpt(&names.join(", "), 20 * crate::input::EXCERPT_CHARS)
             ))
             .in_file(file)
             .in_column(name)),
@@ -137,28 +160,28 @@ pub fn parse_csv(text: &str, file: &str, cols: &Columns) -> Result<Channels, Ide
         find("excitation_v", &cols.excitation_v, false)?,
     ];
     let mut data: [Vec<f64>; 6] = Default::default();
-    for (lineno, line) in lines {
+    for l in lines {
+        let (lineno, line) = l?;
         let cells: Vec<&str> = line.split(',').map(str::trim).collect();
         for (slot, (col, out)) in idx.iter().zip(data.iter_mut()).enumerate() {
             let Some(c) = *col else { continue };
             let name = names[c];
             let cell = cells.get(c).ok_or_else(|| {
-                IdentifyError::new(format!("record {file}, line {}: no value for column `{name}`", lineno + 1))
+                IdentifyError::new(format!("record {file}, line {lineno}: no value for column `{name}`"))
                     .in_file(file)
                     .in_column(name)
             })?;
             let v: f64 = cell.parse().map_err(|_| {
                 IdentifyError::new(format!(
-                    "record {file}, line {}, column `{name}`: `{cell}` is not a number",
-                    lineno + 1
+                    "record {file}, line {lineno}, column `{name}`: `{}` is not a number",
+                    crate::input::excerpt(cell, crate::input::EXCERPT_CHARS)
                 ))
                 .in_file(file)
                 .in_column(name)
             })?;
             if !v.is_finite() {
                 return Err(IdentifyError::new(format!(
-                    "record {file}, line {}, column `{name}`: {v} (NaN or infinite): the record must be finite",
-                    lineno + 1
+                    "record {file}, line {lineno}, column `{name}`: {v} (NaN or infinite): the record must be finite"
                 ))
                 .in_file(file)
                 .in_column(name));
