@@ -33,10 +33,14 @@ pub struct Args {
     #[arg(long = "loop", default_value = "analog", value_parser = ["analog", "digital"])]
     loop_kind: String,
     /// Sampling rate of the digital loop, Hz (444.5 to 100000: the reference conditioning's
-    /// 200 Hz jerk differentiator must stay below 0.45 fs).
-    #[arg(long, default_value_t = 2000.0)]
-    fs: f64,
+    /// 200 Hz jerk differentiator must stay below 0.45 fs); default 2000. Only with
+    /// `--loop digital` (the analog loop has no rate).
+    #[arg(long)]
+    fs: Option<f64>,
 }
+
+/// `--fs` when not given: the reference rig's sampling rate (`sampling.rate_hz`).
+const DEFAULT_FS_HZ: f64 = 2000.0;
 
 /// Run `havis analyze`.
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
@@ -46,7 +50,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     };
     let grid = parse_freq_grid(&a.freqs).map_err(|e| anyhow!("--freqs {e}"))?;
     let kind = match a.loop_kind.as_str() {
-        "digital" => LoopKind::Digital(digital_config(a.fs, "--fs").map_err(|e| anyhow!(e))?),
+        "digital" => LoopKind::Digital(digital_config(a.fs.unwrap_or(DEFAULT_FS_HZ), "--fs").map_err(|e| anyhow!(e))?),
+        _ if a.fs.is_some() => anyhow::bail!("--fs applies to --loop digital only (the analog loop has no sampling rate)"),
         _ => LoopKind::Analog,
     };
     let report = analyze(&PlantParams::REFERENCE, &gains, &grid.points(), kind).map_err(|e| anyhow!(e))?;

@@ -4,7 +4,8 @@
 //! `--print-default` writes the embedded TOML (every key, its default and its reason) to
 //! stdout, the starting point of any scenario: `havis config --print-default > my.toml`.
 //! `--check FILE` runs the same parse and validation as `havis sweep` and prints the first
-//! error as `file:line:column: key: message`. Exit status: 0 valid, 1 invalid (the answer to
+//! error as `file:line:column: key: message`; a record excitation's file is read and checked
+//! as `havis evaluate` checks it. Exit status: 0 valid, 1 invalid (the answer to
 //! the question asked), 2 for usage errors (from `main`).
 
 use std::io::Write;
@@ -39,6 +40,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             // what `havis sweep` would refuse at its start, refused here too.
             if let Err(e) = havis_sim::setup::Setup::new(&s) {
                 eprintln!("{}: {}", path.display(), havis_sim::error::chain(&e));
+                return Ok(ExitCode::from(1));
+            }
+            // A record excitation: the file checked as `evaluate` and `simulate` check it
+            // (regular file, every line, rate, range), streamed.
+            if let Err(e) = crate::evaluate_cmd::load_record(&s) {
+                eprintln!("{}: excitation.file: {}", path.display(), havis_sim::error::chain(&*e));
                 return Ok(ExitCode::from(1));
             }
             let sw = &s.sweep;

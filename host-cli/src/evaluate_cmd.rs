@@ -60,19 +60,19 @@ pub struct Args {
 
 fn scenario(a: &Args) -> anyhow::Result<Scenario> {
     let mut s = match &a.config {
-        Some(p) => Scenario::from_file(p).map_err(|e| anyhow!("{e}"))?,
+        Some(p) => Scenario::from_file(p).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?,
         None => Scenario::reference(),
     };
     if let Some(k) = &a.excitation {
         s.excitation = crate::names::excitation(k).map_err(|e| anyhow!(e))?;
     }
     if let Some(r) = &a.record {
-        s.excitation = crate::names::record_excitation(r, a.wav_full_scale);
+        s.excitation = crate::names::record_excitation(r, a.wav_full_scale)?;
     }
     if let Some(d) = a.duration {
         s.evaluate.duration_s = d;
     }
-    s.validate().map_err(|e| anyhow!("{e}"))?;
+    s.validate().map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     Ok(s)
 }
 
@@ -96,7 +96,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let scn = scenario(&a)?;
     let record = load_record(&scn)?;
     let stop = crate::interrupt::install();
-    let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!("{e}"))?;
+    let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let setup = Setup::new(&scn).map_err(|e| anyhow!(e))?;
     let total = total_samples(&setup, record.as_ref().map(RecordInput::File)).map_err(|e| anyhow!(e))?;
     let mut stdout = std::io::stdout().lock();
@@ -153,13 +153,13 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
                 "INTERRUPTED ({}) after {wall:.1} s, before any estimate was possible ({e}); only the log was written",
                 crate::interrupt::signal_name()
             )?;
-            files.finish(&status).map_err(|e| anyhow!("{e}"))?;
+            files.finish(&status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
             return Ok(crate::interrupt::exit_code());
         }
         Err(e) => return Err(anyhow!(e)),
     };
     write_files(&files, &ev, &status)?;
-    let written = files.finish(&status).map_err(|e| anyhow!("{e}"))?;
+    let written = files.finish(&status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     print_table(&mut stdout, &ev)?;
     writeln!(
         stdout,
@@ -183,10 +183,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 const FILES: [&str; 4] = ["evaluate.csv", "evaluate.json", "evaluate.png", "evaluate.mcap"];
 
 fn write_files(files: &OutputFiles, ev: &Evaluation, status: &RunStatus) -> anyhow::Result<()> {
-    write_json_with_status(&files.partial("evaluate.json"), ev, status).map_err(|e| anyhow!("{e}"))?;
+    write_json_with_status(&files.partial("evaluate.json"), ev, status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let p = files.partial("evaluate.csv");
     std::fs::write(&p, havis_sim::evaluate::to_csv(ev)).with_context(|| format!("cannot write {}", p.display()))?;
-    havis_sim::plot::evaluate_png(&files.partial("evaluate.png"), ev).map_err(|e| anyhow!("{e}"))?;
+    havis_sim::plot::evaluate_png(&files.partial("evaluate.png"), ev).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     Ok(())
 }
 

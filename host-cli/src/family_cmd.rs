@@ -87,14 +87,14 @@ fn options(a: &Args, s: &Scenario) -> anyhow::Result<FamilyOptions> {
     if let Some(m) = &a.modes {
         o.modes = m.clone();
     }
-    o.validate().map_err(|e| anyhow!("{e}"))?;
+    o.validate().map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     Ok(o)
 }
 
 /// Run `havis family`.
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let mut scn = match &a.config {
-        Some(p) => Scenario::from_file(p).map_err(|e| anyhow!("{e}"))?,
+        Some(p) => Scenario::from_file(p).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?,
         None => Scenario::reference(),
     };
     if let Some(v) = a.settle {
@@ -103,7 +103,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     if let Some(v) = a.duration {
         scn.evaluate.duration_s = v;
     }
-    scn.validate().map_err(|e| anyhow!("{e}"))?;
+    scn.validate().map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let opts = options(&a, &scn)?;
     let fmt = RecordFormat {
         time_column: "t_s",
@@ -115,10 +115,10 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let records: Vec<(String, RecordData)> = a
         .record
         .iter()
-        .map(|p| read_record(p, &fmt).map(|r| (p.display().to_string(), r)).map_err(|e| anyhow!("{e}")))
+        .map(|p| read_record(p, &fmt).map(|r| (p.display().to_string(), r)).map_err(|e| anyhow!(havis_sim::error::chain(&e))))
         .collect::<anyhow::Result<_>>()?;
     let stop = crate::interrupt::install();
-    let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!("{e}"))?;
+    let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let setup = Setup::new(&scn).map_err(|e| anyhow!(e))?;
     let views: Vec<(String, _)> = records.iter().map(|(n, r)| (n.clone(), r.view())).collect();
     let plain: Vec<_> = views.iter().map(|v| v.1).collect();
@@ -160,7 +160,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         )
     };
     write_files(&files, &report, &status)?;
-    let written = files.finish(&status).map_err(|e| anyhow!("{e}"))?;
+    let written = files.finish(&status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     write!(stdout, "{}", report.to_text())?;
     let steps = progress.load(Ordering::Relaxed);
     writeln!(
@@ -182,9 +182,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 }
 
 fn write_files(files: &OutputFiles, r: &FamilyReport, status: &RunStatus) -> anyhow::Result<()> {
-    write_json_with_status(&files.partial("family.json"), r, status).map_err(|e| anyhow!("{e}"))?;
+    write_json_with_status(&files.partial("family.json"), r, status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let p = files.partial("family.csv");
     std::fs::write(&p, r.to_csv()).with_context(|| format!("cannot write {}", p.display()))?;
-    havis_sim::plot::family_png(&files.partial("family.png"), r).map_err(|e| anyhow!("{e}"))?;
+    havis_sim::plot::family_png(&files.partial("family.png"), r).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     Ok(())
 }

@@ -34,6 +34,7 @@ use havis_sim::setup::Setup;
 /// Arguments of `havis identify`.
 #[derive(clap::Args, Debug)]
 #[command(group(clap::ArgGroup::new("action").required(true).args(["plan", "simulate", "record"])))]
+#[command(group(clap::ArgGroup::new("action").required(true).args(["plan", "simulate", "record"])))]
 pub struct Args {
     /// Scenario file (TOML); without it, the reference.
     #[arg(long, value_name = "FILE")]
@@ -49,31 +50,32 @@ pub struct Args {
     record: Option<PathBuf>,
     /// Rename record columns: `role=name,...` (roles t_s, coil_v, base_accel_mps2,
     /// payload_accel_mps2, coil_a, excitation_v).
-    #[arg(long, value_name = "MAP", default_value = "")]
-    columns: String,
+    #[arg(long, value_name = "MAP")]
+    columns: Option<String>,
     /// Parameters the record does not determine: `mass_kg=72,resistance_ohm=3` (or
     /// force_constant_n_per_a, inductance_h); with the coil current recorded, the mass alone.
-    #[arg(long, value_name = "LIST", default_value = "")]
-    known: String,
+    #[arg(long, value_name = "LIST", conflicts_with_all = ["plan", "no_fit"])]
+    known: Option<String>,
     /// Band, Hz: `LO,HI` (default 1,200).
     #[arg(long, value_name = "LO,HI")]
     band: Option<String>,
     /// What the record's coil_v is: `command` (havis records: applied one sample later,
-    /// held), `held` (applied over the sample period), `sampled` (measured continuously).
-    #[arg(long, default_value = "command")]
-    voltage: String,
+    /// held; the default), `held` (applied over the sample period), `sampled` (measured
+    /// continuously).
+    #[arg(long, conflicts_with_all = ["plan", "no_fit"])]
+    voltage: Option<String>,
     /// Fit the coil path alone (the base motion counted as noise).
-    #[arg(long)]
+    #[arg(long, conflicts_with_all = ["plan", "no_fit"])]
     coil_only: bool,
     /// Welch segment length (the multisine's period), samples; default from the band.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", conflicts_with_all = ["plan", "no_fit"])]
     segment: Option<usize>,
-    /// `--simulate`: the stabilising law under the excitation.
-    #[arg(long, default_value = "uncontrolled")]
-    mode: String,
-    /// `--simulate`: `nominal` or `drifted` plant.
-    #[arg(long, default_value = "nominal")]
-    plant: String,
+    /// `--simulate`: the stabilising law under the excitation (default uncontrolled).
+    #[arg(long)]
+    mode: Option<String>,
+    /// `--simulate`: `nominal` (default) or `drifted` plant.
+    #[arg(long)]
+    plant: Option<String>,
     /// `--simulate`: record length, s (default: the plan's).
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
@@ -108,13 +110,31 @@ fn band(a: &Args) -> anyhow::Result<(f64, f64)> {
 /// Run `havis identify`.
 pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
     let s = match &a.config {
-        Some(p) => Scenario::from_file(p).map_err(|e| anyhow!("{e}"))?,
+        Some(p) => Scenario::from_file(p).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?,
         None => Scenario::reference(),
     };
     let band = band(&a)?;
-    let timing = VoltageTiming::from_name(&a.voltage)
-        .ok_or_else(|| anyhow!("--voltage {}: expected command, held or sampled", a.voltage))?;
-    let known = Known::parse(&a.known).map_err(|e| anyhow!("{e}"))?;
+    // The options of one action, checked here: clap's `requires` does not fire for these
+    // (measured: `--mode` without `--simulate`, `--columns` without `--record` accepted).
+    let only_simulate = [
+        ("--mode", a.mode.is_some()),
+        ("--plant", a.plant.is_some()),
+        ("--duration", a.duration.is_some()),
+        ("--no-fit", a.no_fit),
+        ("--no-current", a.no_current),
+    ];
+    if let Some((name, _)) = only_simulate.iter().find(|(_, given)| *given && !a.simulate) {
+        bail!("{name} applies to --simulate only: without it the option would be ignored");
+    }
+    if a.columns.is_some() && a.record.is_none() {
+        bail!("--columns applies to --record only (the simulated record has the default names)");
+    }
+    // Defaults here rather than in clap, so that `requires`/`conflicts_with` see only what
+    // was given.
+    let voltage = a.voltage.as_deref().unwrap_or("command");
+    let timing = VoltageTiming::from_name(voltage)
+        .ok_or_else(|| anyhow!("--voltage {voltage}: expected command, held or sampled"))?;
+    let known = Known::parse(a.known.as_deref().unwrap_or("")).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let opts = IdentifyOptions {
         band_hz: band,
         segment_len: a.segment,
@@ -125,10 +145,10 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
     };
     let mut out = std::io::stdout().lock();
     std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
-    let setup = Setup::new(&s).map_err(|e| anyhow!("{e}"))?;
+    let setup = Setup::new(&s).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let popts = PlanOptions { band_hz: band, ..Default::default() };
     if a.plan || a.simulate {
-        let p = plan(&s.plant.params(), &setup.sensors, setup.fs_hz, &popts).map_err(|e| anyhow!("{e}"))?;
+        let p = plan(&s.plant.params(), &setup.sensors, setup.fs_hz, &popts).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
         writeln!(
             out,
             "excitation: Schroeder multisine, {} lines {:.4}-{:.4} Hz (every {} bins of {} samples = {:.3} s), \
@@ -175,14 +195,15 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
             )?;
             return Ok(ExitCode::SUCCESS);
         }
-        let mode = Mode::from_name(&a.mode).ok_or_else(|| anyhow!("--mode {}: unknown", a.mode))?;
-        let variant = match a.plant.as_str() {
+        let (mode_name, plant_name) = (a.mode.as_deref().unwrap_or("uncontrolled"), a.plant.as_deref().unwrap_or("nominal"));
+        let mode = Mode::from_name(mode_name).ok_or_else(|| anyhow!("--mode {mode_name}: unknown"))?;
+        let variant = match plant_name {
             "nominal" => PlantVariant::Nominal,
             "drifted" => PlantVariant::Drifted,
             o => bail!("--plant {o}: expected nominal or drifted"),
         };
         let t0 = Instant::now();
-        let mut ch = run(&setup, &p, mode, variant, a.duration).map_err(|e| anyhow!("{e}"))?;
+        let mut ch = run(&setup, &p, mode, variant, a.duration).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
         if a.no_current {
             ch.coil_a = None;
         }
@@ -194,7 +215,7 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
             out,
             "simulated {:.1} s ({} plant, {mode}) in {:.1} s: {}",
             ch.duration_s(),
-            a.plant,
+            plant_name,
             t0.elapsed().as_secs_f64(),
             path.display()
         )?;
@@ -203,10 +224,11 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
         }
         return fit_and_write(&mut out, &ch, &path.display().to_string(), &opts, &s, &a);
     }
-    let Some(rec) = &a.record else { return Ok(ExitCode::from(2)) };
-    let cols = Columns::default().with_renames(&a.columns).map_err(|e| anyhow!("{e}"))?;
+    // The `action` group makes one of --plan, --simulate, --record required.
+    let Some(rec) = &a.record else { bail!("one of --plan, --simulate, --record is required") };
+    let cols = Columns::default().with_renames(a.columns.as_deref().unwrap_or("")).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let t0 = Instant::now();
-    let ch = read_csv(rec, &cols).map_err(|e| anyhow!("{e}"))?;
+    let ch = read_csv(rec, &cols).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     writeln!(
         out,
         "read {} ({} samples at {} Hz) in {:.2} s",
@@ -227,10 +249,10 @@ fn fit_and_write(
     a: &Args,
 ) -> anyhow::Result<ExitCode> {
     let t0 = Instant::now();
-    let id = identify(ch, source, opts, &s.plant.params()).map_err(|e| anyhow!("{e}"))?;
+    let id = identify(ch, source, opts, &s.plant.params()).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let fit_s = t0.elapsed().as_secs_f64();
     print_identification(out, &id)?;
-    let files = write_outputs(&a.out, &id).map_err(|e| anyhow!("{e}"))?;
+    let files = write_outputs(&a.out, &id).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     writeln!(
         out,
         "identified in {fit_s:.2} s; wrote {}",

@@ -89,9 +89,10 @@ struct Common {
     /// Sampling rate, Hz (lockstep: 2000 for the digest).
     #[arg(long, default_value_t = 2000.0)]
     rate: f64,
-    /// Realtime run length, s (lockstep runs the digest's 6000 steps unless --steps).
-    #[arg(long, default_value_t = 3.0)]
-    duration: f64,
+    /// Realtime run length, s; default 3 (lockstep runs the digest's 6000 steps unless
+    /// --steps, and refuses --duration, which it would not use).
+    #[arg(long, conflicts_with = "steps")]
+    duration: Option<f64>,
     /// Steps (lockstep default: the digest's count; realtime default: duration * rate).
     #[arg(long)]
     steps: Option<u64>,
@@ -130,6 +131,9 @@ struct Common {
     excitation: Option<String>,
 }
 
+/// `--duration` of a realtime run when not given, s.
+const DEFAULT_DURATION_S: f64 = 3.0;
+
 impl Common {
     fn base(&self) -> anyhow::Result<Option<havis_sim::config::Excitation>> {
         self.excitation.as_deref().map(crate::names::excitation).transpose().map_err(|e| anyhow::anyhow!(e))
@@ -151,7 +155,8 @@ impl Common {
         if !(self.rate >= 1000.0 && self.rate <= 20000.0) {
             bail!("--rate must be in [1000, 20000] Hz");
         }
-        if !(self.duration > 0.0 && self.duration <= 3600.0) {
+        let duration = self.duration.unwrap_or(DEFAULT_DURATION_S);
+        if !(duration > 0.0 && duration <= 3600.0) {
             bail!("--duration must be in (0, 3600] s");
         }
         if !(1..=1000).contains(&self.lost_after_periods) {
@@ -174,14 +179,19 @@ impl Common {
         }
         let steps = match (self.steps, self.clock()?) {
             (Some(n), _) => n,
+            (None, Clock::Lockstep) if self.duration.is_some() => bail!(
+                "--duration applies to --clock realtime only; a lockstep run is counted in steps (--steps, \
+                 default the digest's {})",
+                havis_core::reference::RunPlan::REFERENCE.steps
+            ),
             (None, Clock::Lockstep) => havis_core::reference::RunPlan::REFERENCE.steps as u64,
-            (None, Clock::Realtime) => (self.duration * self.rate).round() as u64,
+            (None, Clock::Realtime) => (duration * self.rate).round() as u64,
         };
         if steps == 0 {
             bail!(
                 "--duration {} s at --rate {} Hz: a run of {} samples does nothing (as --steps 0); give at least \
                  one sample period, {} s",
-                self.duration,
+                duration,
                 self.rate,
                 steps,
                 1.0 / self.rate
@@ -202,8 +212,6 @@ impl Common {
             self.clock.clone(),
             "--rate".into(),
             self.rate.to_string(),
-            "--duration".into(),
-            self.duration.to_string(),
             "--give-up-ms".into(),
             self.give_up_ms.to_string(),
             "--start-timeout".into(),
@@ -219,6 +227,9 @@ impl Common {
         }
         if let Some(s) = self.steps {
             v.extend(["--steps".into(), s.to_string()]);
+        }
+        if let Some(d) = self.duration {
+            v.extend(["--duration".into(), d.to_string()]);
         }
         if let Some(t) = self.timeout_ms {
             v.extend(["--timeout-ms".into(), t.to_string()]);
@@ -408,7 +419,7 @@ fn settle_log(files: &OutputFiles, staging: &Path, status: &RunStatus) -> anyhow
             .with_context(|| format!("move {} to {}", p.display(), files.partial(name).display()))?;
     }
     let _ = std::fs::remove_dir_all(staging);
-    files.finish(status).map_err(|e| anyhow!("{e}"))
+    files.finish(status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))
 }
 
 fn all(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
@@ -422,7 +433,7 @@ fn all(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
     let max_wall = c.max_wall()?;
     // Before anything starts: a bad --out fails now, the directory is this run's (locked),
     // and an earlier run's partial file goes.
-    let files = OutputFiles::prepare(out, &[havis_live::monitor::FILE]).map_err(|e| anyhow!("{e}"))?;
+    let files = OutputFiles::prepare(out, &[havis_live::monitor::FILE]).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     // The monitor writes into a directory of this run's own; its log reaches `--out` as
     // `live.mcap` only when every process succeeded (the one output rule), else as
     // `live.partial.mcap`, and an earlier complete `live.mcap` is never replaced by it.
@@ -459,7 +470,7 @@ fn all(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
                 children.push((role, ch))
             }
             Err(e) => {
-                failed = Some(format!("{e:#}"));
+                failed = Some(havis_sim::error::chain(&*e));
                 break;
             }
         }

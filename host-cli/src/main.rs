@@ -81,7 +81,9 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS, // `havis ... | head`
         Err(e) => {
-            eprintln!("error: {e:#}");
+            // Each cause once (`chain`), not anyhow's `{:#}`, which repeats a cause an error
+            // shows in its own text and also hands out as its source.
+            eprintln!("error: {}", havis_sim::error::chain(&*e));
             ExitCode::from(2)
         }
     }

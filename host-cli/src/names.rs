@@ -38,11 +38,19 @@ pub fn excitation(name: &str) -> Result<Excitation, String> {
 
 /// A recorded base motion named on the command line (`--record FILE`, WAV files with
 /// `--wav-full-scale`): CSV columns `t_s` and `accel_mps2`.
-pub fn record_excitation(file: &Path, wav_full_scale_mps2: Option<f64>) -> Excitation {
-    Excitation::Record {
+pub fn record_excitation(file: &Path, wav_full_scale_mps2: Option<f64>) -> anyhow::Result<Excitation> {
+    // `--wav-full-scale` scales WAV samples only; with a CSV record it would be ignored.
+    let is_wav = file.extension().is_some_and(|e| e.eq_ignore_ascii_case("wav"));
+    if wav_full_scale_mps2.is_some() && !is_wav {
+        anyhow::bail!(
+            "--wav-full-scale applies to WAV records only; {} is read as CSV (its values are m/s^2)",
+            file.display()
+        );
+    }
+    Ok(Excitation::Record {
         file: file.to_path_buf(),
         time_column: "t_s".into(),
         accel_column: "accel_mps2".into(),
         wav_full_scale_mps2,
-    }
+    })
 }

@@ -60,7 +60,7 @@ fn scenario(a: &Args) -> anyhow::Result<Scenario> {
         Some(p) => {
             let text = havis_sim::input::read_text_capped(p, havis_sim::input::MAX_SCENARIO_BYTES)
                 .with_context(|| format!("cannot read --config {}", p.display()))?;
-            Scenario::from_toml(&text, Some(&p.display().to_string())).map_err(|e| anyhow!("{e}"))?
+            Scenario::from_toml(&text, Some(&p.display().to_string())).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?
         }
         None => Scenario::reference(),
     };
@@ -89,7 +89,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         Some(i) => i..i + 1,
         None => 0..u.samples,
     };
-    let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!("{e}"))?;
+    let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let setup = Setup::new(&scn).map_err(|e| anyhow!(e))?;
     let total = (indices.end - indices.start) as usize;
     let mut stdout = std::io::stdout().lock();
@@ -149,11 +149,11 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             format!("{} of {} plants", report.plants_done, report.samples),
         )
     };
-    write_json_with_status(&files.partial("robustness.json"), &report, &status).map_err(|e| anyhow!("{e}"))?;
-    report.write_csv(&files.partial("robustness.csv")).map_err(|e| anyhow!("{e}"))?;
+    write_json_with_status(&files.partial("robustness.json"), &report, &status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    report.write_csv(&files.partial("robustness.csv")).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let title = format!("havis robustness: |X1/X0| over {} plant(s), nominal controllers", report.plants_done);
-    havis_sim::plot::robustness_png(&files.partial("robustness.png"), &report, &title).map_err(|e| anyhow!("{e}"))?;
-    let written = files.finish(&status).map_err(|e| anyhow!("{e}"))?;
+    havis_sim::plot::robustness_png(&files.partial("robustness.png"), &report, &title).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    let written = files.finish(&status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     print_summary(&mut stdout, &report)?;
     let threads_used = threads.unwrap_or_else(rayon_threads);
     writeln!(

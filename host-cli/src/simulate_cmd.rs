@@ -99,9 +99,13 @@ fn window(w: Option<(f64, f64)>, duration_s: f64, min_len_s: f64, why: &str) -> 
     let Some((t0, t1)) = w else { return Ok((duration_s / 2.0, duration_s)) };
     let ok = t0.is_finite() && t1.is_finite() && 0.0 <= t0 && t1 <= duration_s && t1 - t0 >= min_len_s;
     if !ok {
+        let n = havis_sim::config::num;
         bail!(
-            "--window {t0}:{t1}: must satisfy 0 <= START, START + {min_len_s} <= END <= {duration_s} s \
-             (inside the run, at least {why})"
+            "--window {}:{}: must satisfy 0 <= START, START + {} <= END <= {} s (inside the run, at least {why})",
+            n(t0),
+            n(t1),
+            n(min_len_s),
+            n(duration_s)
         );
     }
     Ok((t0, t1))
@@ -110,12 +114,12 @@ fn window(w: Option<(f64, f64)>, duration_s: f64, min_len_s: f64, why: &str) -> 
 /// Run `havis simulate`.
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let mut scn = match &a.config {
-        Some(p) => Scenario::from_file(p).map_err(|e| anyhow!("{e}"))?,
+        Some(p) => Scenario::from_file(p).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?,
         None => Scenario::reference(),
     };
     if let Some(r) = &a.record {
-        scn.excitation = crate::names::record_excitation(r, a.wav_full_scale);
-        scn.validate().map_err(|e| anyhow!("{e}"))?;
+        scn.excitation = crate::names::record_excitation(r, a.wav_full_scale)?;
+        scn.validate().map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     }
     let record = crate::evaluate_cmd::load_record(&scn)?;
     let setup = Setup::new(&scn).map_err(|e| anyhow!(e))?;
@@ -139,10 +143,13 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             // A frequency too low for any allowed duration: say so, not an empty range.
             let min = havis_sim::trace::min_duration_s(freq_hz);
             if freq_hz > 0.0 && min > havis_sim::trace::MAX_DURATION_S {
+                let n = havis_sim::config::num;
                 bail!(
-                    "--freq {freq_hz}: two periods take {min} s, more than the {} s a run may last: give --freq >= {} Hz",
+                    "--freq {}: two periods take {} s, more than the {} s a run may last: give --freq >= {} Hz",
+                    n(freq_hz),
+                    n(min),
                     havis_sim::trace::MAX_DURATION_S,
-                    2.0 / havis_sim::trace::MAX_DURATION_S
+                    n(2.0 / havis_sim::trace::MAX_DURATION_S)
                 );
             }
             let freq_steps = match (a.step_at, a.step_to) {
@@ -157,7 +164,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         }
     };
     let stop = crate::interrupt::install();
-    let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!("{e}"))?;
+    let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let warnings = setup.instability_warnings();
     for w in &warnings {
         writeln!(std::io::stdout(), "!!! WARNING: {w}")?;
@@ -206,9 +213,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let switch = mode.adapts().then_some(setup.hybrid.hybrid_start_s as f64);
     let title = format!("havis simulate: {mode} on the {} plant, {what}", plant.as_str());
     if plot.samples() >= 2 {
-        envelope_png(&files.partial("simulate.png"), &plot, &title, switch).map_err(|e| anyhow!("{e}"))?;
+        envelope_png(&files.partial("simulate.png"), &plot, &title, switch).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     }
-    let written = files.finish(&status).map_err(|e| anyhow!("{e}"))?;
+    let written = files.finish(&status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let mut o = std::io::stdout().lock();
     let paths = written.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
     if let (Some(b), None) = (&broken, &status.interrupted_by) {

@@ -43,7 +43,7 @@ pub struct Args {
     #[arg(long, value_parser = ["continuous", "independent"])]
     form: Option<String>,
     /// Override `logging.decimation`: `full` (every sample) or keep every N-th sample.
-    #[arg(long, value_name = "full|N")]
+    #[arg(long, value_name = "full|N", conflicts_with = "no_log")]
     log_rate: Option<String>,
     /// Do not write the MCAP log.
     #[arg(long)]
@@ -56,7 +56,7 @@ fn scenario(a: &Args) -> anyhow::Result<(Scenario, String)> {
         Some(p) => {
             let text = havis_sim::input::read_text_capped(p, havis_sim::input::MAX_SCENARIO_BYTES)
                 .with_context(|| format!("cannot read --config {}", p.display()))?;
-            (Scenario::from_toml(&text, Some(&p.display().to_string())).map_err(|e| anyhow!("{e}"))?, text)
+            (Scenario::from_toml(&text, Some(&p.display().to_string())).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?, text)
         }
         None => (Scenario::reference(), havis_sim::config::DEFAULT_TOML.to_string()),
     };
@@ -77,7 +77,7 @@ fn scenario(a: &Args) -> anyhow::Result<(Scenario, String)> {
     if a.no_log {
         s.logging.mcap = false;
     }
-    s.validate().map_err(|e| anyhow!("{e}"))?;
+    s.validate().map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     Ok((s, text))
 }
 
@@ -85,7 +85,7 @@ fn scenario(a: &Args) -> anyhow::Result<(Scenario, String)> {
 pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let (scn, text) = scenario(&a)?;
     let stop = crate::interrupt::install();
-    let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!("{e}"))?;
+    let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let setup = Setup::new(&scn).map_err(|e| anyhow!(e))?;
     let mut stdout = std::io::stdout().lock();
     if let Some(t) = &setup.tuned {
@@ -143,7 +143,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let outcome = outcome.map_err(|e| anyhow!(e))?;
     let r = &outcome.result;
     write_results(&files, r, &status)?;
-    let written = files.finish(&status).map_err(|e| anyhow!("{e}"))?;
+    let written = files.finish(&status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     print_table(&mut stdout, r)?;
     writeln!(
         stdout,
@@ -183,10 +183,10 @@ fn is_tuned(p: &Path) -> bool {
 }
 
 fn write_results(files: &OutputFiles, r: &SweepResult, status: &RunStatus) -> anyhow::Result<()> {
-    r.write_csv(&files.partial("sweep.csv")).map_err(|e| anyhow!("{e}"))?;
-    r.write_json_with_status(&files.partial("sweep.json"), status).map_err(|e| anyhow!("{e}"))?;
+    r.write_csv(&files.partial("sweep.csv")).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    r.write_json_with_status(&files.partial("sweep.json"), status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     havis_sim::plot::sweep_png(&files.partial("sweep.png"), r, "havis: transmissibility |X1/X0| (cf. paper Fig. 10)")
-        .map_err(|e| anyhow!("{e}"))?;
+        .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     Ok(())
 }
 

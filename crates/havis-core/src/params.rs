@@ -24,7 +24,34 @@ pub struct ParamError {
 
 impl fmt::Display for ParamError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} = {}: must be {}", self.field, self.value, self.allowed)
+        write!(f, "{} = {}: must be {}", self.field, Compact(self.value), self.allowed)
+    }
+}
+
+/// A number as messages show it: the shortest round-trip form, in exponent notation when the
+/// plain form is longer than 10 characters and the exponent form shorter (`1e300`, not 301
+/// digits; `0.0005` and `40000` as written).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Compact(pub f64);
+
+impl fmt::Display for Compact {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        /// Counts the bytes a formatting would write (no allocation: the core is `no_std`).
+        struct Len(usize);
+        impl fmt::Write for Len {
+            fn write_str(&mut self, s: &str) -> fmt::Result {
+                self.0 += s.len();
+                Ok(())
+            }
+        }
+        let (mut plain, mut exp) = (Len(0), Len(0));
+        fmt::write(&mut plain, format_args!("{}", self.0))?;
+        fmt::write(&mut exp, format_args!("{:e}", self.0))?;
+        if plain.0 > 10 && exp.0 < plain.0 {
+            write!(f, "{:e}", self.0)
+        } else {
+            write!(f, "{}", self.0)
+        }
     }
 }
 
@@ -257,6 +284,19 @@ impl Default for BaseParams {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn compact_numbers_read_as_written_or_in_exponent_form() {
+        let c = |v: f64| Compact(v).to_string();
+        assert_eq!(c(1e300), "1e300");
+        assert_eq!(c(-1e-300), "-1e-300");
+        assert_eq!(c(40000.0), "40000");
+        assert_eq!(c(0.0005), "0.0005");
+        assert_eq!(c(0.123456789123), "0.123456789123", "the exponent form is longer");
+        assert_eq!(c(f64::NAN), "NaN");
+        let e = ParamError { field: "mass_kg", value: 1e300, allowed: "finite and > 0" };
+        assert_eq!(e.to_string(), "mass_kg = 1e300: must be finite and > 0");
+    }
 
     #[test]
     fn reference_matches_design_numbers() {

@@ -52,8 +52,9 @@ pub fn digital_config(fs_hz: f64, option: &str) -> Result<ConditionerConfig, Err
     Err(Error::invalid(
         option,
         format!(
-            "{option} = {fs_hz}: the digital loop needs a sampling rate in [{:.1}, {hi}] Hz (its conditioning's \
+            "{option} = {}: the digital loop needs a sampling rate in [{:.1}, {hi}] Hz (its conditioning's \
          {} Hz jerk differentiator must stay below {JERK_BANDWIDTH_MAX_FRACTION} x the sampling rate)",
+            crate::config::num(fs_hz),
             (lo * 10.0).ceil() / 10.0,
             ConditionerConfig::REFERENCE.jerk_bandwidth_hz
         ),
@@ -109,24 +110,26 @@ impl FreqGrid {
     /// Check the grid: finite, `0 <= start <= stop`, `step > 0`, at most
     /// [`MAX_GRID_POINTS`] points. The message names the offending part.
     pub fn new(start: f64, stop: f64, step: f64) -> Result<Self, Error> {
+        let n = crate::config::num;
+        let (start_s, stop_s, step_s) = (n(start), n(stop), n(step));
         for (name, v) in [("start", start), ("stop", stop), ("step", step)] {
             if !v.is_finite() {
-                return Err(Error::invalid(name, format!("{name} = {v}: must be a finite number")));
+                return Err(Error::invalid(name, format!("{name} = {}: must be a finite number", n(v))));
             }
         }
         if start < 0.0 {
-            return Err(Error::invalid("start", format!("start = {start}: must be >= 0 Hz")));
+            return Err(Error::invalid("start", format!("start = {start_s}: must be >= 0 Hz")));
         }
         if step <= 0.0 {
-            return Err(Error::invalid("step", format!("step = {step}: must be > 0 Hz")));
+            return Err(Error::invalid("step", format!("step = {step_s}: must be > 0 Hz")));
         }
         if stop < start {
-            return Err(Error::invalid("stop", format!("stop = {stop} is below start = {start}: need start <= stop")));
+            return Err(Error::invalid("stop", format!("stop = {stop_s} is below start = {start_s}: need start <= stop")));
         }
         if (stop - start) / step + 1.0 > MAX_GRID_POINTS as f64 {
             return Err(Error::invalid(
                 "step",
-                format!("{start}:{stop}:{step} has more than {MAX_GRID_POINTS} points"),
+                format!("{start_s}:{stop_s}:{step_s} has more than {MAX_GRID_POINTS} points"),
             ));
         }
         Ok(Self { start, stop, step })

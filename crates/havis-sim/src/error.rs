@@ -154,13 +154,19 @@ impl Error {
     }
 }
 
-/// `e` and its causes, `context: cause: cause` (what the CLI prints with `{:#}`).
+/// `e` and its causes, `context: cause: cause`, each part once (what the CLI prints). A
+/// cause whose text the message already ends with is not repeated: an error that shows its
+/// cause in its own text and also hands it out as `source()` (an I/O error wrapped with its
+/// path, [`OutputError`]) would otherwise print it twice.
 pub fn chain(e: &(dyn std::error::Error + 'static)) -> String {
     let mut out = e.to_string();
     let mut cause = e.source();
     while let Some(c) = cause {
-        out.push_str(": ");
-        out.push_str(&c.to_string());
+        let text = c.to_string();
+        if !text.is_empty() && !out.ends_with(&text) {
+            out.push_str(": ");
+            out.push_str(&text);
+        }
         cause = c.source();
     }
     out
@@ -180,5 +186,11 @@ mod tests {
         let p = Error::param("plant.")(ParamError { field: "mass_kg", value: -1.0, allowed: "finite and > 0" });
         assert_eq!(chain(&p), "plant.mass_kg = -1: must be finite and > 0");
         assert_eq!(p.key().as_deref(), Some("plant.mass_kg"));
+        // A wrapper that shows its cause and hands it out too: the cause once.
+        let io = std::io::Error::new(std::io::ErrorKind::InvalidInput, "is a FIFO (named pipe), not a regular file");
+        let o = Error::Output(OutputError { path: "f.csv".into(), action: "write", source: io });
+        let text = chain(&o);
+        assert_eq!(text.matches("not a regular file").count(), 1, "{text}");
+        assert_eq!(text, "cannot write f.csv: is a FIFO (named pipe), not a regular file");
     }
 }

@@ -140,6 +140,8 @@ impl Trace {
     }
 }
 
+use crate::config::num;
+
 /// Check a trace request against the setup: the first bad field, named, with its range.
 pub fn validate(setup: &Setup, spec: &TraceSpec) -> Result<(), Error> {
     let nyq = setup.fs_hz / 2.0;
@@ -147,7 +149,7 @@ pub fn validate(setup: &Setup, spec: &TraceSpec) -> Result<(), Error> {
     if !f_ok(spec.freq_hz) {
         return Err(Error::invalid(
             "freq_hz",
-            format!("freq_hz = {}: must be in (0, {nyq}) Hz (below Nyquist)", spec.freq_hz),
+            format!("freq_hz = {}: must be in (0, {}) Hz (below Nyquist)", num(spec.freq_hz), num(nyq)),
         ));
     }
     let min = min_duration_s(spec.freq_hz);
@@ -155,9 +157,11 @@ pub fn validate(setup: &Setup, spec: &TraceSpec) -> Result<(), Error> {
         return Err(Error::invalid(
             "duration_s",
             format!(
-                "duration_s = {}: must be in [{min}, {MAX_DURATION_S}] s at {} Hz (at least two periods of the \
+                "duration_s = {}: must be in [{}, {MAX_DURATION_S}] s at {} Hz (at least two periods of the \
              excitation, so that the second half the statistics use holds a whole one)",
-                spec.duration_s, spec.freq_hz
+                num(spec.duration_s),
+                num(min),
+                num(spec.freq_hz)
             ),
         ));
     }
@@ -166,11 +170,11 @@ pub fn validate(setup: &Setup, spec: &TraceSpec) -> Result<(), Error> {
         if !(t.is_finite() && t >= last && t < spec.duration_s) {
             return Err(Error::invalid(
                 "freq_steps",
-                format!("frequency step at t = {t} s: times must increase and lie in [0, duration_s)"),
+                format!("frequency step at t = {} s: times must increase and lie in [0, duration_s)", num(t)),
             ));
         }
         if !f_ok(f) {
-            return Err(Error::invalid("freq_steps", format!("frequency step to {f} Hz: must be in (0, {nyq}) Hz")));
+            return Err(Error::invalid("freq_steps", format!("frequency step to {} Hz: must be in (0, {}) Hz", num(f), num(nyq))));
         }
         last = t;
     }

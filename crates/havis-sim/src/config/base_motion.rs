@@ -17,7 +17,7 @@ use havis_core::io::ConverterScale;
 use havis_core::sim::SensorConfig;
 use serde::{Deserialize, Serialize};
 
-use super::validate::distinct;
+use super::validate::{distinct, num, Shown};
 use super::{ConfigError, PlantVariant, Scenario};
 
 /// The generic vibration criteria, constant rms velocity per 1/3-octave band (1-80 Hz), m/s
@@ -35,11 +35,16 @@ pub const VC_CLASSES: [(&str, f64); 7] = [
 /// Longest evaluation, s: a day (173 M samples at 2 kHz; the run streams, memory is fixed).
 pub const MAX_DURATION_S: f64 = 86_400.0;
 
-fn check(ok: bool, key: &str, shown: impl core::fmt::Display, allowed: &str) -> Result<(), ConfigError> {
+/// `[lo, hi]`, compactly.
+fn pair(lo: f64, hi: f64) -> String {
+    format!("[{}, {}]", num(lo), num(hi))
+}
+
+fn check(ok: bool, key: &str, shown: impl Shown, allowed: &str) -> Result<(), ConfigError> {
     if ok {
         Ok(())
     } else {
-        Err(ConfigError::at(key, format!("= {shown}: must be {allowed}")))
+        Err(ConfigError::at(key, format!("= {}: must be {allowed}", shown.shown())))
     }
 }
 
@@ -73,13 +78,13 @@ impl Scenario {
             e.duration_s * e.resolution_hz >= 2.5,
             "evaluate.duration_s",
             e.duration_s,
-            &format!(">= 2.5 / evaluate.resolution_hz ({} s) for at least 4 averages", 2.5 / e.resolution_hz),
+            &format!(">= 2.5 / evaluate.resolution_hz ({} s) for at least 4 averages", num(2.5 / e.resolution_hz)),
         )?;
         let [lo, hi] = e.h1_band_hz;
         check(
             lo.is_finite() && hi.is_finite() && lo > 0.0 && lo < hi && hi < nyq,
             "evaluate.h1_band_hz",
-            format!("[{lo}, {hi}]"),
+            pair(lo, hi),
             &format!("[low, high] with 0 < low < high < rate_hz / 2 ({nyq}) Hz"),
         )?;
         let (s_lo, s_hi) = havis_core::plant::driven::SUBSTEPS_RANGE;
@@ -92,7 +97,7 @@ impl Scenario {
                 start <= e.settle_s,
                 "evaluate.settle_s",
                 e.settle_s,
-                &format!(">= controller.network.hybrid_start_s ({start} s), so the estimate sees the adapted loop"),
+                &format!(">= controller.network.hybrid_start_s ({} s), so the estimate sees the adapted loop", num(start)),
             )?;
         }
 
@@ -102,7 +107,7 @@ impl Scenario {
                 check(
                     lo.is_finite() && hi.is_finite() && *lo > 0.0 && lo < hi && *hi < nyq,
                     "excitation.band_hz",
-                    format!("[{lo}, {hi}]"),
+                    pair(*lo, *hi),
                     &format!("[low, high] with 0 < low < high < rate_hz / 2 ({nyq}) Hz"),
                 )?;
                 check(

@@ -24,6 +24,7 @@
 use havis_core::params::{non_negative, ParamError, PlantParams};
 use serde::{Deserialize, Serialize};
 
+use super::validate::{num, Shown};
 use super::{ConfigError, Scenario};
 
 /// Largest plant population: 10^6 plants is ~2 days of a 2-core machine with the default
@@ -259,11 +260,11 @@ impl Uncertainty {
     }
 }
 
-fn check(ok: bool, key: &str, shown: impl core::fmt::Display, allowed: &str) -> Result<(), ConfigError> {
+fn check(ok: bool, key: &str, shown: impl Shown, allowed: &str) -> Result<(), ConfigError> {
     if ok {
         Ok(())
     } else {
-        Err(ConfigError::at(key, format!("= {shown}: must be {allowed}")))
+        Err(ConfigError::at(key, format!("= {}: must be {allowed}", shown.shown())))
     }
 }
 
@@ -304,7 +305,7 @@ impl Scenario {
             )?;
             if i > 0 {
                 let prev = u.freq_hz[i - 1];
-                check(f > prev, &key, f, &format!("> the frequency before it ({prev} Hz): strictly increasing"))?;
+                check(f > prev, &key, f, &format!("> the frequency before it ({} Hz): strictly increasing", num(prev)))?;
             }
             let ok = crate::lockin::window_len(window, f, fs).is_ok_and(|n| n <= 10 * window.max(1));
             check(
@@ -328,7 +329,7 @@ impl Scenario {
         check(
             lo.is_finite() && hi.is_finite() && lo <= hi && u.freq_hz.iter().any(|f| (lo..=hi).contains(f)),
             "uncertainty.spec_band_hz",
-            format!("[{lo}, {hi}]"),
+            format!("[{}, {}]", num(lo), num(hi)),
             "[low, high] with low <= high, holding at least one of uncertainty.freq_hz",
         )?;
 
@@ -340,7 +341,7 @@ impl Scenario {
                 Dist::Fixed => continue,
                 Dist::Uniform { low, high, unit } => {
                     check(low.is_finite(), &format!("{key}.low"), low, "finite")?;
-                    check(high.is_finite() && high >= low, &format!("{key}.high"), high, &format!(">= low ({low})"))?;
+                    check(high.is_finite() && high >= low, &format!("{key}.high"), high, &format!(">= low ({})", num(low)))?;
                     if unit == Unit::Percent {
                         let (a, b) = PERCENT_RANGE;
                         check(low >= a, &format!("{key}.low"), low, "in [-100, 1000] %")?;
@@ -365,7 +366,9 @@ impl Scenario {
                             &format!("{key}.sd"),
                             sd,
                             &format!(
-                                "such that mean +/- truncate_sd sd stays in [-100, 1000] % (it spans [{lo}, {hi}] %)"
+                                "such that mean +/- truncate_sd sd stays in [-100, 1000] % (it spans [{}, {}] %)",
+                                num(lo),
+                                num(hi)
                             ),
                         )?;
                     }
@@ -385,8 +388,10 @@ impl Scenario {
                     return Err(ConfigError::at(
                         format!("{key}.{sub}"),
                         format!(
-                            "reaches {name} = {v} at the {end} end of its distribution (offset {offset}{}): {why}; \
+                            "reaches {name} = {} at the {end} end of its distribution (offset {}{}): {why}; \
                              narrow the distribution",
+                            num(v),
+                            num(offset),
                             if matches!(
                                 d,
                                 Dist::Uniform { unit: Unit::Percent, .. } | Dist::Normal { unit: Unit::Percent, .. }

@@ -53,13 +53,43 @@ pub const PLANT_FACTOR: f64 = 1e6;
 /// `v` as text, compact: shortest round-trip form, in exponent notation when the plain form
 /// is long and the exponent form shorter (1e300, not 301 digits).
 pub fn num(v: f64) -> String {
-    let plain = v.to_string();
-    let exp = format!("{v:e}");
-    // Plain up to 10 characters (40000, 0.0005), so that ordinary values read as written.
-    if plain.len() > 10 && exp.len() < plain.len() {
-        exp
-    } else {
-        plain
+    havis_core::params::Compact(v).to_string()
+}
+
+/// A value as a message shows it: numbers compactly ([`num`]: `1e300`, not 301 digits).
+pub(super) trait Shown {
+    /// The text.
+    fn shown(&self) -> String;
+}
+impl Shown for f64 {
+    fn shown(&self) -> String {
+        num(*self)
+    }
+}
+impl Shown for &f64 {
+    fn shown(&self) -> String {
+        num(**self)
+    }
+}
+impl Shown for usize {
+    fn shown(&self) -> String {
+        self.to_string()
+    }
+}
+impl Shown for u32 {
+    fn shown(&self) -> String {
+        self.to_string()
+    }
+}
+impl Shown for String {
+    fn shown(&self) -> String {
+        self.clone()
+    }
+}
+
+impl Shown for u64 {
+    fn shown(&self) -> String {
+        self.to_string()
     }
 }
 
@@ -125,11 +155,14 @@ impl Scenario {
 
         let s = &self.sweep;
         positive("sweep.start_hz", s.start_hz)?;
+        // The start's own bound first: a start beyond Nyquist is the start's fault, not the
+        // (default) stop's.
+        check(s.start_hz < nyquist, "sweep.start_hz", s.start_hz, &format!("< rate_hz / 2 ({}) Hz", num(nyquist)))?;
         check(
             s.stop_hz.is_finite() && s.stop_hz >= s.start_hz && s.stop_hz < nyquist,
             "sweep.stop_hz",
             s.stop_hz,
-            &format!(">= sweep.start_hz ({}) and < rate_hz / 2 ({nyquist}) Hz", s.start_hz),
+            &format!(">= sweep.start_hz ({}) and < rate_hz / 2 ({}) Hz", num(s.start_hz), num(nyquist)),
         )?;
         positive("sweep.step_hz", s.step_hz)?;
         let steps = (s.stop_hz - s.start_hz) / s.step_hz;
@@ -148,7 +181,7 @@ impl Scenario {
             near_integer(steps),
             "sweep.stop_hz",
             s.stop_hz,
-            &format!("sweep.start_hz + a whole number of sweep.step_hz ({})", s.step_hz),
+            &format!("sweep.start_hz + a whole number of sweep.step_hz ({})", num(s.step_hz)),
         )?;
         check(
             s.point_count() <= MAX_SWEEP_POINTS,
@@ -167,13 +200,13 @@ impl Scenario {
             near_integer(n),
             "sweep.window_s",
             s.window_s,
-            &format!("an integer number of samples at {fs} Hz (window_s * rate_hz = {n})"),
+            &format!("an integer number of samples at {} Hz (window_s * rate_hz = {})", num(fs), num(n)),
         )?;
         for f in s.frequencies_hz() {
             if let Err(e) = lockin::check_window(n.round() as usize, f, fs) {
                 return Err(ConfigError::at(
                     "sweep.window_s",
-                    format!("= {}: must hold an integer number of periods of every sweep frequency: {e}", s.window_s),
+                    format!("= {}: must hold an integer number of periods of every sweep frequency: {e}", num(s.window_s)),
                 ));
             }
         }
@@ -218,7 +251,7 @@ impl Scenario {
             c.integrator_corner_hz.is_finite() && c.integrator_corner_hz > 0.0 && c.integrator_corner_hz < s.start_hz,
             "controller.conditioning.integrator_corner_hz",
             c.integrator_corner_hz,
-            &format!("> 0 and < sweep.start_hz ({}) Hz", s.start_hz),
+            &format!("> 0 and < sweep.start_hz ({}) Hz", num(s.start_hz)),
         )?;
         // The core checks both corners' own ranges (jerk bandwidth 10 Hz .. 0.45 fs); fs is
         // already inside its [100, 100000] Hz.
@@ -228,7 +261,7 @@ impl Scenario {
             nw.hybrid_start_s.is_finite() && nw.hybrid_start_s >= 0.0 && nw.hybrid_start_s <= s.settle_s,
             "controller.network.hybrid_start_s",
             nw.hybrid_start_s,
-            &format!(">= 0 and <= sweep.settle_s ({} s), so learning starts before the window", s.settle_s),
+            &format!(">= 0 and <= sweep.settle_s ({} s), so learning starts before the window", num(s.settle_s)),
         )?;
         nw.config(self.seed, self.plant.params.voltage_limit_v).validate(fs).map_err(|e| {
             // The voltage limit is the plant's key; every other field is a `[controller.network]` key.
@@ -251,7 +284,7 @@ impl Scenario {
             fx.start_s.is_finite() && fx.start_s >= 0.0 && fx.start_s <= s.settle_s,
             "controller.fxlms.start_s",
             fx.start_s,
-            &format!(">= 0 and <= sweep.settle_s ({} s), so adaptation starts before the window", s.settle_s),
+            &format!(">= 0 and <= sweep.settle_s ({} s), so adaptation starts before the window", num(s.settle_s)),
         )?;
         fx.config(self.plant.params.voltage_limit_v).validate(fs, REFERENCE_MAX_TAPS).map_err(|e| {
             let section = if e.field == "voltage_limit_v" { "plant." } else { "controller.fxlms." };
@@ -262,7 +295,7 @@ impl Scenario {
             rs.start_s.is_finite() && rs.start_s >= 0.0 && rs.start_s <= s.settle_s,
             "controller.residual.start_s",
             rs.start_s,
-            &format!(">= 0 and <= sweep.settle_s ({} s), so adaptation starts before the window", s.settle_s),
+            &format!(">= 0 and <= sweep.settle_s ({} s), so adaptation starts before the window", num(s.settle_s)),
         )?;
         rs.config(self.plant.params.voltage_limit_v).validate(fs).map_err(|e| {
             let section = if e.field == "voltage_limit_v" { "plant." } else { "controller.residual." };
@@ -284,7 +317,7 @@ impl Scenario {
                     start <= self.evaluate.settle_s,
                     "evaluate.settle_s",
                     self.evaluate.settle_s,
-                    &format!(">= {key} ({start} s), so the estimate sees the adapted loop"),
+                    &format!(">= {key} ({} s), so the estimate sees the adapted loop", num(start)),
                 )?;
             }
         }

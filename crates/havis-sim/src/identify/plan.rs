@@ -119,13 +119,15 @@ pub fn plan(plant: &PlantParams, sensors: &SensorConfig, rate_hz: f64, o: &PlanO
     let (lo, hi) = o.band_hz;
     if !(lo > 0.0 && hi > lo && hi <= 0.45 * rate_hz) {
         return Err(IdentifyError::new(format!(
-            "band {lo}-{hi} Hz: must satisfy 0 < lo < hi <= 0.45 fs = {} Hz",
-            0.45 * rate_hz
+            "band {}-{} Hz: must satisfy 0 < lo < hi <= 0.45 fs = {} Hz",
+            crate::config::num(lo),
+            crate::config::num(hi),
+            crate::config::num(0.45 * rate_hz)
         ))
         .in_band((lo, hi)));
     }
     if !(o.peak_fraction > 0.0 && o.peak_fraction <= 1.0) {
-        return Err(IdentifyError::new(format!("peak fraction {}: must be in (0, 1]", o.peak_fraction)));
+        return Err(IdentifyError::new(format!("peak fraction {}: must be in (0, 1]", crate::config::num(o.peak_fraction))));
     }
     if !(o.target_rel_std > 0.0 && o.max_duration_s > 0.0) {
         return Err(IdentifyError::new("target relative std and max duration must be > 0"));
