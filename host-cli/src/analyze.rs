@@ -51,7 +51,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let grid = parse_freq_grid(&a.freqs).map_err(|e| anyhow!("--freqs {e}"))?;
     let kind = match a.loop_kind.as_str() {
         "digital" => LoopKind::Digital(digital_config(a.fs.unwrap_or(DEFAULT_FS_HZ), "--fs").map_err(|e| anyhow!(e))?),
-        _ if a.fs.is_some() => anyhow::bail!("--fs applies to --loop digital only (the analog loop has no sampling rate)"),
+        _ if a.fs.is_some() => {
+            anyhow::bail!("--fs applies to --loop digital only (the analog loop has no sampling rate)")
+        }
         _ => LoopKind::Analog,
     };
     let report = analyze(&PlantParams::REFERENCE, &gains, &grid.points(), kind).map_err(|e| anyhow!(e))?;

@@ -183,10 +183,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 const FILES: [&str; 4] = ["evaluate.csv", "evaluate.json", "evaluate.png", "evaluate.mcap"];
 
 fn write_files(files: &OutputFiles, ev: &Evaluation, status: &RunStatus) -> anyhow::Result<()> {
-    write_json_with_status(&files.partial("evaluate.json"), ev, status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    write_json_with_status(&files.partial("evaluate.json"), ev, status)
+        .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let p = files.partial("evaluate.csv");
     std::fs::write(&p, havis_sim::evaluate::to_csv(ev)).with_context(|| format!("cannot write {}", p.display()))?;
-    havis_sim::plot::evaluate_png(&files.partial("evaluate.png"), ev).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    havis_sim::plot::evaluate_png(&files.partial("evaluate.png"), ev)
+        .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     Ok(())
 }
 

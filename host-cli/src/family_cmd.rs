@@ -115,7 +115,9 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let records: Vec<(String, RecordData)> = a
         .record
         .iter()
-        .map(|p| read_record(p, &fmt).map(|r| (p.display().to_string(), r)).map_err(|e| anyhow!(havis_sim::error::chain(&e))))
+        .map(|p| {
+            read_record(p, &fmt).map(|r| (p.display().to_string(), r)).map_err(|e| anyhow!(havis_sim::error::chain(&e)))
+        })
         .collect::<anyhow::Result<_>>()?;
     let stop = crate::interrupt::install();
     let files = OutputFiles::prepare(&a.out, &FILES).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
@@ -182,7 +184,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
 }
 
 fn write_files(files: &OutputFiles, r: &FamilyReport, status: &RunStatus) -> anyhow::Result<()> {
-    write_json_with_status(&files.partial("family.json"), r, status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    write_json_with_status(&files.partial("family.json"), r, status)
+        .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let p = files.partial("family.csv");
     std::fs::write(&p, r.to_csv()).with_context(|| format!("cannot write {}", p.display()))?;
     havis_sim::plot::family_png(&files.partial("family.png"), r).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;

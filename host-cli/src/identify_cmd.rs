@@ -148,7 +148,8 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
     let setup = Setup::new(&s).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let popts = PlanOptions { band_hz: band, ..Default::default() };
     if a.plan || a.simulate {
-        let p = plan(&s.plant.params(), &setup.sensors, setup.fs_hz, &popts).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+        let p = plan(&s.plant.params(), &setup.sensors, setup.fs_hz, &popts)
+            .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
         writeln!(
             out,
             "excitation: Schroeder multisine, {} lines {:.4}-{:.4} Hz (every {} bins of {} samples = {:.3} s), \
@@ -195,7 +196,8 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
             )?;
             return Ok(ExitCode::SUCCESS);
         }
-        let (mode_name, plant_name) = (a.mode.as_deref().unwrap_or("uncontrolled"), a.plant.as_deref().unwrap_or("nominal"));
+        let (mode_name, plant_name) =
+            (a.mode.as_deref().unwrap_or("uncontrolled"), a.plant.as_deref().unwrap_or("nominal"));
         let mode = Mode::from_name(mode_name).ok_or_else(|| anyhow!("--mode {mode_name}: unknown"))?;
         let variant = match plant_name {
             "nominal" => PlantVariant::Nominal,
@@ -226,7 +228,9 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
     }
     // The `action` group makes one of --plan, --simulate, --record required.
     let Some(rec) = &a.record else { bail!("one of --plan, --simulate, --record is required") };
-    let cols = Columns::default().with_renames(a.columns.as_deref().unwrap_or("")).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    let cols = Columns::default()
+        .with_renames(a.columns.as_deref().unwrap_or(""))
+        .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let t0 = Instant::now();
     let ch = read_csv(rec, &cols).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     writeln!(

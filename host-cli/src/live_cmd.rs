@@ -433,7 +433,8 @@ fn all(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
     let max_wall = c.max_wall()?;
     // Before anything starts: a bad --out fails now, the directory is this run's (locked),
     // and an earlier run's partial file goes.
-    let files = OutputFiles::prepare(out, &[havis_live::monitor::FILE]).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    let files =
+        OutputFiles::prepare(out, &[havis_live::monitor::FILE]).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     // The monitor writes into a directory of this run's own; its log reaches `--out` as
     // `live.mcap` only when every process succeeded (the one output rule), else as
     // `live.partial.mcap`, and an earlier complete `live.mcap` is never replaced by it.

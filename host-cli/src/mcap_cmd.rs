@@ -43,7 +43,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             if same {
                 bail!("OUTPUT must differ from INPUT ({}): the input is kept as it is", input.display());
             }
-            let r = havis_sim::mcap_log::recover_file(&input, &output).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+            let r =
+                havis_sim::mcap_log::recover_file(&input, &output).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
             println!("recovered {} -> {}: {r}", input.display(), output.display());
             if r.messages == 0 {
                 eprintln!(

@@ -60,7 +60,8 @@ fn scenario(a: &Args) -> anyhow::Result<Scenario> {
         Some(p) => {
             let text = havis_sim::input::read_text_capped(p, havis_sim::input::MAX_SCENARIO_BYTES)
                 .with_context(|| format!("cannot read --config {}", p.display()))?;
-            Scenario::from_toml(&text, Some(&p.display().to_string())).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?
+            Scenario::from_toml(&text, Some(&p.display().to_string()))
+                .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?
         }
         None => Scenario::reference(),
     };
@@ -149,10 +150,12 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
             format!("{} of {} plants", report.plants_done, report.samples),
         )
     };
-    write_json_with_status(&files.partial("robustness.json"), &report, &status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    write_json_with_status(&files.partial("robustness.json"), &report, &status)
+        .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     report.write_csv(&files.partial("robustness.csv")).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let title = format!("havis robustness: |X1/X0| over {} plant(s), nominal controllers", report.plants_done);
-    havis_sim::plot::robustness_png(&files.partial("robustness.png"), &report, &title).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    havis_sim::plot::robustness_png(&files.partial("robustness.png"), &report, &title)
+        .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let written = files.finish(&status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     print_summary(&mut stdout, &report)?;
     let threads_used = threads.unwrap_or_else(rayon_threads);

@@ -213,7 +213,8 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     let switch = mode.adapts().then_some(setup.hybrid.hybrid_start_s as f64);
     let title = format!("havis simulate: {mode} on the {} plant, {what}", plant.as_str());
     if plot.samples() >= 2 {
-        envelope_png(&files.partial("simulate.png"), &plot, &title, switch).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+        envelope_png(&files.partial("simulate.png"), &plot, &title, switch)
+            .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     }
     let written = files.finish(&status).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let mut o = std::io::stdout().lock();

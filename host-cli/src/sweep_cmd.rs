@@ -56,7 +56,11 @@ fn scenario(a: &Args) -> anyhow::Result<(Scenario, String)> {
         Some(p) => {
             let text = havis_sim::input::read_text_capped(p, havis_sim::input::MAX_SCENARIO_BYTES)
                 .with_context(|| format!("cannot read --config {}", p.display()))?;
-            (Scenario::from_toml(&text, Some(&p.display().to_string())).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?, text)
+            (
+                Scenario::from_toml(&text, Some(&p.display().to_string()))
+                    .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?,
+                text,
+            )
         }
         None => (Scenario::reference(), havis_sim::config::DEFAULT_TOML.to_string()),
     };

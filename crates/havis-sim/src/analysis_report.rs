@@ -124,7 +124,10 @@ impl FreqGrid {
             return Err(Error::invalid("step", format!("step = {step_s}: must be > 0 Hz")));
         }
         if stop < start {
-            return Err(Error::invalid("stop", format!("stop = {stop_s} is below start = {start_s}: need start <= stop")));
+            return Err(Error::invalid(
+                "stop",
+                format!("stop = {stop_s} is below start = {start_s}: need start <= stop"),
+            ));
         }
         if (stop - start) / step + 1.0 > MAX_GRID_POINTS as f64 {
             return Err(Error::invalid(

@@ -174,7 +174,10 @@ pub fn validate(setup: &Setup, spec: &TraceSpec) -> Result<(), Error> {
             ));
         }
         if !f_ok(f) {
-            return Err(Error::invalid("freq_steps", format!("frequency step to {} Hz: must be in (0, {}) Hz", num(f), num(nyq))));
+            return Err(Error::invalid(
+                "freq_steps",
+                format!("frequency step to {} Hz: must be in (0, {}) Hz", num(f), num(nyq)),
+            ));
         }
         last = t;
     }

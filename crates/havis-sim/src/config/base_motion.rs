@@ -97,7 +97,10 @@ impl Scenario {
                 start <= e.settle_s,
                 "evaluate.settle_s",
                 e.settle_s,
-                &format!(">= controller.network.hybrid_start_s ({} s), so the estimate sees the adapted loop", num(start)),
+                &format!(
+                    ">= controller.network.hybrid_start_s ({} s), so the estimate sees the adapted loop",
+                    num(start)
+                ),
             )?;
         }
 

@@ -142,7 +142,10 @@ mod tests {
         let e = read_model_file(&bad).unwrap_err();
         assert_eq!(e.key.as_deref(), Some("plant.mass_kg"), "{e}");
         // Located in the model file (line 2), not "not in the file; its default".
-        assert_eq!(e.to_string(), format!("{}:2:11: plant.mass_kg: = -1 in the design model: must be finite and > 0", bad.display()));
+        assert_eq!(
+            e.to_string(),
+            format!("{}:2:11: plant.mass_kg: = -1 in the design model: must be finite and > 0", bad.display())
+        );
         let none = dir.join("none.toml");
         std::fs::write(&none, "[other]\n").unwrap();
         assert!(read_model_file(&none).unwrap_err().to_string().contains("no [plant]"));

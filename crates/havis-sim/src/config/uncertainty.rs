@@ -305,7 +305,12 @@ impl Scenario {
             )?;
             if i > 0 {
                 let prev = u.freq_hz[i - 1];
-                check(f > prev, &key, f, &format!("> the frequency before it ({} Hz): strictly increasing", num(prev)))?;
+                check(
+                    f > prev,
+                    &key,
+                    f,
+                    &format!("> the frequency before it ({} Hz): strictly increasing", num(prev)),
+                )?;
             }
             let ok = crate::lockin::window_len(window, f, fs).is_ok_and(|n| n <= 10 * window.max(1));
             check(
@@ -341,7 +346,12 @@ impl Scenario {
                 Dist::Fixed => continue,
                 Dist::Uniform { low, high, unit } => {
                     check(low.is_finite(), &format!("{key}.low"), low, "finite")?;
-                    check(high.is_finite() && high >= low, &format!("{key}.high"), high, &format!(">= low ({})", num(low)))?;
+                    check(
+                        high.is_finite() && high >= low,
+                        &format!("{key}.high"),
+                        high,
+                        &format!(">= low ({})", num(low)),
+                    )?;
                     if unit == Unit::Percent {
                         let (a, b) = PERCENT_RANGE;
                         check(low >= a, &format!("{key}.low"), low, "in [-100, 1000] %")?;

@@ -206,7 +206,10 @@ impl Scenario {
             if let Err(e) = lockin::check_window(n.round() as usize, f, fs) {
                 return Err(ConfigError::at(
                     "sweep.window_s",
-                    format!("= {}: must hold an integer number of periods of every sweep frequency: {e}", num(s.window_s)),
+                    format!(
+                        "= {}: must hold an integer number of periods of every sweep frequency: {e}",
+                        num(s.window_s)
+                    ),
                 ));
             }
         }

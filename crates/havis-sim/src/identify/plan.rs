@@ -127,7 +127,10 @@ pub fn plan(plant: &PlantParams, sensors: &SensorConfig, rate_hz: f64, o: &PlanO
         .in_band((lo, hi)));
     }
     if !(o.peak_fraction > 0.0 && o.peak_fraction <= 1.0) {
-        return Err(IdentifyError::new(format!("peak fraction {}: must be in (0, 1]", crate::config::num(o.peak_fraction))));
+        return Err(IdentifyError::new(format!(
+            "peak fraction {}: must be in (0, 1]",
+            crate::config::num(o.peak_fraction)
+        )));
     }
     if !(o.target_rel_std > 0.0 && o.max_duration_s > 0.0) {
         return Err(IdentifyError::new("target relative std and max duration must be > 0"));

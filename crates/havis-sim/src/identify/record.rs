@@ -135,7 +135,8 @@ fn parse_lines(
     file: &str,
     cols: &Columns,
 ) -> Result<Channels, IdentifyError> {
-    let mut lines = lines.filter(|l| l.as_ref().map_or(true, |(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#')));
+    let mut lines =
+        lines.filter(|l| l.as_ref().map_or(true, |(_, l)| !l.trim().is_empty() && !l.trim_start().starts_with('#')));
     let (_, header) =
         lines.next().ok_or_else(|| IdentifyError::new(format!("record {file}: empty")).in_file(file))??;
     let names: Vec<&str> = header.split(',').map(|s| s.trim().trim_matches('"')).collect();
