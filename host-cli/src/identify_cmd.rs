@@ -34,7 +34,6 @@ use havis_sim::setup::Setup;
 /// Arguments of `havis identify`.
 #[derive(clap::Args, Debug)]
 #[command(group(clap::ArgGroup::new("action").required(true).args(["plan", "simulate", "record"])))]
-#[command(group(clap::ArgGroup::new("action").required(true).args(["plan", "simulate", "record"])))]
 pub struct Args {
     /// Scenario file (TOML); without it, the reference.
     #[arg(long, value_name = "FILE")]
