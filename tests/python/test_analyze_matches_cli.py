@@ -16,7 +16,9 @@ REL = 1e-12
 
 
 def cli_analyze(exe, gains, loop, fs=2000.0, freqs="0.5:50:0.5"):
-    args = [str(exe), "analyze", "--json", "--loop", loop, "--fs", str(fs), "--freqs", freqs]
+    # The CLI refuses --fs for the analog loop, which has no sampling rate.
+    rate = ["--fs", str(fs)] if loop == "digital" else []
+    args = [str(exe), "analyze", "--json", "--loop", loop, *rate, "--freqs", freqs]
     if gains:
         args += ["--gains", ",".join(f"{k}={v}" for k, v in gains.items())]
     r = subprocess.run(args, capture_output=True, text=True, check=True)
