@@ -20,7 +20,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, Context};
-use havis_sim::config::{Mode, Scenario};
+use havis_sim::config::{Excitation, Mode, Scenario};
 use havis_sim::family::{run_family, total_samples, FamilyOptions, FamilyReport, FamilyRun};
 use havis_sim::output::{write_json_with_status, OutputFiles, RunStatus};
 use havis_sim::record::{read_record, RecordData, RecordFormat};
@@ -51,9 +51,13 @@ pub struct Args {
     /// hybrid-paper; hybrid-fixed and feedforward are always run: the references).
     #[arg(long, value_delimiter = ',', value_name = "LIST", value_parser = crate::names::mode_parser())]
     modes: Option<Vec<Mode>>,
-    /// Add a recorded floor (CSV with `t_s` and `accel_mps2`; repeatable).
+    /// Add a recorded floor (CSV with `t_s` and `accel_mps2`, or a WAV with
+    /// `--wav-full-scale`; repeatable).
     #[arg(long, value_name = "FILE")]
     record: Vec<PathBuf>,
+    /// WAV records: m/s^2 at digital full scale.
+    #[arg(long, value_name = "MPS2", requires = "record")]
+    wav_full_scale: Option<f64>,
     /// Override `evaluate.settle_s` (the convergence time before measuring).
     #[arg(long, value_name = "S")]
     settle: Option<f64>,
@@ -105,17 +109,22 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     }
     scn.validate().map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let opts = options(&a, &scn)?;
-    let fmt = RecordFormat {
-        time_column: "t_s",
-        accel_column: "accel_mps2",
-        wav_full_scale_mps2: None,
-        band_top_hz: scn.evaluate.h1_band_hz[1].max(80.0),
-        max_abs_mps2: scn.sensors.adc_full_scale_mps2,
-    };
     let records: Vec<(String, RecordData)> = a
         .record
         .iter()
         .map(|p| {
+            // The rules of `evaluate --record`: a full scale for WAV files only.
+            let wav_full_scale_mps2 = match crate::names::record_excitation(p, a.wav_full_scale)? {
+                Excitation::Record { wav_full_scale_mps2, .. } => wav_full_scale_mps2,
+                _ => None,
+            };
+            let fmt = RecordFormat {
+                time_column: "t_s",
+                accel_column: "accel_mps2",
+                wav_full_scale_mps2,
+                band_top_hz: scn.evaluate.h1_band_hz[1].max(80.0),
+                max_abs_mps2: scn.sensors.adc_full_scale_mps2,
+            };
             read_record(p, &fmt).map(|r| (p.display().to_string(), r)).map_err(|e| anyhow!(havis_sim::error::chain(&e)))
         })
         .collect::<anyhow::Result<_>>()?;

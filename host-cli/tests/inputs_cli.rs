@@ -143,7 +143,7 @@ fn a_fifo_is_refused_at_once_with_its_cause_said_once() {
 fn flags_a_combination_would_ignore_are_refused() {
     let d = tmp("flags");
     std::fs::write(d.join("a.csv"), "t_s,accel_mps2\n0,0\n0.001,0\n").unwrap();
-    let cases: [(&[&str], &str); 12] = [
+    let cases: [(&[&str], &str); 13] = [
         (&["identify", "--plan", "--simulate"], "cannot be used with"),
         (&["identify", "--plan", "--record", "a.csv"], "cannot be used with"),
         (&["identify"], "required"),
@@ -153,6 +153,7 @@ fn flags_a_combination_would_ignore_are_refused() {
         (&["identify", "--simulate", "--no-fit", "--coil-only"], "cannot be used with"),
         (&["identify", "--simulate", "--columns", "t_s=time"], "--record"),
         (&["evaluate", "--record", "a.csv", "--wav-full-scale", "2"], "WAV records only"),
+        (&["family", "--record", "a.csv", "--wav-full-scale", "2"], "WAV records only"),
         (&["sweep", "--no-log", "--log-rate", "4"], "cannot be used with"),
         (&["live", "--duration", "1"], "--duration applies to --clock realtime only"),
         (&["live", "--clock", "realtime", "--steps", "10", "--duration", "1"], "cannot be used with"),
