@@ -163,3 +163,31 @@ pub fn interruptible<T: Send>(py: Python<'_>, work: impl FnOnce(&AtomicBool) -> 
         None => Ok(out),
     }
 }
+
+/// A list of `bytes` (what a Dask task of `producer` returned), copied out; anything else is a
+/// `ValueError` naming `producer`.
+pub fn byte_chunks(results: &Bound<'_, PyAny>, producer: &str) -> PyResult<Vec<Vec<u8>>> {
+    let mut chunks = Vec::new();
+    for item in results.try_iter()? {
+        let item = item?;
+        let b: &[u8] = item
+            .extract()
+            .map_err(|_| PyValueError::new_err(format!("results: expected a list of bytes from havis.{producer}")))?;
+        chunks.push(b.to_vec());
+    }
+    Ok(chunks)
+}
+
+/// `client` has every method of `methods` (a `dask.distributed.Client`), or a `TypeError`
+/// naming the first one missing.
+pub fn check_client(client: &Bound<'_, PyAny>, methods: &[&str]) -> PyResult<()> {
+    for m in methods {
+        if !client.hasattr(*m)? {
+            return Err(PyTypeError::new_err(format!(
+                "client: expected None or a dask.distributed.Client (with .{m}()), got {}",
+                client.get_type().name()?
+            )));
+        }
+    }
+    Ok(())
+}

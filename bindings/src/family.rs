@@ -16,10 +16,10 @@ use std::sync::atomic::AtomicU64;
 
 use havis_sim::config::Scenario;
 use havis_sim::family::{
-    decode_rows, encode_rows, oracle_setup, report, run_family, run_floor, FamilyOptions, FamilyReport, FamilyRun,
+    encode_rows, oracle_setup, report_of_encoded, run_family, run_floor, FamilyOptions, FamilyReport, FamilyRun,
 };
 use havis_sim::setup::Setup;
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict};
 
@@ -127,14 +127,7 @@ pub fn family<'py>(
         })?
         .map_err(sim_err)?,
         Some(client) => {
-            for m in ["map", "gather"] {
-                if !client.hasattr(m)? {
-                    return Err(PyTypeError::new_err(format!(
-                        "client: expected None or a dask.distributed.Client (with .{m}()), got {}",
-                        client.get_type().name()?
-                    )));
-                }
-            }
+            args::check_client(client, &["map", "gather"])?;
             let text = havis_sim::robustness::scenario_toml(&scenario).map_err(sim_err)?;
             let opts_text = serde_json::to_string(&opts).map_err(|e| PyValueError::new_err(e.to_string()))?;
             let indices: Vec<usize> = (0..opts.floors().len()).collect();
@@ -144,23 +137,8 @@ pub fn family<'py>(
             kwargs.set_item("options", &opts_text)?;
             kwargs.set_item("pure", true)?;
             let futures = client.call_method("map", (func, indices), Some(&kwargs))?;
-            let gathered = client.call_method1("gather", (futures,))?;
-            let mut chunks: Vec<Vec<u8>> = Vec::new();
-            for item in gathered.try_iter()? {
-                let item = item?;
-                let b: &[u8] = item.extract()?;
-                chunks.push(b.to_vec());
-            }
-            py.detach(|| -> Result<FamilyReport, havis_sim::Error> {
-                let setup = Setup::new(&scenario)?;
-                let mut rows = Vec::new();
-                for c in &chunks {
-                    rows.extend(decode_rows(&scenario, &opts, c)?);
-                }
-                let whole = (0..opts.floors().len()).all(|f| rows.iter().any(|r| r.floor == f));
-                report(&setup, &opts, &rows, &[], whole)
-            })
-            .map_err(sim_err)?
+            let chunks = args::byte_chunks(&client.call_method1("gather", (futures,))?, "family_run")?;
+            py.detach(|| report_of_encoded(&Setup::new(&scenario)?, &opts, &chunks)).map_err(sim_err)?
         }
     };
     report_dict(py, &report)
@@ -214,25 +192,7 @@ pub fn family_report<'py>(
 ) -> PyResult<Bound<'py, PyAny>> {
     let (scenario, _) = args::scenario(config)?;
     let opts = parse_options(options)?;
-    let mut chunks: Vec<Vec<u8>> = Vec::new();
-    for item in results.try_iter()? {
-        let item = item?;
-        let b: &[u8] = item
-            .extract()
-            .map_err(|_| PyValueError::new_err("results: expected a list of bytes from havis.family_run"))?;
-        chunks.push(b.to_vec());
-    }
-    let n = opts.floors().len();
-    let r = py
-        .detach(|| -> Result<FamilyReport, havis_sim::Error> {
-            let setup = Setup::new(&scenario)?;
-            let mut rows = Vec::new();
-            for c in &chunks {
-                rows.extend(decode_rows(&scenario, &opts, c)?);
-            }
-            let whole = (0..n).all(|f| rows.iter().any(|r| r.floor == f));
-            report(&setup, &opts, &rows, &[], whole)
-        })
-        .map_err(sim_err)?;
+    let chunks = args::byte_chunks(results, "family_run")?;
+    let r = py.detach(|| report_of_encoded(&Setup::new(&scenario)?, &opts, &chunks)).map_err(sim_err)?;
     report_dict(py, &r)
 }

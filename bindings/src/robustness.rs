@@ -156,14 +156,7 @@ pub fn robustness<'py>(
         })?
         .map_err(sim_err)?,
         Some(client) => {
-            for m in ["map", "gather", "nthreads"] {
-                if !client.hasattr(m)? {
-                    return Err(pyo3::exceptions::PyTypeError::new_err(format!(
-                        "client: expected None or a dask.distributed.Client (with .{m}()), got {}",
-                        client.get_type().name()?
-                    )));
-                }
-            }
+            args::check_client(client, &["map", "gather", "nthreads"])?;
             let text = scenario_toml(&scenario).map_err(sim_err)?;
             let chunk = match chunk_size {
                 Some(0) => return Err(PyValueError::new_err("chunk_size = 0: must be >= 1 (or None)")),
@@ -189,13 +182,7 @@ pub fn robustness<'py>(
             kwargs.set_item("threads", threads.unwrap_or(1))?;
             kwargs.set_item("key", keys)?;
             let futures = client.call_method("map", (func, starts, stops), Some(&kwargs))?;
-            let gathered = client.call_method1("gather", (futures,))?;
-            let mut chunks: Vec<Vec<u8>> = Vec::new();
-            for item in gathered.try_iter()? {
-                let item = item?;
-                let b: &[u8] = item.extract()?;
-                chunks.push(b.to_vec());
-            }
+            let chunks = args::byte_chunks(&client.call_method1("gather", (futures,))?, "robustness_run")?;
             py.detach(move || -> Result<RobustnessReport, havis_sim::Error> {
                 let setup = Setup::new(&scenario)?;
                 let mut runs = Vec::new();
@@ -262,14 +249,7 @@ pub fn robustness_aggregate<'py>(
     samples: Option<u64>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let scenario = resolve(config, samples)?;
-    let mut chunks: Vec<Vec<u8>> = Vec::new();
-    for item in results.try_iter()? {
-        let item = item?;
-        let b: &[u8] = item
-            .extract()
-            .map_err(|_| PyValueError::new_err("results: expected a list of bytes from havis.robustness_run"))?;
-        chunks.push(b.to_vec());
-    }
+    let chunks = args::byte_chunks(results, "robustness_run")?;
     let n = scenario.uncertainty.samples;
     let report = py
         .detach(move || -> Result<RobustnessReport, havis_sim::Error> {

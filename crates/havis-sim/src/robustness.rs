@@ -1043,8 +1043,9 @@ pub fn fingerprint(scenario: &Scenario) -> u64 {
     s.uncertainty.samples = 1;
     s.uncertainty.spec_max_t = 1.0;
     s.uncertainty.spec_band_hz = [0.0, 0.0];
-    let text = toml::to_string(&s).unwrap_or_default();
-    text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+    let mut h = havis_core::digest::Fnv1a64::new();
+    h.write(toml::to_string(&s).unwrap_or_default().as_bytes());
+    h.finish()
 }
 
 /// The scenario as TOML text (what a Dask worker receives).

@@ -374,8 +374,21 @@ struct Wire {
 /// A fingerprint of what a family's rows depend on: the scenario and the options (FNV-1a of
 /// their text).
 fn fingerprint(scenario: &Scenario, opts: &FamilyOptions) -> u64 {
-    let text = toml::to_string(scenario).unwrap_or_default() + &serde_json::to_string(opts).unwrap_or_default();
-    text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+    let mut h = havis_core::digest::Fnv1a64::new();
+    h.write(toml::to_string(scenario).unwrap_or_default().as_bytes());
+    h.write(serde_json::to_string(opts).unwrap_or_default().as_bytes());
+    h.finish()
+}
+
+/// The report of encoded rows ([`encode_rows`], from any workers, any order): complete when
+/// every synthesised floor has rows.
+pub fn report_of_encoded(setup: &Setup, opts: &FamilyOptions, chunks: &[Vec<u8>]) -> Result<FamilyReport, Error> {
+    let mut rows = Vec::new();
+    for c in chunks {
+        rows.extend(decode_rows(&setup.scenario, opts, c)?);
+    }
+    let whole = (0..opts.floors().len()).all(|f| rows.iter().any(|r| r.floor == f));
+    report(setup, opts, &rows, &[], whole)
 }
 
 /// Rows as bytes (JSON, floats as their IEEE bits): exact across processes.
