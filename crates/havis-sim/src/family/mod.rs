@@ -18,7 +18,7 @@
 //!   (`[design] model = "truth"`; not run where the design already is that plant: there
 //!   `hybrid-fixed` is the oracle). All curves of all floors run in parallel (rayon), each
 //!   one settle + measure as [`crate::evaluate::run_curve_on`] does.
-//! - **Figures** ([`report`]): per curve the median |H1| per band (1-3 / 3-10 / 10-30 /
+//! - **Figures** ([`mod@report`]): per curve the median |H1| per band (1-3 / 3-10 / 10-30 /
 //!   30-50 Hz) and its ratio to the oracle, to the fixed law (`hybrid-fixed`) and to the
 //!   plain feedforward on the same floor and plant; per (floor class, plant kind, mode) the
 //!   worst and median band ratio. A (floor, plant) is **outside the limits** when one of
@@ -31,9 +31,10 @@
 //!   counted against an oracle they do not, whose H1 is unbiased if scattered). Worst and
 //!   median are over the cases inside the limits and the bands not noise-limited; both
 //!   counts are reported.
-//! - **Transport** ([`run_floor`], [`encode_rows`], [`decode_rows`], [`report`]): one floor's
-//!   rows depend only on (scenario, options, floor index), as bytes with every float as its
-//!   IEEE bits, so a Dask cluster can run floors anywhere and the report is the same bits.
+//! - **Transport** ([`run_floor`], [`encode_rows`], [`decode_rows`], [`report()`],
+//!   [`report_of_encoded`]): one floor's rows depend only on (scenario, options, floor
+//!   index), as bytes with every float as its IEEE bits, so a Dask cluster can run floors
+//!   anywhere and the report is the same bits.
 
 pub mod floors;
 pub mod report;
