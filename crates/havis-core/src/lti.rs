@@ -251,6 +251,14 @@ impl<const N: usize> ExoDiscrete<N> {
         self.rebuild();
     }
 
+    /// Add `dx` to the states at `indices` (a change of coordinates of displacements; see
+    /// [`crate::plant::SinePlant::set_excitation`]).
+    pub fn shift_displacements(&mut self, indices: &[usize], dx: f64) {
+        for &i in indices {
+            self.z[i] += dx;
+        }
+    }
+
     /// Current excitation.
     pub fn excitation(&self) -> Excitation {
         self.excitation

@@ -81,7 +81,14 @@ pub trait Plant {
 /// A plant whose base (or exciter) is the exact sinusoid of [`Excitation`], retuned on the fly
 /// (the stepped-sine sweep).
 pub trait SinePlant: Plant {
-    /// Change the excitation from now on, keeping its phase continuous.
+    /// Change the excitation from now on, keeping its phase continuous and the base where it
+    /// is: a new amplitude would move the sine's displacement at the instant of the change
+    /// (`A1 sin(theta)` to `A2 sin(theta)`: at an upper turning point of the reference sweep
+    /// above 3.56 Hz, by `0.5 m/s^2 (1 / w1^2 - 1 / w2^2)`), so the new sine is centred where
+    /// the base stays put and the mass keeps its relative position. A jump of the base's
+    /// displacement that no accelerometer sees would put a spring force `K dx0` into the
+    /// payload that the measured motion cannot explain: the default hybrid's estimator took
+    /// it for a change of the plant at every step of the continuous sweep.
     fn set_excitation(&mut self, excitation: Excitation);
 }
 
@@ -105,19 +112,29 @@ pub fn clamp_voltage(v: f64, limit: f64) -> f64 {
 pub struct ExoPlant<const N: usize> {
     exo: crate::lti::ExoDiscrete<N>,
     voltage_limit_v: f64,
+    /// Where the exosystem's centre sits, m (see [`SinePlant::set_excitation`]); added to
+    /// the displacements of the outputs.
+    offset_m: f64,
 }
 
 impl<const N: usize> ExoPlant<N> {
     /// Wrap a discretised model (states laid out as in the type's doc).
     pub(crate) fn from_model(exo: crate::lti::ExoDiscrete<N>, voltage_limit_v: f64) -> Self {
         const { assert!(N >= 5, "states [x1, x1', i_a, x0, x0'] come first") };
-        Self { exo, voltage_limit_v }
+        Self { exo, voltage_limit_v, offset_m: 0.0 }
     }
 }
 
 impl<const N: usize> SinePlant for ExoPlant<N> {
     fn set_excitation(&mut self, excitation: Excitation) {
-        self.exo.set_excitation(excitation)
+        let before = self.exo.state()[N - 2];
+        self.exo.set_excitation(excitation);
+        // The base holds its position: every absolute displacement state (the mass's, and
+        // the rig's base structure's when the exosystem is the floor) moves with the
+        // exosystem's jump, so that no spring sees it.
+        let jump = self.exo.state()[N - 2] - before;
+        self.offset_m -= jump;
+        self.exo.shift_displacements(if N > 5 { &[0, 3] } else { &[0] }, jump);
     }
 }
 
@@ -130,7 +147,16 @@ impl<const N: usize> Plant for ExoPlant<N> {
         let z = self.exo.state();
         // Accelerations do not depend on v (it enters through the inductance).
         let d = self.exo.derivative(0.0);
-        PlantOutputs { x0: z[3], x0_dot: z[4], x0_ddot: d[4], x1: z[0], x1_dot: z[1], x1_ddot: d[1], current_a: z[2] }
+        let o = self.offset_m;
+        PlantOutputs {
+            x0: z[3] + o,
+            x0_dot: z[4],
+            x0_ddot: d[4],
+            x1: z[0] + o,
+            x1_dot: z[1],
+            x1_ddot: d[1],
+            current_a: z[2],
+        }
     }
 
     fn excitation(&self) -> Excitation {
@@ -146,6 +172,7 @@ impl<const N: usize> Plant for ExoPlant<N> {
     }
 
     fn reset(&mut self) {
+        self.offset_m = 0.0;
         self.exo.reset()
     }
 }

@@ -44,9 +44,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 
-use havis_core::analysis::abs;
 use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
-use havis_core::analysis::lockin::LockIn;
 use havis_core::excitation::Excitation;
 use havis_core::params::PlantParams;
 use havis_core::plant::{linear::LinearPlant, nonlinear::NonlinearPlant, rig::RigPlant, AnyPlant};
@@ -58,7 +56,6 @@ use serde::{Deserialize, Serialize};
 use crate::config::{
     nominal_param, set_param, DesignModel, Dist, Mode, PlantModel, Scenario, SweepForm, UNCERTAIN_PARAMS,
 };
-use crate::lockin::window_len;
 use crate::output::OutputError;
 use crate::setup::{AnyLoop, Setup};
 use crate::sweep::mode_gains;
@@ -261,30 +258,6 @@ fn closed_loop(
     Ok(ClosedLoop::new(rig, design.controller(mode)?))
 }
 
-/// Settle, then lock in over whole periods (as the sweep does): `(|T|, steps)`.
-fn measure(
-    setup: &Setup,
-    cl: &mut AnyLoop,
-    f_hz: f64,
-    sink: &mut impl FnMut(&Sample),
-    cancel: &AtomicBool,
-) -> Result<Option<(f64, u64)>, Error> {
-    let sw = &setup.scenario.sweep;
-    let settle = setup.samples(sw.settle_s);
-    if !crate::sweep::run_until(cl, settle, cancel, &mut *sink) {
-        return Ok(None);
-    }
-    let n = window_len(setup.samples(sw.window_s) as usize, f_hz, setup.fs_hz)
-        .map_err(|source| Error::LockIn { freq_hz: f_hz, source })?;
-    let (mut l0, mut l1) = (LockIn::new(f_hz, setup.fs_hz), LockIn::new(f_hz, setup.fs_hz));
-    let whole = crate::sweep::run_until(cl, n as u64, cancel, |s| {
-        sink(s);
-        l0.push(s.plant.x0);
-        l1.push(s.plant.x1);
-    });
-    Ok(whole.then(|| (abs(l1.amplitude()) / abs(l0.amplitude()), settle + n as u64)))
-}
-
 /// One mode on one drawn plant. `Err` only for what no plant could change (a controller
 /// that cannot be built, a window that cannot be found): the run stops.
 pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Error> {
@@ -346,7 +319,9 @@ pub fn run_mode_until(setup: &Setup, draw: &Draw, mode: Mode, cancel: &AtomicBoo
                 if i > 0 {
                     run.steps += cl.step_excitation(setup.excitation(f), &mut sink);
                 }
-                let Some((t, n)) = measure(setup, &mut cl, f, &mut sink, cancel)? else { return Ok(None) };
+                let Some((t, n)) = crate::sweep::measure(setup, &mut cl, f, &mut sink, cancel)? else {
+                    return Ok(None);
+                };
                 run.transmissibility.push(t);
                 run.steps += n;
             }
@@ -359,7 +334,9 @@ pub fn run_mode_until(setup: &Setup, draw: &Draw, mode: Mode, cancel: &AtomicBoo
                 };
                 let mut point_faults = 0u32;
                 let mut sink = |s: &Sample| point_faults = point_faults.max(s.control.faults);
-                let Some((t, n)) = measure(setup, &mut cl, f, &mut sink, cancel)? else { return Ok(None) };
+                let Some((t, n)) = crate::sweep::measure(setup, &mut cl, f, &mut sink, cancel)? else {
+                    return Ok(None);
+                };
                 faults = faults.saturating_add(point_faults);
                 run.transmissibility.push(t);
                 run.steps += n;

@@ -238,25 +238,38 @@ pub fn run_until(cl: &mut AnyLoop, n: u64, cancel: &AtomicBool, mut sink: impl F
     true
 }
 
-/// Settle, then lock in over whole periods: `(|T|, steps)`; `None` if cancelled.
-fn measure(
+/// Settle, then lock in over whole periods: `(|T|, steps)`; `None` if cancelled. Every
+/// sample goes to `sink` (the log's collector, a robustness check). Shared by the sweep and
+/// `havis robustness`.
+///
+/// `|T|` is the ratio of the true base and payload *accelerations* at the frequency, as an
+/// accelerometer pair at a bench measures it. For a steady tone it is the displacement ratio,
+/// but the payload carries a slow drift below the band after a start or a frequency step
+/// (the conditioner's high-passed integrators settle with their corner, and the compensated
+/// law's leaky integral with its own), and a rectangular window passes a slow component
+/// about `1 / (2 pi f T)` times its change over the window. Displacement sees that drift
+/// `(f / f_drift)^2` larger than acceleration does: locked in on displacements, the reference
+/// sweep read the fixed law 10-100x above its steady-state value at 10-50 Hz (0.057 against
+/// 6e-4 at 39.5 Hz, every point from rest, noise off; `tests/tests/sweep_lockin.rs`).
+pub(crate) fn measure(
     setup: &Setup,
     cl: &mut AnyLoop,
     f_hz: f64,
-    col: &mut Collector,
+    mut sink: impl FnMut(&Sample),
     cancel: &AtomicBool,
 ) -> Result<Option<(f64, u64)>, Error> {
-    let settle = setup.samples(setup.scenario.sweep.settle_s);
-    if !run_until(cl, settle, cancel, |s| col.push(s)) {
+    let sw = &setup.scenario.sweep;
+    let settle = setup.samples(sw.settle_s);
+    if !run_until(cl, settle, cancel, &mut sink) {
         return Ok(None);
     }
-    let n = window_len(setup.samples(setup.scenario.sweep.window_s) as usize, f_hz, setup.fs_hz)
+    let n = window_len(setup.samples(sw.window_s) as usize, f_hz, setup.fs_hz)
         .map_err(|source| Error::LockIn { freq_hz: f_hz, source })?;
     let (mut l0, mut l1) = (LockIn::new(f_hz, setup.fs_hz), LockIn::new(f_hz, setup.fs_hz));
     let whole = run_until(cl, n as u64, cancel, |s| {
-        col.push(s);
-        l0.push(s.plant.x0);
-        l1.push(s.plant.x1);
+        sink(s);
+        l0.push(s.plant.x0_ddot);
+        l1.push(s.plant.x1_ddot);
     });
     Ok(whole.then(|| (abs(l1.amplitude()) / abs(l0.amplitude()), settle + n as u64)))
 }
@@ -327,7 +340,7 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
                         if i > 0 {
                             steps += cl.step_excitation(setup.excitation(f), |s| col.push(s));
                         }
-                        let Some((tr, n)) = measure(setup, &mut cl, f, &mut col, cancel)? else {
+                        let Some((tr, n)) = measure(setup, &mut cl, f, |s| col.push(s), cancel)? else {
                             return Ok(());
                         };
                         steps += n;
@@ -356,7 +369,7 @@ pub fn run_sweep<W: std::io::Write + std::io::Seek>(
                     let res = (|| -> Result<Option<PointMsg>, Error> {
                         let mut cl = setup_of(run).closed_loop(run.mode, run.plant, setup.excitation(f))?;
                         let mut col = Collector { keep, decimation, index: 0, out: Vec::new() };
-                        let Some((tr, steps)) = measure(setup, &mut cl, f, &mut col, cancel)? else {
+                        let Some((tr, steps)) = measure(setup, &mut cl, f, |s| col.push(s), cancel)? else {
                             return Ok(None);
                         };
                         let t_end_s = cl.rig.plant().time_s();

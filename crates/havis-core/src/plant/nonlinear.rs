@@ -22,8 +22,12 @@ pub struct NonlinearPlant {
     p: PlantParams,
     period_s: f64,
     excitation: Excitation,
-    /// `[x1, x1', i_a]`
+    /// `[x1, x1', i_a]`, `x1` about the excitation's centre (see `offset_m`).
     x: [f64; 3],
+    /// Where the excitation's centre sits, m: a change of amplitude keeps the base where it is
+    /// (see [`crate::plant::SinePlant::set_excitation`]), so the new sine is centred on
+    /// the old position less the new sine's own. Added to `x0` and `x1` in the outputs.
+    offset_m: f64,
     steps: u64,
 }
 
@@ -36,7 +40,7 @@ impl NonlinearPlant {
     pub fn new(p: &PlantParams, fs_hz: f64, excitation: Excitation) -> Result<Self, ParamError> {
         let fs = validate_fs(fs_hz)?;
         p.validate()?;
-        Ok(Self { p: *p, period_s: 1.0 / fs, excitation, x: [0.0; 3], steps: 0 })
+        Ok(Self { p: *p, period_s: 1.0 / fs, excitation, x: [0.0; 3], offset_m: 0.0, steps: 0 })
     }
 
     /// The plant's parameters.
@@ -76,6 +80,11 @@ impl crate::plant::SinePlant for NonlinearPlant {
             e.phase_rad = theta - e.omega() * t;
         }
         self.excitation = e;
+        // The base holds its position: the sine's centre moves by the jump of the sine's own
+        // displacement, and the mass's coordinate (about that centre) with it.
+        let jump = e.at(t)[0] - x;
+        self.offset_m -= jump;
+        self.x[0] += jump;
     }
 }
 
@@ -104,10 +113,10 @@ impl Plant for NonlinearPlant {
         let [x0, x0d, x0dd] = self.excitation.at(t);
         let d = self.deriv(t, &self.x, 0.0);
         PlantOutputs {
-            x0,
+            x0: x0 + self.offset_m,
             x0_dot: x0d,
             x0_ddot: x0dd,
-            x1: self.x[0],
+            x1: self.x[0] + self.offset_m,
             x1_dot: self.x[1],
             x1_ddot: d[1],
             current_a: self.x[2],
@@ -128,6 +137,7 @@ impl Plant for NonlinearPlant {
 
     fn reset(&mut self) {
         self.x = [0.0; 3];
+        self.offset_m = 0.0;
         self.steps = 0;
     }
 }
