@@ -69,10 +69,15 @@ fn feedforward_sweep_matches_the_digital_loop_of_its_gains() {
         assert!(d.stability().stable);
         let c = r.curve("feedforward", variant.as_str()).unwrap();
         assert!(c.stable);
-        let tol = if variant == PlantVariant::Nominal { 0.01 } else { 0.02 };
+        // Against the sampled accelerations' closed form (what the lock-in reads) the 24-bit
+        // loop is within 1.4e-4 (nominal, at 8 Hz where |T| is 0.0026) and 2.3e-5 (drifted):
+        // 1e-3 leaves 7x for another quantisation history. (Against the displacements' it
+        // was 1-2 %: the held voltage's images in the sampled acceleration.)
+        let tol = 1e-3;
         let mut worst = (0.0f64, 0.0, 0.0);
         for (&f, &t) in r.freq_hz.iter().zip(&c.transmissibility) {
-            let expect = d.transmissibility(f);
+            // The sweep locks in on the sampled accelerations: their closed form.
+            let expect = d.acceleration_transmissibility(f);
             let rel = (t / expect - 1.0).abs();
             assert!(rel < tol, "feedforward {} at {f} Hz: {t} vs {expect}", variant.as_str());
             if rel > worst.0 {

@@ -1,12 +1,15 @@
 //! The time-domain sweep against the closed-form digital loop: every point of the
 //! reference sweep for the linear controller within 1 %, uncontrolled within 0.5 %, and
-//! continuous and independent sweeps of the linear controller agreeing.
+//! continuous and independent sweeps of the linear controller and of the fixed laws
+//! (feedforward, hybrid-fixed) agreeing.
 //!
 //! The sweeps run the reference scenario (16-bit ADC and DAC, f32 controller) with the
 //! accelerometer noise off, so that what is compared is the loop's dynamics. The one
 //! exception to the relative bound is the tuning frequency itself, where the closed form of
-//! the tuned loop is an exact zero (|T| ~ 1e-16): there the bound is absolute, 5e-4, the
-//! level the quantised loop reaches (3.4e-4 measured).
+//! the tuned loop is an exact zero (|T| ~ 1e-16): there the bound is absolute, 5e-4, about the
+//! level the quantised loop reaches (one ADC step, 6.1e-4 m/s^2, over the 0.5 m/s^2 tone is
+//! 1.2e-3). The sweep locks in on the sampled accelerations, so the closed form is the digital
+//! loop's for those (`DigitalLoop::acceleration_transmissibility`).
 
 use std::sync::atomic::AtomicBool;
 
@@ -67,7 +70,8 @@ fn linear_and_uncontrolled_sweeps_match_the_digital_loop() {
             let c = r.curve(mode.as_str(), variant.as_str()).unwrap();
             let mut worst = (0.0f64, 0.0);
             for (&f, &t) in r.freq_hz.iter().zip(&c.transmissibility) {
-                let expect = d.transmissibility(f);
+                // The sweep locks in on the sampled accelerations: their closed form.
+                let expect = d.acceleration_transmissibility(f);
                 // The drifted plant is not tuned: its notch is elsewhere, no exception.
                 let notch = if variant == PlantVariant::Nominal && mode == Mode::Linear { tuned_hz } else { f64::NAN };
                 assert!(
@@ -100,5 +104,31 @@ fn continuous_and_independent_linear_sweeps_agree() {
             let notch = if ca.plant == "nominal" { 10.0 } else { f64::NAN };
             assert!(within(x, y, f, notch, 0.005), "{} at {f} Hz: {x} vs {y}", ca.name());
         }
+    }
+}
+
+/// The compensated fixed law and the plain feedforward, every point from rest against the
+/// continuous sweep: no learning, so both must settle to the same steady state at every
+/// frequency. Noise off, 16-bit converters as the reference: the two histories leave the
+/// quantised loop's deterministic error at the tone (|T| 3-6e-4 where the fixed law is
+/// best, about one ADC step of 6.1e-4 m/s^2 over the 0.5 m/s^2 tone) differently, so the
+/// bound is 10 % plus 2e-4 absolute (measured: within 9 % and 3e-4 at 2 Hz, 1.8e-4 at 8 Hz).
+/// Locked in on displacements, the slow drift after a start read the fixed law 10-100x
+/// too high at 10-50 Hz from rest (0.057 against 6e-4 at 39.5 Hz): this test fails on it.
+#[test]
+fn fixed_laws_from_rest_and_continuous_agree() {
+    let modes = vec![Mode::Feedforward, Mode::HybridFixed];
+    let a = sweep(&scenario(modes.clone(), SweepForm::Continuous));
+    let b = sweep(&scenario(modes, SweepForm::Independent));
+    for (ca, cb) in a.curves.iter().zip(&b.curves) {
+        let mut worst = (0.0f64, 0.0);
+        for ((&f, &x), &y) in a.freq_hz.iter().zip(&ca.transmissibility).zip(&cb.transmissibility) {
+            let bound = 0.1 * x.max(y) + 2e-4;
+            assert!((x - y).abs() <= bound, "{} at {f} Hz: continuous {x:.3e}, from rest {y:.3e}", ca.name());
+            if (x - y).abs() / bound > worst.0 {
+                worst = ((x - y).abs() / bound, f);
+            }
+        }
+        println!("{}: worst difference {:.2} of the bound at {} Hz", ca.name(), worst.0, worst.1);
     }
 }

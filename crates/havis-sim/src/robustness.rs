@@ -1277,7 +1277,8 @@ noise_rms_mps2 = { dist = "uniform", low = 0.0, high = 0.0 }
         assert!(aggregate(&setup, &twice, 0..6).unwrap_err().to_string().contains("twice"));
         // Another spec aggregates the same results (nothing to run again).
         let mut strict = scn.clone();
-        strict.uncertainty.spec_max_t = 1e-3;
+        // Below what any plant reaches at 10 Hz (the sensors' noise alone leaves about 6e-5).
+        strict.uncertainty.spec_max_t = 1e-6;
         strict.uncertainty.spec_band_hz = [10.0, 10.0];
         let again = decode_runs(&strict, &encode_runs(&scn, &one.runs)).unwrap();
         let s = aggregate(&Setup::new(&strict).unwrap(), &again, 0..6).unwrap();

@@ -185,6 +185,24 @@ impl DigitalLoop {
         (ye[1] + pv[1] * v) / (ye[0] + pv[0] * v)
     }
 
+    /// Complex `A1/A0` (the accelerations) at the sample instants for a sinusoidal excitation
+    /// at `f_hz`: what a lock-in on the two sampled accelerations reads, as the sweep's does.
+    /// For a steady tone it is [`Self::response`] up to the held voltage's images, which the
+    /// sampled acceleration carries and the sampled displacement shows `(f / fs)^2` less.
+    pub fn acceleration_response(&self, f_hz: f64) -> C64 {
+        let Some((ye, pv)) = self.pieces(f_hz) else {
+            return C64::new(f64::NAN, f64::NAN);
+        };
+        let (dm, db) = self.delayed_controller(f_hz);
+        let v = -(dm * ye[3] + db * ye[2]) / (C64::new(1.0, 0.0) + dm * pv[3] + db * pv[2]);
+        (ye[3] + pv[3] * v) / (ye[2] + pv[2] * v)
+    }
+
+    /// `|A1/A0|` at `f_hz` (see [`Self::acceleration_response`]).
+    pub fn acceleration_transmissibility(&self, f_hz: f64) -> f64 {
+        abs(self.acceleration_response(f_hz))
+    }
+
     /// How the linear controller's output answers a command added to it at `f_hz`:
     /// `dV_L / dV_N = -L / (1 + L)` with the loop gain `L = z^-1 (Cm P_a1 + Cb P_a0)`.
     /// Feedback-error learning assumes `-1`; a step along its gradient reduces `V_L` while
