@@ -148,6 +148,156 @@ fn config_check_accepts_exactly_what_sweep_accepts() {
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// Every numeric key of the reference scenario (inline tables and arrays included), as a
+/// path of table keys and array indices, with its reference value.
+fn numeric_keys(v: &toml::Value, path: &mut Vec<String>, out: &mut Vec<(Vec<String>, toml::Value)>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, x) in t {
+                path.push(k.clone());
+                numeric_keys(x, path, out);
+                path.pop();
+            }
+        }
+        toml::Value::Array(a) if a.iter().all(|x| x.is_integer() || x.is_float()) => {
+            for (i, x) in a.iter().enumerate() {
+                path.push(i.to_string());
+                numeric_keys(x, path, out);
+                path.pop();
+            }
+        }
+        toml::Value::Integer(_) | toml::Value::Float(_) => out.push((path.clone(), v.clone())),
+        _ => {}
+    }
+}
+
+fn set_path(v: &mut toml::Value, path: &[String], x: toml::Value) {
+    let slot = path.iter().fold(v, |v, k| match v {
+        toml::Value::Array(a) => &mut a[k.parse::<usize>().unwrap()],
+        v => v.get_mut(k).unwrap(),
+    });
+    *slot = x;
+}
+
+/// Any JSON null outside the references that did not run (`oracle`, `oracle_ratio` with
+/// `sweep.oracle = false`): a NaN or infinity the writer could not write as a number.
+fn null_at(v: &serde_json::Value, at: &str) -> Option<String> {
+    match v {
+        serde_json::Value::Null => Some(at.to_owned()),
+        serde_json::Value::Array(a) => a.iter().enumerate().find_map(|(i, x)| null_at(x, &format!("{at}[{i}]"))),
+        serde_json::Value::Object(o) => o
+            .iter()
+            .filter(|(k, _)| {
+                !matches!(k.as_str(), "oracle" | "oracle_ratio" | "interrupted_by") && !k.ends_with("_summary")
+            })
+            .find_map(|(k, x)| null_at(x, &format!("{at}.{k}"))),
+        _ => None,
+    }
+}
+
+/// The property of the issue, over every numeric key: set one key of a small valid scenario
+/// to an extreme-but-finite value (huge, tiny, zero, negative; two seeded picks a key, and
+/// the `[sensors] adc_full_scale_mps2 = 1e300` of the issue), run `config --check` and the
+/// commands that read the key's table (sweep always; evaluate for `[sensors]`, `[evaluate]`,
+/// `[excitation]`; robustness for `[uncertainty]`), and require: both accept or both refuse;
+/// a refusal is exit 2 with the key (or, for a distribution's bound, its sibling; for a plant
+/// no gain tuning can hold, `controller.gains.tune_at_hz`) named; an accepted run's JSON
+/// holds no null where a number belongs (the 1e300 ADC crashed evaluate, 1e30 gave NaN).
+#[test]
+fn config_check_agrees_with_the_commands_on_extremes_of_every_numeric_key() {
+    let d = tmp("extremes");
+    let default: toml::Value =
+        toml::from_str(&text(&havis().args(["config", "--print-default"]).output().unwrap().stdout)).unwrap();
+    let base_overlay: toml::Value = toml::from_str(
+        "[sweep]\nstart_hz = 5.0\nstop_hz = 6.0\nstep_hz = 0.5\nwindow_s = 2.0\nsettle_s = 1.0\n\
+         modes = [\"linear\"]\nplants = [\"nominal\"]\noracle = false\n[logging]\nmcap = false\n\
+         [evaluate]\nsettle_s = 1.0\nduration_s = 12.5\nsensors = \"scenario\"\nmodes = [\"linear\"]\n\
+         plants = [\"nominal\"]\n[uncertainty]\nsamples = 2\nfreq_hz = [5.0, 6.0]\n",
+    )
+    .unwrap();
+    let mut base = default.clone();
+    for (sec, t) in base_overlay.as_table().unwrap() {
+        for (k, v) in t.as_table().unwrap() {
+            base[sec.as_str()].as_table_mut().unwrap().insert(k.clone(), v.clone());
+        }
+    }
+    let mut keys = Vec::new();
+    numeric_keys(&base, &mut Vec::new(), &mut keys);
+    assert!(keys.len() > 80, "every numeric key: {}", keys.len());
+    let floats = [1e300, -1e300, 1e-300, -1e-300, 0.0, -1.0, 1e30, 1e-30, 1e9, 1e-9];
+    let ints = [0i64, -1, i64::MAX, 1_000_000_000, 4_294_967_297];
+    let mut x = 0x9e37_79b9_7f4a_7c15u64;
+    let mut pick = |n: usize| {
+        x ^= x << 13;
+        x ^= x >> 7;
+        x ^= x << 17;
+        (x % n as u64) as usize
+    };
+    let mut cases: Vec<(Vec<String>, toml::Value)> = Vec::new();
+    for (path, v) in &keys {
+        for _ in 0..2 {
+            let value = if v.is_integer() {
+                toml::Value::Integer(ints[pick(ints.len())])
+            } else {
+                toml::Value::Float(floats[pick(floats.len())])
+            };
+            cases.push((path.clone(), value));
+        }
+    }
+    cases.push((vec!["sensors".into(), "adc_full_scale_mps2".into()], toml::Value::Float(1e300)));
+    let (mut runs, mut refused) = (0, 0);
+    for (n, (path, value)) in cases.iter().enumerate() {
+        let mut doc = base.clone();
+        set_path(&mut doc, path, value.clone());
+        let cfg = d.join(format!("c{n}.toml"));
+        std::fs::write(&cfg, toml::to_string(&doc).unwrap()).unwrap();
+        let key: Vec<&str> = path.iter().map(String::as_str).filter(|k| k.parse::<usize>().is_err()).collect();
+        let key = key.join(".");
+        let what = format!("{key} = {value}");
+        let check = havis().args(["config", "--check"]).arg(&cfg).output().unwrap();
+        let mut commands = vec![("sweep", "sweep.json")];
+        match path[0].as_str() {
+            "sensors" | "evaluate" | "excitation" => commands.push(("evaluate", "evaluate.json")),
+            "uncertainty" => commands.push(("robustness", "robustness.json")),
+            _ => {}
+        }
+        for (cmd, json) in commands {
+            runs += 1;
+            let out = d.join(format!("o{n}-{cmd}"));
+            let run = Proc::start(havis().arg(cmd).arg("--config").arg(&cfg).arg("--out").arg(&out))
+                .finish(Duration::from_secs(120));
+            assert_eq!(
+                check.status.success(),
+                run.status.success(),
+                "{what}: check {:?} ({}{}), {cmd} {:?} ({})",
+                check.status,
+                text(&check.stdout),
+                text(&check.stderr),
+                run.status,
+                text(&run.stderr)
+            );
+            if run.status.success() {
+                let j: serde_json::Value =
+                    serde_json::from_str(&std::fs::read_to_string(out.join(json)).unwrap()).unwrap();
+                assert_eq!(null_at(&j, ""), None, "{what}: {cmd} wrote a null (NaN or inf) where a number belongs");
+            } else {
+                refused += 1;
+                assert_eq!(run.status.code(), Some(2), "{what}: {cmd}: {}", text(&run.stderr));
+                let err = text(&check.stderr);
+                let sibling = key.starts_with("uncertainty.") && err.contains(&format!("{}.", path[..2].join(".")));
+                assert!(
+                    err.contains(&key) || sibling || err.contains("controller.gains.tune_at_hz"),
+                    "{what}: the refusal names the key: {err}"
+                );
+                assert!(!err.contains("00000000000"), "{what}: numbers printed compactly: {err}");
+            }
+            std::fs::remove_dir_all(&out).ok();
+        }
+    }
+    assert!(refused > 0 && refused < runs, "both outcomes exercised: {refused} of {runs} refused");
+    std::fs::remove_dir_all(&d).ok();
+}
+
 #[test]
 fn a_signal_inside_a_long_point_stops_every_command_and_keeps_the_complete_run() {
     let d = tmp("long");

@@ -17,7 +17,7 @@
 use crate::controller::{ControlOutput, Controller};
 use crate::excitation::Excitation;
 use crate::io::{AdcCode, ConverterScale, DacCode, Quantiser};
-use crate::params::{non_negative, positive, ParamError};
+use crate::params::{in_range, non_negative, ParamError};
 use crate::plant::{Plant, PlantOutputs, SinePlant};
 use crate::rng::SplitMix64;
 
@@ -47,12 +47,41 @@ impl SensorConfig {
         seed: 1,
     };
 
+    /// Accelerometer ranges a scenario may give, m/s^2: 1e-4 .. 1e4 (10 ug to 1000 g full
+    /// scale, the span from seismic to shock accelerometers). Beyond it the converter stops
+    /// describing the isolator: at 1e4 m/s^2 and 16 bits one LSB is 0.3 m/s^2, the size of
+    /// the sweep's whole 0.5 m/s^2 excitation, and at 1e300 the quantisation noise
+    /// `LSB^2 / 12` overflows (and the controller's `f32` value of a code is infinite from
+    /// 3.4e38 on); below 1e-4 m/s^2 every floor but the quietest saturates the rails.
+    pub const ADC_FULL_SCALE_RANGE_MPS2: (f64, f64) = (1e-4, 1e4);
+    /// DAC ranges, V: 1e-3 .. 1e3 (a factor 1e4 either way of the reference's 10 V; DAC
+    /// outputs are 1-10 V): the coil voltage is the DAC's times the amplifier's gain, and
+    /// [`SensorConfig::AMPLIFIER_GAIN_RANGE`] keeps the product within 1e-6 .. 1e6 V, where
+    /// one LSB stays a normal `f32` and the voltage limit (20 V) a few codes to all of them.
+    pub const DAC_FULL_SCALE_RANGE_V: (f64, f64) = (1e-3, 1e3);
+    /// Amplifier gains: 1e-3 .. 1e3 (the reference's 2, a factor 500 either way).
+    pub const AMPLIFIER_GAIN_RANGE: (f64, f64) = (1e-3, 1e3);
+
     /// Check every field (names as in the configuration).
     pub fn validate(&self) -> Result<(), ParamError> {
         self.accel.validate("adc_bits", "adc_full_scale_mps2")?;
+        let (lo, hi) = Self::ADC_FULL_SCALE_RANGE_MPS2;
+        in_range("adc_full_scale_mps2", self.accel.full_scale, lo, hi, "in [1e-4, 1e4] m/s^2 (10 ug to 1000 g)")?;
         self.dac.validate("dac_bits", "dac_full_scale_v")?;
-        positive("amplifier_gain", self.amplifier_gain)?;
+        let (lo, hi) = Self::DAC_FULL_SCALE_RANGE_V;
+        in_range("dac_full_scale_v", self.dac.full_scale, lo, hi, "in [1e-3, 1e3] V")?;
+        let (lo, hi) = Self::AMPLIFIER_GAIN_RANGE;
+        in_range("amplifier_gain", self.amplifier_gain, lo, hi, "in [1e-3, 1e3]")?;
         non_negative("noise_rms_mps2", self.noise_rms_mps2)?;
+        // Noise of the ADC's whole range puts a third of the codes at the rails; beyond it
+        // the accelerometer measures its own noise (and at 1e300 its power overflows).
+        if self.noise_rms_mps2 > self.accel.full_scale {
+            return Err(ParamError {
+                field: "noise_rms_mps2",
+                value: self.noise_rms_mps2,
+                allowed: "<= adc_full_scale_mps2 (noise beyond the ADC's range is all the accelerometer measures)",
+            });
+        }
         Ok(())
     }
 
@@ -280,6 +309,36 @@ mod tests {
     use crate::params::PlantParams;
     use crate::plant::linear::LinearPlant;
     use crate::plant::nonlinear::NonlinearPlant;
+
+    #[test]
+    fn sensor_ranges_refuse_extremes_by_field_and_keep_the_reference() {
+        assert!(SensorConfig::REFERENCE.validate().is_ok());
+        let with = |f: &dyn Fn(&mut SensorConfig)| {
+            let mut s = SensorConfig::REFERENCE;
+            f(&mut s);
+            s.validate().err().map(|e| e.field)
+        };
+        for v in [1e300, 1e30, 1e5, 1e-5, 1e-300, 0.0, -1.0] {
+            assert_eq!(with(&|s| s.accel.full_scale = v), Some("adc_full_scale_mps2"), "{v}");
+        }
+        // The ends of the range are accepted (noise 0 keeps the noise bound out of it).
+        let (lo, hi) = SensorConfig::ADC_FULL_SCALE_RANGE_MPS2;
+        assert_eq!(with(&|s| (s.accel.full_scale, s.noise_rms_mps2) = (lo, 0.0)), None);
+        assert_eq!(with(&|s| s.accel.full_scale = hi), None);
+        for v in [1e300, 1e4, 1e-4, 0.0] {
+            assert_eq!(with(&|s| s.dac.full_scale = v), Some("dac_full_scale_v"), "{v}");
+            assert_eq!(with(&|s| s.amplifier_gain = v), Some("amplifier_gain"), "{v}");
+        }
+        // Noise up to the ADC's full scale, not beyond (1e300 overflowed its power).
+        assert_eq!(with(&|s| s.noise_rms_mps2 = 20.0), None);
+        assert_eq!(with(&|s| s.noise_rms_mps2 = 20.000001), Some("noise_rms_mps2"));
+        assert_eq!(with(&|s| s.noise_rms_mps2 = 1e300), Some("noise_rms_mps2"));
+        // At the range's top the quantisation noise and the controller's f32 code values
+        // are finite.
+        let top = ConverterScale { bits: 24, full_scale: SensorConfig::ADC_FULL_SCALE_RANGE_MPS2.1 };
+        let lsb = top.units_per_lsb();
+        assert!((lsb * lsb / 12.0).is_finite() && top.to_units_f32(top.max_code()).is_finite());
+    }
 
     /// Converters fine enough (24 bit) and noise-free, so that only the dynamics are compared.
     const IDEAL: SensorConfig = SensorConfig {

@@ -487,6 +487,11 @@ pub fn evaluate(setup: &Setup, record: Option<RecordInput<'_>>, opts: &EvalOptio
 
 /// The evaluation as CSV: one row per frequency bin (|H1| and coherence of every curve),
 /// then one row per 1/3-octave band (payload velocity of every curve, floor, sensor floor).
+/// `v[i]`, NaN where a column is shorter (a table never panics on a short column).
+fn at(v: &[f64], i: usize) -> f64 {
+    v.get(i).copied().unwrap_or(f64::NAN)
+}
+
 /// A first comment line says whether the run completed.
 pub fn to_csv(ev: &Evaluation) -> String {
     use std::fmt::Write as _;
@@ -502,7 +507,7 @@ pub fn to_csv(ev: &Evaluation) -> String {
         for (k, f) in first.freq_hz.iter().enumerate() {
             let _ = write!(s, "{f}");
             for c in &ev.curves {
-                let _ = write!(s, ",{},{}", c.h1_abs[k], c.coherence[k]);
+                let _ = write!(s, ",{},{}", at(&c.h1_abs, k), at(&c.coherence, k));
             }
             s.push('\n');
         }
@@ -513,9 +518,9 @@ pub fn to_csv(ev: &Evaluation) -> String {
     }
     s.push('\n');
     for (b, f) in ev.band_hz.iter().enumerate() {
-        let _ = write!(s, "{f},{},{}", ev.band_label_hz[b], ev.sensor_floor_band_velocity_mps[b]);
+        let _ = write!(s, "{f},{},{}", at(&ev.band_label_hz, b), at(&ev.sensor_floor_band_velocity_mps, b));
         for c in &ev.curves {
-            let _ = write!(s, ",{},{}", c.payload_band_velocity_mps[b], c.floor_band_velocity_mps[b]);
+            let _ = write!(s, ",{},{}", at(&c.payload_band_velocity_mps, b), at(&c.floor_band_velocity_mps, b));
         }
         s.push('\n');
     }

@@ -67,19 +67,30 @@ pub enum LockInError {
 
 impl fmt::Display for LockInError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        use havis_core::params::Compact as C;
         match self {
             Self::BadFrequency { freq_hz, rate_hz } => {
-                write!(f, "frequency {freq_hz} Hz is not in (0, {}) Hz at fs = {rate_hz} Hz", rate_hz / 2.0)
+                write!(
+                    f,
+                    "frequency {} Hz is not in (0, {}) Hz at fs = {} Hz",
+                    C(*freq_hz),
+                    C(rate_hz / 2.0),
+                    C(*rate_hz)
+                )
             }
             Self::Empty => write!(f, "empty window"),
             Self::NotIntegerPeriods { samples, freq_hz, rate_hz, periods } => write!(
                 f,
-                "{samples} samples at {rate_hz} Hz hold {periods} periods of {freq_hz} Hz, not an integer number"
+                "{samples} samples at {} Hz hold {} periods of {} Hz, not an integer number",
+                C(*rate_hz),
+                C(*periods),
+                C(*freq_hz)
             ),
             Self::NoWindow { min_samples, freq_hz } => write!(
                 f,
-                "no window of {min_samples} to {} samples holds an integer number of periods of {freq_hz} Hz",
-                min_samples + MAX_WINDOW_SEARCH
+                "no window of {min_samples} to {} samples holds an integer number of periods of {} Hz",
+                min_samples + MAX_WINDOW_SEARCH,
+                C(*freq_hz)
             ),
             Self::LengthMismatch(a, b) => write!(f, "signals of different lengths ({a} and {b} samples)"),
             Self::ZeroReference => write!(f, "reference signal has no component at the frequency"),

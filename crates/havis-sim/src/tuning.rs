@@ -161,7 +161,11 @@ pub fn tune(plant: &LoopPlant, cfg: &ConditionerConfig, target_hz: f64, limit_v:
     }
     Err(Error::invalid(
         "target_hz",
-        format!("no gain set tuned at {target_hz} Hz meets the margins: {}", reasons.join("; ")),
+        format!(
+            "no gain set tuned at {} Hz meets the margins: {}",
+            havis_core::params::Compact(target_hz),
+            reasons.join("; ")
+        ),
     ))
 }
 

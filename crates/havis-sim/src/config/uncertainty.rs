@@ -275,6 +275,8 @@ fn physical(scenario: &Scenario, name: &str, value: f64) -> Result<(), ParamErro
     set_param(&mut p, &mut noise, name, value);
     p.validate()?;
     non_negative("noise_rms_mps2", noise)?;
+    // The drawn noise against the ADC's range, as the run's rig checks it.
+    havis_core::sim::SensorConfig { noise_rms_mps2: noise, ..scenario.sensors.config(scenario.seed) }.validate()?;
     Ok(())
 }
 

@@ -31,6 +31,10 @@ pub(super) fn distinct<T: PartialEq>(
 /// Sampling rates the controller is specified for, Hz (the range the conditioning and the network are specified for: 1-20 kHz).
 pub const RATE_RANGE_HZ: (f64, f64) = (1000.0, 20000.0);
 
+/// The conditioner's lowest integrator corner, Hz (`havis_core::conditioning`'s range
+/// [0.001, 5] Hz); `sweep.start_hz` must lie above it.
+pub const MIN_INTEGRATOR_CORNER_HZ: f64 = 0.001;
+
 /// Largest sweep: 10 000 points is 100x the reference and still minutes of simulation.
 pub const MAX_SWEEP_POINTS: usize = 10_000;
 
@@ -154,7 +158,15 @@ impl Scenario {
         let nyquist = fs / 2.0;
 
         let s = &self.sweep;
-        positive("sweep.start_hz", s.start_hz)?;
+        // The conditioner's integrator corner must lie below the start and is at least
+        // 0.001 Hz (havis_core::conditioning): a lower start has no corner below it (and a
+        // 1e-9 Hz period no lock-in window).
+        check(
+            s.start_hz.is_finite() && s.start_hz > MIN_INTEGRATOR_CORNER_HZ,
+            "sweep.start_hz",
+            s.start_hz,
+            &format!("> {MIN_INTEGRATOR_CORNER_HZ} Hz (the lowest integrator corner, which must lie below it)"),
+        )?;
         // The start's own bound first: a start beyond Nyquist is the start's fault, not the
         // (default) stop's.
         check(s.start_hz < nyquist, "sweep.start_hz", s.start_hz, &format!("< rate_hz / 2 ({}) Hz", num(nyquist)))?;
@@ -216,7 +228,17 @@ impl Scenario {
         distinct("sweep.modes", &s.modes, Mode::as_str, &Mode::ALL.map(|m| m.as_str()))?;
         distinct("sweep.plants", &s.plants, PlantVariant::as_str, &PlantVariant::ALL.map(|p| p.as_str()))?;
 
-        self.plant.params().validate().map_err(|e| ConfigError::param("plant.", e))?;
+        // A derived check (the total stiffness) failing because another parameter is out of
+        // its reach blames that parameter (`spring_area_m2 = 1e300` made
+        // `actuator_stiffness_n_per_m` the culprit); a key's own error (its sign) stays its.
+        if let Err(e) = self.plant.params().validate() {
+            if let Err(reach) = plant_in_reach(&self.plant.params()) {
+                if reach.key.as_deref() != Some(&format!("plant.{}", e.field)) {
+                    return Err(reach);
+                }
+            }
+            return Err(ConfigError::param("plant.", e));
+        }
         plant_in_reach(&self.plant.params())?;
         // BaseParams already names its fields `base.*`.
         self.plant.base.validate().map_err(|e| ConfigError::param("plant.", e))?;
