@@ -101,7 +101,13 @@ def simulate(
     freq_steps: Sequence[tuple[float, float]] | None = None,
     base_acceleration: npt.NDArray[np.float64] | None = None,
     fs_hz: float | None = None,
-) -> dict[str, npt.NDArray[np.float64]]: ...
+) -> dict[str, npt.NDArray[np.float64]]:
+    """One closed-loop time trace as columns.
+
+    Ctrl-C stops the run within 4096 samples and raises KeyboardInterrupt whose `partial`
+    attribute is the same dict for the samples run so far (a prefix of the trace):
+    `except KeyboardInterrupt as e: tr = e.partial` (in a notebook: `sys.last_value.partial`).
+    """
 def _simulate_bench(
     mode: Mode = "hybrid",
     freq_hz: float = 10.0,
@@ -182,7 +188,13 @@ def evaluate(
     modes: Sequence[Mode] | None = None,
     plants: Sequence[Variant] | None = None,
     duration_s: float | None = None,
-) -> Evaluation: ...
+) -> Evaluation:
+    """Every mode on every plant under broadband base motion, as `havis evaluate`.
+
+    Ctrl-C stops every run at its next sample and raises KeyboardInterrupt whose `partial`
+    attribute is the Evaluation of the samples run ("complete" False, the references not
+    run), as the CLI's evaluate.partial.json: `except KeyboardInterrupt as e: ev = e.partial`.
+    """
 
 class IdentifyParam(TypedDict):
     name: str
@@ -308,7 +320,14 @@ def robustness(
     chunk_size: int | None = None,
     threads: int | None = None,
 ) -> RobustnessReport:
-    """Monte Carlo over [uncertainty]; client: a dask.distributed.Client or None (local)."""
+    """Monte Carlo over [uncertainty]; client: a dask.distributed.Client or None (local).
+
+    Ctrl-C while it runs locally stops the plants in progress within milliseconds and
+    raises KeyboardInterrupt whose `partial` attribute is the RobustnessReport of the plants
+    that finished ("completed" False, "plants_done" their number, the nominal curve NaN
+    where its run was cut): `except KeyboardInterrupt as e: r = e.partial` (in a notebook,
+    after the cell stopped: `sys.last_value.partial`).
+    """
 
 def robustness_run(start: int, stop: int, config: Config = None, threads: int | None = None) -> bytes:
     """Plants start..stop: opaque per-plant results for robustness_aggregate (a Dask task)."""

@@ -139,6 +139,17 @@ const SIGNAL_POLL: Duration = Duration::from_millis(20);
 /// stops at its next check of the flag) the exception is raised. A panic in `work` is
 /// re-raised here.
 pub fn interruptible<T: Send>(py: Python<'_>, work: impl FnOnce(&AtomicBool) -> T + Send) -> PyResult<T> {
+    match interruptible_keep(py, work) {
+        (v, None) => Ok(v),
+        (_, Some(e)) => Err(e),
+    }
+}
+
+/// [`interruptible`] that also hands back what `work` returned when a signal stopped it:
+/// `(value, None)` for a call that ran to its end, `(value so far, Some(exception))` for one
+/// a signal stopped, so the caller can attach the finished part to the exception
+/// ([`with_partial`]).
+pub fn interruptible_keep<T: Send>(py: Python<'_>, work: impl FnOnce(&AtomicBool) -> T + Send) -> (T, Option<PyErr>) {
     let cancel = AtomicBool::new(false);
     let mut pending: Option<PyErr> = None;
     let joined = std::thread::scope(|s| {
@@ -158,9 +169,19 @@ pub fn interruptible<T: Send>(py: Python<'_>, work: impl FnOnce(&AtomicBool) -> 
         Ok(v) => v,
         Err(p) => std::panic::resume_unwind(p),
     };
-    match pending {
-        Some(e) => Err(e),
-        None => Ok(out),
+    (out, pending)
+}
+
+/// `err` (the `KeyboardInterrupt` of a stopped call) with `partial` as its `partial`
+/// attribute: what the call finished before the signal, as the call would have returned it.
+/// An exception that takes no attributes is returned unchanged.
+pub fn with_partial(py: Python<'_>, err: PyErr, partial: PyResult<Bound<'_, PyAny>>) -> PyErr {
+    match partial {
+        Ok(p) => {
+            let _ = err.value(py).setattr("partial", p);
+            err
+        }
+        Err(_) => err,
     }
 }
 

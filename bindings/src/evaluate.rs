@@ -44,6 +44,11 @@ use crate::simulate::record_view;
 /// (arrays over the bands 1-3 / 3-10 / 10-30 / 30-50 Hz: the median |H1|, and its ratio to
 /// the oracle, `hybrid-fixed` designed on the simulated plant, and to the fixed law,
 /// `hybrid-fixed`; empty where that reference did not run), "averages", "samples".
+///
+/// Ctrl-C (SIGINT) stops every run at its next sample and raises KeyboardInterrupt; its
+/// `partial` attribute is the same dict for the samples run ("complete" False, each curve's
+/// "samples" and "averages" what it measured; the references are not run), as the CLI's
+/// evaluate.partial.json: `except KeyboardInterrupt as e: ev = e.partial`.
 #[pyfunction]
 #[pyo3(signature = (config=None, base_acceleration=None, fs_hz=None, modes=None, plants=None, duration_s=None))]
 pub fn evaluate<'py>(
@@ -72,14 +77,20 @@ pub fn evaluate<'py>(
         (None, None) => None,
         _ => return Err(PyValueError::new_err("base_acceleration and fs_hz go together: give both or neither")),
     };
-    // Ctrl-C stops the runs at their next sample and raises KeyboardInterrupt.
-    let ev = crate::args::interruptible(py, move |stop: &AtomicBool| -> Result<Evaluation, havis_sim::Error> {
-        let setup = Setup::new(&scenario)?;
-        let p = AtomicU64::new(0);
-        run_evaluate(&setup, view.map(RecordInput::Samples), &EvalOptions { progress: &p, stop, log: None })
-    })?
-    .map_err(sim_err)?;
-    to_dict(py, ev)
+    // Ctrl-C stops the runs at their next sample and raises KeyboardInterrupt, whose
+    // `partial` is the evaluation of the samples run ("complete" False), as the CLI's
+    // `evaluate.partial.json`.
+    let (ev, interrupt) =
+        crate::args::interruptible_keep(py, move |stop: &AtomicBool| -> Result<Evaluation, havis_sim::Error> {
+            let setup = Setup::new(&scenario)?;
+            let p = AtomicU64::new(0);
+            run_evaluate(&setup, view.map(RecordInput::Samples), &EvalOptions { progress: &p, stop, log: None })
+        });
+    if let Some(e) = interrupt {
+        let partial = ev.map_err(sim_err).and_then(|ev| to_dict(py, ev)).map(Bound::into_any);
+        return Err(crate::args::with_partial(py, e, partial));
+    }
+    to_dict(py, ev.map_err(sim_err)?)
 }
 
 fn to_dict(py: Python<'_>, ev: Evaluation) -> PyResult<Bound<'_, PyDict>> {

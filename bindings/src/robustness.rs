@@ -132,8 +132,13 @@ fn report_dict<'py>(py: Python<'py>, r: &RobustnessReport) -> PyResult<Bound<'py
 /// "nominal_max_ratio", and "p5" / "p50" / "p95" of the ratio per frequency; and "oracle"
 /// (hybrid-fixed designed on each drawn plant: "counted", "excluded",
 /// "nominal_transmissibility"). Raises ValueError for a
-/// bad scenario or argument; a worker's error is raised by client.gather. No cancellation
-/// from Python while it runs locally (a KeyboardInterrupt is seen when the call returns).
+/// bad scenario or argument; a worker's error is raised by client.gather.
+///
+/// Ctrl-C (SIGINT) while it runs locally stops the plants in progress within milliseconds
+/// and raises KeyboardInterrupt; its `partial` attribute is the report of the plants that
+/// had finished (the same dict, "completed" False, "plants_done" their number, the nominal
+/// curve NaN where its run was cut): `except KeyboardInterrupt as e: r = e.partial`, or in
+/// a notebook `sys.last_value.partial` after the cell stopped.
 #[pyfunction]
 #[pyo3(signature = (config=None, samples=None, client=None, chunk_size=None, threads=None))]
 pub fn robustness<'py>(
@@ -148,13 +153,21 @@ pub fn robustness<'py>(
     let threads = threads_arg(threads)?;
     let n = scenario.uncertainty.samples;
     let report = match client {
-        // Ctrl-C stops the plants in progress within a few ms and raises KeyboardInterrupt.
-        None => args::interruptible(py, move |cancel| -> Result<RobustnessReport, havis_sim::Error> {
-            let setup = Setup::new(&scenario)?;
-            let runs = run_local(&setup, 0..n, threads, cancel)?;
-            aggregate_until(&setup, &runs, 0..n, cancel)
-        })?
-        .map_err(sim_err)?,
+        // Ctrl-C stops the plants in progress within a few ms and raises KeyboardInterrupt,
+        // whose `partial` is the report of the plants that finished.
+        None => {
+            let (report, interrupt) =
+                args::interruptible_keep(py, move |cancel| -> Result<RobustnessReport, havis_sim::Error> {
+                    let setup = Setup::new(&scenario)?;
+                    let runs = run_local(&setup, 0..n, threads, cancel)?;
+                    aggregate_until(&setup, &runs, 0..n, cancel)
+                });
+            if let Some(e) = interrupt {
+                let partial = report.map_err(sim_err).and_then(|r| report_dict(py, &r));
+                return Err(args::with_partial(py, e, partial));
+            }
+            report.map_err(sim_err)?
+        }
         Some(client) => {
             args::check_client(client, &["map", "gather", "nthreads"])?;
             let text = scenario_toml(&scenario).map_err(sim_err)?;

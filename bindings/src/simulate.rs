@@ -2,7 +2,7 @@
 //!
 //! # Design
 //! Resolves the scenario (Python objects read while the GIL is held), then, with the GIL
-//! released, builds `havis_sim::setup::Setup` and runs `havis_sim::trace::simulate` -- the
+//! released, builds `havis_sim::setup::Setup` and runs `havis_sim::trace::simulate_until` -- the
 //! CLI's stepping (`trace::TraceRun`), keeping every sample where the CLI streams it. Each `Trace` column becomes a float64 array without a copy
 //! (`PyArray1::from_vec` takes the `Vec`). `_simulate_bench` runs the same call and also
 //! returns the time spent inside the Rust simulation alone, to measure the binding overhead.
@@ -12,7 +12,7 @@ use std::time::Instant;
 
 use havis_sim::record::RecordView;
 use havis_sim::setup::Setup;
-use havis_sim::trace::{simulate as run_trace, simulate_record, Trace, TraceSpec};
+use havis_sim::trace::{simulate_record_until, simulate_until, Trace, TraceSpec};
 use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -41,14 +41,24 @@ fn request(
 }
 
 /// Setup and trace with the GIL released: `(trace, seconds inside trace::simulate)`.
+/// Ctrl-C stops it (see [`finish`]).
 fn run(py: Python<'_>, scenario: havis_sim::config::Scenario, spec: TraceSpec) -> PyResult<(Trace, f64)> {
-    py.detach(move || -> Result<(Trace, f64), havis_sim::Error> {
+    let (r, interrupt) = args::interruptible_keep(py, move |stop| -> Result<(Trace, f64), havis_sim::Error> {
         let setup = Setup::new(&scenario)?;
         let t0 = Instant::now();
-        let trace = run_trace(&setup, &spec, |_| {})?;
+        let trace = simulate_until(&setup, &spec, stop, |_| {})?;
         Ok((trace, t0.elapsed().as_secs_f64()))
-    })
-    .map_err(sim_err)
+    });
+    match interrupt {
+        None => r.map_err(sim_err),
+        Some(e) => Err(interrupted(py, e, r.map(|(t, _)| t))),
+    }
+}
+
+/// The `KeyboardInterrupt` `e` of a stopped trace, with the samples run as its `partial`.
+fn interrupted(py: Python<'_>, e: PyErr, trace: Result<Trace, havis_sim::Error>) -> PyErr {
+    let partial = trace.map_err(sim_err).and_then(|t| columns(py, t)).map(Bound::into_any);
+    args::with_partial(py, e, partial)
 }
 
 fn columns<'py>(py: Python<'py>, trace: Trace) -> PyResult<Bound<'py, PyDict>> {
@@ -91,6 +101,10 @@ fn columns<'py>(py: Python<'py>, trace: Trace) -> PyResult<Bound<'py, PyDict>> {
 /// a record), v_applied (coil voltage after the DAC and amplifier, V), current_a (coil
 /// current, A). Raises ValueError for a bad mode, plant, frequency, duration, record or
 /// scenario.
+///
+/// Ctrl-C (SIGINT) stops the run within 4096 samples (milliseconds) and raises
+/// KeyboardInterrupt; its `partial` attribute is the same dict of columns for the samples
+/// run so far (a prefix of the trace): `except KeyboardInterrupt as e: tr = e.partial`.
 #[pyfunction]
 #[pyo3(signature = (mode="hybrid", freq_hz=10.0, duration_s=3.0, plant="nominal", config=None, freq_steps=None, base_acceleration=None, fs_hz=None))]
 #[allow(clippy::too_many_arguments)] // the Python keyword signature
@@ -121,13 +135,14 @@ pub fn simulate<'py>(
     let (scenario, _) = args::scenario(config)?;
     // The rate rule of `havis simulate --record`: >= 2x the top of the evaluated band.
     let view = record_view(&acc, fs, scenario.evaluate.h1_band_hz[1].max(80.0))?;
-    let trace = py
-        .detach(move || -> Result<Trace, havis_sim::Error> {
-            let setup = Setup::new(&scenario)?;
-            simulate_record(&setup, mode, plant, view, |_| {})
-        })
-        .map_err(sim_err)?;
-    columns(py, trace)
+    let (trace, interrupt) = args::interruptible_keep(py, move |stop| -> Result<Trace, havis_sim::Error> {
+        let setup = Setup::new(&scenario)?;
+        simulate_record_until(&setup, mode, plant, view, stop, |_| {})
+    });
+    if let Some(e) = interrupt {
+        return Err(interrupted(py, e, trace));
+    }
+    columns(py, trace.map_err(sim_err)?)
 }
 
 /// A numpy array as a record view (no copy), checked as a record file is.

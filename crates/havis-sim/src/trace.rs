@@ -8,10 +8,13 @@
 //! caller's sink, as many samples per call as asked: the CLI streams a run of any length
 //! through its log, its statistics ([`WindowStats`]) and its plot buffer, and checks for a
 //! stop between calls, in memory that does not grow with the duration. [`simulate`] and
-//! [`simulate_record`] run the same stepping to the end and also keep every sample as
+//! [`simulate_record`] run the same stepping to the end (their `_until` forms stop at a flag,
+//! keeping the prefix run, for Python's Ctrl-C) and also keep every sample as
 //! columns named like the MCAP fields (`t`, `x0`, ..., `v_l`, `v_n`, `v`, `health`), for
 //! Python. An RMS over a time window is one accumulator ([`Rms`]), fed sample by sample or
 //! from a stored column.
+
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use havis_core::excitation::Excitation;
 use havis_core::plant::driven::DrivenPlant;
@@ -274,12 +277,22 @@ impl<'a> TraceRun<'a> {
     }
 
     /// Run to the end, keeping every sample (each also handed to `sink`).
-    pub fn collect(mut self, mut sink: impl FnMut(&Sample)) -> Trace {
+    pub fn collect(self, sink: impl FnMut(&Sample)) -> Trace {
+        static NEVER: AtomicBool = AtomicBool::new(false);
+        self.collect_until(&NEVER, sink)
+    }
+
+    /// [`TraceRun::collect`], looking at `stop` every [`crate::sweep::STOP_CHECK_SAMPLES`]
+    /// samples: once it is set, the samples run so far (a prefix of the whole trace; compare
+    /// [`Trace::len`] with [`TraceRun::len`]).
+    pub fn collect_until(mut self, stop: &AtomicBool, mut sink: impl FnMut(&Sample)) -> Trace {
         let mut trace = Trace::with_capacity(self.total as usize);
-        self.run(u64::MAX, |s| {
-            trace.push(s);
-            sink(s);
-        });
+        while !self.finished() && !stop.load(Ordering::Relaxed) {
+            self.run(crate::sweep::STOP_CHECK_SAMPLES, |s| {
+                trace.push(s);
+                sink(s);
+            });
+        }
         trace
     }
 }
@@ -287,6 +300,17 @@ impl<'a> TraceRun<'a> {
 /// Run a trace to the end and keep every sample; every sample also goes to `sink`.
 pub fn simulate(setup: &Setup, spec: &TraceSpec, sink: impl FnMut(&Sample)) -> Result<Trace, Error> {
     Ok(TraceRun::sine(setup, spec)?.collect(sink))
+}
+
+/// [`simulate`] that stops within [`crate::sweep::STOP_CHECK_SAMPLES`] samples of `stop`
+/// being set, with the samples run so far.
+pub fn simulate_until(
+    setup: &Setup,
+    spec: &TraceSpec,
+    stop: &AtomicBool,
+    sink: impl FnMut(&Sample),
+) -> Result<Trace, Error> {
+    Ok(TraceRun::sine(setup, spec)?.collect_until(stop, sink))
 }
 
 /// A trace of `mode` on `plant` driven by a recorded base acceleration (its length sets the
@@ -299,7 +323,21 @@ pub fn simulate_record(
     record: RecordView<'_>,
     sink: impl FnMut(&Sample),
 ) -> Result<Trace, Error> {
-    Ok(TraceRun::record(setup, mode, plant, RecordInput::Samples(record))?.collect(sink))
+    static NEVER: AtomicBool = AtomicBool::new(false);
+    simulate_record_until(setup, mode, plant, record, &NEVER, sink)
+}
+
+/// [`simulate_record`] that stops within [`crate::sweep::STOP_CHECK_SAMPLES`] samples of
+/// `stop` being set, with the samples run so far.
+pub fn simulate_record_until(
+    setup: &Setup,
+    mode: Mode,
+    plant: PlantVariant,
+    record: RecordView<'_>,
+    stop: &AtomicBool,
+    sink: impl FnMut(&Sample),
+) -> Result<Trace, Error> {
+    Ok(TraceRun::record(setup, mode, plant, RecordInput::Samples(record))?.collect_until(stop, sink))
 }
 
 /// The RMS of one quantity over samples whose time lies in `[t0, t1)` s, accumulated one
