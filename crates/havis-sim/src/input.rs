@@ -21,9 +21,17 @@ use std::path::Path;
 
 /// What kind of file system object `meta` describes, for messages.
 fn kind(meta: &std::fs::Metadata) -> &'static str {
-    let t = meta.file_type();
+    kind_of(&meta.file_type())
+}
+
+/// What kind of file system object `t` is, for messages (`a directory`, `a regular file`,
+/// `a FIFO (named pipe)`, ...).
+pub fn kind_of(t: &std::fs::FileType) -> &'static str {
     if t.is_dir() {
         return "a directory";
+    }
+    if t.is_file() {
+        return "a regular file";
     }
     #[cfg(unix)]
     {

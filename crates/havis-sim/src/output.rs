@@ -154,6 +154,20 @@ pub const LOCK_FILE: &str = ".havis.lock";
 /// Create `dir` (and parents) if needed and prove it writable by writing and removing a probe
 /// file. Call before any work; the error names the path and the failing step.
 pub fn prepare_out_dir(dir: &Path) -> Result<PathBuf, OutputError> {
+    // Something that is not a directory where the directory should be: said as such, not as
+    // create_dir_all's "File exists".
+    if let Ok(m) = fs::metadata(dir) {
+        if !m.is_dir() {
+            return Err(OutputError {
+                path: dir.to_path_buf(),
+                action: "use as output directory",
+                source: std::io::Error::other(format!(
+                    "it exists and is {}, not a directory",
+                    crate::input::kind_of(&m.file_type())
+                )),
+            });
+        }
+    }
     fs::create_dir_all(dir).map_err(io_err(dir, "create directory"))?;
     if !dir.is_dir() {
         return Err(OutputError {
@@ -610,6 +624,8 @@ mod tests {
         assert_eq!(e.action, "create directory");
         let e = prepare_out_dir(&f).unwrap_err();
         assert!(e.to_string().contains("not-a-dir"), "{e}");
+        assert!(e.to_string().contains("is a regular file, not a directory"), "{e}");
+        assert!(!e.to_string().contains("File exists"), "{e}");
         fs::remove_dir_all(&d).unwrap();
     }
 }

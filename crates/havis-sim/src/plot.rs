@@ -57,7 +57,28 @@ impl fmt::Display for PlotError {
 impl std::error::Error for PlotError {}
 
 pub(crate) fn err<E: fmt::Debug>(path: &Path) -> impl Fn(E) -> PlotError + '_ {
-    move |e| PlotError { path: path.display().to_string(), message: format!("{e:?}") }
+    move |e| PlotError { path: path.display().to_string(), message: plain(&format!("{e:?}")) }
+}
+
+/// plotters' errors show their cause only as `Debug` text (the bitmap backend's `Display`
+/// is its `Debug`, with no `source()`), nested four deep: for an I/O error in it the OS's
+/// message alone (`No space left on device (os error 28)`), else the text as it is.
+fn plain(debug: &str) -> String {
+    // An io::Error's Debug: `Custom { kind: .., error: "TEXT" }` or
+    // `Os { code: N, kind: .., message: "TEXT" }`.
+    let quoted = |key: &str| {
+        let at = debug.find(key)? + key.len();
+        let end = debug[at..].find('"')?;
+        Some(debug[at..at + end].to_owned())
+    };
+    if let Some(t) = quoted("error: \"") {
+        return t;
+    }
+    if let (Some(t), Some(code)) = (quoted("message: \""), debug.find("code: ")) {
+        let n: String = debug[code + 6..].chars().take_while(char::is_ascii_digit).collect();
+        return format!("{t} (os error {n})");
+    }
+    debug.to_owned()
 }
 
 /// One colour per controller mode (by its place in `Mode::ALL`; the palette is the
@@ -899,6 +920,35 @@ mod tests {
             oracle: Vec::new(),
             oracle_notes: Vec::new(),
         }
+    }
+
+    #[test]
+    fn a_full_disk_is_said_once_with_the_os_error() {
+        // /dev/full accepts the open and refuses every write with ENOSPC: the figure's
+        // error is the path and the OS's message, not plotters' nested Debug text.
+        // Through a `.png` link (the encoder is chosen by the extension).
+        if !Path::new("/dev/full").exists() {
+            return;
+        }
+        let link = out("full.png");
+        let _ = std::fs::remove_file(&link);
+        std::os::unix::fs::symlink("/dev/full", &link).unwrap();
+        let e = sweep_png(&link, &demo_result(), "t").unwrap_err();
+        std::fs::remove_file(&link).unwrap();
+        let m = e.to_string();
+        assert!(m.starts_with(&format!("cannot draw {}: ", link.display())), "{m}");
+        assert!(m.contains("No space left on device (os error 28)"), "{m}");
+        assert!(!m.contains("BackendError") && !m.contains("Custom {"), "{m}");
+        assert_eq!(m.matches("No space left").count(), 1, "{m}");
+    }
+
+    #[test]
+    fn plotters_debug_text_becomes_the_os_message() {
+        let custom = r#"BackendError(DrawingError(ImageError(IoError(Custom { kind: Other, error: "No space left on device (os error 28)" }))))"#;
+        assert_eq!(plain(custom), "No space left on device (os error 28)");
+        let os = r#"BackendError(DrawingError(IOError(Os { code: 13, kind: PermissionDenied, message: "Permission denied" })))"#;
+        assert_eq!(plain(os), "Permission denied (os error 13)");
+        assert_eq!(plain("LayoutError"), "LayoutError");
     }
 
     fn png_ok(path: &Path) {

@@ -213,6 +213,9 @@ impl fmt::Display for LogError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Io(e) => write!(f, "MCAP log I/O: {e}"),
+            // The crate's I/O variant's text leaves out the OS error ("I/O error from
+            // writing, ..."): show the OS's (`No space left on device (os error 28)`).
+            Self::Mcap(mcap::McapError::Io(e)) => write!(f, "MCAP log I/O: {e}"),
             Self::Mcap(e) => write!(f, "MCAP: {e}"),
             Self::Json(e) => write!(f, "MCAP message JSON: {e}"),
             Self::UnknownChannel(c) => write!(f, "MCAP message on undeclared channel {c}"),

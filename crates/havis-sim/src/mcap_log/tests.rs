@@ -230,3 +230,12 @@ fn default_decimation_keeps_the_default_sweep_under_50_mb() {
     // Half the decimation would not fit: the budget is what sets the default.
     assert!(estimate * 2 > 50_000_000, "{estimate}");
 }
+
+#[test]
+fn a_write_error_of_the_mcap_crate_shows_the_os_error() {
+    // The crate's own text for its I/O variant has no cause in it; ours shows the OS's.
+    let e = LogError::from(mcap::McapError::Io(std::io::Error::from_raw_os_error(28)));
+    let m = e.to_string();
+    assert!(m.contains("No space left on device (os error 28)"), "{m}");
+    assert!(!m.contains("reading a compression stream"), "{m}");
+}
