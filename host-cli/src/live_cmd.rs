@@ -21,7 +21,9 @@
 //!   only) and die with it (`PR_SET_PDEATHSIG`); SIGINT, SIGTERM and SIGHUP
 //!   ([`crate::interrupt`]) are forwarded to them, they are waited for (SIGKILL after 5 s) and
 //!   the command exits 128 + signal: no orphan is left;
-//! - a role whose peer never came exits non-zero, and so does a run that did nothing
+//! - a role whose peer never came exits 4, one refused because its service is in use 5 (by
+//!   the error's kind, [`havis_live::error::LiveError`], which `havis live` reads back to
+//!   say which it was), any other failure 1; a run that did nothing exits non-zero too
 //!   (`--steps 0` is refused; a monitor that recorded nothing, a plant that never got a
 //!   command exit 3).
 //!
@@ -41,6 +43,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{anyhow, bail, Context};
 use havis_live::controller::ControllerOpts;
+use havis_live::error::LiveError;
 use havis_live::monitor::MonitorOpts;
 use havis_live::plant::PlantOpts;
 use havis_live::Clock;
@@ -284,7 +287,10 @@ fn plant(c: &Common) -> anyhow::Result<ExitCode> {
         base: c.base()?,
     };
     real_time(c, "plant");
-    let r = havis_live::plant::run(&o)?;
+    let r = match havis_live::plant::run(&o) {
+        Ok(r) => r,
+        Err(e) => return Ok(role_failed(&e)),
+    };
     eprintln!("{r} clock={} rate_hz={} lost_after_periods={}", c.clock, c.rate, c.lost_after_periods);
     if r.interrupted {
         return Ok(interrupt::exit_code());
@@ -294,6 +300,22 @@ fn plant(c: &Common) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::from(3));
     }
     Ok(if r.gave_up { ExitCode::from(3) } else { ExitCode::SUCCESS })
+}
+
+/// A role's error, printed once, and its exit code by kind ([`LiveError::exit_code`]: 4 no
+/// peer, 5 service in use), which `havis live` reads back from its children.
+fn role_failed(e: &LiveError) -> ExitCode {
+    eprintln!("error: {e}");
+    ExitCode::from(e.exit_code())
+}
+
+/// What a role's exit status says, for `havis live`'s report of a failed child.
+fn child_failure(name: &str, st: std::process::ExitStatus) -> String {
+    match st.code() {
+        Some(4) => format!("{name} exited with {st}: its peer never appeared on the service"),
+        Some(5) => format!("{name} exited with {st}: its service is in use by another run"),
+        _ => format!("{name} exited with {st}"),
+    }
 }
 
 fn controller(c: &Common) -> anyhow::Result<ExitCode> {
@@ -316,7 +338,10 @@ fn controller(c: &Common) -> anyhow::Result<ExitCode> {
         stop: interrupt::flag(),
     };
     real_time(c, "controller");
-    let r = havis_live::controller::run(&o)?;
+    let r = match havis_live::controller::run(&o) {
+        Ok(r) => r,
+        Err(e) => return Ok(role_failed(&e)),
+    };
     // A digest is only a digest of a whole run.
     if let (Some(d), false) = (r.digest, r.interrupted || r.gave_up) {
         println!("{}", havis_firmware::digest::DigestLine(d));
@@ -349,7 +374,10 @@ fn monitor(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
         base_kind: kind,
     };
     real_time(c, "monitor");
-    let r = havis_live::monitor::run(&o)?;
+    let r = match havis_live::monitor::run(&o) {
+        Ok(r) => r,
+        Err(e) => return Ok(role_failed(&e)),
+    };
     eprintln!("{r}");
     if r.interrupted {
         return Ok(interrupt::exit_code());
@@ -490,7 +518,7 @@ fn all(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
             match ch.try_wait() {
                 Ok(Some(st)) => {
                     if !st.success() {
-                        failed.get_or_insert(format!("{name} exited with {st}"));
+                        failed.get_or_insert(child_failure(name, st));
                     }
                     break;
                 }

@@ -334,3 +334,30 @@ fn a_spin_budget_out_of_range_is_refused_by_name() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("--spin-us 1001: must be in [0, 1000] us"), "{err}");
 }
+
+#[test]
+fn a_role_exits_by_the_kind_of_its_error() {
+    let _g = serial();
+    // No plant on the service: the controller waits its start timeout, then exits 4 (the
+    // typed `LiveError::NoPeer`), with the message naming the service.
+    let p = prefix("no-peer");
+    let o = run(&["live", "controller", "--service", &p, "--start-timeout", "0.5"], Duration::from_secs(30));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(4), "{err}");
+    assert!(err.contains(&format!("controller: no plant on service '{p}'")), "{err}");
+    assert_eq!(err.matches("no plant on service").count(), 1, "the cause once: {err}");
+
+    // A second controller on a service whose controller is running: exit 5
+    // (`LiveError::ServiceInUse`).
+    let p = prefix("in-use");
+    let rt = ["--clock", "realtime", "--duration", "30", "--start-timeout", "20", "--service", &p];
+    let plant = Proc::start(&[&["live", "plant"][..], &rt].concat());
+    let first = Proc::start(&[&["live", "controller"][..], &rt].concat());
+    std::thread::sleep(Duration::from_millis(1500));
+    let o = run(&["live", "controller", "--service", &p, "--start-timeout", "5"], Duration::from_secs(30));
+    let err = String::from_utf8_lossy(&o.stderr);
+    drop(first);
+    drop(plant);
+    assert_eq!(o.status.code(), Some(5), "{err}");
+    assert!(err.contains("already has a publisher"), "{err}");
+}

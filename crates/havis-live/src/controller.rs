@@ -125,14 +125,17 @@ pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
         return Ok(ControllerReport { interrupted: true, ..ControllerReport::default() });
     }
     if !ready {
-        return Err(IpcError(format!(
-            "controller: no plant on service '{}' within {:.1} s ({} of {} command subscribers); nothing run. \
-             Start `havis live plant` with the same --service, or use `havis live`",
-            o.prefix,
-            o.start_timeout.as_secs_f64(),
-            command.data.dynamic_config().number_of_subscribers(),
-            o.subscribers
-        )));
+        return Err(IpcError::NoPeer {
+            role: "controller",
+            peer: "plant",
+            prefix: o.prefix.clone(),
+            timeout_s: o.start_timeout.as_secs_f64(),
+            counts: format!(
+                "{} of {} command subscribers",
+                command.data.dynamic_config().number_of_subscribers(),
+                o.subscribers
+            ),
+        });
     }
     let publishers = || command.data.dynamic_config().number_of_publishers();
     transport::refuse_second(publishers(), "controller", &o.prefix, "command")?;
@@ -140,10 +143,9 @@ pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
     // Two controllers started at the same instant both got past the check: both refuse.
     transport::refuse_second(publishers() - 1, "controller", &o.prefix, "command")?;
     let cfg = LoopConfig { sample_rate_hz: o.rate_hz as f32, ..LoopConfig::REFERENCE };
-    let ctrl =
-        Tap::new(reference_controller(cfg.sample_rate_hz as f64).map_err(|e| IpcError(format!("controller: {e}")))?);
+    let ctrl = Tap::new(reference_controller(cfg.sample_rate_hz as f64).map_err(|e| IpcError::setup("controller", e))?);
     let probe = ctrl.probe();
-    let mut lp = SamplingLoop::new(ctrl, cfg).map_err(|e| IpcError(format!("loop: {e}")))?;
+    let mut lp = SamplingLoop::new(ctrl, cfg).map_err(|e| IpcError::setup("loop", e))?;
     let period = match o.clock {
         Clock::Lockstep => None,
         Clock::Realtime => Some(Duration::from_secs_f64(1.0 / o.rate_hz)),

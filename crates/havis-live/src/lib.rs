@@ -28,6 +28,7 @@
 //!   gaps are counted on every subscriber.
 
 pub mod controller;
+pub mod error;
 pub mod hal;
 pub mod monitor;
 pub mod plant;

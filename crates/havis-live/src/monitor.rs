@@ -143,7 +143,7 @@ struct Log {
 
 impl Log {
     fn create(path: &Path, meta: BTreeMap<String, String>) -> Result<Self, IpcError> {
-        let e = |x: LogError| IpcError(format!("{}: {x}", path.display()));
+        let e = |x: LogError| IpcError::output(path.display().to_string(), x);
         let text: String = meta.iter().map(|(k, v)| format!("{k} = {v:?}\n")).collect();
         let mut w = LogWriter::create(path, &text, Decimation::Full).map_err(e)?;
         let live = w.add_json_channel(TOPIC_LIVE, "havis.Live", &live_schema()).map_err(e)?;
@@ -152,13 +152,13 @@ impl Log {
 }
 
 fn logged(r: Result<(), LogError>) -> Result<(), IpcError> {
-    r.map_err(|x| IpcError(format!("mcap write: {x}")))
+    r.map_err(|x| IpcError::output("mcap write", x))
 }
 
 /// Run the monitor until the plant's end marker, the stop flag, `max_wall`, or no sample
 /// within `start_timeout`.
 pub fn run(o: &MonitorOpts) -> Result<MonitorReport, IpcError> {
-    let files = OutputFiles::prepare(&o.out_dir, &[FILE]).map_err(|e| IpcError(format!("monitor: {e}")))?;
+    let files = OutputFiles::prepare(&o.out_dir, &[FILE]).map_err(|e| IpcError::output("monitor", e))?;
     let (node, cleaned) = transport::node("havis-monitor")?;
     if cleaned > 0 {
         eprintln!("monitor: cleaned up {cleaned} dead node(s)");
@@ -176,13 +176,13 @@ pub fn run(o: &MonitorOpts) -> Result<MonitorReport, IpcError> {
         .subscriber_builder()
         .buffer_size(transport::MAX_BUFFER)
         .create()
-        .map_err(|e| IpcError(format!("command subscriber: {e:?}")))?;
+        .map_err(|e| IpcError::ipc("command subscriber", e))?;
     let ssub = sensor
         .data
         .subscriber_builder()
         .buffer_size(transport::MAX_BUFFER)
         .create()
-        .map_err(|e| IpcError(format!("sensor subscriber: {e:?}")))?;
+        .map_err(|e| IpcError::ipc("sensor subscriber", e))?;
     let (mut sg, mut cg) = (GapCounter::default(), GapCounter::default());
     let mut r = MonitorReport::default();
     let start = Instant::now();
@@ -263,8 +263,8 @@ pub fn run(o: &MonitorOpts) -> Result<MonitorReport, IpcError> {
             }),
         }
     };
-    log.w.finish_run(&status).map_err(|x| IpcError(format!("mcap finish: {x}")))?;
-    let left = files.finish(&status).map_err(|e| IpcError(format!("monitor: {e}")))?;
+    log.w.finish_run(&status).map_err(|x| IpcError::output("mcap finish", x))?;
+    let left = files.finish(&status).map_err(|e| IpcError::output("monitor", e))?;
     r.file = left.into_iter().next().unwrap_or(path);
     Ok(r)
 }

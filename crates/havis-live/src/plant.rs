@@ -121,20 +121,20 @@ impl Plant for LivePlant {
 }
 
 /// The plant of a run: the reference sine plant, or the reference plant driven by `base`.
-pub fn live_plant(cfg: &LoopConfig, base: Option<&Excitation>) -> Result<LivePlant, String> {
+pub fn live_plant(cfg: &LoopConfig, base: Option<&Excitation>) -> Result<LivePlant, IpcError> {
     let Some(x) = base else {
-        return reference_plant(cfg.sample_rate_hz as f64).map(LivePlant::Sine).map_err(|e| format!("rig: {e}"));
+        return reference_plant(cfg.sample_rate_hz as f64).map(LivePlant::Sine).map_err(|e| IpcError::setup("rig", e));
     };
     let mut scn = Scenario::reference();
     scn.sampling.rate_hz = cfg.sample_rate_hz as f64;
     scn.excitation = x.clone();
-    scn.validate().map_err(|e| e.to_string())?;
+    scn.validate().map_err(|e| IpcError::setup("excitation", e))?;
     let fs = cfg.sample_rate_hz as f64;
-    let src =
-        havis_sim::source::build(&scn, fs * DEFAULT_SUBSTEPS as f64, None).map_err(|e| havis_sim::error::chain(&e))?;
+    let src = havis_sim::source::build(&scn, fs * DEFAULT_SUBSTEPS as f64, None)
+        .map_err(|e| IpcError::setup("excitation", havis_sim::error::chain(&e)))?;
     DrivenPlant::linear(&PlantParams::REFERENCE, fs, DEFAULT_SUBSTEPS, src)
         .map(|p| LivePlant::Driven(Box::new(p)))
-        .map_err(|e| format!("plant.{e}"))
+        .map_err(|e| IpcError::setup("plant", format!("plant.{e}")))
 }
 
 /// What a plant run did.
@@ -328,9 +328,9 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
     let (sub, mut waiter) = command.inlet(transport::LOOP_BUFFER, o.spin, o.stop)?;
     transport::precise_timers();
     let cfg = LoopConfig { sample_rate_hz: o.rate_hz as f32, ..LoopConfig::REFERENCE };
-    let plant = live_plant(&cfg, o.base.as_ref()).map_err(IpcError)?;
+    let plant = live_plant(&cfg, o.base.as_ref())?;
     // The digest scenario's sensors (`havis_core::reference::reference_rig`).
-    let rig = SilRig::new(plant, SensorConfig::REFERENCE).map_err(|e| IpcError(format!("rig: {e}")))?;
+    let rig = SilRig::new(plant, SensorConfig::REFERENCE).map_err(|e| IpcError::setup("rig", e))?;
 
     // Wait for the controller's command publisher, the sensor subscribers (controller and
     // monitor) and as many command subscribers (this plant and the monitor): a subscriber
@@ -346,18 +346,20 @@ pub fn run(o: &PlantOpts) -> Result<PlantReport, IpcError> {
         return Ok(PlantReport { cleaned, interrupted: true, ..PlantReport::default() });
     }
     if !ready {
-        return Err(IpcError(format!(
-            "plant: no controller on service '{}' within {:.1} s (command publishers {}, sensor subscribers {} of {}, \
-             command subscribers {} of {}); nothing run. Start `havis live controller` with the same --service, or \
-             use `havis live`",
-            o.prefix,
-            o.start_timeout.as_secs_f64(),
-            command.data.dynamic_config().number_of_publishers(),
-            sensor.data.dynamic_config().number_of_subscribers(),
-            o.subscribers,
-            command.data.dynamic_config().number_of_subscribers(),
-            o.subscribers
-        )));
+        return Err(IpcError::NoPeer {
+            role: "plant",
+            peer: "controller",
+            prefix: o.prefix.clone(),
+            timeout_s: o.start_timeout.as_secs_f64(),
+            counts: format!(
+                "command publishers {}, sensor subscribers {} of {}, command subscribers {} of {}",
+                command.data.dynamic_config().number_of_publishers(),
+                sensor.data.dynamic_config().number_of_subscribers(),
+                o.subscribers,
+                command.data.dynamic_config().number_of_subscribers(),
+                o.subscribers
+            ),
+        });
     }
     let mut lp = Loop {
         rig,

@@ -21,6 +21,8 @@
 
 use std::fmt;
 
+pub use crate::error::RtRefusal;
+
 /// SCHED_FIFO priority of the plant and the controller (1..=99; kernel threads such as the
 /// watchdog run at 99).
 pub const PRIORITY: i32 = 80;
@@ -31,11 +33,11 @@ pub const MONITOR_PRIORITY: i32 = 10;
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RtReport {
     /// `Ok(())` or the OS's refusal of `mlockall`.
-    pub mlock: Result<(), String>,
+    pub mlock: Result<(), RtRefusal>,
     /// Of `sched_setscheduler(SCHED_FIFO)`.
-    pub fifo: Result<(), String>,
+    pub fifo: Result<(), RtRefusal>,
     /// Of `sched_setaffinity`, with the CPU asked for (`None`: not asked).
-    pub pin: Option<(usize, Result<(), String>)>,
+    pub pin: Option<(usize, Result<(), RtRefusal>)>,
     /// The SCHED_FIFO priority asked for.
     pub priority: i32,
 }
@@ -47,7 +49,7 @@ impl RtReport {
     }
 }
 
-fn show(r: &Result<(), String>) -> String {
+fn show(r: &Result<(), RtRefusal>) -> String {
     match r {
         Ok(()) => "granted".to_owned(),
         Err(e) => format!("REFUSED ({e})"),
@@ -67,7 +69,7 @@ impl fmt::Display for RtReport {
     }
 }
 
-fn os_result(rc: libc::c_int) -> Result<(), String> {
+fn os_result(rc: libc::c_int) -> Result<(), RtRefusal> {
     if rc == 0 {
         Ok(())
     } else {
@@ -77,7 +79,7 @@ fn os_result(rc: libc::c_int) -> Result<(), String> {
             Some(libc::ENOMEM) => ": the locked-memory limit (ulimit -l) is too small",
             _ => "",
         };
-        Err(format!("{e}{hint}"))
+        Err(RtRefusal::Os { error: e.to_string(), hint })
     }
 }
 
@@ -101,7 +103,7 @@ pub fn apply(priority: i32, cpu: Option<usize>) -> RtReport {
         let r = unsafe {
             let mut set: libc::cpu_set_t = std::mem::zeroed();
             if c >= 8 * std::mem::size_of::<libc::cpu_set_t>() {
-                return (c, Err(format!("CPU {c} out of range")));
+                return (c, Err(RtRefusal::CpuOutOfRange(c)));
             }
             libc::CPU_SET(c, &mut set);
             libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)

@@ -114,19 +114,11 @@ pub const MAX_SPIN_US: u64 = 1000;
 /// 6000-step lockstep run (about 20 ms here) ten times over.
 pub const LINGER: Duration = Duration::from_millis(200);
 
-/// An error of the plumbing, as text (iceoryx2 errors are distinct types per call).
-#[derive(Debug)]
-pub struct IpcError(pub String);
-
-impl core::fmt::Display for IpcError {
-    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-impl std::error::Error for IpcError {}
+/// The live roles' error ([`crate::error::LiveError`]) under its earlier name.
+pub use crate::error::LiveError as IpcError;
 
 fn err<E: core::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
-    move |e| IpcError(format!("{what}: {e:?}"))
+    move |e| IpcError::ipc(what, e)
 }
 
 /// A node named `name`, after removing the resources of dead nodes; returns the number of
@@ -177,7 +169,7 @@ fn open_service<T: core::fmt::Debug + ZeroCopySend + 'static>(
         .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
-        .map_err(|e| IpcError(format!("open {leaf} service: {e:?}")))
+        .map_err(|e| IpcError::ipc(format!("open {leaf} service"), e))
 }
 
 /// One stream of the loop: the publish-subscribe service `<prefix>/<leaf>` and its event
@@ -202,7 +194,7 @@ fn open_stream<T: core::fmt::Debug + ZeroCopySend + 'static>(
         .max_notifiers(2)
         .max_listeners(MAX_SUBSCRIBERS)
         .open_or_create()
-        .map_err(|e| IpcError(format!("open {leaf}/ready event service: {e:?}")))?;
+        .map_err(|e| IpcError::ipc(format!("open {leaf}/ready event service"), e))?;
     Ok(Stream { data, ready, leaf })
 }
 
@@ -220,8 +212,8 @@ impl<T: core::fmt::Debug + ZeroCopySend + 'static> Stream<T> {
     /// The publishing end: a publisher and a notifier.
     pub fn outlet(&self) -> Result<Outlet<T>, IpcError> {
         let leaf = self.leaf;
-        let publ = self.data.publisher_builder().create().map_err(|e| IpcError(format!("{leaf} publisher: {e:?}")))?;
-        let ready = self.ready.notifier_builder().create().map_err(|e| IpcError(format!("{leaf} notifier: {e:?}")))?;
+        let publ = self.data.publisher_builder().create().map_err(|e| IpcError::ipc(format!("{leaf} publisher"), e))?;
+        let ready = self.ready.notifier_builder().create().map_err(|e| IpcError::ipc(format!("{leaf} notifier"), e))?;
         Ok(Outlet { publ, ready, errors: 0 })
     }
 
@@ -235,13 +227,13 @@ impl<T: core::fmt::Debug + ZeroCopySend + 'static> Stream<T> {
     ) -> Result<(Subscriber<Svc, T, ()>, Waiter), IpcError> {
         let leaf = self.leaf;
         let listener =
-            self.ready.listener_builder().create().map_err(|e| IpcError(format!("{leaf} listener: {e:?}")))?;
+            self.ready.listener_builder().create().map_err(|e| IpcError::ipc(format!("{leaf} listener"), e))?;
         let sub = self
             .data
             .subscriber_builder()
             .buffer_size(buffer)
             .create()
-            .map_err(|e| IpcError(format!("{leaf} subscriber: {e:?}")))?;
+            .map_err(|e| IpcError::ipc(format!("{leaf} subscriber"), e))?;
         Ok((sub, Waiter::new(listener, spin, stop)))
     }
 }
@@ -272,10 +264,7 @@ impl<T: core::fmt::Debug + ZeroCopySend + 'static> Outlet<T> {
 /// nodes already removed by [`node`]), `what` names the role (`"plant"`).
 pub fn refuse_second(count: usize, what: &str, prefix: &str, leaf: &str) -> Result<(), IpcError> {
     if count > 0 {
-        return Err(IpcError(format!(
-            "{what}: service '{prefix}/{leaf}' already has a publisher (another {what} is running on --service \
-             {prefix}); stop it or give this run its own --service"
-        )));
+        return Err(IpcError::ServiceInUse { role: what.to_owned(), prefix: prefix.to_owned(), leaf: leaf.to_owned() });
     }
     Ok(())
 }
