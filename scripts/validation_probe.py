@@ -24,6 +24,7 @@ import os
 import subprocess
 import sys
 import tempfile
+
 import tomllib
 
 BASE = {

@@ -41,7 +41,7 @@ fn request(
 }
 
 /// Setup and trace with the GIL released: `(trace, seconds inside trace::simulate)`.
-/// Ctrl-C stops it (see [`finish`]).
+/// Ctrl-C stops it: the `KeyboardInterrupt` then carries the samples run ([`interrupted`]).
 fn run(py: Python<'_>, scenario: havis_sim::config::Scenario, spec: TraceSpec) -> PyResult<(Trace, f64)> {
     let (r, interrupt) = args::interruptible_keep(py, move |stop| -> Result<(Trace, f64), havis_sim::Error> {
         let setup = Setup::new(&scenario)?;

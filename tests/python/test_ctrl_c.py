@@ -2,12 +2,13 @@
 
 Design: each call runs in a fresh interpreter (a subprocess: the issue's PanicException came
 from a fresh one, before numpy was initialised), long enough that it could not finish
-during the test (200 plants; a 3600 s evaluation; a 3600 s trace of the hybrid, 5 s or more of wall time; the signal comes within 1.5 s). The parent sends SIGINT
-at a seeded random moment after the child says it is entering the call, and requires: the
-child's KeyboardInterrupt arrives within STOP_BOUND of the signal, it is a KeyboardInterrupt
-(not a PanicException), and its `partial` attribute holds what finished, consistent with
-itself (the plants done and counted, each curve's measured samples, a trace that is an
-exact prefix of the time axis).
+during the test (200 plants; a 3600 s evaluation; a 3600 s trace of the hybrid, 5 s or more
+of wall time, where the signal comes within 1.5 s). The parent sends SIGINT at a seeded
+random moment after the child says it is entering the call, and requires: the child's
+KeyboardInterrupt arrives within STOP_BOUND of the signal, it is a KeyboardInterrupt (not
+a PanicException), and its `partial` attribute holds what finished, consistent with itself
+(the plants done and counted, each curve's measured samples, a trace that is an exact
+prefix of the time axis).
 """
 
 import json
