@@ -9,8 +9,13 @@
 //! - `--simulate`: the planned run on the scenario's plant (`--mode` the stabilising law,
 //!   `uncontrolled` for open loop; `--plant drifted` for the drifted plant), written to
 //!   `identify-record.csv` (columns `t_s, coil_v, base_accel_mps2, payload_accel_mps2,
-//!   coil_a, excitation_v`), then identified like a record unless `--no-fit`;
-//! - `--record FILE`: a CSV record (`--columns role=name,...` renames columns).
+//!   coil_a, excitation_v`) and `identify-record.mcap` (the same samples on `/identify`),
+//!   then identified like a record unless `--no-fit`;
+//! - `--record FILE`: a CSV record (`--columns role=name,...` renames columns), a WAV record
+//!   (`--channels role=index,...` maps channels to roles, `--wav-full-scale` gives the
+//!   physical value at digital full scale, one for all or `role=X,...`), or an MCAP log
+//!   written by havis (the `/identify` topic of `--simulate`, or `/controller` and `/plant` of
+//!   `havis simulate` and `havis live`); see [`havis_sim::identify::formats`].
 //!
 //! The estimate ([`havis_sim::identify::identify`]) needs the parameters a record does not
 //! determine (`--known mass_kg=72,resistance_ohm=3`; with `coil_a` in the record only the
@@ -25,6 +30,7 @@ use std::time::Instant;
 use anyhow::{anyhow, bail, Context};
 use havis_sim::config::{Mode, PlantVariant, Scenario};
 use havis_sim::identify::plan::{plan, run, to_csv, PlanOptions};
+use havis_sim::identify::formats::{read_mcap, read_wav, write_mcap, ChannelMap, RecordKind, WavScales};
 use havis_sim::identify::record::read_csv;
 use havis_sim::identify::{
     identify, write_outputs, Channels, Columns, Identification, IdentifyOptions, Known, VoltageTiming,
@@ -44,9 +50,17 @@ pub struct Args {
     /// Run the planned experiment on the scenario's plant and identify its record.
     #[arg(long)]
     simulate: bool,
-    /// Identify a CSV record.
+    /// Identify a record: CSV, WAV (`.wav`) or an MCAP log written by havis (`.mcap`).
     #[arg(long, value_name = "FILE")]
     record: Option<PathBuf>,
+    /// WAV record: the channel (0-based) of each role, `role=index,...` (default
+    /// coil_v=0,base_accel_mps2=1,payload_accel_mps2=2; coil_a and excitation_v optional).
+    #[arg(long, value_name = "MAP")]
+    channels: Option<String>,
+    /// WAV record: the physical value at digital full scale (V, m/s^2, A), one `X` for every
+    /// channel or `role=X,...` per channel (required for WAV, as in `havis evaluate`).
+    #[arg(long, value_name = "X|MAP")]
+    wav_full_scale: Option<String>,
     /// Rename record columns: `role=name,...` (roles t_s, coil_v, base_accel_mps2,
     /// payload_accel_mps2, coil_a, excitation_v).
     #[arg(long, value_name = "MAP")]
@@ -125,8 +139,14 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
     if let Some((name, _)) = only_simulate.iter().find(|(_, given)| *given && !a.simulate) {
         bail!("{name} applies to --simulate only: without it the option would be ignored");
     }
-    if a.columns.is_some() && a.record.is_none() {
-        bail!("--columns applies to --record only (the simulated record has the default names)");
+    let kind = a.record.as_deref().map(RecordKind::of);
+    if a.columns.is_some() && kind != Some(RecordKind::Csv) {
+        bail!("--columns applies to a CSV --record only (WAV maps channels with --channels; MCAP names its fields)");
+    }
+    for (name, given) in [("--channels", a.channels.is_some()), ("--wav-full-scale", a.wav_full_scale.is_some())] {
+        if given && kind != Some(RecordKind::Wav) {
+            bail!("{name} applies to a WAV --record only (a .wav file); it would be ignored here");
+        }
     }
     // Defaults here rather than in clap, so that `requires`/`conflicts_with` see only what
     // was given.
@@ -212,13 +232,17 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
         let tmp = a.out.join("identify-record.partial.csv");
         std::fs::write(&tmp, to_csv(&ch))?;
         std::fs::rename(&tmp, &path)?;
+        let mcap = a.out.join("identify-record.mcap");
+        let scn_toml = toml::to_string(&s).context("scenario to TOML")?;
+        write_mcap(&mcap, &ch, &scn_toml).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
         writeln!(
             out,
-            "simulated {:.1} s ({} plant, {mode}) in {:.1} s: {}",
+            "simulated {:.1} s ({} plant, {mode}) in {:.1} s: {}, {}",
             ch.duration_s(),
             plant_name,
             t0.elapsed().as_secs_f64(),
-            path.display()
+            path.display(),
+            mcap.display()
         )?;
         if a.no_fit {
             return Ok(ExitCode::SUCCESS);
@@ -231,7 +255,19 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
         .with_renames(a.columns.as_deref().unwrap_or(""))
         .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let t0 = Instant::now();
-    let ch = read_csv(rec, &cols).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    let chain = |e: havis_sim::identify::IdentifyError| anyhow!(havis_sim::error::chain(&e));
+    let ch = match RecordKind::of(rec) {
+        RecordKind::Csv => read_csv(rec, &cols).map_err(chain)?,
+        RecordKind::Mcap => read_mcap(rec).map_err(chain)?,
+        RecordKind::Wav => {
+            let map = ChannelMap::parse(a.channels.as_deref().unwrap_or("")).map_err(chain)?;
+            let scales = match &a.wav_full_scale {
+                Some(x) => WavScales::parse(x).map_err(chain)?,
+                None => WavScales::default(),
+            };
+            read_wav(rec, &map, &scales).map_err(chain)?
+        }
+    };
     writeln!(
         out,
         "read {} ({} samples at {} Hz) in {:.2} s",

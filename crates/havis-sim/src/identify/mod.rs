@@ -25,6 +25,7 @@
 //! [`plan`] is the experiment that produces such a record.
 
 pub mod fit;
+pub mod formats;
 pub mod frf;
 pub mod model;
 pub mod plan;

@@ -204,7 +204,7 @@ fn parse_lines(
 }
 
 /// The rate of a strictly increasing, uniform time column.
-fn uniform_rate(t: &[f64], file: &str, name: &str) -> Result<f64, IdentifyError> {
+pub(super) fn uniform_rate(t: &[f64], file: &str, name: &str) -> Result<f64, IdentifyError> {
     let bad =
         |m: String| IdentifyError::new(format!("record {file}, column `{name}`: {m}")).in_file(file).in_column(name);
     if t.len() < 2 {
