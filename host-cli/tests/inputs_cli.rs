@@ -143,7 +143,7 @@ fn a_fifo_is_refused_at_once_with_its_cause_said_once() {
 fn flags_a_combination_would_ignore_are_refused() {
     let d = tmp("flags");
     std::fs::write(d.join("a.csv"), "t_s,accel_mps2\n0,0\n0.001,0\n").unwrap();
-    let cases: [(&[&str], &str); 13] = [
+    let cases: [(&[&str], &str); 16] = [
         (&["identify", "--plan", "--simulate"], "cannot be used with"),
         (&["identify", "--plan", "--record", "a.csv"], "cannot be used with"),
         (&["identify"], "required"),
@@ -152,6 +152,9 @@ fn flags_a_combination_would_ignore_are_refused() {
         (&["identify", "--plan", "--known", "mass_kg=72"], "cannot be used with"),
         (&["identify", "--simulate", "--no-fit", "--coil-only"], "cannot be used with"),
         (&["identify", "--simulate", "--columns", "t_s=time"], "--record"),
+        (&["identify", "--record", "a.mcap", "--columns", "t_s=time"], "a CSV --record only"),
+        (&["identify", "--record", "a.csv", "--channels", "coil_v=1"], "--channels applies to a WAV --record only"),
+        (&["identify", "--record", "a.csv", "--wav-full-scale", "2"], "--wav-full-scale applies to a WAV --record"),
         (&["evaluate", "--record", "a.csv", "--wav-full-scale", "2"], "WAV records only"),
         (&["family", "--record", "a.csv", "--wav-full-scale", "2"], "WAV records only"),
         (&["sweep", "--no-log", "--log-rate", "4"], "cannot be used with"),
@@ -217,5 +220,44 @@ fn numbers_in_messages_are_compact_and_blame_the_key_at_fault() {
         assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
         assert!(e.contains("1e300") && !e.contains("0000000000"), "{args:?}: {e}");
     }
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// `havis identify --simulate` writes the record as CSV and MCAP; `--record` reads either
+/// (the same parameters, printed alike), and a WAV without its full scale is refused naming
+/// the channel.
+#[test]
+fn identify_reads_its_own_csv_and_mcap_records_alike() {
+    let d = tmp("identify-forms");
+    let o = run(&d, &["identify", "--simulate", "--no-fit", "--out", "o"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let params = |rec: &str| {
+        let o = run(&d, &["identify", "--record", rec, "--known", "mass_kg=72", "--out", "f"]);
+        assert!(o.status.success(), "{rec}: {}", stderr(&o));
+        let text = String::from_utf8_lossy(&o.stdout).into_owned();
+        let rows: Vec<String> = text
+            .lines()
+            .filter(|l| l.contains("  fit") || l.contains("  known"))
+            .map(str::to_owned)
+            .collect();
+        assert_eq!(rows.len(), 6, "{text}");
+        rows
+    };
+    assert_eq!(params("o/identify-record.csv"), params("o/identify-record.mcap"));
+    // A WAV record needs its full scale.
+    use havis_sim::identify::formats::{write_wav, WavFormat, WavScales};
+    let x: Vec<f64> = (0..30_000).map(|i| f64::from(i % 200 - 100) * 1e-3).collect();
+    let ch = havis_sim::identify::Channels {
+        rate_hz: 2000.0,
+        coil_v: x.clone(),
+        base_accel_mps2: x.clone(),
+        payload_accel_mps2: x,
+        ..Default::default()
+    };
+    write_wav(&d.join("r.wav"), &ch, &WavScales::all(1.0), WavFormat::Int16).unwrap();
+    let o = run(&d, &["identify", "--record", "r.wav", "--known", "mass_kg=72,resistance_ohm=3", "--out", "f"]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("r.wav") && e.contains("channel 0 (coil_v)") && e.contains("--wav-full-scale"), "{e}");
     std::fs::remove_dir_all(&d).ok();
 }
