@@ -29,8 +29,8 @@ use std::time::Instant;
 
 use anyhow::{anyhow, bail, Context};
 use havis_sim::config::{Mode, PlantVariant, Scenario};
-use havis_sim::identify::plan::{plan, run, to_csv, PlanOptions};
 use havis_sim::identify::formats::{read_mcap, read_wav, write_mcap, ChannelMap, RecordKind, WavScales};
+use havis_sim::identify::plan::{plan, run, to_csv, PlanOptions};
 use havis_sim::identify::record::read_csv;
 use havis_sim::identify::{
     identify, write_outputs, Channels, Columns, Identification, IdentifyOptions, Known, VoltageTiming,
@@ -98,6 +98,10 @@ pub struct Args {
     /// `--simulate`: drop the coil current from the record (voltage and accelerations only).
     #[arg(long)]
     no_current: bool,
+    /// `--record`: drop the record's first S seconds (the settling of a run recorded from
+    /// its start, such as `havis live --identify`'s one period).
+    #[arg(long, value_name = "S")]
+    skip: Option<f64>,
     /// Output directory.
     #[arg(long, default_value = "out", value_name = "DIR")]
     out: PathBuf,
@@ -142,6 +146,9 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
     let kind = a.record.as_deref().map(RecordKind::of);
     if a.columns.is_some() && kind != Some(RecordKind::Csv) {
         bail!("--columns applies to a CSV --record only (WAV maps channels with --channels; MCAP names its fields)");
+    }
+    if a.skip.is_some() && a.record.is_none() {
+        bail!("--skip applies to --record only (--simulate drops its settling period itself)");
     }
     for (name, given) in [("--channels", a.channels.is_some()), ("--wav-full-scale", a.wav_full_scale.is_some())] {
         if given && kind != Some(RecordKind::Wav) {
@@ -267,6 +274,10 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
             };
             read_wav(rec, &map, &scales).map_err(chain)?
         }
+    };
+    let ch = match a.skip {
+        Some(s) => ch.skip(s, &rec.display().to_string()).map_err(chain)?,
+        None => ch,
     };
     writeln!(
         out,

@@ -129,6 +129,22 @@ struct Common {
     /// floor (`vc`, `vc-a` .. `vc-g`, `random`) from the same generators as `havis evaluate`.
     #[arg(long, value_name = "KIND")]
     excitation: Option<String>,
+    /// Run the identification experiment of `havis identify --plan` (its coil multisine,
+    /// open loop) instead of the reference law: `live.mcap` is then a record for `havis
+    /// identify --record` (drop the first period with `--skip`). Lockstep default length: the
+    /// plan's record plus one period of settling.
+    #[arg(long)]
+    identify: bool,
+}
+
+/// The identification plan at `rate_hz` on the reference plant and sensors (what `havis
+/// identify --plan` prints for the reference scenario at that rate).
+fn identify_plan(rate_hz: f64) -> anyhow::Result<havis_sim::identify::plan::Plan> {
+    let mut s = havis_sim::config::Scenario::reference();
+    s.sampling.rate_hz = rate_hz;
+    let setup = havis_sim::setup::Setup::new(&s).map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
+    havis_sim::identify::plan::plan(&s.plant.params(), &setup.sensors, setup.fs_hz, &Default::default())
+        .map_err(|e| anyhow!(havis_sim::error::chain(&e)))
 }
 
 /// `--duration` of a realtime run when not given, s.
@@ -184,6 +200,11 @@ impl Common {
                  default the digest's {})",
                 havis_core::reference::RunPlan::REFERENCE.steps
             ),
+            (None, Clock::Lockstep) if self.identify => {
+                let p = identify_plan(self.rate)?;
+                // One period of settling, the record, and one sample more: row k needs sample k + 1.
+                (p.duration_s * p.rate_hz).round() as u64 + p.segment_len as u64 + 1
+            }
             (None, Clock::Lockstep) => havis_core::reference::RunPlan::REFERENCE.steps as u64,
             (None, Clock::Realtime) => (duration * self.rate).round() as u64,
         };
@@ -224,6 +245,9 @@ impl Common {
         }
         if let Some(x) = &self.excitation {
             v.extend(["--excitation".into(), x.clone()]);
+        }
+        if self.identify {
+            v.push("--identify".into());
         }
         if let Some(s) = self.steps {
             v.extend(["--steps".into(), s.to_string()]);
@@ -314,6 +338,7 @@ fn controller(c: &Common) -> anyhow::Result<ExitCode> {
         subscribers: c.subscribers.unwrap_or(1),
         spin: c.spin(),
         stop: interrupt::flag(),
+        identify: if c.identify { Some(identify_plan(c.rate)?.table) } else { None },
     };
     real_time(c, "controller");
     let r = havis_live::controller::run(&o)?;
@@ -337,7 +362,9 @@ fn monitor(c: &Common, out: &Path) -> anyhow::Result<ExitCode> {
     meta.insert("rt".to_owned(), c.rt.to_string());
     let kind = c.base()?.map_or("sine", |b| b.kind());
     meta.insert("excitation".to_owned(), kind.to_owned());
+    meta.insert("identify".to_owned(), c.identify.to_string());
     let o = MonitorOpts {
+        identify: c.identify,
         prefix: c.service(),
         out_dir: out.to_path_buf(),
         max_wall: c.max_wall()?,

@@ -235,11 +235,8 @@ fn identify_reads_its_own_csv_and_mcap_records_alike() {
         let o = run(&d, &["identify", "--record", rec, "--known", "mass_kg=72", "--out", "f"]);
         assert!(o.status.success(), "{rec}: {}", stderr(&o));
         let text = String::from_utf8_lossy(&o.stdout).into_owned();
-        let rows: Vec<String> = text
-            .lines()
-            .filter(|l| l.contains("  fit") || l.contains("  known"))
-            .map(str::to_owned)
-            .collect();
+        let rows: Vec<String> =
+            text.lines().filter(|l| l.contains("  fit") || l.contains("  known")).map(str::to_owned).collect();
         assert_eq!(rows.len(), 6, "{text}");
         rows
     };

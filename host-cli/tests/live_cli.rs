@@ -334,3 +334,44 @@ fn a_spin_budget_out_of_range_is_refused_by_name() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("--spin-us 1001: must be in [0, 1000] us"), "{err}");
 }
+
+/// The identification experiment in the live loop: `havis live --identify` runs the planned
+/// multisine through the firmware sampling loop over IPC, and its `live.mcap` is a record
+/// `havis identify` accepts. Less its settling period it is the host run of the same scenario
+/// (`identify::plan::run`, open loop, VC-A floor): the same plant, floor and sensors on both
+/// sides, so the same samples to the bit, and so the same parameters (not merely within the
+/// intervals; a mismatch of timing by one sample, or of scaling, would fail here).
+#[test]
+fn the_live_identification_run_is_the_host_run_of_the_same_scenario() {
+    use havis_sim::identify::{formats::read_mcap, identify, plan, IdentifyOptions, Known};
+    let _g = serial();
+    let dir = std::env::temp_dir().join(format!("havis-live-identify-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = prefix("identify");
+    let args = ["live", "--identify", "--excitation", "vc-a", "--service", &p, "--out"];
+    let o = run(&[&args[..], &[dir.to_str().unwrap()]].concat(), Duration::from_secs(120));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let s = havis_sim::config::Scenario::reference();
+    let setup = havis_sim::setup::Setup::new(&s).unwrap();
+    let pl = plan::plan(&s.plant.params(), &setup.sensors, setup.fs_hz, &Default::default()).unwrap();
+    let live =
+        read_mcap(&dir.join("live.mcap")).unwrap().skip(pl.segment_len as f64 / pl.rate_hz, "live.mcap").unwrap();
+    let mut host =
+        plan::run(&setup, &pl, havis_sim::config::Mode::Uncontrolled, havis_sim::config::PlantVariant::Nominal, None)
+            .unwrap();
+    host.coil_a = None;
+    host.excitation_v = None;
+    assert_eq!(live.len(), host.len());
+    assert_eq!(live, host, "the live record is the host's");
+    let known = Known { mass_kg: Some(72.0), resistance_ohm: Some(3.0), ..Known::default() };
+    let opts = IdentifyOptions { known, ..Default::default() };
+    let (a, b) = (
+        identify(&live, "live", &opts, &s.plant.params()).unwrap(),
+        identify(&host, "host", &opts, &s.plant.params()).unwrap(),
+    );
+    for (pa, pb) in a.fit.params.iter().zip(&b.fit.params) {
+        assert_eq!((pa.value, pa.ci95), (pb.value, pb.ci95), "{}", pa.name);
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

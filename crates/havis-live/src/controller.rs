@@ -10,6 +10,13 @@
 //! duration bound, or `give_up` of plant silence (0 V is held meanwhile by the sampling
 //! loop's sensor-fault path; the HAL reports it).
 //!
+//! With [`ControllerOpts::identify`] the law is the identification experiment of `havis
+//! identify` instead: the planned coil multisine added to the passive isolator's 0 V
+//! ([`havis_core::controller::excited::Excited`] around
+//! [`havis_core::controller::Uncontrolled`], open loop as `havis identify --simulate`'s
+//! default), so the monitor's `live.mcap` is a record `havis identify --record` accepts. Its
+//! lockstep digest covers the commands only (the experiment has no learnt state).
+//!
 //! It refuses to start when another controller already publishes commands on the service,
 //! and when its command subscribers (the plant, and the monitor if asked for) have not
 //! appeared within `start_timeout`. The stop flag is polled at every step and in every wait.
@@ -19,6 +26,8 @@ use std::time::Instant;
 
 use iceoryx2::prelude::PortFactory as _;
 
+use havis_core::controller::excited::Excited;
+use havis_core::controller::{ControlOutput, Controller, Uncontrolled};
 use havis_core::reference::reference_controller;
 use havis_firmware::digest::{DigestState, Fnv1a64};
 use havis_firmware::sampling::{LoopConfig, LoopStats, SamplingLoop};
@@ -53,6 +62,26 @@ pub struct ControllerOpts {
     pub spin: Duration,
     /// Set to stop (signal).
     pub stop: Stop,
+    /// Run the identification experiment: this excitation table (one period, V) added to
+    /// 0 V, instead of the reference law.
+    pub identify: Option<Vec<f32>>,
+}
+
+/// The identification experiment as the loop's controller: open loop plus the table.
+struct Experiment(Excited<Uncontrolled, Vec<f32>>);
+
+impl Controller for Experiment {
+    fn compute(&mut self, acc_base: f32, acc_mass: f32) -> ControlOutput {
+        self.0.compute(acc_base, acc_mass)
+    }
+    fn reset(&mut self) {
+        self.0.reset()
+    }
+}
+
+impl DigestState for Experiment {
+    /// No learnt state: the commands, hashed by the run, are the whole digest.
+    fn digest_state(&self, _h: &mut Fnv1a64) {}
 }
 
 /// What a controller run did.
@@ -140,8 +169,29 @@ pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
     // Two controllers started at the same instant both got past the check: both refuse.
     transport::refuse_second(publishers() - 1, "controller", &o.prefix, "command")?;
     let cfg = LoopConfig { sample_rate_hz: o.rate_hz as f32, ..LoopConfig::REFERENCE };
-    let ctrl =
-        Tap::new(reference_controller(cfg.sample_rate_hz as f64).map_err(|e| IpcError(format!("controller: {e}")))?);
+    match &o.identify {
+        Some(table) => {
+            let e = Excited::new(Uncontrolled, table.clone(), cfg.v_limit_v)
+                .map_err(|e| IpcError(format!("controller: {e}")))?;
+            drive(o, Tap::new(Experiment(e)), cfg, sub, waiter, publ)
+        }
+        None => {
+            let law =
+                reference_controller(cfg.sample_rate_hz as f64).map_err(|e| IpcError(format!("controller: {e}")))?;
+            drive(o, Tap::new(law), cfg, sub, waiter, publ)
+        }
+    }
+}
+
+/// The sampling loop on the IPC HAL with `ctrl`, until the run's end.
+fn drive<C: Controller + DigestState>(
+    o: &ControllerOpts,
+    ctrl: Tap<C>,
+    cfg: LoopConfig,
+    sub: transport::SensorSub,
+    waiter: transport::Waiter,
+    publ: transport::CommandOutlet,
+) -> Result<ControllerReport, IpcError> {
     let probe = ctrl.probe();
     let mut lp = SamplingLoop::new(ctrl, cfg).map_err(|e| IpcError(format!("loop: {e}")))?;
     let period = match o.clock {

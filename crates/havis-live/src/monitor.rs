@@ -12,6 +12,15 @@
 //! line each. Stops at the plant's end marker, on the stop flag (a signal), at `max_wall`, or
 //! when no sample came within `start_timeout` (a monitor with nothing to record).
 //!
+//! With `identify` (`havis live --identify`) it also writes the identification record on
+//! `havis_sim::identify::formats::TOPIC_IDENTIFY`, what the controller measured and
+//! commanded, as `havis identify --simulate` records it: row `k` is stamped with sample `k`'s
+//! time and holds its two ADC readings (the codes scaled by the rig's
+//! `SensorConfig::REFERENCE`) and, as `coil_v`, the voltage the plant applies from sample
+//! `k + 1` on (sample `k + 1`'s `v_applied`: the command latched at `k`, as the DAC
+//! quantised it). A row is written only when sample `k + 1` follows `k` without a gap, so a
+//! lost sample leaves a gap in log time that the reader refuses.
+//!
 //! The file is `live.mcap` in the output directory, written as `live.partial.mcap`
 //! (`havis_sim::output::OutputFiles`), a chunk closed every 2000 sensor samples (a killed
 //! monitor loses at most that; `havis mcap recover` repairs the rest), finished with the `run`
@@ -57,6 +66,8 @@ pub struct MonitorOpts {
     pub stop_reason: fn() -> &'static str,
     /// Kind of the plant's base motion, for `/excitation` (`"sine"`, `"vc"`, ...).
     pub base_kind: &'static str,
+    /// Also write the identification record (see the module doc).
+    pub identify: bool,
 }
 use crate::{FLAG_CONTROLLER_LOST, FLAG_END};
 
@@ -139,15 +150,22 @@ impl core::fmt::Display for MonitorReport {
 struct Log {
     w: LogWriter<BufWriter<File>>,
     live: u16,
+    identify: Option<u16>,
 }
 
 impl Log {
-    fn create(path: &Path, meta: BTreeMap<String, String>) -> Result<Self, IpcError> {
+    fn create(path: &Path, meta: BTreeMap<String, String>, identify: bool) -> Result<Self, IpcError> {
+        use havis_sim::identify::formats::{identify_schema, TOPIC_IDENTIFY};
         let e = |x: LogError| IpcError(format!("{}: {x}", path.display()));
         let text: String = meta.iter().map(|(k, v)| format!("{k} = {v:?}\n")).collect();
         let mut w = LogWriter::create(path, &text, Decimation::Full).map_err(e)?;
         let live = w.add_json_channel(TOPIC_LIVE, "havis.Live", &live_schema()).map_err(e)?;
-        Ok(Self { w, live })
+        let identify = if identify {
+            Some(w.add_json_channel(TOPIC_IDENTIFY, "havis.IdentifySample", &identify_schema()).map_err(e)?)
+        } else {
+            None
+        };
+        Ok(Self { w, live, identify })
     }
 }
 
@@ -167,7 +185,10 @@ pub fn run(o: &MonitorOpts) -> Result<MonitorReport, IpcError> {
     let command = transport::open_command(&node, &o.prefix)?;
     // The log first (file, header, compressor), so that draining starts at once.
     let path = files.partial(FILE);
-    let mut log = Log::create(&path, o.meta.clone())?;
+    let mut log = Log::create(&path, o.meta.clone(), o.identify)?;
+    // The previous sensor sample, for the identification row it completes.
+    let mut prev: Option<crate::SensorSample> = None;
+    let sensors = havis_core::sim::SensorConfig::REFERENCE;
     // The command subscriber first: the plant starts once it sees this process's sensor
     // subscriber, and the controller's first command must already find this one (a
     // subscriber only gets what is published after it exists).
@@ -214,6 +235,19 @@ pub fn run(o: &MonitorOpts) -> Result<MonitorReport, IpcError> {
                 gaps: sg.gaps,
             };
             logged(log.w.write_json(log.live, s.t_ns, &live))?;
+            if let Some(c) = log.identify {
+                if let Some(p) = prev.filter(|p| p.seq + 1 == s.seq) {
+                    let row = havis_sim::identify::formats::IdentifySample {
+                        coil_v: s.v_applied,
+                        base_accel_mps2: f64::from(sensors.accel_mps2(havis_core::io::AdcCode(p.adc[0]))),
+                        payload_accel_mps2: f64::from(sensors.accel_mps2(havis_core::io::AdcCode(p.adc[1]))),
+                        coil_a: None,
+                        excitation_v: None,
+                    };
+                    logged(log.w.write_json(c, p.t_ns, &row))?;
+                }
+                prev = Some(s);
+            }
             if r.sensor % FLUSH_EVERY == 0 {
                 logged(log.w.flush())?;
             }

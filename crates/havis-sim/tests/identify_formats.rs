@@ -119,12 +119,8 @@ fn csv_wav_and_mcap_of_one_run_give_the_same_parameters() {
     let wav16 = d.join("r16.wav");
     let map16 = write_wav(&wav16, &vy, &WavScales::all(20.0), WavFormat::Int16).unwrap();
     let from16 = read_wav(&wav16, &map16, &WavScales::all(20.0)).unwrap();
-    let max_code_err = from16
-        .payload_accel_mps2
-        .iter()
-        .zip(&vy.payload_accel_mps2)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0, f64::max);
+    let max_code_err =
+        from16.payload_accel_mps2.iter().zip(&vy.payload_accel_mps2).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
     println!("16-bit WAV: payload off by at most {max_code_err:.2e} m/s^2 (LSB {:.2e})", 40.0 / 65536.0);
     // Less than a tenth of an LSB: the codes are the ADC's.
     assert!(max_code_err < 0.1 * 40.0 / 65536.0, "{max_code_err}");
@@ -195,8 +191,11 @@ fn bad_wav_and_mcap_records_are_refused_naming_file_channel_and_range() {
     let mut w = LogWriter::create(&gap, &toml_text, Decimation::Full).unwrap();
     for i in (0..n).filter(|i| *i != 1234) {
         let t = sim_time_ns(i as f64 / 2000.0);
-        w.write_plant(t, &PlantSample { x0_ddot: ch.base_accel_mps2[i], x1_ddot: ch.payload_accel_mps2[i], ..Default::default() })
-            .unwrap();
+        w.write_plant(
+            t,
+            &PlantSample { x0_ddot: ch.base_accel_mps2[i], x1_ddot: ch.payload_accel_mps2[i], ..Default::default() },
+        )
+        .unwrap();
         w.write_controller(t, &ControllerSample { v: ch.coil_v[i], ..Default::default() }).unwrap();
     }
     w.finish().unwrap();

@@ -144,7 +144,10 @@ impl WavScales {
         let num = |item: &str, s: &str| -> Result<f64, IdentifyError> {
             match s.trim().parse::<f64>() {
                 Ok(x) if x.is_finite() && x > 0.0 => Ok(x),
-                _ => Err(bad(item, "the full scale must be a finite number > 0 (the physical value at digital full scale)")),
+                _ => Err(bad(
+                    item,
+                    "the full scale must be a finite number > 0 (the physical value at digital full scale)",
+                )),
             }
         };
         let spec = spec.trim();
@@ -351,19 +354,25 @@ pub fn write_wav(path: &Path, ch: &Channels, scales: &WavScales, fmt: WavFormat)
     Ok(map)
 }
 
-/// One [`TOPIC_IDENTIFY`] message.
-#[derive(Clone, Copy, Debug, Serialize)]
-struct IdentifySample {
-    coil_v: f64,
-    base_accel_mps2: f64,
-    payload_accel_mps2: f64,
+/// One [`TOPIC_IDENTIFY`] message: one row of a record (see [`Channels`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct IdentifySample {
+    /// Coil voltage as the DAC latched it, V (applied from the next sample).
+    pub coil_v: f64,
+    /// Base acceleration as read, m/s^2.
+    pub base_accel_mps2: f64,
+    /// Payload acceleration as read, m/s^2.
+    pub payload_accel_mps2: f64,
+    /// Coil current, A (where measured).
     #[serde(skip_serializing_if = "Option::is_none")]
-    coil_a: Option<f64>,
+    pub coil_a: Option<f64>,
+    /// Excitation added to the law, V (where known).
     #[serde(skip_serializing_if = "Option::is_none")]
-    excitation_v: Option<f64>,
+    pub excitation_v: Option<f64>,
 }
 
-fn identify_schema() -> String {
+/// The JSON Schema of [`TOPIC_IDENTIFY`] (schema name `havis.IdentifySample`).
+pub fn identify_schema() -> String {
     let n = |d: &str| serde_json::json!({ "type": "number", "description": d });
     serde_json::json!({
         "$schema": "https://json-schema.org/draft/2020-12/schema",
@@ -407,9 +416,8 @@ pub fn write_mcap(path: &Path, ch: &Channels, scenario_toml: &str) -> Result<(),
 /// Read an MCAP record (see the module doc).
 pub fn read_mcap(path: &Path) -> Result<Channels, IdentifyError> {
     let file = path.display().to_string();
-    let log = crate::mcap_log::read_log_file(path).map_err(|e| {
-        IdentifyError::new(format!("record {file}: cannot read as an MCAP log: {e}")).in_file(&file)
-    })?;
+    let log = crate::mcap_log::read_log_file(path)
+        .map_err(|e| IdentifyError::new(format!("record {file}: cannot read as an MCAP log: {e}")).in_file(&file))?;
     let field_err = |topic: &str, field: &str, m: String| {
         let col = format!("{topic}/{field}");
         IdentifyError::new(format!("record {file}, {col}: {m}")).in_file(&file).in_column(&col)
@@ -431,7 +439,11 @@ pub fn read_mcap(path: &Path) -> Result<Channels, IdentifyError> {
                 continue;
             }
             if x.len() != n {
-                return Err(field_err(TOPIC_IDENTIFY, role, format!("{} values in {n} messages: every message needs it", x.len())));
+                return Err(field_err(
+                    TOPIC_IDENTIFY,
+                    role,
+                    format!("{} values in {n} messages: every message needs it", x.len()),
+                ));
             }
             finite(TOPIC_IDENTIFY, role, x)?;
             cols.insert(role, x.to_vec());

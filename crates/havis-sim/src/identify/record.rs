@@ -269,6 +269,33 @@ impl Channels {
         self.len() as f64 / self.rate_hz
     }
 
+    /// The record without its first `skip_s` seconds (rounded to a sample): the settling of
+    /// a run recorded from its start (`havis live --identify`). `file` names it in errors.
+    pub fn skip(mut self, skip_s: f64, file: &str) -> Result<Self, IdentifyError> {
+        let n = (skip_s * self.rate_hz).round();
+        if !(skip_s >= 0.0 && n < self.len() as f64) {
+            return Err(IdentifyError::new(format!(
+                "record {file}: --skip {skip_s} s must be in [0, {:.3}) s, the record's duration",
+                self.duration_s()
+            ))
+            .in_file(file));
+        }
+        let n = n as usize;
+        for x in [
+            Some(&mut self.coil_v),
+            Some(&mut self.base_accel_mps2),
+            Some(&mut self.payload_accel_mps2),
+            self.coil_a.as_mut(),
+            self.excitation_v.as_mut(),
+        ]
+        .into_iter()
+        .flatten()
+        {
+            x.drain(..n.min(x.len()));
+        }
+        Ok(self)
+    }
+
     /// Check lengths, finiteness and clipping; `file` names the record in errors.
     pub fn check(&self, file: &str, fs: &FullScale) -> Result<(), IdentifyError> {
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) {
