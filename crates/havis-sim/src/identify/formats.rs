@@ -238,7 +238,7 @@ pub fn read_wav(path: &Path, map: &ChannelMap, scales: &WavScales) -> Result<Cha
         let x = s.map_err(|e| wav_err(&file, format!("frame {}: cannot read: {e}", k / nch)))? / full;
         frame[k % nch] = x;
         k += 1;
-        if k % nch != 0 {
+        if !k.is_multiple_of(nch) {
             continue;
         }
         let fr = k / nch - 1;
@@ -257,7 +257,7 @@ pub fn read_wav(path: &Path, map: &ChannelMap, scales: &WavScales) -> Result<Cha
             cols[j].push(x * scale[j]);
         }
     }
-    if k % nch != 0 {
+    if !k.is_multiple_of(nch) {
         return Err(wav_err(&file, format!("ends inside a frame ({} of {nch} samples)", k % nch)));
     }
     for (j, (role, c)) in roles.iter().enumerate() {
@@ -340,7 +340,7 @@ pub fn write_wav(path: &Path, ch: &Channels, scales: &WavScales, fmt: WavFormat)
     for i in 0..ch.len() {
         for (j, (role, x)) in cols.iter().enumerate() {
             let u = x[i] / scale[j];
-            if !(u.abs() <= 1.0) {
+            if u.is_nan() || u.abs() > 1.0 {
                 return Err(wav_err(&file, format!("{role}[{i}] = {} beyond the full scale +/-{}", x[i], scale[j]))
                     .in_column(role));
             }
