@@ -29,12 +29,9 @@ use std::time::Instant;
 
 use anyhow::{anyhow, bail, Context};
 use havis_sim::config::{Mode, PlantVariant, Scenario};
-use havis_sim::identify::formats::{read_mcap, read_wav, write_mcap, ChannelMap, RecordKind, WavScales};
+use havis_sim::identify::formats::{read_record, write_mcap, RecordKind, RecordSpec};
 use havis_sim::identify::plan::{plan, run, to_csv, PlanOptions};
-use havis_sim::identify::record::read_csv;
-use havis_sim::identify::{
-    identify, write_outputs, Channels, Columns, Identification, IdentifyOptions, Known, VoltageTiming,
-};
+use havis_sim::identify::{identify, write_outputs, Channels, Identification, IdentifyOptions, Known, VoltageTiming};
 use havis_sim::setup::Setup;
 
 /// Arguments of `havis identify`.
@@ -258,23 +255,14 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
     }
     // The `action` group makes one of --plan, --simulate, --record required.
     let Some(rec) = &a.record else { bail!("one of --plan, --simulate, --record is required") };
-    let cols = Columns::default()
-        .with_renames(a.columns.as_deref().unwrap_or(""))
-        .map_err(|e| anyhow!(havis_sim::error::chain(&e)))?;
     let t0 = Instant::now();
     let chain = |e: havis_sim::identify::IdentifyError| anyhow!(havis_sim::error::chain(&e));
-    let ch = match RecordKind::of(rec) {
-        RecordKind::Csv => read_csv(rec, &cols).map_err(chain)?,
-        RecordKind::Mcap => read_mcap(rec).map_err(chain)?,
-        RecordKind::Wav => {
-            let map = ChannelMap::parse(a.channels.as_deref().unwrap_or("")).map_err(chain)?;
-            let scales = match &a.wav_full_scale {
-                Some(x) => WavScales::parse(x).map_err(chain)?,
-                None => WavScales::default(),
-            };
-            read_wav(rec, &map, &scales).map_err(chain)?
-        }
+    let spec = RecordSpec {
+        columns: a.columns.clone(),
+        channels: a.channels.clone(),
+        wav_full_scale: a.wav_full_scale.clone(),
     };
+    let ch = read_record(rec, &spec).map_err(chain)?;
     let ch = match a.skip {
         Some(s) => ch.skip(s, &rec.display().to_string()).map_err(chain)?,
         None => ch,

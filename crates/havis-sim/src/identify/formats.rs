@@ -536,3 +536,53 @@ impl RecordKind {
         }
     }
 }
+
+/// The form-specific options of a record file, as text (`--columns`, `--channels`,
+/// `--wav-full-scale`); each applies to its form only.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RecordSpec {
+    /// CSV: `role=name,...`.
+    pub columns: Option<String>,
+    /// WAV: `role=index,...`.
+    pub channels: Option<String>,
+    /// WAV: `X` or `role=X,...`.
+    pub wav_full_scale: Option<String>,
+}
+
+/// Read a record of any form ([`RecordKind::of`] its path): the one reader of the CLI's
+/// `--record` and Python's `havis.read_identify_record`. An option of another form than the
+/// file's is refused (it would be ignored).
+pub fn read_record(path: &Path, spec: &RecordSpec) -> Result<Channels, IdentifyError> {
+    let kind = RecordKind::of(path);
+    let file = path.display().to_string();
+    let off = |name: &str, form: &str| {
+        IdentifyError::new(format!("{name} applies to a {form} record only; {file} is not one (it would be ignored)"))
+            .in_file(&file)
+    };
+    if spec.columns.is_some() && kind != RecordKind::Csv {
+        return Err(off("columns", "CSV"));
+    }
+    if kind != RecordKind::Wav {
+        if spec.channels.is_some() {
+            return Err(off("channels", "WAV"));
+        }
+        if spec.wav_full_scale.is_some() {
+            return Err(off("wav_full_scale", "WAV"));
+        }
+    }
+    match kind {
+        RecordKind::Csv => {
+            let cols = super::Columns::default().with_renames(spec.columns.as_deref().unwrap_or(""))?;
+            super::record::read_csv(path, &cols)
+        }
+        RecordKind::Mcap => read_mcap(path),
+        RecordKind::Wav => {
+            let map = ChannelMap::parse(spec.channels.as_deref().unwrap_or(""))?;
+            let scales = match &spec.wav_full_scale {
+                Some(x) => WavScales::parse(x)?,
+                None => WavScales::default(),
+            };
+            read_wav(path, &map, &scales)
+        }
+    }
+}
