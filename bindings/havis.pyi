@@ -244,6 +244,17 @@ def identify(
     out_dir: str | os.PathLike[str] | None = None,
 ) -> Identification: ...
 
+def read_identify_record(
+    path: str | os.PathLike[str],
+    columns: str | None = None,
+    channels: str | None = None,
+    wav_full_scale: str | None = None,
+    skip_s: float | None = None,
+) -> dict[str, float | npt.NDArray[np.float64]]:
+    """A record file (CSV, WAV, havis MCAP) as `havis identify --record` reads it:
+    {"fs_hz": float, "coil_v", "base_accel_mps2", "payload_accel_mps2": float64 arrays,
+    "coil_a", "excitation_v" where present}; pass them to `identify`."""
+
 class RobustnessWorstRatio(TypedDict):
     index: int
     max_ratio: float

@@ -1,4 +1,5 @@
-//! `havis.identify`: `havis identify --record` on numpy arrays.
+//! `havis.identify`: `havis identify --record` on numpy arrays; `havis.read_identify_record`:
+//! its record files (CSV, WAV, MCAP) read by the CLI's reader into those arrays.
 //!
 //! # Design
 //! The arrays are copied into `havis_sim::identify::Channels` (the estimate reads them
@@ -92,5 +93,52 @@ pub fn identify<'py>(
     let d = pythonize::pythonize(py, &id).map_err(|e| PyValueError::new_err(format!("identify: {e}")))?;
     let d = d.cast_into::<PyDict>()?;
     d.set_item("toml", toml)?;
+    Ok(d)
+}
+
+/// Read an identification record file as `havis identify --record` does: CSV (`columns`
+/// renames roles, "coil_v=V1,t_s=time"), WAV (`.wav`; `channels` maps roles to channels,
+/// "coil_v=0,base_accel_mps2=1,payload_accel_mps2=2" by default, and `wav_full_scale` is
+/// required: a number for every channel, or "role=X,..." per channel) or an MCAP log
+/// written by havis (`.mcap`: the "/identify" topic, or "/controller" v with "/plant"
+/// x0_ddot, x1_ddot). `skip_s` drops the first seconds (the settling of `havis live
+/// --identify`).
+///
+/// Returns {"fs_hz": float, "coil_v", "base_accel_mps2", "payload_accel_mps2": float64
+/// arrays, and "coil_a", "excitation_v" where the record has them}: the arguments of
+/// `havis.identify`. Raises ValueError naming the file, column or channel and the range.
+#[pyfunction]
+#[pyo3(signature = (path, columns=None, channels=None, wav_full_scale=None, skip_s=None))]
+pub fn read_identify_record<'py>(
+    py: Python<'py>,
+    path: PathBuf,
+    columns: Option<String>,
+    channels: Option<String>,
+    wav_full_scale: Option<String>,
+    skip_s: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    use havis_sim::identify::formats::{read_record, RecordSpec};
+    let spec = RecordSpec { columns, channels, wav_full_scale };
+    let file = path.display().to_string();
+    let ch = py
+        .detach(move || {
+            let ch = read_record(&path, &spec)?;
+            match skip_s {
+                Some(s) => ch.skip(s, &file),
+                None => Ok(ch),
+            }
+        })
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let d = PyDict::new(py);
+    d.set_item("fs_hz", ch.rate_hz)?;
+    d.set_item("coil_v", numpy::PyArray1::from_vec(py, ch.coil_v))?;
+    d.set_item("base_accel_mps2", numpy::PyArray1::from_vec(py, ch.base_accel_mps2))?;
+    d.set_item("payload_accel_mps2", numpy::PyArray1::from_vec(py, ch.payload_accel_mps2))?;
+    if let Some(a) = ch.coil_a {
+        d.set_item("coil_a", numpy::PyArray1::from_vec(py, a))?;
+    }
+    if let Some(e) = ch.excitation_v {
+        d.set_item("excitation_v", numpy::PyArray1::from_vec(py, e))?;
+    }
     Ok(d)
 }

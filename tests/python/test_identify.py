@@ -79,3 +79,62 @@ def test_bad_records_raise_naming_the_column_or_band():
         havis.identify(FS, v, b, y, band_hz=(2.0, 150.0))
     with pytest.raises(ValueError, match="unknown parameter `mass`"):
         havis.identify(FS, v, b, y, known={"mass": M})
+
+
+def test_record_files_are_read_by_the_clis_reader(tmp_path, havis_cli):
+    """havis.read_identify_record reads a CSV, a WAV and the CLI's MCAP record into the
+    arrays havis.identify takes: the CSV to the bit, the 16-bit WAV as its codes times the
+    full scale, the MCAP as the CSV the CLI wrote beside it."""
+    import subprocess
+    import wave
+
+    v, b, y = record(11)
+    known = {"mass_kg": M, "resistance_ohm": R}
+    kw = {"known": known, "band_hz": (2.0, 150.0), "voltage": "sampled"}
+    t = np.arange(len(v)) / FS
+    csv = tmp_path / "r.csv"
+    # repr() of a float64 round-trips, as the CLI's CSV does.
+    lines = ["t_s,V,base_accel_mps2,payload_accel_mps2"] + [
+        ",".join(repr(float(x)) for x in row) for row in zip(t, v, b, y)
+    ]
+    csv.write_text("\n".join(lines) + "\n")
+    rec = havis.read_identify_record(csv, columns="coil_v=V")
+    assert rec["fs_hz"] == FS and "coil_a" not in rec
+    np.testing.assert_array_equal(rec["payload_accel_mps2"], y)
+    direct = havis.identify(FS, v, b, y, **kw)
+    from_csv = havis.identify(rec["fs_hz"], rec["coil_v"], rec["base_accel_mps2"], rec["payload_accel_mps2"], **kw)
+    assert from_csv["fit"]["params"] == direct["fit"]["params"]
+
+    # 16-bit WAV, channels payload, coil, base; 5 V and 10 m/s^2 at digital full scale (the
+    # floor exceeds 1 m/s^2).
+    scale = np.array([10.0, 5.0, 10.0])
+    assert np.all(np.abs(np.stack([y / 10.0, v / 5.0, b / 10.0])) < 0.99)
+    codes = np.round(np.stack([y, v, b], axis=1) / scale * 32768).astype("<i2")
+    with wave.open(str(tmp_path / "r.wav"), "wb") as w:
+        w.setnchannels(3)
+        w.setsampwidth(2)
+        w.setframerate(int(FS))
+        w.writeframes(codes.tobytes())
+    rec = havis.read_identify_record(
+        tmp_path / "r.wav",
+        channels="payload_accel_mps2=0,coil_v=1,base_accel_mps2=2",
+        wav_full_scale="coil_v=5,base_accel_mps2=10,payload_accel_mps2=10",
+    )
+    np.testing.assert_array_equal(rec["coil_v"], codes[:, 1] / 32768 * 5.0)
+    from_wav = havis.identify(rec["fs_hz"], rec["coil_v"], rec["base_accel_mps2"], rec["payload_accel_mps2"], **kw)
+    # The 16-bit rounding (rms 4.4e-5 V and 8.8e-5 m/s^2, an LSB over sqrt(12)) is small
+    # against the 1e-3 m/s^2 noise: the WAV's estimate lies within the CSV's intervals.
+    for p, q in zip(from_wav["fit"]["params"], direct["fit"]["params"]):
+        assert q["ci95"][0] <= p["value"] <= q["ci95"][1], (p, q)
+    with pytest.raises(ValueError, match=r"channel 0 \(coil_v\).*--wav-full-scale"):
+        havis.read_identify_record(tmp_path / "r.wav")
+    with pytest.raises(ValueError, match="channels applies to a WAV record only"):
+        havis.read_identify_record(csv, channels="coil_v=0")
+
+    out = tmp_path / "o"
+    subprocess.run([havis_cli, "identify", "--simulate", "--no-fit", "--out", out], check=True, capture_output=True)
+    a = havis.read_identify_record(out / "identify-record.mcap")
+    c = havis.read_identify_record(out / "identify-record.csv")
+    assert a.keys() == c.keys()
+    for k in c:
+        np.testing.assert_array_equal(a[k], c[k])
