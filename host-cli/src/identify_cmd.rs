@@ -15,7 +15,8 @@
 //!   (`--channels role=index,...` maps channels to roles, `--wav-full-scale` gives the
 //!   physical value at digital full scale, one for all or `role=X,...`), or an MCAP log
 //!   written by havis (the `/identify` topic of `--simulate`, or `/controller` and `/plant` of
-//!   `havis simulate` and `havis live`); see [`havis_sim::identify::formats`].
+//!   `havis simulate` and `havis live`); see [`havis_sim::identify::formats`]. `--skip S`
+//!   drops its first seconds (the settling period of `havis live --identify`).
 //!
 //! The estimate ([`havis_sim::identify::identify`]) needs the parameters a record does not
 //! determine (`--known mass_kg=72,resistance_ohm=3`; with `coil_a` in the record only the
