@@ -21,7 +21,7 @@
 //! (`havis digest`) and the QEMU image both call [`run_reference`], which builds the
 //! scenario and the SIL HAL and hands them to [`run`]. The QEMU bench image runs other
 //! controllers through the same [`run_scenario`], and [`run_mode`] any [`Mode`]'s
-//! controller (`havis_core::reference::mode_controller`): `hybrid` is the reference scenario
+//! controller (`ControllerDesign::reference`'s `build`, the core's registry): `hybrid-paper` is the reference scenario
 //! itself (same digest). Their digests follow the same definition; the learned state of
 //! `fxlms` is its weights (`f32` bits, newest tap first), the fixed laws add nothing. The
 //! QEMU digest image prints one `<mode> digest: ...` line per mode after the reference line,
@@ -36,8 +36,9 @@
 
 use havis_core::controller::{ControlOutput, Controller, Mode};
 // The hash lives beside the controllers in the core; re-exported for the runner's users.
+use havis_core::controller::registry::ControllerDesign;
 pub use havis_core::digest::{DigestLine, DigestState, Fnv1a64, FNV_OFFSET, FNV_PRIME};
-use havis_core::reference::{mode_controller, reference_controller, reference_rig, RunPlan};
+use havis_core::reference::{reference_controller, reference_rig, RunPlan};
 
 use crate::sampling::{LoopConfig, LoopStats, SamplingLoop};
 use crate::sil::{SilHal, SilPlant};
@@ -159,12 +160,24 @@ where
     }
 }
 
-/// `mode`'s controller ([`mode_controller`]) in the digest scenario, timed by `timer`. A
-/// controller that fails to build (validated constants) gives digest 0.
+/// `mode`'s controller ([`ControllerDesign::reference`], built through the registry's
+/// `AnyController`) in the digest scenario, timed by `timer`. A controller that fails to
+/// build (validated constants) gives digest 0.
 pub fn run_mode<T: TickSource>(mode: Mode, timer: T, deadline_ticks: u32) -> DigestRun {
-    match mode_controller(mode, LoopConfig::REFERENCE.sample_rate_hz as f64) {
+    let design = ControllerDesign::reference(LoopConfig::REFERENCE.sample_rate_hz as f64);
+    match design.and_then(|d| d.build(mode)) {
         Ok(ctrl) => run_scenario(ctrl, timer, deadline_ticks),
         Err(_) => DigestRun::default(),
+    }
+}
+
+/// A mode's label in the bench image's report (`havis-qemu-bench`) and its QEMU test: its
+/// name, with the size of the two sized controllers (`hybrid-70x16`, `fxlms-64`).
+pub fn bench_label(mode: Mode) -> &'static str {
+    match mode {
+        Mode::HybridPaper => "hybrid-70x16",
+        Mode::Fxlms => "fxlms-64",
+        m => m.as_str(),
     }
 }
 

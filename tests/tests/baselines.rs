@@ -47,11 +47,14 @@ fn feedforward_sweep_matches_the_digital_loop_of_its_gains() {
     let setup = Setup::new(&s).unwrap();
     let nominal = s.plant.params();
     // The gains: the model's numbers (docs/plant.md) with the linear law's mass feedback.
-    let g = setup.feedforward_gains;
+    let g = setup.controllers.feedforward_gains;
     let ff = ModelFeedforward::for_plant(&nominal).unwrap();
     assert_eq!((g.kpb, g.kvb, g.kab), (ff.kpb, ff.kvb, ff.kab));
     assert!((g.kpb - 10_284.0).abs() < 1.0 && (g.kvb - 95.53).abs() < 0.01 && (g.kab - 0.150).abs() < 5e-4);
-    assert_eq!((g.kp, g.kv, g.ka, g.kj), (setup.linear_gains.kp, setup.linear_gains.kv, setup.linear_gains.ka, 0.0));
+    assert_eq!(
+        (g.kp, g.kv, g.ka, g.kj),
+        (setup.controllers.linear_gains.kp, setup.controllers.linear_gains.kv, setup.controllers.linear_gains.ka, 0.0)
+    );
 
     let cancel = AtomicBool::new(false);
     let mut progress = |_: usize, _: usize| {};
@@ -65,7 +68,8 @@ fn feedforward_sweep_matches_the_digital_loop_of_its_gains() {
     let r = o.result;
     for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
         // The drifted plant with the nominal model's gains: the controller does not re-derive.
-        let d = DigitalLoop::new(&LoopPlant::OneDof(s.plant.params_for(variant)), &setup.coeffs, &g).unwrap();
+        let d =
+            DigitalLoop::new(&LoopPlant::OneDof(s.plant.params_for(variant)), &setup.controllers.coeffs, &g).unwrap();
         assert!(d.stability().stable);
         let c = r.curve("feedforward", variant.as_str()).unwrap();
         assert!(c.stable);
@@ -100,11 +104,11 @@ fn skyhook_resonance_falls_with_kv_and_its_verdict_is_the_digital_loops() {
         s.controller.skyhook.kv = kv;
         s.sensors.noise_rms_mps2 = 0.0;
         let setup = Setup::new(&s).unwrap();
-        let g = havis_sim::sweep::mode_gains(&setup, Mode::Skyhook);
+        let g = setup.controllers.fixed_law(Mode::Skyhook);
         assert_eq!(g.as_array(), [0.0, kv, 0.0, 0.0, 0.0, 0.0, 0.0]);
         for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
             let plant = LoopPlant::OneDof(s.plant.params_for(variant));
-            let d = DigitalLoop::new(&plant, &setup.coeffs, &g).unwrap();
+            let d = DigitalLoop::new(&plant, &setup.controllers.coeffs, &g).unwrap();
             let radius = d.eigenvalues().unwrap().iter().map(|z| abs(*z)).fold(0.0, f64::max);
             let verdict = run_verdict(&setup, Mode::Skyhook, variant).unwrap();
             assert_eq!(verdict.stable, radius < 1.0, "Kv {kv} {}", variant.as_str());
@@ -148,7 +152,7 @@ fn mass_accel<P: Plant, C: Controller>(cl: &mut ClosedLoop<P, C>, f: f64, secs: 
 /// The mass feedback of the fxlms mode alone, steady state at `f` on `variant`.
 fn mass_feedback_alone(setup: &Setup, variant: PlantVariant, f: f64) -> f64 {
     let plant = setup.plant(variant, setup.excitation(f)).unwrap();
-    let ctrl = LinearLoop::new(setup.coeffs, &setup.fxlms_gains, 20.0).unwrap();
+    let ctrl = LinearLoop::new(setup.controllers.coeffs, &setup.controllers.fxlms_gains, 20.0).unwrap();
     let mut cl = ClosedLoop::new(SilRig::new(plant, setup.sensors).unwrap(), ctrl);
     cl.run(setup.samples(5.0), |_| {});
     mass_accel(&mut cl, f, 0.5)
@@ -157,7 +161,7 @@ fn mass_feedback_alone(setup: &Setup, variant: PlantVariant, f: f64) -> f64 {
 #[test]
 fn fxlms_converges_within_2_s_and_again_after_a_frequency_step() {
     let setup = Setup::new(&Scenario::reference()).unwrap();
-    let start = setup.fxlms.start_s as f64;
+    let start = setup.controllers.fxlms.start_s as f64;
     for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
         let mut cl = setup.closed_loop(Mode::Fxlms, variant, setup.excitation(10.0)).unwrap();
         // From the start to 1.5 s after it, then the window [start + 1.5, start + 2) s.
@@ -205,12 +209,20 @@ fn fxlms_never_trips_its_guard_at_low_frequencies() {
 #[test]
 fn fxlms_with_a_wrong_secondary_path_diverges_and_the_guard_catches_it() {
     let setup = Setup::new(&Scenario::reference()).unwrap();
-    let wrong = SecondaryPath::new(&setup.model, setup.coeffs, &setup.fxlms_gains).unwrap().scaled(-1.0);
-    let ctrl = ReferenceFxlms::with_secondary_path(&setup.fxlms, setup.coeffs, &setup.fxlms_gains, wrong).unwrap();
-    let max = setup.fxlms.max_divergences;
+    let wrong = SecondaryPath::new(&setup.controllers.model, setup.controllers.coeffs, &setup.controllers.fxlms_gains)
+        .unwrap()
+        .scaled(-1.0);
+    let ctrl = ReferenceFxlms::with_secondary_path(
+        &setup.controllers.fxlms,
+        setup.controllers.coeffs,
+        &setup.controllers.fxlms_gains,
+        wrong,
+    )
+    .unwrap();
+    let max = setup.controllers.fxlms.max_divergences;
     let plant = setup.plant(PlantVariant::Nominal, setup.excitation(10.0)).unwrap();
     let mut cl = ClosedLoop::new(SilRig::new(plant, setup.sensors).unwrap(), ctrl);
-    let lim = setup.fxlms.voltage_limit_v;
+    let lim = setup.controllers.fxlms.voltage_limit_v;
     let (mut clipped, mut peak_accel) = (0u32, 0.0f64);
     cl.run(setup.samples(8.0), |s| {
         if s.control.v_n.abs() >= lim {

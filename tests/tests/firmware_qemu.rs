@@ -18,7 +18,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use havis_core::controller::Mode;
-use havis_firmware::digest::{run_mode, run_reference, DigestLine};
+use havis_firmware::digest::{bench_label, run_mode, run_reference, DigestLine};
 use havis_firmware::timing::NoTicks;
 
 /// Wall-clock limit for the emulated run; it takes about a second here.
@@ -118,27 +118,13 @@ fn qemu_image_digest_matches_host() {
     assert!(all.lines().any(|l| l.starts_with("budget: ")), "a budget line");
 }
 
-/// The label of each mode's controller in the bench image, through an exhaustive match: a
-/// new mode without its bench label (and so without its budget) does not compile here.
-fn bench_label(mode: Mode) -> &'static str {
-    match mode {
-        Mode::Uncontrolled => "uncontrolled",
-        Mode::Linear => "linear",
-        Mode::HybridPaper => "hybrid-70x16",
-        Mode::Skyhook => "skyhook",
-        Mode::Feedforward => "feedforward",
-        Mode::Fxlms => "fxlms-64",
-        Mode::Hybrid => "hybrid",
-        Mode::HybridFixed => "hybrid-fixed",
-    }
-}
-
 /// M4F instruction budget of one control step of each mode (QEMU `-icount shift=5`, SysTick x
 /// 5/4), held by the **worst** step: a 2 kHz loop must meet its deadline every period, so a
 /// periodic spike counts as much as a slow mean.
 /// - 2 500 for the default `hybrid` (its fixed law, the estimator's filters and sums every
-///   period, one stage of a window's solve at most in any period) and for every mode that
-///   costs less (the loop alone, the linear laws, the fixed law): the M4F budget of the
+///   period, one stage of a window's solve at most in any period) and for every other mode
+///   (the loop alone, the linear laws, the fixed law, and a new mode until it says
+///   otherwise here): the M4F budget of the
 ///   default controller (issue 22). The default `hybrid` measured a worst step of about 1 600
 ///   when the budget became a maximum, so code placement alone cannot trip it, a regression of
 ///   its arithmetic or a periodic step that piles work into one period can.
@@ -151,9 +137,7 @@ fn m4f_budget(mode: Mode) -> u64 {
     match mode {
         Mode::HybridPaper => 6_000,
         Mode::Fxlms => 10_000,
-        Mode::Uncontrolled | Mode::Linear | Mode::Skyhook | Mode::Feedforward | Mode::Hybrid | Mode::HybridFixed => {
-            2_500
-        }
+        _ => 2_500,
     }
 }
 

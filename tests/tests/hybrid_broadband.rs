@@ -118,8 +118,14 @@ fn residual_loop(plant: &havis_core::params::PlantParams) -> (Loop, f64) {
     let source = build(&s, setup.node_rate_hz(), None).unwrap();
     let driven = DrivenPlant::linear(plant, fs, s.evaluate.substeps, source).unwrap();
     let rig = SilRig::new(driven, setup.evaluation_sensors()).unwrap();
-    let c = ResidualHybrid::new(&setup.residual, setup.coeffs, &setup.fxlms_gains, &s.plant.params(), &setup.model)
-        .unwrap();
+    let c = ResidualHybrid::new(
+        &setup.controllers.residual,
+        setup.controllers.coeffs,
+        &setup.controllers.fxlms_gains,
+        &s.plant.params(),
+        &setup.controllers.model,
+    )
+    .unwrap();
     (ClosedLoop::new(rig, c), fs)
 }
 

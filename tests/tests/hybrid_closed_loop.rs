@@ -25,7 +25,7 @@ fn trace(setup: &Setup, mode: Mode, f: f64, secs: f64, steps: Vec<(f64, f64)>) -
 /// over [t0, t1).
 fn linear_law_alone(setup: &Setup, f: f64, secs: f64, t0: f64, t1: f64) -> f64 {
     let plant = setup.plant(PlantVariant::Nominal, setup.excitation(f)).unwrap();
-    let ctrl = LinearLoop::new(setup.coeffs, &setup.hybrid_gains, 20.0).unwrap();
+    let ctrl = LinearLoop::new(setup.controllers.coeffs, &setup.controllers.hybrid_gains, 20.0).unwrap();
     let mut cl = ClosedLoop::new(SilRig::new(plant, setup.sensors).unwrap(), ctrl);
     let (mut s, mut n) = (0.0, 0);
     cl.run(setup.samples(secs), |x| {
@@ -105,14 +105,16 @@ fn robust_start_with_a_huge_learning_rate_and_ten_times_the_excitation() {
 fn nan_in_a_weight_mid_run_resets_counts_and_learning_resumes() {
     let setup = reference();
     let plant = setup.plant(PlantVariant::Nominal, setup.excitation(10.0)).unwrap();
-    let ctrl = ReferenceHybrid::new(&setup.hybrid, setup.coeffs, &setup.hybrid_gains).unwrap();
+    let ctrl =
+        ReferenceHybrid::new(&setup.controllers.hybrid, setup.controllers.coeffs, &setup.controllers.hybrid_gains)
+            .unwrap();
     let mut cl = ClosedLoop::new(SilRig::new(plant, setup.sensors).unwrap(), ctrl);
     cl.run(setup.samples(2.0), |_| {});
     assert_eq!(cl.controller.faults(), 0);
     cl.controller.network_mut().weights_mut().w2[3] = f32::NAN;
     let mut vn_hold = 0.0f64;
     let mut all_finite = true;
-    let hold = setup.hybrid.hold_off_s as f64;
+    let hold = setup.controllers.hybrid.hold_off_s as f64;
     cl.run(setup.samples(hold), |s| {
         all_finite &= s.control.v.is_finite() && s.control.v_n.is_finite();
         vn_hold = vn_hold.max((s.control.v_n as f64).abs());

@@ -61,8 +61,10 @@ fn linear_and_uncontrolled_sweeps_match_the_digital_loop() {
     let r = sweep(&s);
     for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
         let p = s.plant.params_for(variant);
-        for (mode, gains, tol) in [(Mode::Uncontrolled, Gains::ZERO, 0.005), (Mode::Linear, setup.linear_gains, 0.01)] {
-            let d = DigitalLoop::new(&LoopPlant::OneDof(p), &setup.coeffs, &gains).unwrap();
+        for (mode, gains, tol) in
+            [(Mode::Uncontrolled, Gains::ZERO, 0.005), (Mode::Linear, setup.controllers.linear_gains, 0.01)]
+        {
+            let d = DigitalLoop::new(&LoopPlant::OneDof(p), &setup.controllers.coeffs, &gains).unwrap();
             assert!(d.stability().stable);
             let c = r.curve(mode.as_str(), variant.as_str()).unwrap();
             let mut worst = (0.0f64, 0.0);

@@ -5,20 +5,11 @@
 //! runner feeds it (`havis-firmware`'s `digest::run`: every commanded voltage's `f32` bits),
 //! then each controller's learned state through [`DigestState`]: the hybrid's network
 //! weights in `Mlp::weights_flat` order, the FIR's weights newest tap first, nothing for a
-//! fixed law. Beside the controllers and the reference scenario (`reference.rs`), so that a
-//! new controller's digest hook sits in the core with its [`ModeController`] arm.
+//! fixed law. Each controller's hook is implemented beside the controller (its module in
+//! `controller/`), and `AnyController` (`controller::registry`) dispatches it.
 //! Printed as `digest: <16 lower-case hex digits>` ([`DigestLine`]).
 
 use core::fmt;
-
-use crate::controller::feedforward::Feedforward;
-use crate::controller::fxlms::FxlmsController;
-use crate::controller::hybrid::HybridController;
-use crate::controller::linear::LinearLoop;
-use crate::controller::residual::ResidualHybrid;
-use crate::controller::skyhook::Skyhook;
-use crate::controller::Uncontrolled;
-use crate::reference::ModeController;
 
 /// FNV-1a 64 offset basis.
 pub const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
@@ -74,73 +65,6 @@ pub struct DigestLine(pub u64);
 impl fmt::Display for DigestLine {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "digest: {:016x}", self.0)
-    }
-}
-
-impl DigestState for ModeController {
-    fn digest_state(&self, h: &mut Fnv1a64) {
-        match self {
-            ModeController::Uncontrolled(c) => c.digest_state(h),
-            ModeController::Linear(c) => c.digest_state(h),
-            ModeController::Skyhook(c) => c.digest_state(h),
-            ModeController::Feedforward(c) => c.digest_state(h),
-            ModeController::Fxlms(c) => c.digest_state(h),
-            ModeController::HybridPaper(c) => c.digest_state(h),
-            ModeController::Hybrid(c) => c.digest_state(h),
-        }
-    }
-}
-
-/// The linear controller has no learned state: it adds nothing after the commands.
-impl DigestState for LinearLoop {
-    fn digest_state(&self, _h: &mut Fnv1a64) {}
-}
-
-/// No controller, no state.
-impl DigestState for Uncontrolled {
-    fn digest_state(&self, _h: &mut Fnv1a64) {}
-}
-
-/// A fixed gain set: no learned state.
-impl DigestState for Skyhook {
-    fn digest_state(&self, _h: &mut Fnv1a64) {}
-}
-
-/// A fixed gain set: no learned state.
-impl DigestState for Feedforward {
-    fn digest_state(&self, _h: &mut Fnv1a64) {}
-}
-
-/// The FIR's weights, newest tap first.
-impl<const MAX_TAPS: usize> DigestState for FxlmsController<MAX_TAPS> {
-    fn digest_state(&self, h: &mut Fnv1a64) {
-        for &w in self.weights() {
-            h.write_f32(w);
-        }
-    }
-}
-
-/// The default hybrid's learned state: the filtered-x learner's four weights and the base
-/// gains the law runs with (the indirect adaptation's estimate).
-impl DigestState for ResidualHybrid {
-    fn digest_state(&self, h: &mut Fnv1a64) {
-        for &w in self.weights() {
-            h.write_f32(w);
-        }
-        for g in self.base_gains() {
-            h.write_f32(g);
-        }
-    }
-}
-
-/// The hybrid controller's learned state: every network weight, `weights_flat` order.
-impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> DigestState
-    for HybridController<TAPS, INPUTS, HIDDEN>
-{
-    fn digest_state(&self, h: &mut Fnv1a64) {
-        for w in self.network().weights_flat() {
-            h.write_f32(w);
-        }
     }
 }
 

@@ -61,7 +61,6 @@ use crate::config::{
 use crate::lockin::window_len;
 use crate::output::OutputError;
 use crate::setup::{AnyLoop, Setup};
-use crate::sweep::mode_gains;
 use crate::Error;
 
 /// Number of uncertain parameters.
@@ -316,7 +315,9 @@ pub fn run_mode_until(setup: &Setup, draw: &Draw, mode: Mode, cancel: &AtomicBoo
         Ok(d) => d,
         Err(e) => return Ok(Some(refused(run, crate::error::chain(&e)))),
     };
-    match DigitalLoop::new(&loop_plant(scn, p), &design.coeffs, &mode_gains(&design, mode)).and_then(|l| l.verdict()) {
+    match DigitalLoop::new(&loop_plant(scn, p), &design.controllers.coeffs, &design.controllers.fixed_law(mode))
+        .and_then(|l| l.verdict())
+    {
         Ok(st) => {
             run.spectral_radius = 1.0 + st.margin;
             if !st.stable {
@@ -1381,7 +1382,10 @@ noise_rms_mps2 = { dist = "uniform", low = 0.0, high = 0.0 }
         for r in &out.runs {
             let (p, _) = r.draw.apply(&scn);
             let st =
-                DigitalLoop::new(&LoopPlant::OneDof(p), &setup.coeffs, &setup.linear_gains).unwrap().verdict().unwrap();
+                DigitalLoop::new(&LoopPlant::OneDof(p), &setup.controllers.coeffs, &setup.controllers.linear_gains)
+                    .unwrap()
+                    .verdict()
+                    .unwrap();
             assert_eq!(st.stable, r.modes[lin].status == Status::Ok, "plant {}: {:?}", r.index, r.modes[lin]);
             if !st.stable {
                 unstable.push(r.index);

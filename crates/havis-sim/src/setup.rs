@@ -5,21 +5,16 @@
 //! the sensors, the conditioning coefficients, the linear gains (tuned at the target
 //! frequency on the controller's nominal model, or as given), the hybrid's linear law and its
 //! network configuration, and the baselines' gains and configuration (skyhook, model-based
-//! feedforward, filtered-x LMS). [`Setup::plant`] and [`Setup::controller`] then build a fresh plant
-//! and controller for any (mode, plant variant, excitation); sweeps, traces, the CLI and the
-//! Python bindings all go through here.
+//! feedforward, filtered-x LMS), into the core's [`ControllerDesign`] (the registry the
+//! digest scenario builds its controllers from too). [`Setup::plant`] and
+//! [`Setup::controller`] then build a fresh plant and controller for any (mode, plant
+//! variant, excitation); sweeps, traces, the CLI and the Python bindings all go through here.
 
 use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
 use havis_core::base_motion::AccelSource;
-use havis_core::conditioning::ConditionerCoeffs;
-use havis_core::controller::feedforward::{Feedforward, ModelFeedforward};
-use havis_core::controller::fxlms::{FxlmsConfig, ReferenceFxlms};
-use havis_core::controller::gains::Gains;
-use havis_core::controller::hybrid::{HybridConfig, ReferenceHybrid};
-use havis_core::controller::linear::LinearLoop;
-use havis_core::controller::residual::{Adaptation, ResidualConfig, ResidualHybrid};
-use havis_core::controller::skyhook::{Skyhook, SkyhookConfig};
-use havis_core::controller::{ControlOutput, Controller, Uncontrolled};
+use havis_core::controller::feedforward::ModelFeedforward;
+pub use havis_core::controller::registry::AnyController;
+use havis_core::controller::registry::ControllerDesign;
 use havis_core::excitation::{Excitation, START_PHASE_RAD};
 use havis_core::plant::driven::DrivenPlant;
 use havis_core::plant::{linear::LinearPlant, nonlinear::NonlinearPlant, rig::RigPlant, AnyPlant};
@@ -41,58 +36,6 @@ fn loop_plant(scenario: &Scenario, p: havis_core::params::PlantParams) -> LoopPl
     }
 }
 
-/// A controller of any mode, chosen at run time.
-#[derive(Clone, Debug)]
-pub enum AnyController {
-    /// 0 V.
-    Uncontrolled(Uncontrolled),
-    /// Conditioning + eq. (23).
-    Linear(LinearLoop),
-    /// Mass absolute-velocity feedback.
-    Skyhook(Skyhook),
-    /// Mass feedback + the model's base feedforward.
-    Feedforward(Feedforward),
-    /// Mass feedback + filtered-x LMS FIR (boxed: about 2 kB of delay lines and weights).
-    Fxlms(Box<ReferenceFxlms>),
-    /// The paper's linear + network (boxed: the reference network is about 5 kB).
-    HybridPaper(Box<ReferenceHybrid>),
-    /// Model feedforward + adaptive residual (boxed: the path replica and two chains).
-    Hybrid(Box<ResidualHybrid>),
-}
-
-impl Controller for AnyController {
-    fn compute(&mut self, a0: f32, a1: f32) -> ControlOutput {
-        match self {
-            AnyController::Uncontrolled(c) => c.compute(a0, a1),
-            AnyController::Linear(c) => c.compute(a0, a1),
-            AnyController::Skyhook(c) => c.compute(a0, a1),
-            AnyController::Feedforward(c) => c.compute(a0, a1),
-            AnyController::Fxlms(c) => c.compute(a0, a1),
-            AnyController::HybridPaper(c) => c.compute(a0, a1),
-            AnyController::Hybrid(c) => c.compute(a0, a1),
-        }
-    }
-    fn learn(&mut self) {
-        match self {
-            AnyController::Fxlms(c) => c.learn(),
-            AnyController::HybridPaper(c) => c.learn(),
-            AnyController::Hybrid(c) => c.learn(),
-            _ => {}
-        }
-    }
-    fn reset(&mut self) {
-        match self {
-            AnyController::Uncontrolled(c) => c.reset(),
-            AnyController::Linear(c) => c.reset(),
-            AnyController::Skyhook(c) => c.reset(),
-            AnyController::Feedforward(c) => c.reset(),
-            AnyController::Fxlms(c) => c.reset(),
-            AnyController::HybridPaper(c) => c.reset(),
-            AnyController::Hybrid(c) => c.reset(),
-        }
-    }
-}
-
 /// A closed loop of any plant and any controller.
 pub type AnyLoop = ClosedLoop<AnyPlant, AnyController>;
 
@@ -105,31 +48,11 @@ pub struct Setup {
     pub fs_hz: f64,
     /// Sensors and converters.
     pub sensors: SensorConfig,
-    /// Conditioning filter coefficients.
-    pub coeffs: ConditionerCoeffs,
-    /// Gains of the linear mode.
-    pub linear_gains: Gains,
-    /// Gains of the paper's hybrid's linear law (`hybrid-paper`).
-    pub hybrid_gains: Gains,
+    /// Every mode's resolved configuration and the controllers' model (the core's registry:
+    /// [`ControllerDesign::build`] gives any mode's controller).
+    pub controllers: ControllerDesign,
     /// The tuning, when the gains were tuned.
     pub tuned: Option<TunedGains>,
-    /// Network configuration of the paper's hybrid (`[controller.network]`).
-    pub hybrid: HybridConfig,
-    /// The default hybrid's adaptive residual (`[controller.residual]`); its fixed law is the
-    /// feedforward mode's.
-    pub residual: ResidualConfig,
-    /// The skyhook's gains (`[controller.skyhook]`).
-    pub skyhook: SkyhookConfig,
-    /// Gains of the feedforward mode: the linear gains' mass terms with the base gains of
-    /// [`ModelFeedforward`] on the nominal model.
-    pub feedforward_gains: Gains,
-    /// The mass feedback of the fxlms mode: the linear gains' mass terms.
-    pub fxlms_gains: Gains,
-    /// The fxlms mode's adaptive FIR (`[controller.fxlms]`).
-    pub fxlms: FxlmsConfig,
-    /// The controllers' plant model (nominal, of the configured kind): the fxlms mode's
-    /// secondary path is computed on it.
-    pub model: LoopPlant,
     /// What the controllers are designed on when `[design] model` is not `"nominal"`.
     design: DesignSetups,
 }
@@ -170,21 +93,25 @@ impl Setup {
             ModelFeedforward::for_plant(&nominal).map_err(Error::param("plant."))?.with_mass_feedback(&mass);
         let fxlms = scenario.controller.fxlms.config(nominal.voltage_limit_v);
         let residual = scenario.controller.residual.config(nominal.voltage_limit_v);
-        Ok(Self {
-            scenario: scenario.clone(),
-            fs_hz: fs,
-            sensors: scenario.sensors.config(scenario.seed),
+        let controllers = ControllerDesign {
             coeffs,
+            plant: nominal,
+            model: loop_plant(scenario, nominal),
             hybrid_gains: net.linear_law.apply(&linear_gains),
             linear_gains,
-            tuned,
             hybrid,
+            residual,
             skyhook: scenario.controller.skyhook.config(),
             feedforward_gains,
             fxlms_gains: mass,
             fxlms,
-            residual,
-            model: loop_plant(scenario, nominal),
+        };
+        Ok(Self {
+            scenario: scenario.clone(),
+            fs_hz: fs,
+            sensors: scenario.sensors.config(scenario.seed),
+            controllers,
+            tuned,
             design: match &scenario.design.model {
                 DesignModel::Nominal => DesignSetups::Nominal,
                 DesignModel::Truth => {
@@ -269,44 +196,10 @@ impl Setup {
         Ok(plant)
     }
 
-    /// A fresh controller for a mode.
+    /// A fresh controller for a mode ([`ControllerDesign::build`]; an error names the
+    /// mode's section, [`ControllerDesign::section`]).
     pub fn controller(&self, mode: Mode) -> Result<AnyController, Error> {
-        let limit = self.scenario.plant.params().voltage_limit_v;
-        Ok(match mode {
-            Mode::Uncontrolled => AnyController::Uncontrolled(Uncontrolled),
-            Mode::Linear => AnyController::Linear(
-                LinearLoop::new(self.coeffs, &self.linear_gains, limit).map_err(Error::param("controller.gains."))?,
-            ),
-            Mode::Skyhook => AnyController::Skyhook(
-                Skyhook::new(&self.skyhook, self.coeffs, limit).map_err(Error::param("controller.skyhook."))?,
-            ),
-            Mode::Feedforward => AnyController::Feedforward(
-                Feedforward::new(&self.scenario.plant.params(), &self.feedforward_gains, self.coeffs, limit)
-                    .map_err(Error::param("controller.gains."))?,
-            ),
-            Mode::Fxlms => AnyController::Fxlms(Box::new(
-                ReferenceFxlms::new(&self.fxlms, self.coeffs, &self.fxlms_gains, &self.model)
-                    .map_err(Error::param("controller.fxlms."))?,
-            )),
-            Mode::HybridPaper => AnyController::HybridPaper(Box::new(
-                ReferenceHybrid::new(&self.hybrid, self.coeffs, &self.hybrid_gains)
-                    .map_err(Error::param("controller.network."))?,
-            )),
-            Mode::Hybrid | Mode::HybridFixed => AnyController::Hybrid(Box::new(
-                ResidualHybrid::new(
-                    &if mode == Mode::HybridFixed {
-                        ResidualConfig { adaptation: Adaptation::Off, ..self.residual }
-                    } else {
-                        self.residual
-                    },
-                    self.coeffs,
-                    &self.fxlms_gains,
-                    &self.scenario.plant.params(),
-                    &self.model,
-                )
-                .map_err(Error::param("controller.residual."))?,
-            )),
-        })
+        self.controllers.build(mode).map_err(Error::param(ControllerDesign::section(mode)))
     }
 
     /// A fresh closed loop.
@@ -368,24 +261,18 @@ impl Setup {
     }
 
     /// A line for every (controller, plant variant) whose linear loop is unstable at the
-    /// sample instants ([`DigitalLoop::stability`]; the linear gains, the skyhook's and the
-    /// feedforward's gains (also the default hybrid's fixed law, whose compensations do not
-    /// move a pole), and the mass feedback of fxlms and of the paper's hybrid's linear law, on
-    /// the configured plant model). Empty when every loop is stable. A sweep of
-    /// an unstable loop still runs (it saturates), but its |T| is not a steady state.
+    /// sample instants ([`DigitalLoop::stability`] of every mode's
+    /// [`ControllerDesign::fixed_law`] that has a [`ControllerDesign::fixed_law_name`], in
+    /// the order of `Mode::ALL`, on the configured plant model). Empty when every loop is
+    /// stable. A sweep of an unstable loop still runs (it saturates), but its |T| is not a
+    /// steady state.
     pub fn instability_warnings(&self) -> Vec<String> {
         let mut out = Vec::new();
         for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
             let model = loop_plant(&self.scenario, self.scenario.plant.params_for(variant));
-            let skyhook = self.skyhook.gains();
-            for (name, g) in [
-                ("linear", &self.linear_gains),
-                ("skyhook", &skyhook),
-                ("feedforward", &self.feedforward_gains),
-                ("fxlms's mass feedback", &self.fxlms_gains),
-                ("hybrid-paper's linear law", &self.hybrid_gains),
-            ] {
-                match DigitalLoop::new(&model, &self.coeffs, g) {
+            for mode in Mode::ALL {
+                let Some(name) = ControllerDesign::fixed_law_name(mode) else { continue };
+                match DigitalLoop::new(&model, &self.controllers.coeffs, &self.controllers.fixed_law(mode)) {
                     Ok(l) => {
                         let st = l.stability();
                         if !st.stable {

@@ -44,7 +44,6 @@ use havis_core::analysis::abs;
 use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
 use havis_core::analysis::lockin::LockIn;
 use havis_core::analysis::Stability;
-use havis_core::controller::gains::Gains;
 use havis_core::plant::Plant;
 use havis_core::sim::Sample;
 use rayon::prelude::*;
@@ -132,24 +131,8 @@ impl Collector {
     }
 }
 
-/// The linear law a mode runs: none for `uncontrolled`, the linear gains, the skyhook's
-/// `Kv`/`Ka`, the feedforward's gains (mass feedback + the model's base gains), the mass
-/// feedback beside the fxlms FIR, the paper's hybrid's linear law, or the default hybrid's
-/// (the feedforward's gains). For the adaptive modes this is
-/// the loop without its adaptive part (the FIR and the network start at zero output).
-pub fn mode_gains(setup: &Setup, mode: Mode) -> Gains {
-    match mode {
-        Mode::Uncontrolled => Gains::ZERO,
-        Mode::Linear => setup.linear_gains,
-        Mode::Skyhook => setup.skyhook.gains(),
-        Mode::Feedforward => setup.feedforward_gains,
-        Mode::Fxlms => setup.fxlms_gains,
-        Mode::HybridPaper => setup.hybrid_gains,
-        Mode::Hybrid | Mode::HybridFixed => setup.feedforward_gains,
-    }
-}
-
-/// The digital-loop verdict of a run: [`mode_gains`] on the plant variant, the rig when the
+/// The digital-loop verdict of a run: the mode's fixed law
+/// ([`ControllerDesign::fixed_law`](havis_core::controller::registry::ControllerDesign::fixed_law)) on the plant variant, the rig when the
 /// scenario simulates the rig and the 1-DOF model otherwise (the rule of
 /// `Setup::instability_warnings`), through the conditioning the controller runs with.
 /// The gains are those of the controller that runs there: designed on the `[design]` model
@@ -162,8 +145,8 @@ pub fn run_verdict(setup: &Setup, mode: Mode, variant: PlantVariant) -> Result<S
     };
     let design = setup.design_for(&p)?;
     let what = || format!("stability of the {} loop on the {} plant", mode.as_str(), variant.as_str());
-    let l =
-        DigitalLoop::new(&plant, &design.coeffs, &mode_gains(&design, mode)).map_err(|e| Error::analysis(what())(e))?;
+    let l = DigitalLoop::new(&plant, &design.controllers.coeffs, &design.controllers.fixed_law(mode))
+        .map_err(|e| Error::analysis(what())(e))?;
     l.verdict().map_err(|e| Error::analysis(what())(e))
 }
 

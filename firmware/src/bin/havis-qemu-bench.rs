@@ -2,19 +2,21 @@
 //!
 //! # Design
 //! Runs the digest scenario's rig and loop ([`havis_firmware::digest::run_scenario`], the
-//! code path of the digest image) once per controller with one SysTick:
-//! - `uncontrolled`: the sampling loop with a 0 V controller (what every step costs anyway);
-//! - `linear`: the linear loop alone (`LinearLoop`, conditioning + eq. 23);
-//! - `hybrid-70x16`: the reference hybrid `<10, 70, 16>` (its digest equals the digest
-//!   image's); phase `0-1 s` is its linear-only part, `1-3 s` forward + backward;
-//! - `hybrid-140x32`: `HybridController<20, 140, 32>`;
-//! - `skyhook`, `feedforward`: their gain sets in the linear loop (the cost of `linear`);
-//! - `fxlms-64`: the reference filtered-x LMS (`FxlmsController<128>`, 64 taps; phase
-//!   `0-1 s` is its mass feedback with the reference and the secondary-path replica running,
-//!   `1-3 s` adds the FIR and its update);
-//! - `hybrid`, `hybrid-fixed`: the default hybrid (`ResidualHybrid`: its estimator's filters
-//!   run from the start, its sums and solves once the adaptation starts, one stage of a
-//!   window's solve in each of the four steps after the window) and its fixed law alone.
+//! code path of the digest image) once per controller with one SysTick: every mode of
+//! `Mode::ALL` in its order, each built by the core's registry (`ControllerDesign::reference`)
+//! and handed over as its concrete type (`ControllerDesign::visit`), labelled with its name
+//! (`hybrid-paper` as `hybrid-70x16`, `fxlms` as `fxlms-64`), then `hybrid-140x32`
+//! (`HybridController<20, 140, 32>`). So `uncontrolled` is the sampling loop with a 0 V
+//! controller (what every step costs anyway); `linear`, `skyhook`, `feedforward` their gain
+//! sets in the linear loop; `hybrid-70x16` the reference hybrid `<10, 70, 16>` (its digest
+//! equals the digest image's; phase `0-1 s` is its linear-only part, `1-3 s` forward +
+//! backward); `fxlms-64` the reference filtered-x LMS (`FxlmsController<128>`, 64 taps; phase
+//! `0-1 s` is its mass feedback with the reference and the secondary-path replica running,
+//! `1-3 s` adds the FIR and its update); `hybrid`, `hybrid-fixed` the default hybrid
+//! (`ResidualHybrid`: its estimator's filters run from the start, its sums and solves once the
+//! adaptation starts, one stage of a window's solve in each of the four steps after the
+//! window) and its fixed law alone. A new mode is benched (and its digest checked) without an
+//! edit here.
 //!
 //! Then a breakdown of the reference network alone (`Mlp<70, 16>`, seeded, the hybrid's
 //! default update blocks, inputs uniform in `[-1, 1)`, 64 forward/update pairs after 64 warm-up
@@ -29,8 +31,7 @@
 //! them into a Cortex-M4 cycle estimate.
 //!
 //! Every line is prefixed with the controller's name (format of
-//! `havis_firmware::mps2::report`); the `<name> digest:` lines of `uncontrolled`, `linear`, `hybrid-70x16`,
-//! `skyhook`, `feedforward` and `fxlms-64` are the digests of
+//! `havis_firmware::mps2::report`); the `<name> digest:` lines of the modes are the digests of
 //! [`havis_firmware::digest::run_mode`] for their modes, which `tests/tests/firmware_qemu.rs`
 //! checks against the host (the phase labels of the report read "linear only" and "hybrid"
 //! for every controller: for `fxlms-64` they are its mass feedback alone and with the FIR).
@@ -51,13 +52,13 @@ fn main() {}
 mod image {
     use cortex_m_rt::{entry, exception, ExceptionFrame};
     use havis_core::controller::hybrid::HybridController;
+    use havis_core::controller::registry::{AnyController, ControllerDesign, WithController};
+    use havis_core::controller::{Controller, Mode};
+    use havis_core::digest::DigestState;
     use havis_core::nn::{symmetric_f32, Mlp, MlpLimits};
-    use havis_core::reference::{
-        feedforward_controller, fxlms_controller, hybrid_controller, linear_controller, residual_controller,
-        residual_controller_with, skyhook_controller,
-    };
+    use havis_core::reference::hybrid_controller;
     use havis_core::rng::SplitMix64;
-    use havis_firmware::digest::{run_scenario, DigestRun};
+    use havis_firmware::digest::{bench_label, run_scenario, DigestRun};
     use havis_firmware::mps2::{report, SysTickCounter};
     use havis_firmware::sampling::LoopConfig;
     use havis_firmware::timing::MPS2_SYSTICK_HZ;
@@ -440,6 +441,21 @@ mod image {
         r0 == 0 && buf[..n].windows(5).any(|w| w == b"trace")
     }
 
+    /// Run one mode's concrete controller in the digest scenario and report it; healthy?
+    struct Bench<'a> {
+        systick: &'a mut SysTickCounter,
+        label: &'static str,
+    }
+
+    impl WithController for Bench<'_> {
+        type Output = bool;
+        fn with<C: Controller + DigestState + Clone + Into<AnyController>>(self, c: C) -> bool {
+            let r = run_scenario(c, &mut *self.systick, DEADLINE_TICKS);
+            report(self.label, &r);
+            healthy(&r)
+        }
+    }
+
     #[entry]
     fn main() -> ! {
         let Some(cp) = cortex_m::Peripherals::take() else { semihosting::exit(101) };
@@ -453,23 +469,15 @@ mod image {
         let mut ok = true;
 
         hprintln!("bench: instructions per control step (QEMU -icount shift=5, SysTick x 5/4), not cycles");
-        // The sampling loop itself (ADC codes, scaling, saturation, DAC code) with 0 V.
-        let r = run_scenario(havis_core::controller::Uncontrolled, &mut systick, DEADLINE_TICKS);
-        report("uncontrolled", &r);
-        ok &= healthy(&r);
-        match linear_controller(fs) {
-            Ok(c) => {
-                let r = run_scenario(c, &mut systick, DEADLINE_TICKS);
-                report("linear", &r);
-                ok &= healthy(&r);
-            }
-            Err(_) => ok = false,
-        }
-        match hybrid_controller::<10, 70, 16>(fs) {
-            Ok(c) => {
-                let r = run_scenario(c, &mut systick, DEADLINE_TICKS);
-                report("hybrid-70x16", &r);
-                ok &= healthy(&r);
+        // Every mode of the registry, each as its concrete type (`ControllerDesign::visit`: no
+        // `AnyController` match in the step, which costs about 40 instructions); `uncontrolled`
+        // is the sampling loop itself (ADC codes, scaling, saturation, DAC code) with 0 V.
+        match ControllerDesign::reference(fs) {
+            Ok(design) => {
+                for mode in Mode::ALL {
+                    let bench = Bench { systick: &mut systick, label: bench_label(mode) };
+                    ok &= design.visit(mode, bench).unwrap_or(false);
+                }
             }
             Err(_) => ok = false,
         }
@@ -482,19 +490,6 @@ mod image {
             }
             Err(_) => ok = false,
         }
-        // The concrete types, as for linear and hybrid above (not the ModeController the
-        // digest image dispatches through: its match costs about 40 instructions a step).
-        let r = skyhook_controller(fs).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
-        ok &= r.as_ref().map(|r| report("skyhook", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
-        let r = feedforward_controller(fs).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
-        ok &= r.as_ref().map(|r| report("feedforward", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
-        let r = fxlms_controller::<128>(fs).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
-        ok &= r.as_ref().map(|r| report("fxlms-64", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
-        let r = residual_controller(fs).map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
-        ok &= r.as_ref().map(|r| report("hybrid", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
-        let r = residual_controller_with(fs, havis_core::controller::residual::Adaptation::Off)
-            .map(|c| run_scenario(c, &mut systick, DEADLINE_TICKS));
-        ok &= r.as_ref().map(|r| report("hybrid-fixed", r)).is_ok() && r.is_ok_and(|r| healthy(&r));
         parts(&mut systick);
         ok &= tanh_kernel_matches();
         ok &= quantise_kernels_match();

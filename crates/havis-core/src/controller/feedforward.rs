@@ -90,6 +90,11 @@ impl Controller for Feedforward {
     }
 }
 
+/// A fixed gain set: no learned state.
+impl crate::digest::DigestState for Feedforward {
+    fn digest_state(&self, _h: &mut crate::digest::Fnv1a64) {}
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

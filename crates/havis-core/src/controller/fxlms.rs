@@ -474,6 +474,15 @@ impl<const MAX_TAPS: usize> Controller for FxlmsController<MAX_TAPS> {
     }
 }
 
+/// The FIR's weights, newest tap first.
+impl<const MAX_TAPS: usize> crate::digest::DigestState for FxlmsController<MAX_TAPS> {
+    fn digest_state(&self, h: &mut crate::digest::Fnv1a64) {
+        for &w in self.weights() {
+            h.write_f32(w);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     extern crate std;

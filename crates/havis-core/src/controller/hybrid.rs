@@ -431,6 +431,17 @@ impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> Controller
     }
 }
 
+/// The hybrid controller's learned state: every network weight, `weights_flat` order.
+impl<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize> crate::digest::DigestState
+    for HybridController<TAPS, INPUTS, HIDDEN>
+{
+    fn digest_state(&self, h: &mut crate::digest::Fnv1a64) {
+        for w in self.network().weights_flat() {
+            h.write_f32(w);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     extern crate std;

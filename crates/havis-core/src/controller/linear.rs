@@ -102,6 +102,11 @@ impl Controller for LinearLoop {
     }
 }
 
+/// The linear controller has no learned state: it adds nothing after the commands.
+impl crate::digest::DigestState for LinearLoop {
+    fn digest_state(&self, _h: &mut crate::digest::Fnv1a64) {}
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

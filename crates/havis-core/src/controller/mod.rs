@@ -21,6 +21,7 @@ pub mod fxlms;
 pub mod gains;
 pub mod hybrid;
 pub mod linear;
+pub mod registry;
 pub mod residual;
 pub mod secondary_path;
 pub mod skyhook;
@@ -149,6 +150,11 @@ impl core::fmt::Display for Mode {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.write_str(self.as_str())
     }
+}
+
+/// No controller, no state.
+impl crate::digest::DigestState for Uncontrolled {
+    fn digest_state(&self, _h: &mut crate::digest::Fnv1a64) {}
 }
 
 #[cfg(test)]

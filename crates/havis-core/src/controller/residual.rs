@@ -658,6 +658,19 @@ impl Controller for ResidualHybrid {
     }
 }
 
+/// The default hybrid's learned state: the filtered-x learner's four weights and the base
+/// gains the law runs with (the indirect adaptation's estimate).
+impl crate::digest::DigestState for ResidualHybrid {
+    fn digest_state(&self, h: &mut crate::digest::Fnv1a64) {
+        for &w in self.weights() {
+            h.write_f32(w);
+        }
+        for g in self.base_gains() {
+            h.write_f32(g);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     extern crate std;

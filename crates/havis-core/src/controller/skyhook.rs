@@ -71,6 +71,11 @@ impl Controller for Skyhook {
     }
 }
 
+/// A fixed gain set: no learned state.
+impl crate::digest::DigestState for Skyhook {
+    fn digest_state(&self, _h: &mut crate::digest::Fnv1a64) {}
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
