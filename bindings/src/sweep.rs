@@ -30,8 +30,7 @@ use crate::args;
 ///   config: None (the reference scenario), a TOML file path, or TOML text.
 ///   form: override sweep.form: "continuous" (one run per mode and plant, the network
 ///     learning on from step to step; the paper's experiment) or "independent".
-///   modes: override sweep.modes, a list of mode names ("uncontrolled", "linear",
-///     "skyhook", "feedforward", "fxlms", "hybrid-paper", "hybrid", "hybrid-fixed").
+///   modes: override sweep.modes, a list of mode names (of havis.MODES).
 ///   plants: override sweep.plants, a list of "nominal", "drifted".
 ///
 /// Returns a dict: "freq_hz" (array, Hz), "curves" (dict "<mode>_<plant>" -> |X1/X0|

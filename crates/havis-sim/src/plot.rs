@@ -60,21 +60,30 @@ pub(crate) fn err<E: fmt::Debug>(path: &Path) -> impl Fn(E) -> PlotError + '_ {
     move |e| PlotError { path: path.display().to_string(), message: format!("{e:?}") }
 }
 
-/// One colour per controller mode (by its place in `Mode::ALL`; the palette is the
-/// "tab10" one, grey for the passive isolator, red for the hybrid).
+/// The mode palette, by place in `Mode::ALL`: the "tab10" colours, grey for the passive
+/// isolator, red for the default hybrid; a new mode takes the next one (a test holds the
+/// palette at least as long as `Mode::ALL`).
+const PALETTE: [RGBColor; 10] = [
+    RGBColor(60, 60, 60),
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(214, 39, 40),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+    RGBColor(127, 127, 127),
+];
+
+/// What a name that is no mode is drawn in (tab10's pink, in no place of [`PALETTE`]).
+const NOT_A_MODE: RGBColor = RGBColor(227, 119, 194);
+
+/// One colour per controller mode, by its place in `Mode::ALL` ([`PALETTE`]);
+/// [`NOT_A_MODE`] for a name that is no mode.
 fn mode_colour(mode: &str) -> RGBColor {
     use havis_core::controller::Mode;
-    match Mode::from_name(mode) {
-        Some(Mode::Uncontrolled) => RGBColor(60, 60, 60),
-        Some(Mode::Linear) => RGBColor(31, 119, 180),
-        Some(Mode::Skyhook) => RGBColor(255, 127, 14),
-        Some(Mode::Feedforward) => RGBColor(44, 160, 44),
-        Some(Mode::Fxlms) => RGBColor(148, 103, 189),
-        Some(Mode::HybridPaper) => RGBColor(140, 86, 75),
-        Some(Mode::Hybrid) => RGBColor(214, 39, 40),
-        Some(Mode::HybridFixed) => RGBColor(188, 189, 34),
-        None => RGBColor(227, 119, 194),
-    }
+    Mode::ALL.iter().position(|m| m.as_str() == mode).and_then(|i| PALETTE.get(i).copied()).unwrap_or(NOT_A_MODE)
 }
 
 /// Legend sample width, px: plotters puts the label text ~20 px after the sample's origin.
@@ -871,6 +880,22 @@ mod tests {
         let d = std::env::temp_dir().join(format!("havis-sim-plot-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         d.join(name)
+    }
+
+    #[test]
+    fn every_mode_has_its_own_colour() {
+        // A mode beyond the palette would be drawn as a name that is no mode.
+        use havis_core::controller::Mode;
+        assert!(Mode::ALL.len() <= PALETTE.len(), "PALETTE needs a colour for every mode of Mode::ALL");
+        let colours: Vec<RGBColor> = Mode::ALL.iter().map(|m| mode_colour(m.as_str())).collect();
+        for (i, c) in colours.iter().enumerate() {
+            assert_ne!(*c, NOT_A_MODE, "{}", Mode::ALL[i]);
+            assert!(!colours[..i].contains(c), "{}: colour shared with an earlier mode", Mode::ALL[i]);
+        }
+        // The colours of the figures before the palette was indexed by place.
+        assert_eq!(mode_colour("hybrid"), RGBColor(214, 39, 40));
+        assert_eq!(mode_colour("hybrid-fixed"), RGBColor(188, 189, 34));
+        assert_eq!(mode_colour("oracle"), NOT_A_MODE);
     }
 
     /// |T| of a 1-DOF isolator with natural frequency fn and damping ratio z.
