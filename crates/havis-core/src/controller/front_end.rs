@@ -16,15 +16,87 @@
 //! found here [`FrontEnd::step`] returns `None` and the controller outputs
 //! [`FrontEnd::zero_output`] after restarting its own adaptive state.
 //!
+//! Written once here too: the validation of the timing and limit every adaptive
+//! configuration has ([`AdaptiveTiming::validate`]: start, hold-off, voltage limit) and the
+//! output guard of the filtered-x paths ([`guard_output`]: non-finite output, clamp,
+//! divergence).
+//!
 //! Used by the paper's hybrid ([`crate::controller::hybrid`]), the default hybrid
 //! ([`crate::controller::residual`]) and filtered-x LMS ([`crate::controller::fxlms`]); the
 //! order of operations is part of the host == MCU bit-identity of each.
 
 use crate::conditioning::{Conditioner, ConditionerCoeffs, SIGNALS};
 use crate::controller::gains::Gains;
-use crate::controller::linear::LinearController;
+use crate::controller::linear::{saturate, LinearController};
 use crate::controller::ControlOutput;
-use crate::params::ParamError;
+use crate::params::{in_range, ParamError};
+
+/// The timing and limit every adaptive controller validates alike: the adaptive part's start
+/// (named `start_field` in errors), the hold-off after a fault and the coil voltage limit.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct AdaptiveTiming {
+    /// The start, samples from construction or reset.
+    pub start_samples: u32,
+    /// The hold-off after a fault, samples.
+    pub hold_off_samples: u32,
+}
+
+impl AdaptiveTiming {
+    /// Check `start_s` in [0, 3600] s, `hold_off_s` in [0, 60] s and `voltage_limit_v` in
+    /// (0, 1000] V, in that order (the first bad one is named), and convert the times to
+    /// samples at `fs_hz` (validated by the caller, <= 1 MHz): <= 3600 s * 1e6 Hz = 3.6e9 <
+    /// u32::MAX = 4.29e9, so the casts cannot saturate.
+    pub fn validate(
+        start_field: &'static str,
+        start_s: f32,
+        hold_off_s: f32,
+        voltage_limit_v: f32,
+        fs_hz: f64,
+    ) -> Result<Self, ParamError> {
+        in_range(start_field, start_s as f64, 0.0, 3600.0, "finite and in [0, 3600] s")?;
+        in_range("hold_off_s", hold_off_s as f64, 0.0, 60.0, "finite and in [0, 60] s")?;
+        in_range("voltage_limit_v", voltage_limit_v as f64, f64::MIN_POSITIVE, 1000.0, "finite and in (0, 1000] V")?;
+        let samples = |s: f32| libm::round(s as f64 * fs_hz) as u32;
+        Ok(Self { start_samples: samples(start_s), hold_off_samples: samples(hold_off_s) })
+    }
+}
+
+/// What [`guard_output`] made of an adaptive path's output in one period.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Guarded {
+    /// The output was not finite: a fault, the fixed law runs alone this period.
+    NonFinite,
+    /// The divergence guard tripped: a divergence and a fault, the fixed law alone.
+    Diverged,
+    /// The output in the loop.
+    Out {
+        /// The adaptive output after its clamp to the limit, V.
+        v_n: f32,
+        /// The command `V_L + v_n` after saturation, V.
+        v: f32,
+        /// The adaptive output or the command was clipped (no learning step: anti-windup).
+        saturated: bool,
+    },
+}
+
+/// The output guard of the filtered-x paths (fxlms and the default hybrid's residual): a
+/// non-finite `y` is refused; else `y` is clamped to `+/- limit_v`, and "`y` or `V_L + y`
+/// clipped" feeds `guard`, whose trip is a divergence.
+#[inline]
+pub fn guard_output(guard: &mut DivergenceGuard, v_l: f32, y: f32, limit_v: f32) -> Guarded {
+    if !y.is_finite() {
+        return Guarded::NonFinite;
+    }
+    let lim = limit_v;
+    let clipped = !(-lim..=lim).contains(&y);
+    let y = y.clamp(-lim, lim);
+    let sum = v_l + y;
+    let saturated = clipped || !(-lim..=lim).contains(&sum);
+    if guard.diverged(saturated) {
+        return Guarded::Diverged;
+    }
+    Guarded::Out { v_n: y, v: saturate(sum, lim), saturated }
+}
 
 /// The divergence guard of an adaptive path: an exponential average of "the adaptive output
 /// or the command was clipped this period"; above one half (a sine beyond 1.41 times the

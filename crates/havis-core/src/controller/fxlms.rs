@@ -59,7 +59,7 @@
 
 use crate::analysis::digital::LoopPlant;
 use crate::conditioning::ConditionerCoeffs;
-use crate::controller::front_end::{DivergenceGuard, FrontEnd};
+use crate::controller::front_end::{guard_output, AdaptiveTiming, DivergenceGuard, FrontEnd, Guarded};
 use crate::controller::gains::Gains;
 use crate::controller::linear::saturate;
 pub use crate::controller::secondary_path::SecondaryPath;
@@ -140,29 +140,19 @@ impl FxlmsConfig {
         }
         in_range("step_size", self.step_size as f64, f64::MIN_POSITIVE, 1.0, "finite and in (0, 1]")?;
         in_range("weight_max", self.weight_max as f64, f64::MIN_POSITIVE, 1.0e4, "finite and in (0, 1e4] V/(m/s^2)")?;
-        in_range("start_s", self.start_s as f64, 0.0, 3600.0, "finite and in [0, 3600] s")?;
-        in_range("hold_off_s", self.hold_off_s as f64, 0.0, 60.0, "finite and in [0, 60] s")?;
-        in_range(
-            "voltage_limit_v",
-            self.voltage_limit_v as f64,
-            f64::MIN_POSITIVE,
-            1000.0,
-            "finite and in (0, 1000] V",
-        )?;
+        let timing = AdaptiveTiming::validate("start_s", self.start_s, self.hold_off_s, self.voltage_limit_v, fs_hz)?;
         in_range("weight_leak_per_s", self.weight_leak_per_s as f64, 0.0, 10.0, "finite and in [0, 10] 1/s")?;
         in_range("reference_floor_mps2", self.reference_floor_mps2 as f64, 1e-9, 1.0, "finite and in [1e-9, 1] m/s^2")?;
         in_range("divergence_s", self.divergence_s as f64, 0.01, 60.0, "finite and in [0.01, 60] s")?;
         in_range("max_divergences", self.max_divergences as f64, 1.0, 1000.0, "an integer in [1, 1000]")?;
         in_range("step_corner_hz", self.step_corner_hz as f64, 0.0, 0.45 * fs_hz, "finite and in [0, 0.45 fs_hz] Hz")?;
-        // <= 3600 s * 1e6 Hz = 3.6e9 < u32::MAX: the casts cannot saturate.
-        let samples = |s: f32| libm::round(s as f64 * fs_hz) as u32;
         let leak = self.weight_leak_per_s as f64 / fs_hz;
         Ok(FxlmsParams {
             taps: self.taps,
             step_size: self.step_size,
             weight_max: self.weight_max,
-            start_samples: samples(self.start_s),
-            hold_off_samples: samples(self.hold_off_s),
+            start_samples: timing.start_samples,
+            hold_off_samples: timing.hold_off_samples,
             voltage_limit_v: self.voltage_limit_v,
             keep: (1.0 - leak).max(0.0) as f32,
             floor: self.reference_floor_mps2,
@@ -428,28 +418,28 @@ impl<const MAX_TAPS: usize> Controller for FxlmsController<MAX_TAPS> {
             return linear_only;
         }
         let y = self.reference.dot(&self.weights);
-        if !y.is_finite() {
-            self.fault();
-            return ControlOutput { faults: self.front.faults(), ..linear_only };
+        // The FIR's own output clamp, as the hybrid's network has; divergence: the FIR or the
+        // command held at the limit for most of `divergence_s` (a sine beyond 1.41 times the
+        // limit).
+        match guard_output(&mut self.guard, v_l, y, lim) {
+            Guarded::NonFinite => {
+                self.fault();
+                ControlOutput { faults: self.front.faults(), ..linear_only }
+            }
+            Guarded::Diverged => {
+                self.divergences = self.divergences.saturating_add(1);
+                self.fault();
+                ControlOutput { faults: self.front.faults(), ..linear_only }
+            }
+            Guarded::Out { v_n, v, saturated } => {
+                // Anti-windup: no step while the FIR or the command is clipped (the error no
+                // longer sees what the weights ask for).
+                if !saturated {
+                    self.pending_error = Some(acc_mass_mps2);
+                }
+                ControlOutput { v_l, v_n, v, faults: self.front.faults() }
+            }
         }
-        // The FIR's own output clamp, as the hybrid's network has.
-        let clipped = !(-lim..=lim).contains(&y);
-        let y = y.clamp(-lim, lim);
-        let sum = v_l + y;
-        let saturated = clipped || !(-lim..=lim).contains(&sum);
-        // Divergence: the FIR or the command held at the limit for most of `divergence_s`
-        // (a sine beyond 1.41 times the limit).
-        if self.guard.diverged(saturated) {
-            self.divergences = self.divergences.saturating_add(1);
-            self.fault();
-            return ControlOutput { faults: self.front.faults(), ..linear_only };
-        }
-        // Anti-windup: no step while the FIR or the command is clipped (the error no longer
-        // sees what the weights ask for).
-        if !saturated {
-            self.pending_error = Some(acc_mass_mps2);
-        }
-        ControlOutput { v_l, v_n: y, v: saturate(sum, lim), faults: self.front.faults() }
     }
 
     fn learn(&mut self) {

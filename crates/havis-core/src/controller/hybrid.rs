@@ -32,7 +32,7 @@
 //! default 8 update blocks (4.9 k moving every weight), see `benches/nn_step.rs`.
 
 use crate::conditioning::{ConditionerCoeffs, SIGNALS};
-use crate::controller::front_end::FrontEnd;
+use crate::controller::front_end::{AdaptiveTiming, FrontEnd};
 use crate::controller::gains::Gains;
 use crate::controller::linear::saturate;
 use crate::controller::{ControlOutput, Controller};
@@ -140,14 +140,12 @@ impl HybridConfig {
         in_range("fs_hz", fs_hz, 1.0, 1.0e6, "finite and in [1, 1e6] Hz")?;
         in_range("learning_rate", self.learning_rate as f64, f64::MIN_POSITIVE, 1.0, "finite and in (0, 1]")?;
         in_range("weight_max", self.weight_max as f64, f64::MIN_POSITIVE, 1000.0, "finite and in (0, 1000]")?;
-        in_range("hybrid_start_s", self.hybrid_start_s as f64, 0.0, 3600.0, "finite and in [0, 3600] s")?;
-        in_range("hold_off_s", self.hold_off_s as f64, 0.0, 60.0, "finite and in [0, 60] s")?;
-        in_range(
-            "voltage_limit_v",
-            self.voltage_limit_v as f64,
-            f64::MIN_POSITIVE,
-            1000.0,
-            "finite and in (0, 1000] V",
+        let timing = AdaptiveTiming::validate(
+            "hybrid_start_s",
+            self.hybrid_start_s,
+            self.hold_off_s,
+            self.voltage_limit_v,
+            fs_hz,
         )?;
         in_range("weight_leak_per_s", self.weight_leak_per_s as f64, 0.0, 10.0, "finite and in [0, 10] 1/s")?;
         if !(1..=1024).contains(&self.update_blocks) {
@@ -161,14 +159,12 @@ impl HybridConfig {
         let update_blocks = self.update_blocks.min(libm::floor(1.0 / self.learning_rate as f64) as usize);
         let normaliser = Normaliser::new(&self.input_scales, &SCALE_FIELDS)?;
         let limits = MlpLimits::new(self.weight_max, self.voltage_limit_v)?;
-        // <= 3600 s * 1e6 Hz = 3.6e9 < u32::MAX = 4.29e9: the casts cannot saturate.
-        let samples = |s: f32| libm::round(s as f64 * fs_hz) as u32;
         Ok(HybridParams {
             weight_leak_per_sample: (self.weight_leak_per_s as f64 / fs_hz) as f32,
             learning_rate: self.learning_rate,
             learn_biases: self.learn_biases,
-            hybrid_start_samples: samples(self.hybrid_start_s),
-            hold_off_samples: samples(self.hold_off_s),
+            hybrid_start_samples: timing.start_samples,
+            hold_off_samples: timing.hold_off_samples,
             seed: self.seed,
             voltage_limit_v: self.voltage_limit_v,
             limits,

@@ -66,7 +66,7 @@ use crate::analysis::digital::LoopPlant;
 use crate::conditioning::{idx, Chain, ConditionerCoeffs, Section};
 use crate::controller::feedforward::ModelFeedforward;
 use crate::controller::ff_estimator::{EstimatorConfig, FeedforwardEstimator, GAINS};
-use crate::controller::front_end::{DivergenceGuard, FrontEnd};
+use crate::controller::front_end::{guard_output, AdaptiveTiming, DivergenceGuard, FrontEnd, Guarded};
 use crate::controller::gains::Gains;
 use crate::controller::linear::saturate;
 use crate::controller::secondary_path::SecondaryPath;
@@ -206,15 +206,7 @@ impl ResidualConfig {
         in_range("step_size", self.step_size as f64, f64::MIN_POSITIVE, 0.1, "finite and in (0, 0.1]")?;
         in_range("power_time_s", self.power_time_s as f64, 0.001, 60.0, "finite and in [0.001, 60] s")?;
         in_range("weight_max_v", self.weight_max_v as f64, f64::MIN_POSITIVE, 1000.0, "finite and in (0, 1000] V")?;
-        in_range("start_s", self.start_s as f64, 0.0, 3600.0, "finite and in [0, 3600] s")?;
-        in_range("hold_off_s", self.hold_off_s as f64, 0.0, 60.0, "finite and in [0, 60] s")?;
-        in_range(
-            "voltage_limit_v",
-            self.voltage_limit_v as f64,
-            f64::MIN_POSITIVE,
-            1000.0,
-            "finite and in (0, 1000] V",
-        )?;
+        let timing = AdaptiveTiming::validate("start_s", self.start_s, self.hold_off_s, self.voltage_limit_v, fs_hz)?;
         in_range("weight_leak_per_s", self.weight_leak_per_s as f64, 0.0, 10.0, "finite and in [0, 10] 1/s")?;
         in_range("reference_floor_mps2", self.reference_floor_mps2 as f64, 1e-9, 1.0, "finite and in [1e-9, 1] m/s^2")?;
         in_range("divergence_s", self.divergence_s as f64, 0.01, 60.0, "finite and in [0.01, 60] s")?;
@@ -226,16 +218,14 @@ impl ResidualConfig {
             0.45 * fs_hz,
             "finite and in [0, 0.45 fs] Hz",
         )?;
-        // <= 3600 s * 1e6 Hz = 3.6e9 < u32::MAX: the casts cannot saturate.
-        let samples = |s: f32| libm::round(s as f64 * fs_hz) as u32;
         Ok(ResidualParams {
             adaptation: self.adaptation,
             estimator: self.estimator,
             step_size: self.step_size,
             power_alpha: (1.0 - libm::exp(-1.0 / (self.power_time_s as f64 * fs_hz))) as f32,
             weight_max_v: self.weight_max_v,
-            start_samples: samples(self.start_s),
-            hold_off_samples: samples(self.hold_off_s),
+            start_samples: timing.start_samples,
+            hold_off_samples: timing.hold_off_samples,
             voltage_limit_v: self.voltage_limit_v,
             keep: (1.0 - self.weight_leak_per_s as f64 / fs_hz) as f32,
             floor_mps2: self.reference_floor_mps2,
@@ -606,23 +596,23 @@ impl Controller for ResidualHybrid {
         for (w, x) in self.weights.iter().zip(&r) {
             y += w * x;
         }
-        if !y.is_finite() {
-            self.fault();
-            return ControlOutput { faults: self.front.faults(), ..fixed };
+        match guard_output(&mut self.guard, v_l, y, lim) {
+            Guarded::NonFinite => {
+                self.fault();
+                ControlOutput { faults: self.front.faults(), ..fixed }
+            }
+            Guarded::Diverged => {
+                self.divergences = self.divergences.saturating_add(1);
+                self.fault();
+                ControlOutput { faults: self.front.faults(), ..fixed }
+            }
+            Guarded::Out { v_n, v, saturated } => {
+                if !saturated {
+                    self.pending_error = Some(e);
+                }
+                ControlOutput { v_l, v_n, v, faults: self.front.faults() }
+            }
         }
-        let clipped = !(-lim..=lim).contains(&y);
-        let y = y.clamp(-lim, lim);
-        let sum = v_l + y;
-        let saturated = clipped || !(-lim..=lim).contains(&sum);
-        if self.guard.diverged(saturated) {
-            self.divergences = self.divergences.saturating_add(1);
-            self.fault();
-            return ControlOutput { faults: self.front.faults(), ..fixed };
-        }
-        if !saturated {
-            self.pending_error = Some(e);
-        }
-        ControlOutput { v_l, v_n: y, v: saturate(sum, lim), faults: self.front.faults() }
     }
 
     fn learn(&mut self) {
