@@ -161,7 +161,7 @@ fn mass_feedback_alone(setup: &Setup, variant: PlantVariant, f: f64) -> f64 {
 #[test]
 fn fxlms_converges_within_2_s_and_again_after_a_frequency_step() {
     let setup = Setup::new(&Scenario::reference()).unwrap();
-    let start = setup.controllers.fxlms.start_s as f64;
+    let start = setup.controllers.settings.fxlms.start_s as f64;
     for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
         let mut cl = setup.closed_loop(Mode::Fxlms, variant, setup.excitation(10.0)).unwrap();
         // From the start to 1.5 s after it, then the window [start + 1.5, start + 2) s.
@@ -213,16 +213,16 @@ fn fxlms_with_a_wrong_secondary_path_diverges_and_the_guard_catches_it() {
         .unwrap()
         .scaled(-1.0);
     let ctrl = ReferenceFxlms::with_secondary_path(
-        &setup.controllers.fxlms,
+        &setup.controllers.settings.fxlms,
         setup.controllers.coeffs,
         &setup.controllers.fxlms_gains,
         wrong,
     )
     .unwrap();
-    let max = setup.controllers.fxlms.max_divergences;
+    let max = setup.controllers.settings.fxlms.max_divergences;
     let plant = setup.plant(PlantVariant::Nominal, setup.excitation(10.0)).unwrap();
     let mut cl = ClosedLoop::new(SilRig::new(plant, setup.sensors).unwrap(), ctrl);
-    let lim = setup.controllers.fxlms.voltage_limit_v;
+    let lim = setup.controllers.settings.fxlms.voltage_limit_v;
     let (mut clipped, mut peak_accel) = (0u32, 0.0f64);
     cl.run(setup.samples(8.0), |s| {
         if s.control.v_n.abs() >= lim {

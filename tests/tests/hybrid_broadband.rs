@@ -119,7 +119,7 @@ fn residual_loop(plant: &havis_core::params::PlantParams) -> (Loop, f64) {
     let driven = DrivenPlant::linear(plant, fs, s.evaluate.substeps, source).unwrap();
     let rig = SilRig::new(driven, setup.evaluation_sensors()).unwrap();
     let c = ResidualHybrid::new(
-        &setup.controllers.residual,
+        &setup.controllers.settings.residual,
         setup.controllers.coeffs,
         &setup.controllers.fxlms_gains,
         &s.plant.params(),

@@ -105,16 +105,19 @@ fn robust_start_with_a_huge_learning_rate_and_ten_times_the_excitation() {
 fn nan_in_a_weight_mid_run_resets_counts_and_learning_resumes() {
     let setup = reference();
     let plant = setup.plant(PlantVariant::Nominal, setup.excitation(10.0)).unwrap();
-    let ctrl =
-        ReferenceHybrid::new(&setup.controllers.hybrid, setup.controllers.coeffs, &setup.controllers.hybrid_gains)
-            .unwrap();
+    let ctrl = ReferenceHybrid::new(
+        &setup.controllers.settings.hybrid,
+        setup.controllers.coeffs,
+        &setup.controllers.hybrid_gains,
+    )
+    .unwrap();
     let mut cl = ClosedLoop::new(SilRig::new(plant, setup.sensors).unwrap(), ctrl);
     cl.run(setup.samples(2.0), |_| {});
     assert_eq!(cl.controller.faults(), 0);
     cl.controller.network_mut().weights_mut().w2[3] = f32::NAN;
     let mut vn_hold = 0.0f64;
     let mut all_finite = true;
-    let hold = setup.controllers.hybrid.hold_off_s as f64;
+    let hold = setup.controllers.settings.hybrid.hold_off_s as f64;
     cl.run(setup.samples(hold), |s| {
         all_finite &= s.control.v.is_finite() && s.control.v_n.is_finite();
         vn_hold = vn_hold.max((s.control.v_n as f64).abs());

@@ -86,25 +86,19 @@ impl Setup {
             }
         };
         let net = &scenario.controller.network;
-        let hybrid = net.config(scenario.seed, nominal.voltage_limit_v);
-        hybrid.validate(fs).map_err(Error::param("controller.network."))?;
+        let settings = scenario.controller.settings(scenario.seed, nominal.voltage_limit_v);
         let mass = LinearLaw::Mass.apply(&linear_gains);
         let feedforward_gains =
             ModelFeedforward::for_plant(&nominal).map_err(Error::param("plant."))?.with_mass_feedback(&mass);
-        let fxlms = scenario.controller.fxlms.config(nominal.voltage_limit_v);
-        let residual = scenario.controller.residual.config(nominal.voltage_limit_v);
         let controllers = ControllerDesign {
             coeffs,
             plant: nominal,
             model: loop_plant(scenario, nominal),
             hybrid_gains: net.linear_law.apply(&linear_gains),
             linear_gains,
-            hybrid,
-            residual,
-            skyhook: scenario.controller.skyhook.config(),
             feedforward_gains,
             fxlms_gains: mass,
-            fxlms,
+            settings,
         };
         Ok(Self {
             scenario: scenario.clone(),

@@ -15,7 +15,9 @@
 //! - [`ControllerDesign::fixed_law`] is the linear law the mode runs without its adaptive
 //!   part (what the digital-loop verdict analyses) and [`ControllerDesign::fixed_law_name`]
 //!   the name stability warnings give it (`None` for a law another mode already reports);
-//! - [`ControllerDesign::section`] is the scenario section a build error is located in.
+//! - [`ControllerDesign::section`] is the scenario section a build error is located in, and
+//!   [`ModeSettings::check`] validates a mode's settings (the `[controller.*]` sections) with
+//!   the constructor's own check, before anything is built.
 //!
 //! Each of these is one exhaustive `match` over [`Mode`] in this file, and [`AnyController`]
 //! is generated from one list ([`any_controller!`]): a new mode that misses one does not
@@ -25,7 +27,7 @@
 use crate::analysis::digital::LoopPlant;
 use crate::conditioning::{ConditionerCoeffs, ConditionerConfig};
 use crate::controller::feedforward::{Feedforward, ModelFeedforward};
-use crate::controller::fxlms::{FxlmsConfig, ReferenceFxlms};
+use crate::controller::fxlms::{FxlmsConfig, ReferenceFxlms, REFERENCE_MAX_TAPS};
 use crate::controller::gains::Gains;
 use crate::controller::hybrid::{HybridConfig, ReferenceHybrid};
 use crate::controller::linear::LinearLoop;
@@ -50,20 +52,43 @@ pub struct ControllerDesign {
     pub linear_gains: Gains,
     /// Gains of the paper's hybrid's linear law (`hybrid-paper`).
     pub hybrid_gains: Gains,
-    /// Network configuration of the paper's hybrid.
+    /// Gains of the `feedforward` mode: the mass feedback with the base gains of
+    /// [`ModelFeedforward`] on [`ControllerDesign::plant`].
+    pub feedforward_gains: Gains,
+    /// The mass feedback of `fxlms` and of the default hybrid.
+    pub fxlms_gains: Gains,
+    /// The modes' own settings (a scenario's `[controller.*]` sections).
+    pub settings: ModeSettings,
+}
+
+/// The configuration of every mode that has one: what a scenario's `[controller.*]` sections
+/// give, validated by [`ModeSettings::check`] before anything is built.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ModeSettings {
+    /// Network configuration of the paper's hybrid (`controller.network`).
     pub hybrid: HybridConfig,
     /// The default hybrid's adaptive residual (`hybrid`; `hybrid-fixed` runs it with
     /// [`Adaptation::Off`]); its fixed law is the feedforward mode's.
     pub residual: ResidualConfig,
     /// The skyhook's gains.
     pub skyhook: SkyhookConfig,
-    /// Gains of the `feedforward` mode: the mass feedback with the base gains of
-    /// [`ModelFeedforward`] on [`ControllerDesign::plant`].
-    pub feedforward_gains: Gains,
-    /// The mass feedback of `fxlms` and of the default hybrid.
-    pub fxlms_gains: Gains,
     /// The fxlms mode's adaptive FIR.
     pub fxlms: FxlmsConfig,
+}
+
+impl ModeSettings {
+    /// Validate `mode`'s settings at `fs_hz` (the constructor's own check, without building):
+    /// the first bad field, named as in the settings (located by
+    /// [`ControllerDesign::section`], or the plant's `voltage_limit_v`).
+    pub fn check(&self, mode: Mode, fs_hz: f64) -> Result<(), ParamError> {
+        match mode {
+            Mode::Uncontrolled | Mode::Linear | Mode::Feedforward => Ok(()),
+            Mode::Skyhook => self.skyhook.validate(),
+            Mode::Fxlms => self.fxlms.validate(fs_hz, REFERENCE_MAX_TAPS).map(drop),
+            Mode::HybridPaper => self.hybrid.validate(fs_hz).map(drop),
+            Mode::Hybrid | Mode::HybridFixed => self.residual.validate(fs_hz).map(drop),
+        }
+    }
 }
 
 /// What to do with one mode's concrete controller ([`ControllerDesign::visit`]).
@@ -90,29 +115,31 @@ impl ControllerDesign {
             model: LoopPlant::OneDof(p),
             linear_gains: REFERENCE_GAINS,
             hybrid_gains: REFERENCE_GAINS,
-            hybrid: REFERENCE_HYBRID,
-            residual: ResidualConfig { voltage_limit_v: limit, ..ResidualConfig::DEFAULT },
-            skyhook: SkyhookConfig::DEFAULT,
             feedforward_gains: ModelFeedforward::for_plant(&p)?.with_mass_feedback(&REFERENCE_GAINS),
             fxlms_gains: REFERENCE_GAINS,
-            fxlms: FxlmsConfig { voltage_limit_v: limit, ..FxlmsConfig::DEFAULT },
+            settings: ModeSettings {
+                hybrid: REFERENCE_HYBRID,
+                residual: ResidualConfig { voltage_limit_v: limit, ..ResidualConfig::DEFAULT },
+                skyhook: SkyhookConfig::DEFAULT,
+                fxlms: FxlmsConfig { voltage_limit_v: limit, ..FxlmsConfig::DEFAULT },
+            },
         })
     }
 
     /// Build `mode`'s controller and hand it to `v`. Errors are the constructor's (located
     /// in [`ControllerDesign::section`]).
     pub fn visit<V: WithController>(&self, mode: Mode, v: V) -> Result<V::Output, ParamError> {
-        let limit = self.plant.voltage_limit_v;
+        let (limit, m) = (self.plant.voltage_limit_v, &self.settings);
         Ok(match mode {
             Mode::Uncontrolled => v.with(Uncontrolled),
             Mode::Linear => v.with(LinearLoop::new(self.coeffs, &self.linear_gains, limit)?),
-            Mode::Skyhook => v.with(Skyhook::new(&self.skyhook, self.coeffs, limit)?),
+            Mode::Skyhook => v.with(Skyhook::new(&m.skyhook, self.coeffs, limit)?),
             Mode::Feedforward => v.with(Feedforward::new(&self.plant, &self.feedforward_gains, self.coeffs, limit)?),
-            Mode::Fxlms => v.with(ReferenceFxlms::new(&self.fxlms, self.coeffs, &self.fxlms_gains, &self.model)?),
-            Mode::HybridPaper => v.with(ReferenceHybrid::new(&self.hybrid, self.coeffs, &self.hybrid_gains)?),
-            Mode::Hybrid => v.with(self.residual_hybrid(self.residual)?),
+            Mode::Fxlms => v.with(ReferenceFxlms::new(&m.fxlms, self.coeffs, &self.fxlms_gains, &self.model)?),
+            Mode::HybridPaper => v.with(ReferenceHybrid::new(&m.hybrid, self.coeffs, &self.hybrid_gains)?),
+            Mode::Hybrid => v.with(self.residual_hybrid(m.residual)?),
             Mode::HybridFixed => {
-                v.with(self.residual_hybrid(ResidualConfig { adaptation: Adaptation::Off, ..self.residual })?)
+                v.with(self.residual_hybrid(ResidualConfig { adaptation: Adaptation::Off, ..m.residual })?)
             }
         })
     }
@@ -142,7 +169,7 @@ impl ControllerDesign {
         match mode {
             Mode::Uncontrolled => Gains::ZERO,
             Mode::Linear => self.linear_gains,
-            Mode::Skyhook => self.skyhook.gains(),
+            Mode::Skyhook => self.settings.skyhook.gains(),
             Mode::Feedforward => self.feedforward_gains,
             Mode::Fxlms => self.fxlms_gains,
             Mode::HybridPaper => self.hybrid_gains,

@@ -7,6 +7,7 @@
 //! it with a method. Defaults come from the core's `REFERENCE` constants wherever one exists.
 
 use core::fmt;
+use havis_core::controller::registry::ModeSettings;
 
 use havis_core::conditioning::ConditionerConfig;
 use havis_core::controller::ff_estimator::EstimatorConfig;
@@ -288,6 +289,20 @@ pub struct Controller {
     pub fxlms: FxlmsSection,
     /// `[controller.residual]`: the adaptive part of the default `hybrid` mode.
     pub residual: ResidualSection,
+}
+
+impl Controller {
+    /// Every mode's settings from its section, at the plant's coil voltage limit (the
+    /// network's seed is the scenario's): the core's [`ModeSettings`], which the registry
+    /// validates ([`ModeSettings::check`]) and builds from.
+    pub fn settings(&self, seed: u64, voltage_limit_v: f64) -> ModeSettings {
+        ModeSettings {
+            hybrid: self.network.config(seed, voltage_limit_v),
+            residual: self.residual.config(voltage_limit_v),
+            skyhook: self.skyhook.config(),
+            fxlms: self.fxlms.config(voltage_limit_v),
+        }
+    }
 }
 
 /// `[controller.gains]`: `tune_at_hz`, or the seven gains by name (a missing gain is 0).

@@ -6,6 +6,7 @@
 //! range in words. Physical parameters are checked by `havis-core`'s own `validate()`.
 
 use havis_core::controller::fxlms::REFERENCE_MAX_TAPS;
+use havis_core::controller::registry::ControllerDesign;
 
 use crate::lockin;
 
@@ -260,17 +261,7 @@ impl Scenario {
         // already inside its [100, 100000] Hz.
         c.config(fs).validate().map_err(|e| ConfigError::param("controller.conditioning.", e))?;
         let nw = &self.controller.network;
-        check(
-            nw.hybrid_start_s.is_finite() && nw.hybrid_start_s >= 0.0 && nw.hybrid_start_s <= s.settle_s,
-            "controller.network.hybrid_start_s",
-            nw.hybrid_start_s,
-            &format!(">= 0 and <= sweep.settle_s ({} s), so learning starts before the window", num(s.settle_s)),
-        )?;
-        nw.config(self.seed, self.plant.params.voltage_limit_v).validate(fs).map_err(|e| {
-            // The voltage limit is the plant's key; every other field is a `[controller.network]` key.
-            let section = if e.field == "voltage_limit_v" { "plant." } else { "controller.network." };
-            ConfigError::param(section, e)
-        })?;
+        self.starts_in_the_settling("controller.network.hybrid_start_s", nw.hybrid_start_s, "learning")?;
         let sk = &self.controller.skyhook;
         for (name, v) in [("Kv", sk.kv), ("Ka", sk.ka)] {
             check(v.is_finite(), &format!("controller.skyhook.{name}"), v, "finite")?;
@@ -283,27 +274,18 @@ impl Scenario {
             fx.taps as f64,
             &format!("an integer in [1, {REFERENCE_MAX_TAPS}]"),
         )?;
-        check(
-            fx.start_s.is_finite() && fx.start_s >= 0.0 && fx.start_s <= s.settle_s,
-            "controller.fxlms.start_s",
-            fx.start_s,
-            &format!(">= 0 and <= sweep.settle_s ({} s), so adaptation starts before the window", num(s.settle_s)),
-        )?;
-        fx.config(self.plant.params.voltage_limit_v).validate(fs, REFERENCE_MAX_TAPS).map_err(|e| {
-            let section = if e.field == "voltage_limit_v" { "plant." } else { "controller.fxlms." };
-            ConfigError::param(section, e)
-        })?;
+        self.starts_in_the_settling("controller.fxlms.start_s", fx.start_s, "adaptation")?;
         let rs = &self.controller.residual;
-        check(
-            rs.start_s.is_finite() && rs.start_s >= 0.0 && rs.start_s <= s.settle_s,
-            "controller.residual.start_s",
-            rs.start_s,
-            &format!(">= 0 and <= sweep.settle_s ({} s), so adaptation starts before the window", num(s.settle_s)),
-        )?;
-        rs.config(self.plant.params.voltage_limit_v).validate(fs).map_err(|e| {
-            let section = if e.field == "voltage_limit_v" { "plant." } else { "controller.residual." };
-            ConfigError::param(section, e)
-        })?;
+        self.starts_in_the_settling("controller.residual.start_s", rs.start_s, "adaptation")?;
+        // Every mode's settings with the core's own check (the constructor's, nothing built):
+        // the voltage limit is the plant's key, every other field its section's.
+        let settings = self.controller.settings(self.seed, self.plant.params.voltage_limit_v);
+        for mode in Mode::ALL {
+            settings.check(mode, fs).map_err(|e| {
+                let section = if e.field == "voltage_limit_v" { "plant." } else { ControllerDesign::section(mode) };
+                ConfigError::param(section, e)
+            })?;
+        }
         // Decimation::Every(0) cannot be deserialised; a value built in code is checked here.
         if self.logging.decimation == super::Decimation::Every(0) {
             return Err(ConfigError::at("logging.decimation", "= 0: must be an integer >= 1 or \"full\""));
@@ -325,6 +307,18 @@ impl Scenario {
             }
         }
         self.validate_uncertainty()
+    }
+
+    /// An adaptive part's start `start_s` (at `key`) within the sweep's settling time, so that
+    /// `what` ("learning", "adaptation") starts before the measurement window.
+    fn starts_in_the_settling(&self, key: &str, start_s: f64, what: &str) -> Result<(), ConfigError> {
+        let settle_s = self.sweep.settle_s;
+        check(
+            start_s.is_finite() && start_s >= 0.0 && start_s <= settle_s,
+            key,
+            start_s,
+            &format!(">= 0 and <= sweep.settle_s ({} s), so {what} starts before the window", num(settle_s)),
+        )
     }
 
     /// Each gain of `gains` within its plant-scaled range (the core's one check) on every
