@@ -105,10 +105,12 @@ fn truncated_file_reads_every_complete_message_before_the_cut() {
     let n_full = full.count(TOPIC_PLANT);
     let mut seen_partial_chunk = false;
     let mut last = 0;
-    // Cut at 5 % .. 95 % of the file: each cut must read, keep a prefix of the full file's
-    // messages (never an invented or altered one) and lose at most what the cut chunk's
-    // bytes could not hold.
-    for pct in (5..100).step_by(5) {
+    // Cut at 5 % .. 99 % of the file in 1 % steps: each cut must read, keep a prefix of the
+    // full file's messages (never an invented or altered one) and lose at most what the cut
+    // chunk's bytes could not hold. Steps of 1 %, not 5 %: where the chunks fall moves with
+    // the size of the embedded scenario (`DEFAULT_TOML`), and 5 % steps could all land on
+    // chunk boundaries (they did when the default scenario grew a section).
+    for pct in 5..100 {
         let cut = bytes.len() * pct / 100;
         let data = read_log(&bytes[..cut]).unwrap();
         assert!(!data.complete && data.stopped.is_some(), "cut at {pct} %");
