@@ -105,13 +105,18 @@ fn truncated_file_reads_every_complete_message_before_the_cut() {
     let n_full = full.count(TOPIC_PLANT);
     let mut seen_partial_chunk = false;
     let mut last = 0;
-    // Cut at 5 % .. 99 % of the file in 1 % steps: each cut must read, keep a prefix of the
-    // full file's messages (never an invented or altered one) and lose at most what the cut
-    // chunk's bytes could not hold. Steps of 1 %, not 5 %: where the chunks fall moves with
-    // the size of the embedded scenario (`DEFAULT_TOML`), and 5 % steps could all land on
-    // chunk boundaries (they did when the default scenario grew a section).
-    for pct in 5..100 {
-        let cut = bytes.len() * pct / 100;
+    // Cut at 1 % .. 99 % of what follows the metadata (the embedded scenario, which sits
+    // before the first chunk), in 1 % steps: each cut must read, keep a prefix of the full
+    // file's messages (never an invented or altered one) and lose at most what the cut
+    // chunk's bytes could not hold. Relative to the metadata's end and in 1 % steps, so that
+    // where the chunks fall does not move with the size of `DEFAULT_TOML` (with cuts at
+    // 5 % steps of the whole file, a grown default scenario put a cut inside the metadata and
+    // every other one on a chunk boundary).
+    let toml = DEFAULT_TOML.as_bytes();
+    let meta_end =
+        bytes.windows(toml.len()).position(|w| w == toml).expect("the scenario in the metadata") + toml.len();
+    for pct in 1..100 {
+        let cut = meta_end + (bytes.len() - meta_end) * pct / 100;
         let data = read_log(&bytes[..cut]).unwrap();
         assert!(!data.complete && data.stopped.is_some(), "cut at {pct} %");
         let n = data.count(TOPIC_PLANT);
