@@ -11,7 +11,8 @@
 //! (linear law + online network), with their gains in [`gains`], and three baselines to
 //! compare the hybrid with: [`skyhook`] (mass absolute-velocity feedback), [`feedforward`]
 //! (the linear law with the base gains that null eq. (24)'s numerator on the model) and
-//! [`fxlms`] (an adaptive FIR on the base acceleration, filtered-x LMS). [`Mode`] names them.
+//! [`fxlms`] (an adaptive FIR on the base acceleration, filtered-x LMS). [`Mode`] names them
+//! and [`registry`] builds any of them from one resolved design.
 
 pub mod excited;
 pub mod feedforward;
@@ -64,8 +65,9 @@ impl Controller for Uncontrolled {
 /// Python's `mode=`, the MCAP logs and the reports all use [`Mode::as_str`] and
 /// [`Mode::from_name`] (and, with the `serde` feature, the same lowercase names).
 ///
-/// A new controller is one variant here plus its type in this module; every list of modes
-/// (help texts, validation messages, Python) is derived from [`Mode::ALL`].
+/// A new controller is one variant here, its type in this module and its entries in the
+/// [`registry`] (docs/adding-a-controller.md); every list of modes (help texts, validation
+/// messages, Python, the plot palette, the QEMU bench) is derived from [`Mode::ALL`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "kebab-case"))]
 pub enum Mode {

@@ -20,7 +20,7 @@
 //!   the constructor's own check, before anything is built.
 //!
 //! Each of these is one exhaustive `match` over [`Mode`] in this file, and [`AnyController`]
-//! is generated from one list ([`any_controller!`]): a new mode that misses one does not
+//! is generated from one list (the `any_controller!` macro): a new mode that misses one does not
 //! compile. [`AnyController`] holds its controller inline (no allocator on the MCU); its
 //! size is the paper's hybrid's, which the reference scenario holds anyway.
 
