@@ -56,11 +56,26 @@ fn hybrid_under_the_stepped_sine_against_its_references() {
             let (h, ff, fixed) = (t("hybrid"), t("feedforward"), t("hybrid-fixed"));
             let mut worst_fixed = (0.0f64, 0.0);
             for (i, &f) in r.freq_hz.iter().enumerate() {
-                assert!(h[i] <= 1.1 * ff[i], "seed {seed}, {plant}, {f} Hz: hybrid {:.3e}, feedforward {:.3e}", h[i], ff[i]);
+                assert!(
+                    h[i] <= 1.1 * ff[i],
+                    "seed {seed}, {plant}, {f} Hz: hybrid {:.3e}, feedforward {:.3e}",
+                    h[i],
+                    ff[i]
+                );
                 if plant == "nominal" {
-                    assert!(fixed[i] <= ff[i], "seed {seed}, {f} Hz: fixed law {:.3e}, feedforward {:.3e}", fixed[i], ff[i]);
+                    assert!(
+                        fixed[i] <= ff[i],
+                        "seed {seed}, {f} Hz: fixed law {:.3e}, feedforward {:.3e}",
+                        fixed[i],
+                        ff[i]
+                    );
                 } else {
-                    assert!(h[i] <= 1.1 * fixed[i], "seed {seed}, drifted, {f} Hz: hybrid {:.3e}, fixed {:.3e}", h[i], fixed[i]);
+                    assert!(
+                        h[i] <= 1.1 * fixed[i],
+                        "seed {seed}, drifted, {f} Hz: hybrid {:.3e}, fixed {:.3e}",
+                        h[i],
+                        fixed[i]
+                    );
                 }
                 if h[i] / fixed[i] > worst_fixed.0 {
                     worst_fixed = (h[i] / fixed[i], f);

@@ -179,8 +179,7 @@ pub fn run(o: &ControllerOpts) -> Result<ControllerReport, IpcError> {
             drive(o, Tap::new(Experiment(e)), cfg, sub, waiter, publ)
         }
         None => {
-            let law =
-                reference_controller(cfg.sample_rate_hz as f64).map_err(|e| IpcError::setup("controller", e))?;
+            let law = reference_controller(cfg.sample_rate_hz as f64).map_err(|e| IpcError::setup("controller", e))?;
             drive(o, Tap::new(law), cfg, sub, waiter, publ)
         }
     }
