@@ -226,3 +226,61 @@ impl Plant for AnyPlant {
         dispatch!(self, p => p.reset())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::{BaseParams, PlantParams};
+
+    /// A change of amplitude at an upper turning point of the base (the continuous sweep's
+    /// step from 10 to 10.5 Hz, where the sine's own displacement would drop by
+    /// `0.5 (1/w1^2 - 1/w2^2)` = 1.2e-5 m): on every model the base's displacement, the
+    /// velocity and the relative displacement move by no more than one sample's motion
+    /// (bounded by `|x0'| T + |x0''| T^2`, about 2.4e-7 m at 2 kHz), and no spring sees a
+    /// jump, so the payload's acceleration moves only through the damper. Before the base was
+    /// held, `x0` dropped by the whole 1.2e-5 m here.
+    #[test]
+    fn a_change_of_amplitude_keeps_the_base_where_it_is() {
+        let fs = 2000.0;
+        let p = PlantParams::REFERENCE;
+        let (e1, e2) = (Excitation::reference(10.0), Excitation::reference(10.5));
+        let jump = e1.amplitude_m - e2.amplitude_m;
+        assert!(jump > 1e-5, "{jump}");
+        let plants = [
+            AnyPlant::Linear(linear::LinearPlant::new(&p, fs, e1).unwrap()),
+            AnyPlant::Nonlinear(nonlinear::NonlinearPlant::new(&p, fs, e1).unwrap()),
+            AnyPlant::Rig(rig::RigPlant::new(&p, &BaseParams::REFERENCE, fs, e1).unwrap()),
+        ];
+        for mut plant in plants {
+            // Run to an upper turning point of the base (velocity from positive to not).
+            let mut prev = plant.outputs();
+            let mut n = 0;
+            loop {
+                plant.step(0.0);
+                n += 1;
+                let o = plant.outputs();
+                if n > 4000 && prev.x0_dot > 0.0 && o.x0_dot <= 0.0 {
+                    break;
+                }
+                prev = o;
+            }
+            let before = plant.outputs();
+            plant.set_excitation(e2);
+            let after = plant.outputs();
+            let step = before.x0_dot.abs() / fs + before.x0_ddot.abs() / (fs * fs);
+            assert!((after.x0 - before.x0).abs() <= step, "x0 {} -> {} ({step:e})", before.x0, after.x0);
+            let y = |o: &PlantOutputs| o.x1 - o.x0;
+            assert!((y(&after) - y(&before)).abs() < 1e-12, "relative displacement {} -> {}", y(&before), y(&after));
+            assert!((after.x0_dot - before.x0_dot).abs() <= before.x0_ddot.abs() / fs, "{before:?} {after:?}");
+            // The payload's acceleration moves only through the damper, by the base velocity's
+            // change (the sample is just before the turning instant, where the two sines'
+            // velocities differ by at most one sample's acceleration).
+            let da1 = p.damping_n_s_per_m / p.mass_kg * before.x0_ddot.abs() / fs;
+            assert!((after.x1_ddot - before.x1_ddot).abs() <= da1, "{da1:e}: {before:?} {after:?}");
+            // And it goes on from there: the next sample is one sample's motion away.
+            plant.step(0.0);
+            let next = plant.outputs();
+            assert!((next.x0 - after.x0).abs() <= 2.0 * step + 1e-12, "{after:?} {next:?}");
+        }
+    }
+}
