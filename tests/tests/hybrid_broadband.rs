@@ -117,8 +117,9 @@ fn residual_loop(plant: &havis_core::params::PlantParams) -> (Loop, f64) {
     let fs = setup.fs_hz;
     let source = build(&s, setup.node_rate_hz(), None).unwrap();
     let driven = DrivenPlant::linear(plant, fs, s.evaluate.substeps, source).unwrap();
-    let rig = SilRig::new(driven, setup.evaluation_sensors()).unwrap();
-    let c = ResidualHybrid::new(
+    let sensors = setup.evaluation_sensors();
+    let rig = SilRig::new(driven, sensors).unwrap();
+    let mut c = ResidualHybrid::new(
         &setup.controllers.settings.residual,
         setup.controllers.coeffs,
         &setup.controllers.fxlms_gains,
@@ -126,6 +127,8 @@ fn residual_loop(plant: &havis_core::params::PlantParams) -> (Loop, f64) {
         &setup.controllers.model,
     )
     .unwrap();
+    // The estimator is told the sensors it runs with (as `setup::for_sensors` does).
+    c.set_sensor_noise(sensors.accel_noise_rms_mps2() as f32);
     (ClosedLoop::new(rig, c), fs)
 }
 

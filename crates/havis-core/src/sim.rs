@@ -85,6 +85,14 @@ impl SensorConfig {
         Ok(())
     }
 
+    /// Each accelerometer's white noise per sample as the controller sees it, rms, m/s^2:
+    /// the analog noise and the ADC's quantisation (`LSB^2 / 12`, uniform over a code for a
+    /// signal that moves by more than one), added in power.
+    pub fn accel_noise_rms_mps2(&self) -> f64 {
+        let lsb = self.accel.units_per_lsb();
+        libm::sqrt(self.noise_rms_mps2 * self.noise_rms_mps2 + lsb * lsb / 12.0)
+    }
+
     /// Coil volts of a DAC code.
     pub fn coil_volts(&self, code: DacCode) -> f64 {
         self.dac.to_units_f64(code.0) * self.amplifier_gain

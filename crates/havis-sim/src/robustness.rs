@@ -254,7 +254,7 @@ fn closed_loop(
     e: Excitation,
 ) -> Result<AnyLoop, Error> {
     let rig = SilRig::new(plant(setup, p, e)?, sensors).map_err(Error::param("sensors."))?;
-    Ok(ClosedLoop::new(rig, design.controller(mode)?))
+    Ok(ClosedLoop::new(rig, crate::setup::for_sensors(design.controller(mode)?, &sensors)))
 }
 
 /// One mode on one drawn plant. `Err` only for what no plant could change (a controller

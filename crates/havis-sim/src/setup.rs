@@ -199,7 +199,8 @@ impl Setup {
     /// A fresh closed loop.
     pub fn closed_loop(&self, mode: Mode, variant: PlantVariant, e: Excitation) -> Result<AnyLoop, Error> {
         let rig = SilRig::new(self.plant(variant, e)?, self.sensors).map_err(Error::param("sensors."))?;
-        Ok(ClosedLoop::new(rig, self.controller_on(mode, &self.scenario.plant.params_for(variant))?))
+        let c = self.controller_on(mode, &self.scenario.plant.params_for(variant))?;
+        Ok(ClosedLoop::new(rig, for_sensors(c, &self.sensors)))
     }
 
     /// A fresh plant of the configured model driven by a base-acceleration `source` built for
@@ -251,7 +252,7 @@ impl Setup {
         sensors: SensorConfig,
     ) -> Result<ClosedLoop<DrivenPlant<S>, AnyController>, Error> {
         let rig = SilRig::new(self.driven_plant_on(truth, source)?, sensors).map_err(Error::param("sensors."))?;
-        Ok(ClosedLoop::new(rig, self.controller_on(mode, truth)?))
+        Ok(ClosedLoop::new(rig, for_sensors(self.controller_on(mode, truth)?, &sensors)))
     }
 
     /// A line for every (controller, plant variant) whose linear loop is unstable at the
@@ -288,4 +289,13 @@ impl Setup {
     pub fn samples(&self, seconds: f64) -> u64 {
         (seconds * self.fs_hz).round() as u64
     }
+}
+
+/// `c` told the noise of the sensors it runs with
+/// ([`AnyController::set_sensor_noise`], [`SensorConfig::accel_noise_rms_mps2`]): every
+/// loop of a scenario is assembled through here, so the default hybrid's estimator removes
+/// the noise of the sensors it sees (the scenario's, an evaluation's, a drawn plant's).
+pub fn for_sensors(mut c: AnyController, sensors: &SensorConfig) -> AnyController {
+    c.set_sensor_noise(sensors.accel_noise_rms_mps2() as f32);
+    c
 }

@@ -46,6 +46,14 @@
 //!   `rho = regularisation * trace(R) / 6` (a direction the floor does not excite, such as the
 //!   third under a pure tone, stays at the model's value). The estimate is bounded by
 //!   `max_deviation`.
+//! - **The sensors' noise**: the accelerometers' white noise is in the regressors and, through
+//!   the model's terms, in the residual; regressed on itself it would draw every coefficient
+//!   the floor leaves unexcited toward a deviation of -1 (errors in variables: under a tone
+//!   above 30 Hz, `Kab` and `Kpb` together). Its expected products per period and band are
+//!   the sums over the filters' impulse response (computed at construction from the noise
+//!   per sample, [`FeedforwardEstimator::set_sensor_noise`]); at the solve each band's total
+//!   has them, times the periods it holds, removed from its right-hand side, and a band whose
+//!   trace is under [`MIN_BAND_SNR`] times its noise's is left out.
 //! - **The solve in stages**: that work is spread over the [`SOLVE_STAGES`] periods after the
 //!   window's last one, one band's fold a period, then the solve, while the next window
 //!   sums its first block (the window's sums are next written a block later). A period
@@ -72,6 +80,30 @@ pub const BANDS: usize = 3;
 /// Corners of the band split, Hz: the floors' 1-3 Hz band, where a falling spectrum puts most
 /// of its power, from the 3-10 and 10-30 Hz bands and those from the top.
 pub const SPLIT_HZ: [f64; 2] = [4.0, 16.0];
+
+/// A band enters the solve only where its regressors' power is at least this multiple of
+/// what the sensors' noise alone gives them. Where a floor leaves a band to the noise (a tone
+/// at 40 Hz leaves the two bands below 16 Hz with the noise of the integrated regressors,
+/// strongest at the band's low corner), the noise regressed on itself would draw every
+/// coefficient that the signal does not fix toward zero, a relative deviation of -1 (the
+/// errors-in-variables bias): on the reference sweep `Kab` and `Kpb` ran to their bound
+/// together above 32 Hz (the direction a tone near 42 Hz, where `Kab w^2 = Kpb`, does not
+/// see), the hybrid 1.5-4x its fixed law. With the expected noise products removed from the
+/// right-hand side and the bands under this ratio left out, the nominal plant's sweep stays
+/// within 1.07x of the fixed law (band medians) and 0.62x at 30-50 Hz; 10 left 1.8x at 30 Hz
+/// (the noise's own scatter in a band near the limit), 30 did not.
+pub const MIN_BAND_SNR: f32 = 30.0;
+
+/// Periods of the impulse response over which [`FeedforwardEstimator::set_sensor_noise`]
+/// sums the noise products, per `1 / (2 pi band_low_hz)` (the slowest time constant: the
+/// high-pass and leaky-integrator sections at the band's low corner, five in cascade for the
+/// displacement regressor, whose response `t^4 e^(-w t)` is below 1e-4 of its peak after 20
+/// time constants); at most [`NOISE_RESPONSE_MAX`].
+pub const NOISE_RESPONSE_TIME_CONSTANTS: f64 = 20.0;
+
+/// Bound on the impulse response's length, periods: 2^18, about 2 s of work at
+/// construction on the M4F at the worst (a 0.05 Hz low corner at 20 kHz would need 1.3 M).
+pub const NOISE_RESPONSE_MAX: u32 = 1 << 18;
 
 /// Samples per block of the `f32` sums: 64 terms add at most `64 u` of relative error before
 /// they are folded into the window's sums.
@@ -129,6 +161,11 @@ pub struct EstimatorConfig {
     pub regularisation: f32,
     /// Bound on every relative deviation, `(0, 10]`.
     pub max_deviation: f32,
+    /// Each accelerometer's white noise per sample, quantisation included, rms, m/s^2,
+    /// `[0, 1e4]`: its expected products are removed from the sums and a band it dominates is
+    /// left out ([`MIN_BAND_SNR`]). Set from the sensors the loop runs with
+    /// ([`FeedforwardEstimator::set_sensor_noise`]).
+    pub noise_rms_mps2: f32,
 }
 
 impl EstimatorConfig {
@@ -144,6 +181,10 @@ impl EstimatorConfig {
     ///   mid-band residual.
     /// - `window_s = 0.128`: 256 samples at 2 kHz, four blocks.
     /// - `regularisation = 1e-4`, `max_deviation = 0.9`.
+    /// - `noise_rms_mps2`: the reference sensors' (`SensorConfig::REFERENCE`): 1 mm/s^2 of
+    ///   white noise and the 16-bit ADC's quantisation over +/- 20 m/s^2
+    ///   (`LSB^2 / 12 = 3.1e-8`), `sqrt(1e-6 + 3.1e-8)`, as
+    ///   `SensorConfig::accel_noise_rms_mps2` gives it (a test holds the two equal).
     pub const DEFAULT: Self = Self {
         band_low_hz: 1.5,
         band_high_hz: 35.0,
@@ -151,6 +192,7 @@ impl EstimatorConfig {
         window_s: 0.128,
         regularisation: 1.0e-4,
         max_deviation: 0.9,
+        noise_rms_mps2: 1.015_403_4e-3,
     };
 
     /// Validate against the sampling rate; the first bad field is named with its range.
@@ -189,9 +231,19 @@ impl EstimatorConfig {
             10.0,
             "finite and in (0, 10]",
         )?;
+        let noise = in_range(
+            "estimator_noise_rms_mps2",
+            self.noise_rms_mps2 as f64,
+            0.0,
+            1.0e4,
+            "finite and in [0, 1e4] m/s^2 (the ADC's full-scale range)",
+        )?;
         let t = 1.0 / fs_hz;
         let two_pi = 2.0 * core::f64::consts::PI;
+        let response = libm::ceil(NOISE_RESPONSE_TIME_CONSTANTS * fs_hz / (two_pi * lo));
         Ok(EstimatorParams {
+            noise_var: (noise * noise) as f32,
+            noise_response: (response.min(NOISE_RESPONSE_MAX as f64)) as u32,
             high_pass: Section::high_pass(two_pi * lo, t),
             integrator: Section::leaky_integrator(two_pi * lo, t),
             low_pass: Section::leaky_integrator(two_pi * hi, t),
@@ -233,6 +285,10 @@ pub struct EstimatorParams {
     w_high: f32,
     window_samples: u32,
     forget: f32,
+    /// `noise_rms_mps2^2`.
+    noise_var: f32,
+    /// Periods of the noise's impulse response.
+    noise_response: u32,
     regularisation: f32,
     max_deviation: f32,
 }
@@ -394,6 +450,10 @@ pub struct FeedforwardEstimator {
     stage: u8,
     /// The bands' totals, each divided by its trace, summed as the stages fold them.
     combined: Normal,
+    /// The sensors' noise products per period and band ([`FeedforwardEstimator::set_sensor_noise`]).
+    noise: [Normal; BANDS],
+    /// Periods summed in the totals, forgotten as they are.
+    count: f32,
     windows: u32,
     deviation: [f32; GAINS],
 }
@@ -410,7 +470,7 @@ impl FeedforwardEstimator {
         for (g, name) in model.iter().zip(GAIN_NAMES) {
             in_range(name, *g, f64::MIN_POSITIVE, 1.0e12, "a finite positive model gain")?;
         }
-        Ok(Self {
+        let mut e = Self {
             params,
             model: model.map(|g| g as f32),
             payload: payload.map(|g| g as f32),
@@ -424,9 +484,22 @@ impl FeedforwardEstimator {
             in_window: 0,
             stage: 0,
             combined: Normal::default(),
+            noise: [Normal::default(); BANDS],
+            count: 0.0,
             windows: 0,
             deviation: [0.0; GAINS],
-        })
+        };
+        e.noise = e.noise_normals(params.noise_var, params.noise_var, params.noise_response);
+        Ok(e)
+    }
+
+    /// The sensors' white noise per sample, rms, m/s^2 (`SensorConfig::accel_noise_rms_mps2`
+    /// of the sensors the loop runs with), in place of the configured one: the noise products
+    /// are computed anew (a few thousand periods of the filters, at construction).
+    pub fn set_sensor_noise(&mut self, noise_rms_mps2: f32) {
+        let rms = if noise_rms_mps2.is_finite() { noise_rms_mps2.clamp(0.0, 1.0e4) } else { 0.0 };
+        self.params.noise_var = rms * rms;
+        self.noise = self.noise_normals(self.params.noise_var, self.params.noise_var, self.params.noise_response);
     }
 
     /// The relative deviations of `[Kab, Kvb, Kpb]` from the model's (0 until the first
@@ -453,6 +526,27 @@ impl FeedforwardEstimator {
     pub fn step(&mut self, acc_base_mps2: f32, acc_mass_mps2: f32, command_v: f32, accumulate: bool) -> bool {
         // A finished window's solve goes on whether or not this period is summed.
         self.advance_solve();
+        let Some((phi, e)) = self.regressors(acc_base_mps2, acc_mass_mps2, command_v) else {
+            self.reset();
+            return false;
+        };
+        if !accumulate {
+            return true;
+        }
+        let bands = self.split_bands(&phi, e);
+        self.accumulate(&bands);
+        true
+    }
+
+    /// The filters of one period: the six regressors and the residual at the model's values,
+    /// volts; `None` if a value is not finite.
+    #[inline]
+    fn regressors(
+        &mut self,
+        acc_base_mps2: f32,
+        acc_mass_mps2: f32,
+        command_v: f32,
+    ) -> Option<([f32; PARAMETERS], f32)> {
         let p = &self.params;
         let s = &mut self.states;
         let [u1, u2, u3] = s.commands;
@@ -495,13 +589,14 @@ impl FeedforwardEstimator {
         let (jerk_f, acc_f) = (self.payload[0] * j_f, self.payload[1] * m_f);
         let e = v_f + v_int - jerk_f - acc_f - (phi[0] + phi[1] + phi[2]);
         let phi = [phi[0], phi[1], phi[2], v_int, jerk_f, acc_f];
-        if !(e.is_finite() && phi.iter().all(|x| x.is_finite())) {
-            self.reset();
-            return false;
-        }
-        if !accumulate {
-            return true;
-        }
+        (e.is_finite() && phi.iter().all(|x| x.is_finite())).then_some((phi, e))
+    }
+
+    /// The band split of the regressors and the residual: `[band][signal]`, the residual
+    /// last.
+    #[inline]
+    fn split_bands(&mut self, phi: &[f32; PARAMETERS], e: f32) -> [[f32; PARAMETERS + 1]; BANDS] {
+        let p = &self.params;
         // Three bands, the same four sections on every signal: below (two low-pass
         // sections), above (two high-pass sections) and between the split corners (the rest);
         // each band's equations are weighed by their trace at the solve, so a floor whose
@@ -515,7 +610,14 @@ impl FeedforwardEstimator {
             bands[1][i] = *x - l - h;
             bands[2][i] = h;
         }
-        for (acc, b) in self.block.iter_mut().zip(&bands) {
+        bands
+    }
+
+    /// Sum one period's band signals into the blocks and the window; a complete window
+    /// starts its solve.
+    #[inline]
+    fn accumulate(&mut self, bands: &[[f32; PARAMETERS + 1]; BANDS]) {
+        for (acc, b) in self.block.iter_mut().zip(bands) {
             let (phi_b, e_b) = b.split_at(PARAMETERS);
             let phi_b: &[f32; PARAMETERS] = phi_b.try_into().unwrap_or(&[0.0; PARAMETERS]);
             acc.push(phi_b, e_b[0]);
@@ -534,7 +636,37 @@ impl FeedforwardEstimator {
             self.in_window = 0;
             self.stage = 1;
         }
-        true
+    }
+
+    /// The expected sums of one period's products of the sensors' white noise, per band:
+    /// `R` the regressors' (`E[phi phi^T]`), `p` the regressors' with the residual's
+    /// (`E[phi e]`), for accelerometer noise variances `var_base`, `var_mass` ((m/s^2)^2 per
+    /// sample). Each is the sum over the impulse response of the estimator's own filters
+    /// (the noise is white and the two sensors independent): one impulse on each sensor,
+    /// run through a copy at rest for `samples` periods.
+    fn noise_normals(&self, var_base: f32, var_mass: f32, samples: u32) -> [Normal; BANDS] {
+        let mut n = [Normal::default(); BANDS];
+        for (var, base) in [(var_base, true), (var_mass, false)] {
+            let mut c = *self;
+            c.states = States::default();
+            c.split = [[0.0; 4]; PARAMETERS + 1];
+            let mut sums = [Normal::default(); BANDS];
+            for k in 0..samples {
+                let x = if k == 0 { 1.0 } else { 0.0 };
+                let (a0, a1) = if base { (x, 0.0) } else { (0.0, x) };
+                let Some((phi, e)) = c.regressors(a0, a1, 0.0) else { break };
+                let bands = c.split_bands(&phi, e);
+                for (acc, b) in sums.iter_mut().zip(&bands) {
+                    let (phi_b, e_b) = b.split_at(PARAMETERS);
+                    let phi_b: &[f32; PARAMETERS] = phi_b.try_into().unwrap_or(&[0.0; PARAMETERS]);
+                    acc.push(phi_b, e_b[0]);
+                }
+            }
+            for (t, s) in n.iter_mut().zip(&sums) {
+                t.add_scaled(s, var);
+            }
+        }
+        n
     }
 
     /// One stage of the finished window's solve, if one is pending: stage `b + 1` folds band
@@ -552,13 +684,12 @@ impl FeedforwardEstimator {
             let b = stage - 1;
             if b == 0 {
                 self.combined = Normal::default();
+                self.count = self.params.forget * self.count + self.params.window_samples as f32;
             }
-            let t = &mut self.total[b];
-            t.fold(&self.window[b], self.params.forget);
+            self.total[b].fold(&self.window[b], self.params.forget);
             self.window[b] = Normal::default();
-            let trace: f32 = (0..PARAMETERS).map(|i| t.r[i][i]).sum();
-            if trace > 0.0 && trace.is_finite() {
-                self.combined.add_scaled(t, 1.0 / trace);
+            if let Some((c, weight)) = self.band_equations(b) {
+                self.combined.add_scaled(&c, weight);
             }
             self.stage += 1;
             return;
@@ -569,6 +700,25 @@ impl FeedforwardEstimator {
             let m = self.params.max_deviation;
             self.deviation = core::array::from_fn(|j| d[j].clamp(-m, m));
         }
+    }
+
+    /// Band `b`'s forgotten total as it enters the combined equations, with its weight (one
+    /// over its trace): the sensors' expected noise products removed from the right-hand
+    /// side (what the noise adds to `R` stays, so that a direction the floor excites little
+    /// is drawn to the model rather than away from it); `None` for a band without power or
+    /// under [`MIN_BAND_SNR`] times its noise's.
+    fn band_equations(&self, b: usize) -> Option<(Normal, f32)> {
+        let (t, nz) = (&self.total[b], &self.noise[b]);
+        let trace: f32 = (0..PARAMETERS).map(|i| t.r[i][i]).sum();
+        let noise: f32 = self.count * (0..PARAMETERS).map(|i| nz.r[i][i]).sum::<f32>();
+        if !(trace > 0.0 && trace.is_finite() && trace >= MIN_BAND_SNR * noise) {
+            return None;
+        }
+        let mut c = *t;
+        for i in 0..PARAMETERS {
+            c.p[i] -= self.count * nz.p[i];
+        }
+        Some((c, 1.0 / trace))
     }
 
     /// Forget the sums from before now (the filters keep running): after a fault elsewhere.
@@ -585,6 +735,7 @@ impl FeedforwardEstimator {
         self.states = States::default();
         self.clear_sums();
         self.total = [Normal::default(); BANDS];
+        self.count = 0.0;
         self.split = [[0.0; 4]; PARAMETERS + 1];
         self.windows = 0;
         self.deviation = [0.0; GAINS];
@@ -599,13 +750,14 @@ mod tests {
     #[test]
     fn config_errors_name_the_field() {
         let d = EstimatorConfig::DEFAULT;
-        let cases: [(EstimatorConfig, &str); 6] = [
+        let cases: [(EstimatorConfig, &str); 7] = [
             (EstimatorConfig { band_low_hz: 0.0, ..d }, "estimator_band_low_hz"),
             (EstimatorConfig { band_high_hz: 500.0, ..d }, "estimator_band_high_hz"),
             (EstimatorConfig { band_high_hz: 0.9, band_low_hz: 0.5, ..d }, "estimator_band_high_hz"),
             (EstimatorConfig { memory_s: f32::NAN, ..d }, "estimator_memory_s"),
             (EstimatorConfig { window_s: 0.01, ..d }, "estimator_window_s"),
             (EstimatorConfig { max_deviation: 0.0, ..d }, "estimator_max_deviation"),
+            (EstimatorConfig { noise_rms_mps2: f32::NAN, ..d }, "estimator_noise_rms_mps2"),
         ];
         for (cfg, field) in cases {
             assert_eq!(cfg.validate(2000.0).unwrap_err().field, field, "{cfg:?}");
@@ -618,11 +770,11 @@ mod tests {
     fn solve_at_once(e: &FeedforwardEstimator) -> [f32; GAINS] {
         let mut c = *e;
         let mut combined = Normal::default();
+        c.count = c.params.forget * c.count + c.params.window_samples as f32;
         for b in 0..BANDS {
             c.total[b].fold(&c.window[b], c.params.forget);
-            let trace: f32 = (0..PARAMETERS).map(|i| c.total[b].r[i][i]).sum();
-            if trace > 0.0 && trace.is_finite() {
-                combined.add_scaled(&c.total[b], 1.0 / trace);
+            if let Some((eq, weight)) = c.band_equations(b) {
+                combined.add_scaled(&eq, weight);
             }
         }
         let m = c.params.max_deviation;
@@ -645,6 +797,9 @@ mod tests {
             alias_correction(&p, fs),
         )
         .unwrap();
+        // Sensors 100x quieter than the signals at their start (the filters' transient):
+        // every band in the solve, its noise products removed.
+        e.set_sensor_noise(1.0e-4);
         let mut rng = crate::rng::SplitMix64::new(22);
         let mut period = |e: &mut FeedforwardEstimator| {
             let a0 = 0.01 * rng.normal() as f32;
@@ -731,5 +886,127 @@ mod tests {
             assert!((g - w).abs() < 1e-5, "{got:?} vs {x:?}");
         }
         assert_eq!(Normal::default().solve(1e-4), None, "nothing excited: no estimate");
+    }
+
+    fn reference_estimator(fs: f64) -> FeedforwardEstimator {
+        let p = crate::params::PlantParams::REFERENCE;
+        let (l, r, ke, m) = (p.inductance_h, p.resistance_ohm, p.force_constant_n_per_a, p.mass_kg);
+        let params = EstimatorConfig::DEFAULT.validate(fs).unwrap();
+        FeedforwardEstimator::new(params, [0.150, 95.53, 10_284.0], [l * m / ke, r * m / ke], alias_correction(&p, fs))
+            .unwrap()
+    }
+
+    #[test]
+    fn the_default_noise_is_the_reference_sensors() {
+        let want = crate::sim::SensorConfig::REFERENCE.accel_noise_rms_mps2() as f32;
+        assert_eq!(EstimatorConfig::DEFAULT.noise_rms_mps2.to_bits(), want.to_bits(), "{want:e}");
+        // And so setting the reference sensors' noise leaves a default estimator as it was.
+        let e = reference_estimator(2000.0);
+        let mut f = e;
+        f.set_sensor_noise(want);
+        assert_eq!(e, f);
+    }
+
+    #[test]
+    fn the_noise_products_are_those_of_white_noise_through_the_filters() {
+        // Two independent computations of `E[phi phi^T]` and `E[phi e]` per band for white
+        // noise of unit variance on both accelerometers: the impulse-response sums, and the
+        // mean products over 2^22 periods of seeded noise (no command). A mean product's
+        // scatter over a run of n periods is about sqrt(2 tau / n) times the rms of its two
+        // factors, tau the regressors' correlation time (a few hundred periods: the band's
+        // 1.5 Hz corner): about 1.5 % here; the bound, 6 %, is four of those.
+        let fs = 2000.0;
+        let mut e = reference_estimator(fs);
+        e.set_sensor_noise(1.0);
+        let want = e.noise;
+        let mut run = reference_estimator(fs);
+        let mut rng = crate::rng::SplitMix64::new(5);
+        let mut sums = [Normal::default(); BANDS];
+        let mut ee = [0.0f64; BANDS];
+        let n = 1u32 << 22;
+        // The filters' start transient (the bands' slowest corner, 1.5 Hz) is left out.
+        for k in 0..n + 20_000 {
+            let (a0, a1) = (rng.normal() as f32, rng.normal() as f32);
+            let (phi, r) = run.regressors(a0, a1, 0.0).unwrap();
+            let bands = run.split_bands(&phi, r);
+            if k >= 20_000 {
+                for ((acc, b), ee) in sums.iter_mut().zip(&bands).zip(&mut ee) {
+                    let phi_b: [f32; PARAMETERS] = core::array::from_fn(|i| b[i]);
+                    acc.push(&phi_b, b[PARAMETERS]);
+                    *ee += (b[PARAMETERS] as f64).powi(2);
+                }
+            }
+        }
+        for b in 0..BANDS {
+            for i in [0, 1, 2, 4, 5] {
+                let (got, w) = (sums[b].r[i][i] / n as f32, want[b].r[i][i]);
+                assert!((got / w - 1.0).abs() < 0.06, "band {b}, R[{i}][{i}]: {got:e} run, {w:e} impulse response");
+                let (got, w) = (sums[b].p[i] / n as f32, want[b].p[i]);
+                // A mean product's scatter scales with the rms of its two factors.
+                let scale = libm::sqrt(want[b].r[i][i] as f64 * ee[b] / n as f64) as f32;
+                assert!((got - w).abs() < 0.06 * scale, "band {b}, p[{i}]: {got:e} run, {w:e} impulse response");
+            }
+            // The images' integral is a function of the voltage alone: no noise product.
+            assert_eq!((want[b].r[3][3], want[b].p[3]), (0.0, 0.0), "band {b}");
+        }
+    }
+
+    /// Deviations after `seconds` of a pure base tone at `f_hz` (amplitude 0.5 m/s^2, the
+    /// payload still) with white noise of `noise` rms on both accelerometers and the
+    /// voltage the model's plant needs, as commanded 1.5 periods ahead of its effect; the
+    /// estimator told `told` as the sensors' noise.
+    fn tone_with_noise(f_hz: f64, noise: f64, told: f32, seconds: f64) -> [f32; GAINS] {
+        let fs = 2000.0;
+        let mut e = reference_estimator(fs);
+        e.set_sensor_noise(told);
+        let [kab, kvb, kpb] = e.model.map(|g| g as f64);
+        let (w, a) = (2.0 * core::f64::consts::PI * f_hz, 0.5);
+        let mut rng = crate::rng::SplitMix64::new(9);
+        let n = (seconds * fs) as u32;
+        for k in 0..n {
+            let t = k as f64 / fs;
+            // r = -a0, y = x1 - x0 = -x0 = (a / w^2) sin, y' = (a / w) cos.
+            let v = |t: f64| {
+                -kab * a * libm::sin(w * t) + kvb * a / w * libm::cos(w * t) + kpb * a / (w * w) * libm::sin(w * t)
+            };
+            let a0 = a * libm::sin(w * t) + noise * rng.normal();
+            let a1 = noise * rng.normal();
+            assert!(e.step(a0 as f32, a1 as f32, v(t + 1.5 / fs) as f32, t > 1.0));
+        }
+        *e.deviation()
+    }
+
+    /// The relative change of the base law at `f_hz` that deviations `d` make:
+    /// `|sum_j d_j K_j (jw)^(2 - j)| / |sum_j K_j (jw)^(2 - j)|` (the law on the base
+    /// displacement, `[Kab, Kvb, Kpb]` on `x0'', x0', x0`).
+    fn law_change(f_hz: f64, d: &[f32; GAINS]) -> f64 {
+        let e = reference_estimator(2000.0);
+        let w = 2.0 * core::f64::consts::PI * f_hz;
+        let [kab, kvb, kpb] = e.model.map(|g| g as f64);
+        let law = |c: [f64; 3]| crate::Complex::new(c[2] - c[0] * w * w, w * c[1]);
+        let change = law([kab * d[0] as f64, kvb * d[1] as f64, kpb * d[2] as f64]);
+        crate::analysis::abs(change) / crate::analysis::abs(law([kab, kvb, kpb]))
+    }
+
+    #[test]
+    fn under_a_tone_the_sensor_noise_does_not_draw_the_gains_away() {
+        // The class of the reference sweep's 30-50 Hz excess: a tone leaves bands to the
+        // noise and a direction of (Kab, Kpb) unexcited. Told the noise, the estimator stays
+        // near the model (the voltage is the model's): its law moves by at most 5e-3 at the
+        // tone (measured 2e-4..4.3e-3, the largest at 43 Hz, where the synthetic voltage here
+        // lacks the hold's own `(w T)^2 / 24` = 7.6e-4); told none, the noise regressed on
+        // itself draws the gains toward zero, to their bound (measured 2.4e-2..0.7). Tones
+        // at 12, 27 and 43 Hz (one in each band), the reference sensors' noise and ten times it.
+        for f in [12.0, 27.0, 43.0] {
+            for noise in [1.0e-3, 1.0e-2] {
+                let told = law_change(f, &tone_with_noise(f, noise, noise as f32, 40.0));
+                let blind = law_change(f, &tone_with_noise(f, noise, 0.0, 40.0));
+                assert!(told < 5.0e-3, "{f} Hz, noise {noise}: told the noise, the law moved {told:.2e}");
+                assert!(
+                    blind > 1.0e-2 && blind > 4.0 * told,
+                    "{f} Hz, noise {noise}: not told, {blind:.2e} against {told:.2e}"
+                );
+            }
+        }
     }
 }

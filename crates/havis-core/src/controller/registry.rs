@@ -268,6 +268,18 @@ any_controller! {
     Hybrid(ResidualHybrid),
 }
 
+impl AnyController {
+    /// Tell the controller the sensors' white noise per sample, rms, m/s^2
+    /// ([`SensorConfig::accel_noise_rms_mps2`](crate::sim::SensorConfig::accel_noise_rms_mps2)
+    /// of the sensors it runs with): the default hybrid's estimator removes its expected
+    /// products; the other modes do not use it.
+    pub fn set_sensor_noise(&mut self, noise_rms_mps2: f32) {
+        if let AnyController::Hybrid(h) = self {
+            h.set_sensor_noise(noise_rms_mps2);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

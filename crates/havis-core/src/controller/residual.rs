@@ -485,6 +485,12 @@ impl ResidualHybrid {
         self.front.faults()
     }
 
+    /// The sensors' white noise per sample, rms, m/s^2, for the estimator
+    /// ([`FeedforwardEstimator::set_sensor_noise`]): the sensors this controller runs with.
+    pub fn set_sensor_noise(&mut self, noise_rms_mps2: f32) {
+        self.estimator.set_sensor_noise(noise_rms_mps2);
+    }
+
     /// Divergence faults since construction or reset.
     pub fn divergences(&self) -> u32 {
         self.divergences

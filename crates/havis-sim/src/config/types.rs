@@ -655,6 +655,8 @@ impl ResidualSection {
                 window_s: self.estimator_window_s as f32,
                 regularisation: self.estimator_regularisation as f32,
                 max_deviation: self.estimator_max_deviation as f32,
+                // The sensors' noise is set where a loop is assembled (`setup::for_sensors`).
+                noise_rms_mps2: EstimatorConfig::DEFAULT.noise_rms_mps2,
             },
             step_size: self.step_size as f32,
             power_time_s: self.power_time_s as f32,

@@ -208,8 +208,9 @@ pub fn run(
     let plant = setup.driven_plant(variant, source).map_err(ie)?;
     let rig = SilRig::new(plant, setup.sensors).map_err(|e| IdentifyError::new(format!("experiment: sensors.{e}")))?;
     let limit = setup.scenario.plant.params().voltage_limit_v as f32;
-    let ctrl = Excited::new(setup.controller(mode).map_err(ie)?, plan.table.clone(), limit)
-        .map_err(|e| IdentifyError::new(format!("experiment: {e}")))?;
+    let c = crate::setup::for_sensors(setup.controller(mode).map_err(ie)?, &setup.sensors);
+    let ctrl =
+        Excited::new(c, plan.table.clone(), limit).map_err(|e| IdentifyError::new(format!("experiment: {e}")))?;
     let mut cl = ClosedLoop::new(rig, ctrl);
     let n = plan.segment_len as u64;
     cl.run(n, |_| {});
