@@ -399,3 +399,128 @@ fn a_design_on_the_identified_model_is_near_the_oracle() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn print_rational(id: &Identification) {
+    for r in &id.rational {
+        println!(
+            "  rational {} path: {} mechanical poles (degrees {}/{}), chi2/dof {:.3}, explained {}, tried {:?}",
+            r.path,
+            r.order,
+            r.num_degree,
+            r.den_degree,
+            r.chi2_per_dof,
+            r.explained,
+            r.tried.iter().map(|t| (t.order, t.worst_band_chi2_per_dof)).collect::<Vec<_>>()
+        );
+        for p in &r.poles {
+            println!(
+                "    pole {:.5} Hz +/- {:.2e} damping {:.5} +/- {:.2e}",
+                p.frequency_hz,
+                p.frequency_std_hz.unwrap(),
+                p.damping,
+                p.damping_std.unwrap()
+            );
+        }
+        for b in &r.bands {
+            println!("    {:>7.2}-{:>7.2} Hz chi2/dof {:.2}", b.band_hz.0, b.band_hz.1, b.chi2_per_dof);
+        }
+    }
+}
+
+/// `(frequency Hz, damping)` of the continuous poles of `a`, one of each conjugate pair.
+fn modes_of(a: nalgebra_lm::DMatrix<f64>) -> Vec<(f64, f64)> {
+    let mut m: Vec<(f64, f64)> = a
+        .complex_eigenvalues()
+        .iter()
+        .filter(|z| z.im >= 0.0)
+        .map(|z| (z.norm() / (2.0 * std::f64::consts::PI), -z.re / z.norm()))
+        .collect();
+    m.sort_by(|a, b| a.0.total_cmp(&b.0));
+    m
+}
+
+/// The rational fit's poles against `truth`, each within 4 of its standard deviations plus a
+/// relative `slack` (the model error the noise does not cover).
+fn assert_poles(r: &havis_sim::identify::RationalFit, truth: &[(f64, f64)], slack: f64) {
+    assert_eq!(r.poles.len(), truth.len(), "{:?}", r.poles);
+    for (p, (f, z)) in r.poles.iter().zip(truth) {
+        let (fs, zs) = (p.frequency_std_hz.unwrap(), p.damping_std.unwrap());
+        println!(
+            "  {} pole {:.5} Hz (truth {f:.5}, {:+.2} sigma), damping {:.5} (truth {z:.5}, {:+.2} sigma)",
+            r.path,
+            p.frequency_hz,
+            (p.frequency_hz - f) / fs,
+            p.damping,
+            (p.damping - z) / zs
+        );
+        assert!((p.frequency_hz - f).abs() <= 4.0 * fs + slack * f, "{} Hz vs {f}", p.frequency_hz);
+        assert!((p.damping - z).abs() <= 4.0 * zs + slack * z.abs(), "damping {} vs {z}", p.damping);
+    }
+}
+
+/// On the linear plant the rule picks the 1-DOF order on both paths (2 mechanical poles; the
+/// coil path 3 with the coil's), and the rational poles are the plant's: the resonance
+/// `sqrt(K/M)` with damping `C0 / (2 sqrt(K M))`, and on the coil path the coil's `R / L`
+/// (real: damping 1).
+#[test]
+fn linear_plant_rational_fit_is_the_one_dof_order() {
+    let s = scenario(PlantModel::Linear, 2);
+    let id = ident(&record(&s, 45.1, false), &s, &known_opts());
+    print_rational(&id);
+    let p = s.plant.params();
+    let (k, m, c0) = (p.stiffness_n_per_m(), p.mass_kg, p.damping_n_s_per_m);
+    let wn = (k / m).sqrt();
+    let resonance = (wn / (2.0 * std::f64::consts::PI), c0 / (2.0 * (k * m).sqrt()));
+    let coil = (p.resistance_ohm / p.inductance_h / (2.0 * std::f64::consts::PI), 1.0);
+    assert_eq!(id.rational.len(), 2);
+    for r in &id.rational {
+        assert!(r.explained, "{}: {:?}", r.path, r.bands);
+        assert_eq!(r.order, 2, "{} path: {:?}", r.path, r.tried);
+        assert_eq!(r.tried.len(), 1, "the first order explains it");
+    }
+    assert_eq!((id.rational[0].path, id.rational[0].den_degree), ("coil", 3));
+    assert_eq!((id.rational[1].path, id.rational[1].den_degree), ("base", 2));
+    // The noise alone: the truth within 4 sigma (no slack).
+    assert_poles(&id.rational[0], &[resonance, coil], 0.0);
+    assert_poles(&id.rational[1], &[resonance], 0.0);
+}
+
+/// The rig's coil path alone (its base moving under the actuator's reaction, the floor
+/// counted as noise): the 1-DOF fit flags every octave, a rational fit of 4 mechanical poles
+/// explains every one, and its poles are the rig's coupled modes from its state matrix (the
+/// base mode at 1.73 Hz, below the base's own 3 Hz with the payload on it, and the payload's
+/// at 9.7 Hz) and the coil's `R / L`, each within 4 of its standard deviations. The floor is
+/// the reference VC-A (with the 0.05 m/s^2 floor of the test above the base mode's octave has
+/// coherence 0.6 and its pole is known to 2 %, not 0.3 %).
+#[test]
+fn rig_misfit_is_explained_by_a_rational_fit_with_the_base_mode() {
+    let s = scenario(PlantModel::Rig, 6);
+    let ch = record(&s, 45.1, false);
+    let opts = IdentifyOptions { base_input: false, ..known_opts() };
+    let id = ident(&ch, &s, &opts);
+    report(&id, &s.plant.params());
+    print_rational(&id);
+    let flagged: Vec<_> = id.fit.bands.iter().filter(|b| b.misfit).collect();
+    assert!(!flagged.is_empty());
+    assert_eq!(id.rational.len(), 1);
+    let r = &id.rational[0];
+    assert!(r.explained, "{:?}", r.bands);
+    assert_eq!((r.order, r.den_degree), (4, 5), "{:?}", r.tried);
+    for b in &flagged {
+        let after = r.bands.iter().find(|x| x.band_hz == b.band_hz).unwrap();
+        println!(
+            "  {:.1}-{:.1} Hz: chi2/dof {:.2} (1-DOF) -> {:.2} (rational)",
+            b.band_hz.0, b.band_hz.1, b.chi2_per_dof, after.chi2_per_dof
+        );
+        assert!(!after.misfit);
+    }
+    let (a, _, _) = havis_core::plant::rig::rig_matrices(&s.plant.params(), &s.plant.base).unwrap();
+    let truth = modes_of(nalgebra_lm::DMatrix::from_iterator(5, 5, a.iter().copied()));
+    println!("  rig modes (state matrix): {truth:?}");
+    // The base mode: the coupled mode nearest the base's own sqrt(Kb / Mb).
+    let own = s.plant.base.natural_frequency_hz;
+    let base_mode = truth.iter().min_by(|x, y| (x.0 - own).abs().total_cmp(&(y.0 - own).abs())).unwrap();
+    assert!(r.poles.iter().any(|p| (p.frequency_hz / base_mode.0 - 1.0).abs() < 0.02), "{:?}", r.poles);
+    assert_poles(r, &truth, 0.0);
+    assert!(id.warnings.iter().any(|w| w.contains("rational fit of 4 mechanical poles") && w.contains("explains")));
+}

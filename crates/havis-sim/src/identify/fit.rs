@@ -205,15 +205,17 @@ impl FitResult {
 
 /// Bins of one path used by the fit.
 #[derive(Clone, Debug, Default)]
-struct PathData {
-    f: Vec<f64>,
-    g: Vec<C>,
+pub(super) struct PathData {
+    /// Bin frequencies, Hz.
+    pub(super) f: Vec<f64>,
+    /// Measured response.
+    pub(super) g: Vec<C>,
     /// `1 / sqrt(var / 2)`.
-    w: Vec<f64>,
+    pub(super) w: Vec<f64>,
     /// Multiple coherence.
-    coh: Vec<f64>,
+    pub(super) coh: Vec<f64>,
     /// Bin indices.
-    bins: Vec<usize>,
+    pub(super) bins: Vec<usize>,
 }
 
 impl PathData {
@@ -407,6 +409,21 @@ fn linear_scale(d: &PathData, h: &[C]) -> f64 {
     num / den
 }
 
+/// The coil path on `coil_bins` and (with the base as input) the base path on every third bin
+/// of the band: the bins and weights the fit uses.
+pub(super) fn measured_paths(
+    fr: &Frfs,
+    coil_bins: &[usize],
+    band: (f64, f64),
+    base_input: bool,
+) -> (PathData, PathData) {
+    let stride: Vec<usize> = in_band(fr, band).into_iter().step_by(BIN_STRIDE).collect();
+    let coil = PathData::collect(fr, coil_bins, |k| fr.coil(k), &fr.coil_var);
+    let base =
+        if base_input { PathData::collect(fr, &stride, |k| fr.base(k), &fr.base_var) } else { PathData::default() };
+    (coil, base)
+}
+
 /// Fit the FRFs (see the module doc).
 pub fn fit(fr: &Frfs, opts: &FitOptions) -> Result<FitResult, IdentifyError> {
     let band = opts.band_hz;
@@ -414,12 +431,7 @@ pub fn fit(fr: &Frfs, opts: &FitOptions) -> Result<FitResult, IdentifyError> {
     let (lines, periodic) = line_bins(fr, band);
     let stride: Vec<usize> = in_band(fr, band).into_iter().step_by(BIN_STRIDE).collect();
     let coil_bins = if periodic { &lines } else { &stride };
-    let coil = PathData::collect(fr, coil_bins, |k| fr.coil(k), &fr.coil_var);
-    let base = if opts.base_input {
-        PathData::collect(fr, &stride, |k| fr.base(k), &fr.base_var)
-    } else {
-        PathData::default()
-    };
+    let (coil, base) = measured_paths(fr, coil_bins, band, opts.base_input);
     let current =
         if with_r { PathData::collect(fr, coil_bins, |k| fr.current(k), &fr.current_var) } else { PathData::default() };
     let n_params = if with_r { 5 } else { 4 };
@@ -657,7 +669,6 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn band_quality(pr: &Problem, t: &Theta, band: (f64, f64)) -> Vec<BandQuality> {
-    let mut out = Vec::new();
     let mut paths: Vec<(&'static str, &PathData, Vec<C>)> = vec![("coil", &pr.coil, pr.coil_model(t, &pr.coil.f))];
     if !pr.base.f.is_empty() {
         paths.push(("base", &pr.base, base_path(t, &pr.base.f, pr.df, Some(&pr.kernel))));
@@ -665,35 +676,45 @@ fn band_quality(pr: &Problem, t: &Theta, band: (f64, f64)) -> Vec<BandQuality> {
     if !pr.current.f.is_empty() {
         paths.push(("current", &pr.current, coil_paths(t, &pr.current.f, pr.fs, pr.timing).1));
     }
-    for (name, d, model) in paths {
-        for (lo, hi) in octave_bands(band) {
-            let inb = |x: f64| (x >= lo && x < hi) || (hi == band.1 && x == hi);
-            let (mut num, mut den, mut chi2, mut n, mut coh) = (0.0, 0.0, 0.0, 0usize, Vec::new());
-            for (i, m) in model.iter().enumerate() {
-                if !inb(d.f[i]) {
-                    continue;
-                }
-                let g2 = if d.coh[i].is_finite() { d.coh[i] } else { 0.0 };
-                num += g2 * (d.g[i] - m).norm_sqr();
-                den += g2 * d.g[i].norm_sqr();
-                chi2 += ((d.g[i] - m) * d.w[i]).norm_sqr();
-                n += 2;
-                coh.push(d.coh[i]);
-            }
-            if n == 0 {
+    paths.into_iter().flat_map(|(name, d, model)| path_quality(name, d, &model, band)).collect()
+}
+
+/// Whether a band's `chi^2 / dof` over `dof` residuals exceeds [`MISFIT_CHI2`] and its own
+/// scatter `1 + 5 sqrt(2 / dof)` (module doc).
+pub fn is_misfit(chi2_per_dof: f64, dof: usize) -> bool {
+    chi2_per_dof > MISFIT_CHI2 && chi2_per_dof > 1.0 + 5.0 * (2.0 / dof as f64).sqrt()
+}
+
+/// The quality per octave of `model` against the measured path `d`.
+pub(super) fn path_quality(name: &'static str, d: &PathData, model: &[C], band: (f64, f64)) -> Vec<BandQuality> {
+    let mut out = Vec::new();
+    for (lo, hi) in octave_bands(band) {
+        let inb = |x: f64| (x >= lo && x < hi) || (hi == band.1 && x == hi);
+        let (mut num, mut den, mut chi2, mut n, mut coh) = (0.0, 0.0, 0.0, 0usize, Vec::new());
+        for (i, m) in model.iter().enumerate() {
+            if !inb(d.f[i]) {
                 continue;
             }
-            let x = chi2 / n as f64;
-            out.push(BandQuality {
-                path: name,
-                band_hz: (lo, hi),
-                error: (num / den).sqrt(),
-                chi2_per_dof: x,
-                dof: n,
-                coherence: median(coh),
-                misfit: x > MISFIT_CHI2 && x > 1.0 + 5.0 * (2.0 / n as f64).sqrt(),
-            });
+            let g2 = if d.coh[i].is_finite() { d.coh[i] } else { 0.0 };
+            num += g2 * (d.g[i] - m).norm_sqr();
+            den += g2 * d.g[i].norm_sqr();
+            chi2 += ((d.g[i] - m) * d.w[i]).norm_sqr();
+            n += 2;
+            coh.push(d.coh[i]);
         }
+        if n == 0 {
+            continue;
+        }
+        let x = chi2 / n as f64;
+        out.push(BandQuality {
+            path: name,
+            band_hz: (lo, hi),
+            error: (num / den).sqrt(),
+            chi2_per_dof: x,
+            dof: n,
+            coherence: median(coh),
+            misfit: is_misfit(x, n),
+        });
     }
     out
 }

@@ -16,7 +16,9 @@
 //!    low coherence (median below [`LOW_COHERENCE`]) is a warning;
 //! 4. [`fit::fit`]: weighted least squares of the model of [`model`], intervals, per-band
 //!    quality and the model-order flag;
-//! 5. [`Identification::plant`]: the `[plant]` section, the fitted values in the scenario's
+//! 5. [`rational`]: a rational transfer function of stated order on each path, beside the
+//!    physical fit: where that flags a band, the poles of the mode it lacks;
+//! 6. [`Identification::plant`]: the `[plant]` section, the fitted values in the scenario's
 //!    parameterisation (`K` through the spring volume, the geometry kept).
 //!
 //! [`write_outputs`] writes `identify.toml`, `identify.json` and `identify.png` through
@@ -30,6 +32,7 @@ pub mod frf;
 pub mod model;
 pub mod plan;
 pub mod plot;
+pub mod rational;
 pub mod record;
 
 use std::fmt;
@@ -44,6 +47,7 @@ use crate::output::{OutputFiles, RunStatus};
 pub use fit::{FitResult, Known};
 pub use frf::Frfs;
 pub use model::VoltageTiming;
+pub use rational::RationalFit;
 pub use record::{Channels, Columns, FullScale};
 
 /// Below this median `|G|^2 / var` over an octave (a relative standard deviation above 50 %
@@ -116,6 +120,9 @@ pub struct IdentifyOptions {
     pub known: Known,
     /// Converter full scales for the clipping check.
     pub full_scale: FullScale,
+    /// Mechanical poles of the rational fit (2 for the 1-DOF model, 2 more per mode, up to
+    /// [`rational::MAX_ORDER`]); `None`: the smallest order that explains every octave.
+    pub rational_order: Option<usize>,
 }
 
 impl Default for IdentifyOptions {
@@ -127,6 +134,7 @@ impl Default for IdentifyOptions {
             base_input: true,
             known: Known::default(),
             full_scale: FullScale::REFERENCE,
+            rational_order: None,
         }
     }
 }
@@ -148,6 +156,8 @@ pub struct Identification {
     pub frfs: Frfs,
     /// The parametric fit.
     pub fit: FitResult,
+    /// The rational fit of each path (coil, then base when it is an input).
+    pub rational: Vec<RationalFit>,
     /// Warnings (low coherence, misfit bands).
     pub warnings: Vec<String>,
     /// The identified `[plant]` (model `linear`).
@@ -166,6 +176,23 @@ impl Identification {
         };
         let b = model::base_path(&t, f_hz, self.frfs.resolution_hz, Some(&k));
         (c, b)
+    }
+
+    /// The rational fits at `f_hz`, as the estimator sees them: `(path, FRF)` per fit.
+    pub fn rational_frfs(&self, f_hz: &[f64]) -> Vec<(&'static str, Vec<Complex<f64>>)> {
+        let k = model::HannKernel::new();
+        let smoothed = Some((&k, self.frfs.resolution_hz));
+        self.rational
+            .iter()
+            .map(|r| {
+                let (timing, kernel) = if r.path == "coil" {
+                    (self.options.timing, if self.fit.periodic { None } else { smoothed })
+                } else {
+                    (VoltageTiming::Sampled, smoothed)
+                };
+                (r.path, r.frf(f_hz, timing, self.rate_hz, kernel))
+            })
+            .collect()
     }
 
     /// The `[plant]` section as TOML, with a header comment saying where it came from.
@@ -242,6 +269,15 @@ pub fn identify(
         ))
         .in_band((lo, hi))));
     }
+    if let Some(o) = opts.rational_order {
+        if !(2..=rational::MAX_ORDER).contains(&o) {
+            return Err(tag(IdentifyError::new(format!(
+                "rational_order (--rational-order) = {o}: must be in 2..={} (mechanical poles: 2 for the 1-DOF model, \
+                 2 more per mode)",
+                rational::MAX_ORDER
+            ))));
+        }
+    }
     let n = opts.segment_len.unwrap_or_else(|| plan::segment_for(ch.rate_hz, lo));
     let frfs = frf::estimate(ch, n, opts.base_input).map_err(|e| {
         tag(IdentifyError { message: format!("record {source}: {} for the band from {lo} Hz", e.message), ..e }
@@ -288,6 +324,25 @@ pub fn identify(
             100.0 * b.error
         ));
     }
+    let rational = rational_fits(&frfs, &fit, opts);
+    for r in &rational {
+        if !fit.bands.iter().any(|b| b.misfit && b.path == r.path) {
+            continue;
+        }
+        let worst = r.bands.iter().map(|b| b.chi2_per_dof).fold(0.0, f64::max);
+        let poles: Vec<String> =
+            r.poles.iter().map(|p| format!("{:.3} Hz (damping {:.3})", p.frequency_hz, p.damping)).collect();
+        warnings.push(format!(
+            "{} path: a rational fit of {} mechanical poles (degrees {}/{}) {} (worst octave chi2/dof {worst:.2}); \
+             its poles: {}",
+            r.path,
+            r.order,
+            r.num_degree,
+            r.den_degree,
+            if r.explained { "explains every octave" } else { "does not explain every octave either" },
+            poles.join(", ")
+        ));
+    }
     let plant = plant_from(template, &fit).map_err(tag)?;
     Ok(Identification {
         source: source.to_string(),
@@ -297,9 +352,36 @@ pub fn identify(
         options: opts.clone(),
         frfs,
         fit,
+        rational,
         warnings,
         plant,
     })
+}
+
+/// The rational fits of the paths the physical fit used, on its bins and weights.
+fn rational_fits(frfs: &Frfs, fit: &FitResult, opts: &IdentifyOptions) -> Vec<RationalFit> {
+    let (coil, base) = fit::measured_paths(frfs, &fit.coil_bins, opts.band_hz, opts.base_input);
+    let kernel = model::HannKernel::new();
+    let smoothed = Some((&kernel, frfs.resolution_hz));
+    let mut specs = vec![rational::PathSpec {
+        name: "coil",
+        data: &coil,
+        timing: opts.timing,
+        fs: frfs.rate_hz,
+        kernel: if fit.periodic { None } else { smoothed },
+        extra_poles: 1,
+    }];
+    if opts.base_input {
+        specs.push(rational::PathSpec {
+            name: "base",
+            data: &base,
+            timing: VoltageTiming::Sampled,
+            fs: frfs.rate_hz,
+            kernel: smoothed,
+            extra_poles: 0,
+        });
+    }
+    specs.iter().filter_map(|s| rational::fit_path(s, opts.band_hz, opts.rational_order)).collect()
 }
 
 fn fit_median(mut v: Vec<f64>) -> f64 {

@@ -3,7 +3,8 @@
 //!
 //! # Design
 //! Three stacked panels on a logarithmic frequency axis over the fitted band: |G| of both
-//! paths (measured as thin lines, fitted as thick ones, log scale), their phases (degrees,
+//! paths (measured as thin lines, fitted as thick ones, the rational fits of
+//! [`super::rational`] dashed in a darker shade, log scale), their phases (degrees,
 //! unwrapped), and the multiple coherence (0..1) shaded under its curve. The font is the
 //! crate's embedded one ([`crate::plot`]).
 
@@ -51,6 +52,7 @@ pub fn identify_png(path: &Path, id: &Identification) -> Result<(), PlotError> {
     let idx: Vec<usize> = (0..fr.freqs_hz.len()).filter(|&k| fr.freqs_hz[k] >= lo && fr.freqs_hz[k] <= hi).collect();
     let f: Vec<f64> = idx.iter().map(|&k| fr.freqs_hz[k]).collect();
     let (fit_coil, fit_base) = id.model_frfs(&f);
+    let rational = id.rational_frfs(&f);
     // The coil path where it was measured (the multisine's lines); NaN (a gap) elsewhere.
     let coil: Vec<_> = idx
         .iter()
@@ -71,6 +73,7 @@ pub fn identify_png(path: &Path, id: &Identification) -> Result<(), PlotError> {
         .chain(&base)
         .chain(&fit_coil)
         .chain(&fit_base)
+        .chain(rational.iter().flat_map(|(_, g)| g))
         .map(|g| g.norm())
         .filter(|v| v.is_finite() && *v > 0.0);
     let (mut m_lo, mut m_hi) = mags.fold((f64::INFINITY, 0.0f64), |(a, b), v| (a.min(v), b.max(v)));
@@ -98,6 +101,16 @@ pub fn identify_png(path: &Path, id: &Identification) -> Result<(), PlotError> {
             .map_err(&e)?
             .label(name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], ShapeStyle::from(&col).stroke_width(3)));
+    }
+    for ((path, g), r) in rational.iter().zip(&id.rational) {
+        let col = if *path == "coil" { RGBColor(10, 60, 110) } else { RGBColor(160, 70, 0) };
+        let pts: Vec<(f64, f64)> =
+            f.iter().zip(g).map(|(f, g)| (*f, g.norm())).filter(|p| p.1.is_finite() && p.1 > 0.0).collect();
+        let style = ShapeStyle::from(&col).stroke_width(2);
+        c.draw_series(DashedLineSeries::new(pts, 8, 5, style))
+            .map_err(&e)?
+            .label(format!("{path}: rational, {} mechanical poles", r.order))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], style));
     }
     c.configure_series_labels()
         .background_style(WHITE.mix(0.8))
