@@ -78,6 +78,11 @@ pub struct Args {
     /// Fit the coil path alone (the base motion counted as noise).
     #[arg(long, conflicts_with_all = ["plan", "no_fit"])]
     coil_only: bool,
+    /// Mechanical poles of the rational fit beside the physical one (2 for the 1-DOF model,
+    /// 2 more per mode, at most 8; the coil path has one pole more, the coil's); default: the
+    /// smallest order that explains every octave.
+    #[arg(long, value_name = "N", conflicts_with_all = ["plan", "no_fit"])]
+    rational_order: Option<usize>,
     /// Welch segment length (the multisine's period), samples; default from the band.
     #[arg(long, value_name = "N", conflicts_with_all = ["plan", "no_fit"])]
     segment: Option<usize>,
@@ -165,6 +170,7 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
         timing,
         base_input: !a.coil_only,
         known,
+        rational_order: a.rational_order,
         ..Default::default()
     };
     let mut out = std::io::stdout().lock();
@@ -342,6 +348,39 @@ fn print_identification(out: &mut impl Write, id: &Identification) -> anyhow::Re
             b.coherence,
             if b.misfit { "  MISFIT" } else { "" }
         )?;
+    }
+    for r in &id.rational {
+        writeln!(
+            out,
+            "rational fit, {} path: {} mechanical poles (numerator/denominator degrees {}/{} in s), chi2/dof {:.3}{} ({})",
+            r.path,
+            r.order,
+            r.num_degree,
+            r.den_degree,
+            r.chi2_per_dof,
+            if r.explained { "" } else { ", NOT every octave explained" },
+            r.rule
+        )?;
+        writeln!(
+            out,
+            "  G(s) = sum num[j] x^j / sum den[j] x^j, x = s / {:.6e} rad/s; num [{}]; den [{}]",
+            r.omega_scale_rad_s,
+            r.num.iter().map(|v| format!("{v:.6e}")).collect::<Vec<_>>().join(", "),
+            r.den.iter().map(|v| format!("{v:.6e}")).collect::<Vec<_>>().join(", ")
+        )?;
+        for p in &r.poles {
+            writeln!(
+                out,
+                "  pole {:>10.4} Hz +/- {:.2e}, damping {:>8.4} +/- {:.2e} (95 %)",
+                p.frequency_hz,
+                1.96 * p.frequency_std_hz.unwrap_or(f64::NAN),
+                p.damping,
+                1.96 * p.damping_std.unwrap_or(f64::NAN)
+            )?;
+        }
+        let chi: Vec<String> =
+            r.bands.iter().map(|b| format!("{:.1}-{:.1} Hz {:.2}", b.band_hz.0, b.band_hz.1, b.chi2_per_dof)).collect();
+        writeln!(out, "  chi2/dof per octave: {}", chi.join(", "))?;
     }
     for w in &id.warnings {
         writeln!(out, "warning: {w}")?;

@@ -143,8 +143,9 @@ fn a_fifo_is_refused_at_once_with_its_cause_said_once() {
 fn flags_a_combination_would_ignore_are_refused() {
     let d = tmp("flags");
     std::fs::write(d.join("a.csv"), "t_s,accel_mps2\n0,0\n0.001,0\n").unwrap();
-    let cases: [(&[&str], &str); 16] = [
+    let cases: [(&[&str], &str); 17] = [
         (&["identify", "--plan", "--simulate"], "cannot be used with"),
+        (&["identify", "--plan", "--rational-order", "4"], "cannot be used with"),
         (&["identify", "--plan", "--record", "a.csv"], "cannot be used with"),
         (&["identify"], "required"),
         (&["identify", "--record", "a.csv", "--mode", "linear"], "--simulate"),
@@ -238,9 +239,20 @@ fn identify_reads_its_own_csv_and_mcap_records_alike() {
         let rows: Vec<String> =
             text.lines().filter(|l| l.contains("  fit") || l.contains("  known")).map(str::to_owned).collect();
         assert_eq!(rows.len(), 6, "{text}");
+        // The rational fit beside the physical one: the linear plant needs no mode more.
+        for path in ["coil", "base"] {
+            let line = format!("rational fit, {path} path: 2 mechanical poles");
+            assert!(text.contains(&line), "{line}: {text}");
+        }
         rows
     };
     assert_eq!(params("o/identify-record.csv"), params("o/identify-record.mcap"));
+    // An order out of range is refused naming the flag and the range.
+    let o =
+        run(&d, &["identify", "--record", "o/identify-record.csv", "--known", "mass_kg=72", "--rational-order", "9"]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("--rational-order") && e.contains("must be in 2..=8"), "{e}");
     // A WAV record needs its full scale.
     use havis_sim::identify::formats::{write_wav, WavFormat, WavScales};
     let x: Vec<f64> = (0..30_000).map(|i| f64::from(i % 200 - 100) * 1e-3).collect();

@@ -5,7 +5,7 @@
 //! Three stacked panels on a logarithmic frequency axis over the fitted band: |G| of both
 //! paths (measured as thin lines, fitted as thick ones, the rational fits of
 //! [`super::rational`] dashed in a darker shade, log scale), their phases (degrees,
-//! unwrapped), and the multiple coherence (0..1) shaded under its curve. The font is the
+//! unwrapped; the rational fits' on the physical fit's branch), and the multiple coherence (0..1) shaded under its curve. The font is the
 //! crate's embedded one ([`crate::plot`]).
 
 use std::path::Path;
@@ -80,7 +80,7 @@ pub fn identify_png(path: &Path, id: &Identification) -> Result<(), PlotError> {
     if !(m_lo.is_finite() && m_hi > m_lo) {
         (m_lo, m_hi) = (1e-3, 10.0);
     }
-    let title = format!("havis identify: measured (thin) and fitted (thick) FRFs, {}", id.source);
+    let title = format!("havis identify: measured (thin), fitted (thick), rational (dashed) FRFs, {}", id.source);
     let mut c = ChartBuilder::on(&panels[0])
         .caption(title, (FONT, 24))
         .margin(12)
@@ -123,9 +123,26 @@ pub fn identify_png(path: &Path, id: &Identification) -> Result<(), PlotError> {
         unwrap_deg(&v.iter().map(|g| g.arg().to_degrees()).collect::<Vec<_>>())
     };
     let series = [ph(&coil), ph(&fit_coil), ph(&base), ph(&fit_base)];
+    // The rational fits' phases, on the physical fit's branch (the nearest multiple of 360
+    // degrees at the band's bottom).
+    let rational_ph: Vec<(RGBColor, Vec<f64>)> = rational
+        .iter()
+        .map(|(path, g)| {
+            let (col, phys) =
+                if *path == "coil" { (RGBColor(10, 60, 110), &series[1]) } else { (RGBColor(160, 70, 0), &series[3]) };
+            let mut p = ph(g);
+            let at = (0..p.len()).find(|&i| p[i].is_finite() && phys[i].is_finite());
+            if let Some(i) = at {
+                let shift = 360.0 * ((phys[i] - p[i]) / 360.0).round();
+                p.iter_mut().for_each(|v| *v += shift);
+            }
+            (col, p)
+        })
+        .collect();
     // The axis spans the fitted phases (a noisy measured phase unwraps far off).
     let (p_lo, p_hi) = [&series[1], &series[3]]
         .into_iter()
+        .chain(rational_ph.iter().map(|(_, p)| p))
         .flatten()
         .filter(|v| v.is_finite())
         .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(*v), b.max(*v)));
@@ -143,6 +160,11 @@ pub fn identify_png(path: &Path, id: &Identification) -> Result<(), PlotError> {
         let pts: Vec<(f64, f64)> =
             f.iter().zip(s).map(|(f, p)| (*f, p.clamp(p_lo, p_hi))).filter(|p| p.1.is_finite()).collect();
         c.draw_series(LineSeries::new(pts, ShapeStyle::from(&col).stroke_width(w))).map_err(&e)?;
+    }
+    for (col, p) in &rational_ph {
+        let pts: Vec<(f64, f64)> =
+            f.iter().zip(p).map(|(f, p)| (*f, p.clamp(p_lo, p_hi))).filter(|p| p.1.is_finite()).collect();
+        c.draw_series(DashedLineSeries::new(pts, 8, 5, ShapeStyle::from(col).stroke_width(2))).map_err(&e)?;
     }
     // Coherence, shaded.
     let mut c = ChartBuilder::on(&panels[2])
