@@ -228,6 +228,44 @@ class IdentifyFit(TypedDict):
     termination: str
     determines: str
 
+class IdentifyRoot(TypedDict):
+    frequency_hz: float
+    damping: float
+    re_rad_s: float
+    im_rad_s: float
+    frequency_std_hz: float | None
+    damping_std: float | None
+
+class IdentifyOrderTrial(TypedDict):
+    order: int
+    den_degree: int
+    chi2_per_dof: float
+    worst_band_chi2_per_dof: float
+    explained: bool
+
+class IdentifyRational(TypedDict):
+    """A rational fit G(s) = sum num[j] x^j / sum den[j] x^j, x = s / omega_scale_rad_s,
+    of `order` mechanical poles (the coil path has one more, the coil's)."""
+
+    path: Literal["coil", "base"]
+    order: int
+    rule: str
+    num_degree: int
+    den_degree: int
+    omega_scale_rad_s: float
+    num: list[float]
+    den: list[float]
+    poles: list[IdentifyRoot]
+    zeros: list[IdentifyRoot]
+    bands: list[IdentifyBand]
+    chi2: float
+    dof: int
+    chi2_per_dof: float
+    explained: bool
+    tried: list[IdentifyOrderTrial]
+    evaluations: int
+    termination: str
+
 class Identification(TypedDict):
     source: str
     samples: int
@@ -236,6 +274,7 @@ class Identification(TypedDict):
     options: dict[str, object]
     frfs: dict[str, object]
     fit: IdentifyFit
+    rational: list[IdentifyRational]
     warnings: list[str]
     plant: dict[str, float]
     toml: str
@@ -252,6 +291,7 @@ def identify(
     voltage: Literal["command", "held", "sampled"] = "command",
     base_input: bool = True,
     segment_len: int | None = None,
+    rational_order: int | None = None,
     plant: Plant | None = None,
     out_dir: str | os.PathLike[str] | None = None,
 ) -> Identification: ...

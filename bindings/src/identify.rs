@@ -37,14 +37,17 @@ fn array(name: &str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<Vec<f64>> {
 ///   voltage: "command" (havis records), "held" or "sampled".
 ///   base_input: the base acceleration is the second input (else the coil path alone).
 ///   segment_len: Welch segment = the multisine's period, samples (default from the band).
+///   rational_order: mechanical poles of the rational fit beside the physical one (2 for the
+///     1-DOF model, 2 more per mode, at most 8); None: the smallest that explains every octave.
 ///   plant: havis.Plant template for what a record does not determine (geometry, limit).
 ///   out_dir: also write identify.{toml,json,png} there.
 ///
 /// Returns the identify.json content as a dict ("fit" with "params": rows of name, value,
-/// std, ci95, source; "bands"; "frfs"; "warnings"; "plant") plus "toml": the [plant] text.
+/// std, ci95, source; "bands"; "rational": per path the order, coefficients, poles and
+/// chi2/dof per octave; "frfs"; "warnings"; "plant") plus "toml": the [plant] text.
 /// Raises ValueError naming the column or band of a bad record.
 #[pyfunction]
-#[pyo3(signature = (fs_hz, coil_v, base_accel_mps2, payload_accel_mps2, coil_a=None, excitation_v=None, known=None, band_hz=None, voltage="command", base_input=true, segment_len=None, plant=None, out_dir=None))]
+#[pyo3(signature = (fs_hz, coil_v, base_accel_mps2, payload_accel_mps2, coil_a=None, excitation_v=None, known=None, band_hz=None, voltage="command", base_input=true, segment_len=None, rational_order=None, plant=None, out_dir=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn identify<'py>(
     py: Python<'py>,
@@ -59,6 +62,7 @@ pub fn identify<'py>(
     voltage: &str,
     base_input: bool,
     segment_len: Option<usize>,
+    rational_order: Option<usize>,
     plant: Option<Plant>,
     out_dir: Option<PathBuf>,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -75,7 +79,7 @@ pub fn identify<'py>(
     let timing = VoltageTiming::from_name(voltage).ok_or_else(|| {
         PyValueError::new_err(format!("voltage = '{voltage}': expected 'command', 'held' or 'sampled'"))
     })?;
-    let mut opts = IdentifyOptions { segment_len, timing, base_input, known, ..Default::default() };
+    let mut opts = IdentifyOptions { segment_len, timing, base_input, known, rational_order, ..Default::default() };
     if let Some(b) = band_hz {
         opts.band_hz = b;
     }

@@ -65,6 +65,19 @@ def test_a_record_from_the_papers_equations_is_identified_within_its_intervals()
     assert rows["mass_kg"]["source"] == "known"
     assert "[plant]" in r["toml"] and "mass_kg = 60.0" in r["toml"]
     assert r["fit"]["periodic"], "the multisine's lines are found"
+    # The rational fit beside it: the 1-DOF order on both paths (2 mechanical poles; the coil
+    # path's third is the coil's R/L), its resonance sqrt(K/M) within 4 of its standard
+    # deviations, and the coil pole at R/L / 2 pi (79.6 Hz) likewise (measured: -0.3 and -0.1).
+    rational = {x["path"]: x for x in r["rational"]}
+    assert set(rational) == {"coil", "base"}
+    for x in rational.values():
+        assert x["order"] == 2 and x["explained"], x["tried"]
+    coil = rational["coil"]
+    assert (coil["num_degree"], coil["den_degree"]) == (2, 3)
+    res, lr = coil["poles"]
+    f_n = np.sqrt(K / M) / (2 * np.pi)
+    assert abs(res["frequency_hz"] - f_n) < 4 * res["frequency_std_hz"], (res, f_n)
+    assert abs(lr["frequency_hz"] - R / L / (2 * np.pi)) < 4 * lr["frequency_std_hz"], lr
 
 
 def test_bad_records_raise_naming_the_column_or_band():
