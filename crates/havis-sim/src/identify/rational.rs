@@ -25,7 +25,11 @@
 //! measured FRF with the hold's first-order effect `e^(-j w T d) sinc(w T / 2)` divided out
 //! (`d` = [`VoltageTiming::delay_samples`]), by SVD with the columns equilibrated. The
 //! Levenberg-Marquardt solver of [`super::fit`] then refines all `2 n` coefficients with the
-//! exact model above, from the best of the iterations. Weights and bins are the physical
+//! exact model above, from the best of the iterations and, from the second order on, from the
+//! order below with a mode ([`START_DAMPING`]) added at the centre of each of its worst flagged
+//! octaves (at most [`MAX_NEW_MODE_STARTS`]); the lowest `chi^2` wins. The iterations alone can
+//! settle on a wrong minimum: on the rig's coil path at the right order they put real poles
+//! where its base mode is (worst octave 574). Weights and bins are the physical
 //! fit's (`1 / sqrt(var / 2)`, the multisine's lines or every third bin), so the `chi^2 / dof`
 //! per octave compare one to one.
 //!
