@@ -6,7 +6,7 @@
 //! one enum; every method dispatches with [`with_net!`] to the same core code the controller
 //! runs. Weights cross as flat float32 arrays in the core's order (`weights_flat`).
 
-use havis_core::controller::hybrid::HybridConfig;
+use havis_core::controller::hybrid_paper::HybridPaperConfig;
 use havis_core::nn::mlp::{Mlp as CoreMlp, MlpLimits, StepError};
 use havis_sim::config::DEFAULT_SEED;
 use numpy::PyArray1;
@@ -75,7 +75,7 @@ fn input<const I: usize>(x: &Bound<'_, PyAny>) -> PyResult<[f32; I]> {
 #[pymethods]
 impl Mlp {
     #[new]
-    #[pyo3(signature = (inputs=70, hidden=16, seed=DEFAULT_SEED, weight_max=HybridConfig::DEFAULT.weight_max, output_max=20.0, learn_biases=true))]
+    #[pyo3(signature = (inputs=70, hidden=16, seed=DEFAULT_SEED, weight_max=HybridPaperConfig::DEFAULT.weight_max, output_max=20.0, learn_biases=true))]
     fn new(
         inputs: usize,
         hidden: usize,

@@ -76,8 +76,8 @@ fn columns<'py>(py: Python<'py>, trace: Trace) -> PyResult<Bound<'py, PyDict>> {
 ///
 /// Arguments:
 ///   mode: a controller mode name (one of havis.MODES; the adaptive modes run their fixed
-///     law alone until their start: controller.network.hybrid_start_s for the paper's
-///     hybrid, controller.residual.start_s for the default one).
+///     law alone until their start: controller.hybrid_paper.hybrid_start_s for the paper's
+///     hybrid, controller.hybrid.start_s for the default one).
 ///   freq_hz: excitation frequency at the start, Hz (0 < f < fs/2).
 ///   duration_s: length, s (0 < duration <= 3600).
 ///   plant: "nominal" or "drifted" (payload +25 %, stiffness -15 %, damping -30 %).

@@ -210,7 +210,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
         status = RunStatus { complete: false, interrupted_by: None, interrupted_at: Some(format!("error: {b}")) };
     }
     log.finish_run(&status).map_err(log_err)?;
-    let switch = mode.adapts().then_some(setup.controllers.settings.hybrid.hybrid_start_s as f64);
+    let switch = mode.adapts().then_some(setup.controllers.settings.hybrid_paper.hybrid_start_s as f64);
     let title = format!("havis simulate: {mode} on the {} plant, {what}", plant.as_str());
     if plot.samples() >= 2 {
         envelope_png(&files.partial("simulate.png"), &plot, &title, switch)

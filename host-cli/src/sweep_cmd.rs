@@ -112,7 +112,7 @@ pub fn run(a: Args) -> anyhow::Result<ExitCode> {
     }
     let hg: Vec<String> = havis_core::controller::gains::Gains::NAMES
         .iter()
-        .zip(setup.controllers.hybrid_gains.as_array())
+        .zip(setup.controllers.hybrid_paper_gains.as_array())
         .filter(|(_, v)| *v != 0.0)
         .map(|(k, v)| format!("{k}={v:.6}"))
         .collect();

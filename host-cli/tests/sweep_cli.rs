@@ -171,7 +171,7 @@ fn an_unstable_gain_set_is_shouted_about() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("UNSTABLE"));
     // The oracle (hybrid-fixed on these gains) cannot be built: left out with the reason,
     // and the curves swept all the same.
-    assert!(stdout.contains("!!! no oracle on the nominal plant: controller.residual.secondary_path"), "{stdout}");
+    assert!(stdout.contains("!!! no oracle on the nominal plant: controller.hybrid.secondary_path"), "{stdout}");
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d.join("out").join("sweep.json")).unwrap()).unwrap();
     assert_eq!(json["oracle"].as_array().map(Vec::len), Some(0));

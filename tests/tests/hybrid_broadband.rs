@@ -15,7 +15,7 @@
 use std::sync::atomic::{AtomicBool, AtomicU64};
 
 use havis_core::controller::feedforward::ModelFeedforward;
-use havis_core::controller::residual::ResidualHybrid;
+use havis_core::controller::hybrid::HybridController;
 use havis_core::controller::Mode;
 use havis_core::plant::driven::DrivenPlant;
 use havis_core::sim::{ClosedLoop, SilRig};
@@ -26,7 +26,7 @@ use havis_sim::setup::Setup;
 use havis_sim::source::{build, AnySource};
 use havis_sim::sweep::{run_sweep, SweepOptions};
 
-type Loop = ClosedLoop<DrivenPlant<AnySource<'static>>, ResidualHybrid>;
+type Loop = ClosedLoop<DrivenPlant<AnySource<'static>>, HybridController>;
 
 /// The four bands of the issue, Hz.
 const BANDS: [(f64, f64); 4] = [(1.0, 3.0), (3.0, 10.0), (10.0, 30.0), (30.0, 50.0)];
@@ -110,7 +110,7 @@ fn the_stepped_sine_maximum_is_no_worse_than_the_papers_hybrid() {
 
 /// The closed loop of the default hybrid on a linear 1-DOF plant under a flat random floor,
 /// seismic sensors, at the reference rate.
-fn residual_loop(plant: &havis_core::params::PlantParams) -> (Loop, f64) {
+fn hybrid_loop(plant: &havis_core::params::PlantParams) -> (Loop, f64) {
     let mut s = Scenario::reference();
     s.excitation = Excitation::Random { band_hz: [1.0, 80.0], rms_mps2: 0.01 };
     let setup = Setup::new(&s).unwrap();
@@ -118,8 +118,8 @@ fn residual_loop(plant: &havis_core::params::PlantParams) -> (Loop, f64) {
     let source = build(&s, setup.node_rate_hz(), None).unwrap();
     let driven = DrivenPlant::linear(plant, fs, s.evaluate.substeps, source).unwrap();
     let rig = SilRig::new(driven, setup.evaluation_sensors()).unwrap();
-    let c = ResidualHybrid::new(
-        &setup.controllers.settings.residual,
+    let c = HybridController::new(
+        &setup.controllers.settings.hybrid,
         setup.controllers.coeffs,
         &setup.controllers.fxlms_gains,
         &s.plant.params(),
@@ -141,7 +141,7 @@ fn velocity_rms(lp: &mut Loop, fs: f64, seconds: f64) -> f64 {
 fn after_a_payload_step_the_mass_motion_is_back_within_twice_its_settled_rms_in_under_two_s() {
     let s = Scenario::reference();
     let nominal = s.plant.params();
-    let (mut lp, fs) = residual_loop(&nominal);
+    let (mut lp, fs) = hybrid_loop(&nominal);
     velocity_rms(&mut lp, fs, 30.0);
     // Settled: 0.5 s windows over 10 s; their largest is the bar (a window-to-window scatter
     // of the broadband motion, not a fixed number).
@@ -168,7 +168,7 @@ fn on_the_drifted_plant_the_estimated_base_gains_approach_the_drifted_feedforwar
     let s = Scenario::reference();
     for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
         let truth = s.plant.params_for(variant);
-        let (mut lp, fs) = residual_loop(&truth);
+        let (mut lp, fs) = hybrid_loop(&truth);
         velocity_rms(&mut lp, fs, 60.0);
         let t = ModelFeedforward::for_plant(&truth).unwrap();
         let want = [t.kab, t.kvb, t.kpb];

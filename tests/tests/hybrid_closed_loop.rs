@@ -1,11 +1,11 @@
-//! The hybrid controller in closed loop on the reference plant (paper Figs. 11/12):
+//! The paper's hybrid (`hybrid-paper`) in closed loop on the reference plant (paper Figs. 11/12):
 //! takeover, re-learning after a disturbance, robust start, and a fault injected mid-run.
 //!
 //! All runs are the reference scenario (2 kHz, noise on, 16-bit converters, hybrid on at
 //! 1 s); "the linear controller alone" is the hybrid's own linear law (the mass terms of the
 //! gains tuned at 10 Hz) with the network off, i.e. the same controller minus the network.
 
-use havis_core::controller::hybrid::ReferenceHybrid;
+use havis_core::controller::hybrid_paper::ReferenceHybridPaper;
 use havis_core::controller::linear::LinearLoop;
 use havis_core::sim::{ClosedLoop, SilRig};
 use havis_sim::config::{Mode, PlantVariant, Scenario};
@@ -25,7 +25,7 @@ fn trace(setup: &Setup, mode: Mode, f: f64, secs: f64, steps: Vec<(f64, f64)>) -
 /// over [t0, t1).
 fn linear_law_alone(setup: &Setup, f: f64, secs: f64, t0: f64, t1: f64) -> f64 {
     let plant = setup.plant(PlantVariant::Nominal, setup.excitation(f)).unwrap();
-    let ctrl = LinearLoop::new(setup.controllers.coeffs, &setup.controllers.hybrid_gains, 20.0).unwrap();
+    let ctrl = LinearLoop::new(setup.controllers.coeffs, &setup.controllers.hybrid_paper_gains, 20.0).unwrap();
     let mut cl = ClosedLoop::new(SilRig::new(plant, setup.sensors).unwrap(), ctrl);
     let (mut s, mut n) = (0.0, 0);
     cl.run(setup.samples(secs), |x| {
@@ -85,7 +85,7 @@ fn a_sudden_change_of_frequency_brings_v_l_back_until_relearned() {
 #[test]
 fn robust_start_with_a_huge_learning_rate_and_ten_times_the_excitation() {
     let mut s = Scenario::reference();
-    s.controller.network.learning_rate = 1.0; // the largest allowed (NLMS limit is 2)
+    s.controller.hybrid_paper.learning_rate = 1.0; // the largest allowed (NLMS limit is 2)
     s.sweep.max_amplitude_m *= 10.0;
     s.sweep.max_accel_mps2 *= 10.0;
     let setup = Setup::new(&s).unwrap();
@@ -105,10 +105,10 @@ fn robust_start_with_a_huge_learning_rate_and_ten_times_the_excitation() {
 fn nan_in_a_weight_mid_run_resets_counts_and_learning_resumes() {
     let setup = reference();
     let plant = setup.plant(PlantVariant::Nominal, setup.excitation(10.0)).unwrap();
-    let ctrl = ReferenceHybrid::new(
-        &setup.controllers.settings.hybrid,
+    let ctrl = ReferenceHybridPaper::new(
+        &setup.controllers.settings.hybrid_paper,
         setup.controllers.coeffs,
-        &setup.controllers.hybrid_gains,
+        &setup.controllers.hybrid_paper_gains,
     )
     .unwrap();
     let mut cl = ClosedLoop::new(SilRig::new(plant, setup.sensors).unwrap(), ctrl);
@@ -117,7 +117,7 @@ fn nan_in_a_weight_mid_run_resets_counts_and_learning_resumes() {
     cl.controller.network_mut().weights_mut().w2[3] = f32::NAN;
     let mut vn_hold = 0.0f64;
     let mut all_finite = true;
-    let hold = setup.controllers.settings.hybrid.hold_off_s as f64;
+    let hold = setup.controllers.settings.hybrid_paper.hold_off_s as f64;
     cl.run(setup.samples(hold), |s| {
         all_finite &= s.control.v.is_finite() && s.control.v_n.is_finite();
         vn_hold = vn_hold.max((s.control.v_n as f64).abs());

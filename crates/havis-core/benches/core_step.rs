@@ -57,7 +57,7 @@ fn controller_step(c: &mut Criterion) {
 /// What a continuous hybrid sweep step costs besides the network: the rig alone (plant,
 /// noise, converters, the `Sample`), its sensor read, and the whole period with the hybrid.
 fn closed_loop_period(c: &mut Criterion) {
-    use havis_core::controller::hybrid::{HybridConfig, ReferenceHybrid};
+    use havis_core::controller::hybrid_paper::{HybridPaperConfig, ReferenceHybridPaper};
     use havis_core::controller::Uncontrolled;
     use havis_core::sim::{ClosedLoop, SensorConfig, SilRig};
     let p = PlantParams::REFERENCE;
@@ -73,8 +73,8 @@ fn closed_loop_period(c: &mut Criterion) {
     c.bench_function("sil_period/uncontrolled (rig + loop)", |b| b.iter(|| black_box(cl.step().dac)));
     let coeffs = ConditionerConfig::REFERENCE.coefficients().unwrap();
     let g = Gains { kv: 1000.0, ka: 10.0, ..Gains::ZERO };
-    let cfg = HybridConfig { hybrid_start_s: 0.0, ..HybridConfig::DEFAULT };
-    let mut cl = ClosedLoop::new(rig(), ReferenceHybrid::new(&cfg, coeffs, &g).unwrap());
+    let cfg = HybridPaperConfig { hybrid_start_s: 0.0, ..HybridPaperConfig::DEFAULT };
+    let mut cl = ClosedLoop::new(rig(), ReferenceHybridPaper::new(&cfg, coeffs, &g).unwrap());
     c.bench_function("sil_period/reference hybrid (rig + loop + compute + learn)", |b| {
         b.iter(|| black_box(cl.step().dac))
     });

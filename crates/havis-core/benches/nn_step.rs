@@ -15,7 +15,7 @@
 use criterion::{criterion_group, Criterion};
 use havis_core::conditioning::ConditionerConfig;
 use havis_core::controller::gains::Gains;
-use havis_core::controller::hybrid::{HybridConfig, ReferenceHybrid};
+use havis_core::controller::hybrid_paper::{HybridPaperConfig, ReferenceHybridPaper};
 use havis_core::controller::Controller;
 use havis_core::nn::{DelayLine, Mlp, MlpLimits};
 use std::hint::black_box;
@@ -83,8 +83,8 @@ fn bench_size<const I: usize, const H: usize, const TAPS: usize>(c: &mut Criteri
 fn bench_hybrid(c: &mut Criterion) {
     let coeffs = ConditionerConfig::REFERENCE.coefficients().unwrap();
     let gains = Gains { kp: 0.0, kv: 150.0, ka: 2.0, kj: 0.0, kpb: 0.0, kvb: 0.0, kab: 0.0 };
-    let cfg = HybridConfig { hybrid_start_s: 0.0, ..HybridConfig::DEFAULT };
-    let mut h = ReferenceHybrid::new(&cfg, coeffs, &gains).unwrap();
+    let cfg = HybridPaperConfig { hybrid_start_s: 0.0, ..HybridPaperConfig::DEFAULT };
+    let mut h = ReferenceHybridPaper::new(&cfg, coeffs, &gains).unwrap();
     let acc: Vec<[f32; 2]> = (0..2000)
         .map(|k| {
             let a = 0.5 * libm::sinf(2.0 * core::f32::consts::PI * 10.0 * k as f32 / 2000.0);
@@ -138,15 +138,15 @@ fn best_of_batches() {
             black_box(y);
         })
     }
-    let blocks = HybridConfig::DEFAULT.update_blocks;
+    let blocks = HybridPaperConfig::DEFAULT.update_blocks;
     let a = net_step::<70, 16>(limits, 1);
     let a8 = net_step::<70, 16>(limits, blocks);
     let b = net_step::<140, 32>(limits, 1);
     let b8 = net_step::<140, 32>(limits, blocks);
     let coeffs = ConditionerConfig::REFERENCE.coefficients().unwrap();
     let gains = Gains { kp: 0.0, kv: 150.0, ka: 2.0, kj: 0.0, kpb: 0.0, kvb: 0.0, kab: 0.0 };
-    let cfg = HybridConfig { hybrid_start_s: 0.0, ..HybridConfig::DEFAULT };
-    let mut h = ReferenceHybrid::new(&cfg, coeffs, &gains).unwrap();
+    let cfg = HybridPaperConfig { hybrid_start_s: 0.0, ..HybridPaperConfig::DEFAULT };
+    let mut h = ReferenceHybridPaper::new(&cfg, coeffs, &gains).unwrap();
     let mut k = 0usize;
     let c = best_ns(40, 5000, || {
         let a = 0.5 * libm::sinf(2.0 * core::f32::consts::PI * 10.0 * (k % 2000) as f32 / 2000.0);

@@ -6,14 +6,14 @@
 //! linear 1-DOF model (`PlantParams::REFERENCE`, `LinearPlant`) at [`REFERENCE_RATE_HZ`]; base
 //! moved by `Excitation::reference(10 Hz)` (starting at the top of its stroke); the reference
 //! sensors (`SensorConfig::REFERENCE`: 16-bit ADC with seeded noise, 16-bit DAC, amplifier
-//! gain 2); the reference hybrid controller `<10, 70, 16>` (`HybridConfig::DEFAULT`: linear
-//! only for 1 s, then hybrid) whose linear law uses the mass feedback only,
+//! gain 2); the paper's hybrid at the reference size `<10, 70, 16>`
+//! (`HybridPaperConfig::DEFAULT`: linear only for 1 s, then hybrid) whose linear law uses the mass feedback only,
 //! [`REFERENCE_GAINS`]; 3 s, 6000 steps ([`RunPlan::REFERENCE`]).
 //!
 //! Every `Mode` has its controller in the same rig and plan, built from
 //! [`ControllerDesign::reference`](crate::controller::registry::ControllerDesign::reference)
 //! (the registry): `hybrid-paper` is
-//! the reference controller itself; `hybrid` (the default hybrid) is `ResidualConfig::DEFAULT`
+//! the reference controller itself; `hybrid` (the default hybrid) is `HybridConfig::DEFAULT`
 //! (`hybrid-fixed` the same without adaptation); `linear` is [`REFERENCE_GAINS`]; `skyhook`
 //! is `SkyhookConfig::DEFAULT` (Kv = 1000); `feedforward` is [`REFERENCE_GAINS`] with the
 //! base gains of `ModelFeedforward` on `PlantParams::REFERENCE`; `fxlms` is
@@ -25,7 +25,7 @@
 
 use crate::conditioning::ConditionerConfig;
 use crate::controller::gains::Gains;
-use crate::controller::hybrid::{HybridConfig, HybridController, ReferenceHybrid};
+use crate::controller::hybrid_paper::{HybridPaperConfig, HybridPaperController, ReferenceHybridPaper};
 use crate::excitation::Excitation;
 use crate::params::{ParamError, PlantParams};
 use crate::plant::linear::LinearPlant;
@@ -48,7 +48,7 @@ pub struct RunPlan {
 
 impl RunPlan {
     /// The reference scenario: 3 s at 2 kHz; phases split at the hybrid start (1 s =
-    /// 2000 samples, `HybridConfig::DEFAULT`); takeover measured over 1.5-3 s (the paper's
+    /// 2000 samples, `HybridPaperConfig::DEFAULT`); takeover measured over 1.5-3 s (the paper's
     /// network has taken most of V within 0.5 s of the start).
     pub const REFERENCE: Self = Self { steps: REFERENCE_STEPS, phase_split: 2_000, takeover_from: 3_000 };
 }
@@ -64,10 +64,10 @@ pub const REFERENCE_FREQ_HZ: f64 = 10.0;
 pub const REFERENCE_GAINS: Gains = Gains { kv: 1000.0, ka: 10.0, ..Gains::ZERO };
 
 /// The neural part and mode timing of the digest scenario.
-pub const REFERENCE_HYBRID: HybridConfig = HybridConfig::DEFAULT;
+pub const REFERENCE_HYBRID_PAPER: HybridPaperConfig = HybridPaperConfig::DEFAULT;
 
-/// The controller of the digest scenario: the reference-size hybrid `<10, 70, 16>`.
-pub type ReferenceController = ReferenceHybrid;
+/// The controller of the digest scenario: the paper's hybrid at the reference size `<10, 70, 16>`.
+pub type ReferenceController = ReferenceHybridPaper;
 /// The rig of the digest scenario.
 pub type ReferenceRig = SilRig<LinearPlant>;
 
@@ -84,16 +84,16 @@ pub fn reference_plant(fs_hz: f64) -> Result<LinearPlant, ParamError> {
 
 /// The digest scenario's controller alone at `fs_hz` (the board image runs it too).
 pub fn reference_controller(fs_hz: f64) -> Result<ReferenceController, ParamError> {
-    hybrid_controller(fs_hz)
+    hybrid_paper_controller(fs_hz)
 }
 
-/// A hybrid controller of any size with the scenario's settings: reference conditioning at
-/// `fs_hz`, [`REFERENCE_GAINS`], [`REFERENCE_HYBRID`].
-pub fn hybrid_controller<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize>(
+/// The paper's hybrid of any size with the scenario's settings: reference conditioning at
+/// `fs_hz`, [`REFERENCE_GAINS`], [`REFERENCE_HYBRID_PAPER`].
+pub fn hybrid_paper_controller<const TAPS: usize, const INPUTS: usize, const HIDDEN: usize>(
     fs_hz: f64,
-) -> Result<HybridController<TAPS, INPUTS, HIDDEN>, ParamError> {
+) -> Result<HybridPaperController<TAPS, INPUTS, HIDDEN>, ParamError> {
     let coeffs = ConditionerConfig::at_rate(fs_hz).coefficients()?;
-    HybridController::new(&REFERENCE_HYBRID, coeffs, &REFERENCE_GAINS)
+    HybridPaperController::new(&REFERENCE_HYBRID_PAPER, coeffs, &REFERENCE_GAINS)
 }
 
 #[cfg(test)]
@@ -102,7 +102,7 @@ mod tests {
 
     #[test]
     fn plan_matches_the_hybrid_start() {
-        let p = REFERENCE_HYBRID.validate(REFERENCE_RATE_HZ as f64).unwrap();
+        let p = REFERENCE_HYBRID_PAPER.validate(REFERENCE_RATE_HZ as f64).unwrap();
         assert_eq!(RunPlan::REFERENCE.phase_split, p.hybrid_start_samples());
         assert_eq!(RunPlan::REFERENCE.takeover_from, 3 * p.hybrid_start_samples() / 2);
         // 3 s at the reference rate.

@@ -38,7 +38,7 @@ pub enum Error {
     /// reads as the key path: `plant.` + `mass_kg = -1: must be finite and > 0`.
     #[error("{section}{error}")]
     Param {
-        /// The key prefix (`"plant."`, `"controller.network."`).
+        /// The key prefix (`"plant."`, `"controller.hybrid_paper."`).
         section: &'static str,
         /// The core's error: field, value, allowed range.
         error: ParamError,

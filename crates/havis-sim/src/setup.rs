@@ -85,7 +85,7 @@ impl Setup {
                 (t.gains, Some(t))
             }
         };
-        let net = &scenario.controller.network;
+        let net = &scenario.controller.hybrid_paper;
         let settings = scenario.controller.settings(scenario.seed, nominal.voltage_limit_v);
         let mass = LinearLaw::Mass.apply(&linear_gains);
         let feedforward_gains =
@@ -94,7 +94,7 @@ impl Setup {
             coeffs,
             plant: nominal,
             model: loop_plant(scenario, nominal),
-            hybrid_gains: net.linear_law.apply(&linear_gains),
+            hybrid_paper_gains: net.linear_law.apply(&linear_gains),
             linear_gains,
             feedforward_gains,
             fxlms_gains: mass,

@@ -6,14 +6,14 @@
 //! `Mode::ALL` in its order, each built by the core's registry (`ControllerDesign::reference`)
 //! and handed over as its concrete type (`ControllerDesign::visit`), labelled with its name
 //! (`hybrid-paper` as `hybrid-70x16`, `fxlms` as `fxlms-64`), then `hybrid-140x32`
-//! (`HybridController<20, 140, 32>`). So `uncontrolled` is the sampling loop with a 0 V
+//! (`HybridPaperController<20, 140, 32>`). So `uncontrolled` is the sampling loop with a 0 V
 //! controller (what every step costs anyway); `linear`, `skyhook`, `feedforward` their gain
 //! sets in the linear loop; `hybrid-70x16` the reference hybrid `<10, 70, 16>` (its digest
 //! equals the digest image's; phase `0-1 s` is its linear-only part, `1-3 s` forward +
 //! backward); `fxlms-64` the reference filtered-x LMS (`FxlmsController<128>`, 64 taps; phase
 //! `0-1 s` is its mass feedback with the reference and the secondary-path replica running,
 //! `1-3 s` adds the FIR and its update); `hybrid`, `hybrid-fixed` the default hybrid
-//! (`ResidualHybrid`: its estimator's filters run from the start, its sums and solves once the
+//! (`HybridController`: its estimator's filters run from the start, its sums and solves once the
 //! adaptation starts, one stage of a window's solve in each of the four steps after the
 //! window) and its fixed law alone. A new mode is benched (and its digest checked) without an
 //! edit here.
@@ -51,12 +51,12 @@ fn main() {}
 #[cfg(target_os = "none")]
 mod image {
     use cortex_m_rt::{entry, exception, ExceptionFrame};
-    use havis_core::controller::hybrid::HybridController;
+    use havis_core::controller::hybrid_paper::HybridPaperController;
     use havis_core::controller::registry::{AnyController, ControllerDesign, WithController};
     use havis_core::controller::{Controller, Mode};
     use havis_core::digest::DigestState;
     use havis_core::nn::{symmetric_f32, Mlp, MlpLimits};
-    use havis_core::reference::hybrid_controller;
+    use havis_core::reference::hybrid_paper_controller;
     use havis_core::rng::SplitMix64;
     use havis_firmware::digest::{bench_label, run_scenario, DigestRun};
     use havis_firmware::mps2::{report, SysTickCounter};
@@ -79,8 +79,8 @@ mod image {
         Mlp::seeded(0x0048_4156_4953, lim).with_bias_learning(biases).with_update_blocks(blocks).ok()
     }
 
-    /// `HybridConfig::DEFAULT.update_blocks`, what the hybrid controllers run.
-    const BLOCKS: usize = havis_core::controller::hybrid::HybridConfig::DEFAULT.update_blocks;
+    /// `HybridPaperConfig::DEFAULT.update_blocks`, what the hybrid controllers run.
+    const BLOCKS: usize = havis_core::controller::hybrid_paper::HybridPaperConfig::DEFAULT.update_blocks;
 
     fn healthy(r: &DigestRun) -> bool {
         r.stats.controller_faults == 0 && r.stats.nonfinite_commands == 0 && r.stats.sensor_fault_events == 0
@@ -157,9 +157,9 @@ mod image {
     /// Cortex-M4 timings. The parts are those of the SysTick figures of the normal run.
     mod trace {
         use super::*;
-        use havis_core::controller::hybrid::HybridConfig;
+        use havis_core::controller::hybrid_paper::HybridPaperConfig;
         use havis_core::nn::MlpWeights;
-        use havis_core::reference::{reference_rig, RunPlan, REFERENCE_GAINS, REFERENCE_HYBRID};
+        use havis_core::reference::{reference_rig, RunPlan, REFERENCE_GAINS, REFERENCE_HYBRID_PAPER};
         use havis_firmware::digest::run;
         use havis_firmware::sampling::SamplingLoop;
         use havis_firmware::sil::SilHal;
@@ -228,13 +228,16 @@ mod image {
             hybrid: fn(),
         ) -> bool {
             let cfg = LoopConfig::REFERENCE;
-            let h = HybridConfig { hybrid_start_s: LINEAR_STEPS as f32 / cfg.sample_rate_hz, ..REFERENCE_HYBRID };
+            let h = HybridPaperConfig {
+                hybrid_start_s: LINEAR_STEPS as f32 / cfg.sample_rate_hz,
+                ..REFERENCE_HYBRID_PAPER
+            };
             let Ok(coeffs) =
                 havis_core::conditioning::ConditionerConfig::at_rate(cfg.sample_rate_hz as f64).coefficients()
             else {
                 return false;
             };
-            let Ok(ctrl) = HybridController::<TAPS, INPUTS, HIDDEN>::new(&h, coeffs, &REFERENCE_GAINS) else {
+            let Ok(ctrl) = HybridPaperController::<TAPS, INPUTS, HIDDEN>::new(&h, coeffs, &REFERENCE_GAINS) else {
                 return false;
             };
             let Ok(rig) = reference_rig(cfg.sample_rate_hz as f64) else { return false };
@@ -481,7 +484,7 @@ mod image {
             }
             Err(_) => ok = false,
         }
-        let big: Result<HybridController<20, 140, 32>, _> = hybrid_controller(fs);
+        let big: Result<HybridPaperController<20, 140, 32>, _> = hybrid_paper_controller(fs);
         match big {
             Ok(c) => {
                 let r = run_scenario(c, &mut systick, DEADLINE_TICKS);
@@ -495,18 +498,18 @@ mod image {
         ok &= quantise_kernels_match();
         // The controller state lives on the stack (no .bss/.data): its size is the RAM it takes.
         hprintln!(
-            "ram: LinearLoop {} B, HybridController<10,70,16> {} B, HybridController<20,140,32> {} B, SamplingLoop<ref hybrid> {} B",
+            "ram: LinearLoop {} B, HybridPaperController<10,70,16> {} B, HybridPaperController<20,140,32> {} B, SamplingLoop<ref hybrid> {} B",
             core::mem::size_of::<havis_core::controller::linear::LinearLoop>(),
-            core::mem::size_of::<HybridController<10, 70, 16>>(),
-            core::mem::size_of::<HybridController<20, 140, 32>>(),
-            core::mem::size_of::<havis_firmware::sampling::SamplingLoop<HybridController<10, 70, 16>>>()
+            core::mem::size_of::<HybridPaperController<10, 70, 16>>(),
+            core::mem::size_of::<HybridPaperController<20, 140, 32>>(),
+            core::mem::size_of::<havis_firmware::sampling::SamplingLoop<HybridPaperController<10, 70, 16>>>()
         );
         hprintln!(
-            "ram: Skyhook {} B, Feedforward {} B, FxlmsController<128> {} B, ResidualHybrid {} B",
+            "ram: Skyhook {} B, Feedforward {} B, FxlmsController<128> {} B, HybridController {} B",
             core::mem::size_of::<havis_core::controller::skyhook::Skyhook>(),
             core::mem::size_of::<havis_core::controller::feedforward::Feedforward>(),
             core::mem::size_of::<havis_core::controller::fxlms::ReferenceFxlms>(),
-            core::mem::size_of::<havis_core::controller::residual::ResidualHybrid>()
+            core::mem::size_of::<havis_core::controller::hybrid::HybridController>()
         );
         semihosting::exit(if ok { 0 } else { 2 })
     }

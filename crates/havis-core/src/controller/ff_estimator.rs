@@ -15,7 +15,7 @@
 //! `delta_j = K_j / K_j,model - 1` from the model's gains, once per window:
 //!
 //! - **Signals**, volts, once per period after the command left: the applied voltage is the
-//!   command of [`COMMAND_DELAY_SAMPLES`](crate::controller::residual::COMMAND_DELAY_SAMPLES)
+//!   command of [`COMMAND_DELAY_SAMPLES`](crate::controller::hybrid::COMMAND_DELAY_SAMPLES)
 //!   before, held: its band-limited value at the sample instant is the commands' linear-phase
 //!   interpolation at `k - 1.5` with the hold's `sinc` (`(13 (u1 + u2) - (u0 + u3)) / 24`,
 //!   exact to fourth order in `w T`). The accelerations are the raw samples.

@@ -21,8 +21,8 @@
 //! output guard of the filtered-x paths ([`guard_output`]: non-finite output, clamp,
 //! divergence).
 //!
-//! Used by the paper's hybrid ([`crate::controller::hybrid`]), the default hybrid
-//! ([`crate::controller::residual`]) and filtered-x LMS ([`crate::controller::fxlms`]); the
+//! Used by the paper's hybrid ([`crate::controller::hybrid_paper`]), the default hybrid
+//! ([`crate::controller::hybrid`]) and filtered-x LMS ([`crate::controller::fxlms`]); the
 //! order of operations is part of the host == MCU bit-identity of each.
 
 use crate::conditioning::{Conditioner, ConditionerCoeffs, SIGNALS};

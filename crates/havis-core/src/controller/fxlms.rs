@@ -40,7 +40,7 @@
 //! The reference, its filtered copy and the conditioner run from the first sample, so the
 //! buffers are full when the FIR starts.
 //!
-//! **Health.** As in the hybrid ([`crate::controller::hybrid`]): a non-finite acceleration
+//! **Health.** As in the hybrid ([`crate::controller::hybrid_paper`]): a non-finite acceleration
 //! is a fault (not fed to any filter, 0 V that sample); a non-finite `V_L` clears the
 //! conditioner; a non-finite FIR output, filtered reference or update is a fault. A fault
 //! clears the weights (the FIR restarts from zero) and both delay lines and holds the

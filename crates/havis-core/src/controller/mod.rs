@@ -7,12 +7,14 @@
 //! Both are `f32`, allocation-free and never panic. Inputs are m/s^2, outputs volts at the
 //! actuator coil (after the amplifier).
 //!
-//! The controllers live beside the trait: [`linear`] (conditioning + eq. 23), [`hybrid`]
-//! (linear law + online network), with their gains in [`gains`], and three baselines to
-//! compare the hybrid with: [`skyhook`] (mass absolute-velocity feedback), [`feedforward`]
-//! (the linear law with the base gains that null eq. (24)'s numerator on the model) and
-//! [`fxlms`] (an adaptive FIR on the base acceleration, filtered-x LMS). [`Mode`] names them
-//! and [`registry`] builds any of them from one resolved design.
+//! The controllers live beside the trait, each in the file of its mode: [`linear`]
+//! (conditioning + eq. 23), [`hybrid_paper`] (the paper's hybrid: linear law + online
+//! network), [`hybrid`] (the default hybrid: the compensated model feedforward with its base
+//! gains re-estimated online), with their gains in [`gains`], and three baselines to compare
+//! the hybrids with: [`skyhook`] (mass absolute-velocity feedback), [`feedforward`] (the
+//! linear law with the base gains that null eq. (24)'s numerator on the model) and [`fxlms`]
+//! (an adaptive FIR on the base acceleration, filtered-x LMS). [`Mode`] names them and
+//! [`registry`] builds any of them from one resolved design.
 
 pub mod excited;
 pub mod feedforward;
@@ -21,9 +23,9 @@ pub mod front_end;
 pub mod fxlms;
 pub mod gains;
 pub mod hybrid;
+pub mod hybrid_paper;
 pub mod linear;
 pub mod registry;
-pub mod residual;
 pub mod secondary_path;
 pub mod skyhook;
 

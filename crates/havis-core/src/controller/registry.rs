@@ -29,9 +29,9 @@ use crate::conditioning::{ConditionerCoeffs, ConditionerConfig};
 use crate::controller::feedforward::{Feedforward, ModelFeedforward};
 use crate::controller::fxlms::{FxlmsConfig, ReferenceFxlms, REFERENCE_MAX_TAPS};
 use crate::controller::gains::Gains;
-use crate::controller::hybrid::{HybridConfig, ReferenceHybrid};
+use crate::controller::hybrid::{Adaptation, HybridConfig, HybridController};
+use crate::controller::hybrid_paper::{HybridPaperConfig, ReferenceHybridPaper};
 use crate::controller::linear::LinearLoop;
-use crate::controller::residual::{Adaptation, ResidualConfig, ResidualHybrid};
 use crate::controller::skyhook::{Skyhook, SkyhookConfig};
 use crate::controller::{ControlOutput, Controller, Mode, Uncontrolled};
 use crate::digest::{DigestState, Fnv1a64};
@@ -51,7 +51,7 @@ pub struct ControllerDesign {
     /// Gains of the `linear` mode.
     pub linear_gains: Gains,
     /// Gains of the paper's hybrid's linear law (`hybrid-paper`).
-    pub hybrid_gains: Gains,
+    pub hybrid_paper_gains: Gains,
     /// Gains of the `feedforward` mode: the mass feedback with the base gains of
     /// [`ModelFeedforward`] on [`ControllerDesign::plant`].
     pub feedforward_gains: Gains,
@@ -65,11 +65,11 @@ pub struct ControllerDesign {
 /// give, validated by [`ModeSettings::check`] before anything is built.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ModeSettings {
-    /// Network configuration of the paper's hybrid (`controller.network`).
-    pub hybrid: HybridConfig,
+    /// Network configuration of the paper's hybrid (`[controller.hybrid_paper]`).
+    pub hybrid_paper: HybridPaperConfig,
     /// The default hybrid's adaptive residual (`hybrid`; `hybrid-fixed` runs it with
     /// [`Adaptation::Off`]); its fixed law is the feedforward mode's.
-    pub residual: ResidualConfig,
+    pub hybrid: HybridConfig,
     /// The skyhook's gains.
     pub skyhook: SkyhookConfig,
     /// The fxlms mode's adaptive FIR.
@@ -85,8 +85,8 @@ impl ModeSettings {
             Mode::Uncontrolled | Mode::Linear | Mode::Feedforward => Ok(()),
             Mode::Skyhook => self.skyhook.validate(),
             Mode::Fxlms => self.fxlms.validate(fs_hz, REFERENCE_MAX_TAPS).map(drop),
-            Mode::HybridPaper => self.hybrid.validate(fs_hz).map(drop),
-            Mode::Hybrid | Mode::HybridFixed => self.residual.validate(fs_hz).map(drop),
+            Mode::HybridPaper => self.hybrid_paper.validate(fs_hz).map(drop),
+            Mode::Hybrid | Mode::HybridFixed => self.hybrid.validate(fs_hz).map(drop),
         }
     }
 }
@@ -103,10 +103,10 @@ impl ControllerDesign {
     /// The digest scenario's design at `fs_hz`: reference conditioning, the reference 1-DOF
     /// model (`PlantParams::REFERENCE`), every linear law from
     /// [`REFERENCE_GAINS`](crate::reference::REFERENCE_GAINS) (mass feedback only), the
-    /// reference network (`HybridConfig::DEFAULT`), `SkyhookConfig::DEFAULT`,
-    /// `FxlmsConfig::DEFAULT` and `ResidualConfig::DEFAULT` at the model's voltage limit.
+    /// reference network (`HybridPaperConfig::DEFAULT`), `SkyhookConfig::DEFAULT`,
+    /// `FxlmsConfig::DEFAULT` and `HybridConfig::DEFAULT` at the model's voltage limit.
     pub fn reference(fs_hz: f64) -> Result<Self, ParamError> {
-        use crate::reference::{REFERENCE_GAINS, REFERENCE_HYBRID};
+        use crate::reference::{REFERENCE_GAINS, REFERENCE_HYBRID_PAPER};
         let p = PlantParams::REFERENCE;
         let limit = p.voltage_limit_v as f32;
         Ok(Self {
@@ -114,12 +114,12 @@ impl ControllerDesign {
             plant: p,
             model: LoopPlant::OneDof(p),
             linear_gains: REFERENCE_GAINS,
-            hybrid_gains: REFERENCE_GAINS,
+            hybrid_paper_gains: REFERENCE_GAINS,
             feedforward_gains: ModelFeedforward::for_plant(&p)?.with_mass_feedback(&REFERENCE_GAINS),
             fxlms_gains: REFERENCE_GAINS,
             settings: ModeSettings {
-                hybrid: REFERENCE_HYBRID,
-                residual: ResidualConfig { voltage_limit_v: limit, ..ResidualConfig::DEFAULT },
+                hybrid_paper: REFERENCE_HYBRID_PAPER,
+                hybrid: HybridConfig { voltage_limit_v: limit, ..HybridConfig::DEFAULT },
                 skyhook: SkyhookConfig::DEFAULT,
                 fxlms: FxlmsConfig { voltage_limit_v: limit, ..FxlmsConfig::DEFAULT },
             },
@@ -136,16 +136,18 @@ impl ControllerDesign {
             Mode::Skyhook => v.with(Skyhook::new(&m.skyhook, self.coeffs, limit)?),
             Mode::Feedforward => v.with(Feedforward::new(&self.plant, &self.feedforward_gains, self.coeffs, limit)?),
             Mode::Fxlms => v.with(ReferenceFxlms::new(&m.fxlms, self.coeffs, &self.fxlms_gains, &self.model)?),
-            Mode::HybridPaper => v.with(ReferenceHybrid::new(&m.hybrid, self.coeffs, &self.hybrid_gains)?),
-            Mode::Hybrid => v.with(self.residual_hybrid(m.residual)?),
+            Mode::HybridPaper => {
+                v.with(ReferenceHybridPaper::new(&m.hybrid_paper, self.coeffs, &self.hybrid_paper_gains)?)
+            }
+            Mode::Hybrid => v.with(self.hybrid_controller(m.hybrid)?),
             Mode::HybridFixed => {
-                v.with(self.residual_hybrid(ResidualConfig { adaptation: Adaptation::Off, ..m.residual })?)
+                v.with(self.hybrid_controller(HybridConfig { adaptation: Adaptation::Off, ..m.hybrid })?)
             }
         })
     }
 
-    fn residual_hybrid(&self, cfg: ResidualConfig) -> Result<ResidualHybrid, ParamError> {
-        ResidualHybrid::new(&cfg, self.coeffs, &self.fxlms_gains, &self.plant, &self.model)
+    fn hybrid_controller(&self, cfg: HybridConfig) -> Result<HybridController, ParamError> {
+        HybridController::new(&cfg, self.coeffs, &self.fxlms_gains, &self.plant, &self.model)
     }
 
     /// A fresh controller of `mode`.
@@ -172,7 +174,7 @@ impl ControllerDesign {
             Mode::Skyhook => self.settings.skyhook.gains(),
             Mode::Feedforward => self.feedforward_gains,
             Mode::Fxlms => self.fxlms_gains,
-            Mode::HybridPaper => self.hybrid_gains,
+            Mode::HybridPaper => self.hybrid_paper_gains,
             Mode::Hybrid | Mode::HybridFixed => self.feedforward_gains,
         }
     }
@@ -199,8 +201,8 @@ impl ControllerDesign {
             Mode::Uncontrolled | Mode::Linear | Mode::Feedforward => "controller.gains.",
             Mode::Skyhook => "controller.skyhook.",
             Mode::Fxlms => "controller.fxlms.",
-            Mode::HybridPaper => "controller.network.",
-            Mode::Hybrid | Mode::HybridFixed => "controller.residual.",
+            Mode::HybridPaper => "controller.hybrid_paper.",
+            Mode::Hybrid | Mode::HybridFixed => "controller.hybrid.",
         }
     }
 }
@@ -263,9 +265,9 @@ any_controller! {
     /// Mass feedback + filtered-x LMS FIR at the reference capacity.
     Fxlms(ReferenceFxlms),
     /// The paper's linear + network, reference size.
-    HybridPaper(ReferenceHybrid),
+    HybridPaper(ReferenceHybridPaper),
     /// Model feedforward + adaptive residual (and, without adaptation, `hybrid-fixed`).
-    Hybrid(ResidualHybrid),
+    Hybrid(HybridController),
 }
 
 #[cfg(test)]

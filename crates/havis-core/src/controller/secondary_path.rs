@@ -10,7 +10,7 @@
 //! controller's own conditioner and mass law, and the delay; per sample it is a small IIR (a
 //! 3- or 5-state plant replica, the 9 first-order conditioning sections, 7 multiply-adds),
 //! exact for the model at every frequency. Used by filtered-x LMS
-//! ([`crate::controller::fxlms`]) and the default hybrid ([`crate::controller::residual`]),
+//! ([`crate::controller::fxlms`]) and the default hybrid ([`crate::controller::hybrid`]),
 //! which filter their references through it.
 
 use nalgebra::{SMatrix, SVector};

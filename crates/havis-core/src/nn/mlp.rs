@@ -64,7 +64,7 @@
 //! by `B` times the step, the blocks in turn; `w2` every step. `B = 1` (this type's default)
 //! moves every weight; the hybrid controller's default is 8 (two of the reference's 16 units
 //! per sample), which leaves the reference sweep's isolation unchanged (see
-//! `HybridConfig::update_blocks`).
+//! `HybridPaperConfig::update_blocks`).
 //!
 //! Cost on a Cortex-M4F (70 x 16, 8 update blocks), by design: the forward pass's 1 120 input
 //! weights at ~2 cycles each through `SMLAD` (against ~4.4 in `f32`), the learning step's
@@ -356,7 +356,7 @@ impl<const INPUTS: usize, const HIDDEN: usize> Mlp<INPUTS, HIDDEN> {
     /// since each block moves once every `B` steps), `w2` takes `k h` as before. Over a
     /// cycle of `B` steps with a slowly varying input this is the full step on average; for
     /// one input the output moves by at most `B lr V_L` (when one block carries all of
-    /// `||phi||^2`), so NLMS stability asks `B lr < 2` (checked by `HybridConfig`).
+    /// `||phi||^2`), so NLMS stability asks `B lr < 2` (checked by `HybridPaperConfig`).
     ///
     /// It saves `1 - 1/B` of the per-weight update work, the largest part of a learning
     /// step; the forward pass is unchanged. Refused unless `blocks` is in `1..=HIDDEN`.

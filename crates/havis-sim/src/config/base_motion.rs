@@ -92,13 +92,13 @@ impl Scenario {
         distinct("evaluate.modes", &e.modes, Mode::as_str, &Mode::ALL.map(|m| m.as_str()))?;
         distinct("evaluate.plants", &e.plants, PlantVariant::as_str, &PlantVariant::ALL.map(|p| p.as_str()))?;
         if e.modes.iter().any(|m| m.adapts()) {
-            let start = self.controller.network.hybrid_start_s;
+            let start = self.controller.hybrid_paper.hybrid_start_s;
             check(
                 start <= e.settle_s,
                 "evaluate.settle_s",
                 e.settle_s,
                 &format!(
-                    ">= controller.network.hybrid_start_s ({} s), so the estimate sees the adapted loop",
+                    ">= controller.hybrid_paper.hybrid_start_s ({} s), so the estimate sees the adapted loop",
                     num(start)
                 ),
             )?;

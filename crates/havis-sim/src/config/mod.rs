@@ -51,6 +51,9 @@ impl Scenario {
     /// # Ok::<(), havis_sim::config::ConfigError>(())
     /// ```
     pub fn from_toml(text: &str, file: Option<&str>) -> Result<Self, ConfigError> {
+        if let Some(e) = renamed_section(text) {
+            return Err(e.located(text, file));
+        }
         let scenario: Scenario = toml::from_str(text).map_err(|e| ConfigError::from_toml(&e, text, file))?;
         scenario.validate().map_err(|e| e.located(text, file))?;
         Ok(scenario)
@@ -74,6 +77,18 @@ impl Scenario {
         // The embedded text is tested to parse and validate (`default_toml_is_the_default`).
         Self::from_toml(DEFAULT_TOML, Some("<default>")).unwrap_or_default()
     }
+}
+
+/// Sections that are now named after the mode they configure: `(old, new)`. A file with an
+/// old name is refused with the new one (rather than serde's "unknown field" list).
+pub const RENAMED_SECTIONS: [(&str, &str); 2] =
+    [("controller.network", "controller.hybrid_paper"), ("controller.residual", "controller.hybrid")];
+
+/// The first old section name `text` uses ([`RENAMED_SECTIONS`]), as an error at that key.
+fn renamed_section(text: &str) -> Option<ConfigError> {
+    RENAMED_SECTIONS.iter().find(|(old, _)| span_of_key(text, old).is_some()).map(|(old, new)| {
+        ConfigError::at(*old, format!("[{old}] is now [{new}] (sections are named after their mode): rename it"))
+    })
 }
 
 #[cfg(test)]

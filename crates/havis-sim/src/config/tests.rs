@@ -19,8 +19,8 @@ fn default_toml_is_the_default() {
     assert_eq!(parsed.controller.gains.spec(), GainsSpec::TuneAt(10.0));
     assert_eq!(parsed.sensors.config(1), havis_core::sim::SensorConfig::REFERENCE);
     assert_eq!(parsed.controller.conditioning.config(2000.0), havis_core::conditioning::ConditionerConfig::REFERENCE);
-    let h = parsed.controller.network.config(0, 20.0);
-    assert_eq!(h, havis_core::controller::hybrid::HybridConfig::DEFAULT);
+    let h = parsed.controller.hybrid_paper.config(0, 20.0);
+    assert_eq!(h, havis_core::controller::hybrid_paper::HybridPaperConfig::DEFAULT);
 }
 
 #[test]
@@ -96,12 +96,36 @@ fn out_of_range_names_key_range_and_line() {
     let e = err("[controller.conditioning]\njerk_bandwidth_hz = 950.0\n");
     assert_eq!(e.key.as_deref(), Some("controller.conditioning.jerk_bandwidth_hz"), "{e}");
     assert!(e.message.contains("0.45 fs"), "{e}");
-    let e = err("[controller.network]\nlearning_rate = 1.5\n");
-    assert_eq!(e.key.as_deref(), Some("controller.network.learning_rate"), "{e}");
-    let e = err("[controller.network]\nweight_max = inf\n");
-    assert_eq!(e.key.as_deref(), Some("controller.network.weight_max"), "{e}");
+    let e = err("[controller.hybrid_paper]\nlearning_rate = 1.5\n");
+    assert_eq!(e.key.as_deref(), Some("controller.hybrid_paper.learning_rate"), "{e}");
+    let e = err("[controller.hybrid_paper]\nweight_max = inf\n");
+    assert_eq!(e.key.as_deref(), Some("controller.hybrid_paper.weight_max"), "{e}");
     let e = err("[plant]\nvoltage_limit_v = 5000.0\n");
     assert_eq!(e.key.as_deref(), Some("plant.voltage_limit_v"), "{e}");
+}
+
+#[test]
+fn sections_are_named_after_their_modes_and_old_names_are_refused_with_the_new() {
+    // The new names read into the modes' settings...
+    let s =
+        Scenario::from_toml("[controller.hybrid]\nstart_s = 2.0\n[controller.hybrid_paper]\nhold_off_s = 0.25\n", None)
+            .unwrap();
+    assert_eq!((s.controller.hybrid.start_s, s.controller.hybrid_paper.hold_off_s), (2.0, 0.25));
+    let m = s.controller.settings(s.seed, 20.0);
+    assert_eq!((m.hybrid.start_s, m.hybrid_paper.hold_off_s), (2.0, 0.25));
+    // ...and their range errors are located in them.
+    let e = err("[controller.hybrid]\nstep_size = 0.5\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("controller.hybrid.step_size"), Some(2)), "{e}");
+    // An old name, as a table or as a dotted key, is refused at its line, naming the new one.
+    for (text, old, new, line) in [
+        ("seed = 3\n[controller.residual]\nstart_s = 2.0\n", "controller.residual", "controller.hybrid", 2),
+        ("[controller.network]\nlearning_rate = 0.1\n", "controller.network", "controller.hybrid_paper", 1),
+        ("[controller]\nresidual.start_s = 2.0\n", "controller.residual", "controller.hybrid", 2),
+    ] {
+        let e = err(text);
+        assert_eq!((e.key.as_deref(), e.line, e.file.as_deref()), (Some(old), Some(line), Some("s.toml")), "{e}");
+        assert!(e.message.contains(&format!("[{old}] is now [{new}]")), "{e}");
+    }
 }
 
 #[test]

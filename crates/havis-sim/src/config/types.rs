@@ -13,9 +13,9 @@ use havis_core::conditioning::ConditionerConfig;
 use havis_core::controller::ff_estimator::EstimatorConfig;
 use havis_core::controller::fxlms::FxlmsConfig;
 use havis_core::controller::gains::Gains;
+pub use havis_core::controller::hybrid::Adaptation;
 use havis_core::controller::hybrid::HybridConfig;
-pub use havis_core::controller::residual::Adaptation;
-use havis_core::controller::residual::ResidualConfig;
+use havis_core::controller::hybrid_paper::HybridPaperConfig;
 use havis_core::controller::skyhook::SkyhookConfig;
 pub use havis_core::controller::Mode;
 use havis_core::io::ConverterScale;
@@ -39,7 +39,7 @@ pub struct Scenario {
     pub design: super::Design,
     /// `[sensors]`.
     pub sensors: Sensors,
-    /// `[controller]` (`.gains`, `.conditioning`, `.network`).
+    /// `[controller]` (`.gains`, `.conditioning`, and one section per mode with settings).
     pub controller: Controller,
     /// `[logging]`.
     pub logging: Logging,
@@ -281,14 +281,14 @@ pub struct Controller {
     pub gains: GainsSection,
     /// `[controller.conditioning]`.
     pub conditioning: Conditioning,
-    /// `[controller.network]`.
-    pub network: Network,
+    /// `[controller.hybrid_paper]`: the network of the paper's hybrid (`hybrid-paper`).
+    pub hybrid_paper: HybridPaperSection,
     /// `[controller.skyhook]`: the gains of the `skyhook` mode.
     pub skyhook: SkyhookSection,
     /// `[controller.fxlms]`: the adaptive FIR of the `fxlms` mode.
     pub fxlms: FxlmsSection,
-    /// `[controller.residual]`: the adaptive part of the default `hybrid` mode.
-    pub residual: ResidualSection,
+    /// `[controller.hybrid]`: the adaptive part of the default `hybrid` mode.
+    pub hybrid: HybridSection,
 }
 
 impl Controller {
@@ -297,8 +297,8 @@ impl Controller {
     /// validates ([`ModeSettings::check`]) and builds from.
     pub fn settings(&self, seed: u64, voltage_limit_v: f64) -> ModeSettings {
         ModeSettings {
-            hybrid: self.network.config(seed, voltage_limit_v),
-            residual: self.residual.config(voltage_limit_v),
+            hybrid_paper: self.hybrid_paper.config(seed, voltage_limit_v),
+            hybrid: self.hybrid.config(voltage_limit_v),
             skyhook: self.skyhook.config(),
             fxlms: self.fxlms.config(voltage_limit_v),
         }
@@ -391,12 +391,13 @@ impl Conditioning {
     }
 }
 
-/// `[controller.network]`: online learning of the neural controller. The fields mirror
-/// `havis_core::controller::hybrid::HybridConfig` (defaults from `HybridConfig::DEFAULT`); its seed,
-/// voltage limit and input scales come from elsewhere (see [`Network::config`]).
+/// `[controller.hybrid_paper]`: online learning of the paper's hybrid's network. The fields
+/// mirror `havis_core::controller::hybrid_paper::HybridPaperConfig` (defaults from its
+/// `DEFAULT`); its seed, voltage limit and input scales come from elsewhere (see
+/// [`HybridPaperSection::config`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct Network {
+pub struct HybridPaperSection {
     /// NLMS step: fraction of V_L taken over per sample for a repeated pattern, (0, 1].
     pub learning_rate: f64,
     /// Bound on every network weight, (0, 1000].
@@ -445,9 +446,9 @@ fn decimal(x: f32) -> f64 {
     x.to_string().parse().unwrap_or(f64::from(x))
 }
 
-impl Default for Network {
+impl Default for HybridPaperSection {
     fn default() -> Self {
-        let h = HybridConfig::DEFAULT;
+        let h = HybridPaperConfig::DEFAULT;
         Self {
             learning_rate: decimal(h.learning_rate),
             weight_max: decimal(h.weight_max),
@@ -460,21 +461,21 @@ impl Default for Network {
     }
 }
 
-impl Network {
-    /// The core's hybrid configuration. The network seed is `seed ^ HybridConfig::DEFAULT.seed`
-    /// (so it differs from the noise seed), the voltage limit is the plant's, the input scales
-    /// are the core's reference ones.
-    pub fn config(&self, seed: u64, voltage_limit_v: f64) -> HybridConfig {
-        HybridConfig {
+impl HybridPaperSection {
+    /// The core's configuration of the paper's hybrid. The network seed is
+    /// `seed ^ HybridPaperConfig::DEFAULT.seed` (so it differs from the noise seed), the
+    /// voltage limit is the plant's, the input scales are the core's reference ones.
+    pub fn config(&self, seed: u64, voltage_limit_v: f64) -> HybridPaperConfig {
+        HybridPaperConfig {
             learning_rate: self.learning_rate as f32,
             weight_max: self.weight_max as f32,
             hybrid_start_s: self.hybrid_start_s as f32,
             hold_off_s: self.hold_off_s as f32,
-            seed: seed ^ HybridConfig::DEFAULT.seed,
+            seed: seed ^ HybridPaperConfig::DEFAULT.seed,
             voltage_limit_v: voltage_limit_v as f32,
             learn_biases: self.learn_biases,
             weight_leak_per_s: self.weight_leak_per_s as f32,
-            ..HybridConfig::DEFAULT
+            ..HybridPaperConfig::DEFAULT
         }
     }
 }
@@ -573,13 +574,13 @@ impl FxlmsSection {
     }
 }
 
-/// `[controller.residual]`: the adaptive residual of the default `hybrid` mode, whose fixed
+/// `[controller.hybrid]`: the adaptive residual of the default `hybrid` mode, whose fixed
 /// law is the `feedforward` mode's (mass gains of `[controller.gains]`, base gains from the
-/// nominal `[plant]`). The fields mirror `havis_core::controller::residual::ResidualConfig`
+/// nominal `[plant]`). The fields mirror `havis_core::controller::hybrid::HybridConfig`
 /// (defaults from its `DEFAULT`); the voltage limit is the plant's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct ResidualSection {
+pub struct HybridSection {
     /// How the law adapts: `"indirect"` (the base gains estimated online, the law re-designed
     /// from them), `"filtered-x"` (four NLMS weights, the earlier learner) or `"off"`.
     pub adaptation: Adaptation,
@@ -617,9 +618,9 @@ pub struct ResidualSection {
     pub error_corner_hz: f64,
 }
 
-impl Default for ResidualSection {
+impl Default for HybridSection {
     fn default() -> Self {
-        let d = ResidualConfig::DEFAULT;
+        let d = HybridConfig::DEFAULT;
         let e = d.estimator;
         Self {
             adaptation: d.adaptation,
@@ -643,10 +644,10 @@ impl Default for ResidualSection {
     }
 }
 
-impl ResidualSection {
+impl HybridSection {
     /// The core's configuration with the plant's voltage limit.
-    pub fn config(&self, voltage_limit_v: f64) -> ResidualConfig {
-        ResidualConfig {
+    pub fn config(&self, voltage_limit_v: f64) -> HybridConfig {
+        HybridConfig {
             adaptation: self.adaptation,
             estimator: EstimatorConfig {
                 band_low_hz: self.estimator_band_low_hz as f32,

@@ -282,8 +282,8 @@ impl Scenario {
         // The core checks both corners' own ranges (jerk bandwidth 10 Hz .. 0.45 fs); fs is
         // already inside its [100, 100000] Hz.
         c.config(fs).validate().map_err(|e| ConfigError::param("controller.conditioning.", e))?;
-        let nw = &self.controller.network;
-        self.starts_in_the_settling("controller.network.hybrid_start_s", nw.hybrid_start_s, "learning")?;
+        let nw = &self.controller.hybrid_paper;
+        self.starts_in_the_settling("controller.hybrid_paper.hybrid_start_s", nw.hybrid_start_s, "learning")?;
         let sk = &self.controller.skyhook;
         for (name, v) in [("Kv", sk.kv), ("Ka", sk.ka)] {
             check(v.is_finite(), &format!("controller.skyhook.{name}"), v, "finite")?;
@@ -297,8 +297,8 @@ impl Scenario {
             &format!("an integer in [1, {REFERENCE_MAX_TAPS}]"),
         )?;
         self.starts_in_the_settling("controller.fxlms.start_s", fx.start_s, "adaptation")?;
-        let rs = &self.controller.residual;
-        self.starts_in_the_settling("controller.residual.start_s", rs.start_s, "adaptation")?;
+        let rs = &self.controller.hybrid;
+        self.starts_in_the_settling("controller.hybrid.start_s", rs.start_s, "adaptation")?;
         // Every mode's settings with the core's own check (the constructor's, nothing built):
         // the voltage limit is the plant's key, every other field its section's.
         let settings = self.controller.settings(self.seed, self.plant.params.voltage_limit_v);
@@ -317,7 +317,7 @@ impl Scenario {
         // estimators start (the network's start is checked with the section).
         for (mode, key, start) in [
             (Mode::Fxlms, "controller.fxlms.start_s", self.controller.fxlms.start_s),
-            (Mode::Hybrid, "controller.residual.start_s", self.controller.residual.start_s),
+            (Mode::Hybrid, "controller.hybrid.start_s", self.controller.hybrid.start_s),
         ] {
             if self.evaluate.modes.contains(&mode) {
                 check(
