@@ -68,7 +68,13 @@ use crate::params::{in_range, ParamError};
 
 /// Configuration of the adaptive part and its timing (the mass feedback and the conditioning
 /// have their own: [`Gains`], [`ConditionerCoeffs`]).
+///
+/// With the `serde` feature this is the scenario's `[controller.fxlms]` table: the field
+/// names are the keys, a missing key takes its [`FxlmsConfig::DEFAULT`] value, an unknown key
+/// is refused; `voltage_limit_v` is not a key (it is the plant's). Ranges are checked by
+/// [`FxlmsConfig::validate`].
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 pub struct FxlmsConfig {
     /// FIR length, samples, `[1, MAX_TAPS]` of the controller type.
     pub taps: usize,
@@ -80,7 +86,9 @@ pub struct FxlmsConfig {
     pub start_s: f32,
     /// Mass-feedback-only time after a fault, s, `[0, 60]`.
     pub hold_off_s: f32,
-    /// Coil voltage limit, V, `(0, 1000]`.
+    /// Coil voltage limit, V, `(0, 1000]` (in a scenario: the plant's, not a key of the
+    /// section).
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub voltage_limit_v: f32,
     /// Leaky LMS: fraction of every weight lost per second, `[0, 10]` 1/s (0: none).
     pub weight_leak_per_s: f32,

@@ -60,6 +60,29 @@ fn unknown_key_names_its_path_and_line() {
 }
 
 #[test]
+fn sections_read_as_core_configs_keep_their_keys_ranges_and_lines() {
+    // [controller.fxlms] is the core's FxlmsConfig: a key reads into it, the plant gives the
+    // voltage limit, which is not a key of the section.
+    let s = Scenario::from_toml("[controller.fxlms]\ntaps = 32\nstep_size = 0.05\n", None).unwrap();
+    let f = s.controller.settings(s.seed, 12.0).fxlms;
+    assert_eq!((f.taps, f.step_size, f.voltage_limit_v), (32, 0.05, 12.0));
+    assert_eq!(f.start_s, havis_core::controller::fxlms::FxlmsConfig::DEFAULT.start_s);
+    let e = err("[controller.fxlms]\ntaps = 32\nvoltage_limit_v = 5.0\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("controller.fxlms.voltage_limit_v"), Some(3)), "{e}");
+    assert!(e.message.contains("unknown field"), "{e}");
+    // A value out of the core's range: the key, its line and the range; a wrong type: the key.
+    let e = err("[controller.fxlms]\nstep_size = 1.5\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("controller.fxlms.step_size"), Some(2)), "{e}");
+    assert!(e.message.contains("= 1.5: must be finite and in (0, 1]"), "{e}");
+    let e = err("[controller.fxlms]\nmax_divergences = -1\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("controller.fxlms.max_divergences"), Some(2)), "{e}");
+    // The settling check shows the value as the file wrote it (not the f32's 1.100000023841858).
+    let e = err("[sweep]\nsettle_s = 1.0\n[controller.fxlms]\nstart_s = 1.1\n");
+    assert_eq!(e.key.as_deref(), Some("controller.fxlms.start_s"), "{e}");
+    assert!(e.message.contains("= 1.1:"), "{e}");
+}
+
+#[test]
 fn wrong_type_names_its_path() {
     let e = err("[sampling]\nrate_hz = \"fast\"\n");
     assert_eq!(e.key.as_deref(), Some("sampling.rate_hz"), "{e}");

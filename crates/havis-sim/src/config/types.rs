@@ -2,9 +2,11 @@
 //!
 //! # Design
 //! Field names are the TOML keys and carry their units. The plant's tables are the core's
-//! own `PlantParams` and `BaseParams` (through havis-core's `serde` feature, `plant.rs`);
-//! the other sections that mirror a `havis-core` type (`ConverterScale`, `Gains`) convert to
-//! it with a method. Defaults come from the core's `REFERENCE` constants wherever one exists.
+//! own `PlantParams` and `BaseParams` (through havis-core's `serde` feature, `plant.rs`), and
+//! so is `[controller.fxlms]` (`FxlmsConfig`, its plant-given voltage limit skipped): one
+//! declaration, one range check, in the core. The other sections that mirror a `havis-core`
+//! type (`ConverterScale`, `Gains`, the other controllers' configurations) convert to it with
+//! a method. Defaults come from the core's `REFERENCE` or `DEFAULT` constants.
 
 use core::fmt;
 use havis_core::controller::registry::ModeSettings;
@@ -285,8 +287,10 @@ pub struct Controller {
     pub hybrid_paper: HybridPaperSection,
     /// `[controller.skyhook]`: the gains of the `skyhook` mode.
     pub skyhook: SkyhookSection,
-    /// `[controller.fxlms]`: the adaptive FIR of the `fxlms` mode.
-    pub fxlms: FxlmsSection,
+    /// `[controller.fxlms]`: the adaptive FIR of the `fxlms` mode (its mass feedback is the
+    /// linear gains' `Kp`, `Kv`, `Ka`, `Kj`): the core's own configuration, read through
+    /// havis-core's `serde` feature; its `voltage_limit_v` is not a key (the plant's is used).
+    pub fxlms: FxlmsConfig,
     /// `[controller.hybrid]`: the adaptive part of the default `hybrid` mode.
     pub hybrid: HybridSection,
 }
@@ -300,7 +304,7 @@ impl Controller {
             hybrid_paper: self.hybrid_paper.config(seed, voltage_limit_v),
             hybrid: self.hybrid.config(voltage_limit_v),
             skyhook: self.skyhook.config(),
-            fxlms: self.fxlms.config(voltage_limit_v),
+            fxlms: FxlmsConfig { voltage_limit_v: voltage_limit_v as f32, ..self.fxlms },
         }
     }
 }
@@ -441,8 +445,9 @@ impl LinearLaw {
 }
 
 /// The decimal value of an `f32` as `f64` (0.02f32 -> 0.02, not 0.019999999552965164), so
-/// defaults from the core's `f32` fields equal what the TOML file writes.
-fn decimal(x: f32) -> f64 {
+/// defaults from the core's `f32` fields equal what the TOML file writes, and a message shows
+/// a core field's value as the file wrote it.
+pub(super) fn decimal(x: f32) -> f64 {
     x.to_string().parse().unwrap_or(f64::from(x))
 }
 
@@ -504,73 +509,6 @@ impl SkyhookSection {
     /// The core's configuration.
     pub fn config(&self) -> SkyhookConfig {
         SkyhookConfig { kv: self.kv, ka: self.ka }
-    }
-}
-
-/// `[controller.fxlms]`: the adaptive FIR on the base acceleration (filtered-x LMS) of the
-/// `fxlms` mode; its mass feedback is the linear gains' `Kp`, `Kv`, `Ka`, `Kj`. The fields
-/// mirror `havis_core::controller::fxlms::FxlmsConfig` (defaults from its `DEFAULT`); the
-/// voltage limit is the plant's.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FxlmsSection {
-    /// FIR length, samples, [1, 128].
-    pub taps: usize,
-    /// Normalised LMS step, (0, 1].
-    pub step_size: f64,
-    /// Bound on every weight, V/(m/s^2), (0, 1e4].
-    pub weight_max: f64,
-    /// Time at which the FIR is switched on, s.
-    pub start_s: f64,
-    /// Mass-feedback-only time after a fault, s.
-    pub hold_off_s: f64,
-    /// Leaky LMS: fraction of every weight lost per second, [0, 10] 1/s.
-    pub weight_leak_per_s: f64,
-    /// Reference level below which the normalised step is scaled down, m/s^2, [1e-9, 1].
-    pub reference_floor_mps2: f64,
-    /// Time constant of the divergence detector, s, [0.01, 60].
-    pub divergence_s: f64,
-    /// Divergences after which the FIR stays off, [1, 1000].
-    pub max_divergences: u32,
-    /// Below this frequency the normalised step is scaled down (the secondary path's group
-    /// delay grows), Hz, [0, 0.45 rate_hz].
-    pub step_corner_hz: f64,
-}
-
-impl Default for FxlmsSection {
-    fn default() -> Self {
-        let d = FxlmsConfig::DEFAULT;
-        Self {
-            taps: d.taps,
-            step_size: decimal(d.step_size),
-            weight_max: decimal(d.weight_max),
-            start_s: decimal(d.start_s),
-            hold_off_s: decimal(d.hold_off_s),
-            weight_leak_per_s: decimal(d.weight_leak_per_s),
-            reference_floor_mps2: decimal(d.reference_floor_mps2),
-            divergence_s: decimal(d.divergence_s),
-            max_divergences: d.max_divergences,
-            step_corner_hz: decimal(d.step_corner_hz),
-        }
-    }
-}
-
-impl FxlmsSection {
-    /// The core's configuration with the plant's voltage limit.
-    pub fn config(&self, voltage_limit_v: f64) -> FxlmsConfig {
-        FxlmsConfig {
-            taps: self.taps,
-            step_size: self.step_size as f32,
-            weight_max: self.weight_max as f32,
-            start_s: self.start_s as f32,
-            hold_off_s: self.hold_off_s as f32,
-            voltage_limit_v: voltage_limit_v as f32,
-            weight_leak_per_s: self.weight_leak_per_s as f32,
-            reference_floor_mps2: self.reference_floor_mps2 as f32,
-            divergence_s: self.divergence_s as f32,
-            max_divergences: self.max_divergences,
-            step_corner_hz: self.step_corner_hz as f32,
-        }
     }
 }
 

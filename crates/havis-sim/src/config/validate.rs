@@ -10,6 +10,7 @@ use havis_core::controller::registry::ControllerDesign;
 
 use crate::lockin;
 
+use super::types::decimal;
 use super::{ConfigError, Mode, PlantVariant, Scenario};
 
 /// A list of names that must be non-empty and free of repeats (`sweep.modes`,
@@ -296,7 +297,7 @@ impl Scenario {
             fx.taps as f64,
             &format!("an integer in [1, {REFERENCE_MAX_TAPS}]"),
         )?;
-        self.starts_in_the_settling("controller.fxlms.start_s", fx.start_s, "adaptation")?;
+        self.starts_in_the_settling("controller.fxlms.start_s", decimal(fx.start_s), "adaptation")?;
         let rs = &self.controller.hybrid;
         self.starts_in_the_settling("controller.hybrid.start_s", rs.start_s, "adaptation")?;
         // Every mode's settings with the core's own check (the constructor's, nothing built):
@@ -316,7 +317,7 @@ impl Scenario {
         // [evaluate] after the checks of its own section: the FIR must be on before the
         // estimators start (the network's start is checked with the section).
         for (mode, key, start) in [
-            (Mode::Fxlms, "controller.fxlms.start_s", self.controller.fxlms.start_s),
+            (Mode::Fxlms, "controller.fxlms.start_s", decimal(self.controller.fxlms.start_s)),
             (Mode::Hybrid, "controller.hybrid.start_s", self.controller.hybrid.start_s),
         ] {
             if self.evaluate.modes.contains(&mode) {
