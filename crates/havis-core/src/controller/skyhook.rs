@@ -16,11 +16,18 @@ use crate::controller::{ControlOutput, Controller};
 use crate::params::ParamError;
 
 /// The skyhook's two gains.
+///
+/// With the `serde` feature this is the scenario's `[controller.skyhook]` table, keys `Kv`
+/// and `Ka` (as in `[controller.gains]`), a missing key from [`SkyhookConfig::DEFAULT`], an
+/// unknown key refused.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 pub struct SkyhookConfig {
     /// Mass velocity gain Kv, V s/m.
+    #[cfg_attr(feature = "serde", serde(rename = "Kv"))]
     pub kv: f64,
     /// Mass acceleration gain Ka, V s^2/m (0: pure velocity feedback).
+    #[cfg_attr(feature = "serde", serde(rename = "Ka"))]
     pub ka: f64,
 }
 

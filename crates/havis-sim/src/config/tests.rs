@@ -76,6 +76,16 @@ fn sections_read_as_core_configs_keep_their_keys_ranges_and_lines() {
     assert!(e.message.contains("= 1.5: must be finite and in (0, 1]"), "{e}");
     let e = err("[controller.fxlms]\nmax_divergences = -1\n");
     assert_eq!((e.key.as_deref(), e.line), (Some("controller.fxlms.max_divergences"), Some(2)), "{e}");
+    // [controller.skyhook] is the core's SkyhookConfig, keys Kv and Ka; a bad gain is named.
+    let s = Scenario::from_toml("[controller.skyhook]\nKa = 5.0\n", None).unwrap();
+    assert_eq!(
+        s.controller.settings(s.seed, 20.0).skyhook,
+        havis_core::controller::skyhook::SkyhookConfig { kv: 1000.0, ka: 5.0 }
+    );
+    let e = err("[controller.skyhook]\nkv = 5.0\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("controller.skyhook.kv"), Some(2)), "{e}");
+    let e = err("[controller.skyhook]\nKv = nan\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("controller.skyhook.Kv"), Some(2)), "{e}");
     // The settling check shows the value as the file wrote it (not the f32's 1.100000023841858).
     let e = err("[sweep]\nsettle_s = 1.0\n[controller.fxlms]\nstart_s = 1.1\n");
     assert_eq!(e.key.as_deref(), Some("controller.fxlms.start_s"), "{e}");

@@ -3,10 +3,11 @@
 //! # Design
 //! Field names are the TOML keys and carry their units. The plant's tables are the core's
 //! own `PlantParams` and `BaseParams` (through havis-core's `serde` feature, `plant.rs`), and
-//! so is `[controller.fxlms]` (`FxlmsConfig`, its plant-given voltage limit skipped): one
-//! declaration, one range check, in the core. The other sections that mirror a `havis-core`
-//! type (`ConverterScale`, `Gains`, the other controllers' configurations) convert to it with
-//! a method. Defaults come from the core's `REFERENCE` or `DEFAULT` constants.
+//! so are `[controller.skyhook]` (`SkyhookConfig`) and `[controller.fxlms]` (`FxlmsConfig`,
+//! its plant-given voltage limit skipped): one declaration, one range check, in the core.
+//! The other sections that mirror a `havis-core` type (`ConverterScale`, `Gains`, the other
+//! controllers' configurations) convert to it with a method. Defaults come from the core's
+//! `REFERENCE` or `DEFAULT` constants.
 
 use core::fmt;
 use havis_core::controller::registry::ModeSettings;
@@ -285,8 +286,9 @@ pub struct Controller {
     pub conditioning: Conditioning,
     /// `[controller.hybrid_paper]`: the network of the paper's hybrid (`hybrid-paper`).
     pub hybrid_paper: HybridPaperSection,
-    /// `[controller.skyhook]`: the gains of the `skyhook` mode.
-    pub skyhook: SkyhookSection,
+    /// `[controller.skyhook]`: the gains of the `skyhook` mode, `V = -(Kv x1' + Ka x1'')`: the
+    /// core's own configuration (keys `Kv`, `Ka`).
+    pub skyhook: SkyhookConfig,
     /// `[controller.fxlms]`: the adaptive FIR of the `fxlms` mode (its mass feedback is the
     /// linear gains' `Kp`, `Kv`, `Ka`, `Kj`): the core's own configuration, read through
     /// havis-core's `serde` feature; its `voltage_limit_v` is not a key (the plant's is used).
@@ -303,7 +305,7 @@ impl Controller {
         ModeSettings {
             hybrid_paper: self.hybrid_paper.config(seed, voltage_limit_v),
             hybrid: self.hybrid.config(voltage_limit_v),
-            skyhook: self.skyhook.config(),
+            skyhook: self.skyhook,
             fxlms: FxlmsConfig { voltage_limit_v: voltage_limit_v as f32, ..self.fxlms },
         }
     }
@@ -482,33 +484,6 @@ impl HybridPaperSection {
             weight_leak_per_s: self.weight_leak_per_s as f32,
             ..HybridPaperConfig::DEFAULT
         }
-    }
-}
-
-/// `[controller.skyhook]`: mass absolute-velocity feedback, `V = -(Kv x1' + Ka x1'')`.
-/// Defaults from `havis_core::controller::skyhook::SkyhookConfig::DEFAULT`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SkyhookSection {
-    /// Mass velocity gain, V s/m.
-    #[serde(rename = "Kv")]
-    pub kv: f64,
-    /// Mass acceleration gain, V s^2/m.
-    #[serde(rename = "Ka")]
-    pub ka: f64,
-}
-
-impl Default for SkyhookSection {
-    fn default() -> Self {
-        let d = SkyhookConfig::DEFAULT;
-        Self { kv: d.kv, ka: d.ka }
-    }
-}
-
-impl SkyhookSection {
-    /// The core's configuration.
-    pub fn config(&self) -> SkyhookConfig {
-        SkyhookConfig { kv: self.kv, ka: self.ka }
     }
 }
 

@@ -289,7 +289,7 @@ impl Scenario {
         for (name, v) in [("Kv", sk.kv), ("Ka", sk.ka)] {
             check(v.is_finite(), &format!("controller.skyhook.{name}"), v, "finite")?;
         }
-        self.gains_in_range("controller.skyhook", &sk.config().gains())?;
+        self.gains_in_range("controller.skyhook", &sk.gains())?;
         let fx = &self.controller.fxlms;
         check(
             (1..=REFERENCE_MAX_TAPS).contains(&fx.taps),
