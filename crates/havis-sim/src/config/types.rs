@@ -2,9 +2,12 @@
 //!
 //! # Design
 //! Field names are the TOML keys and carry their units. The plant's tables are the core's
-//! own `PlantParams` and `BaseParams` (through havis-core's `serde` feature, `plant.rs`);
-//! the other sections that mirror a `havis-core` type (`ConverterScale`, `Gains`) convert to
-//! it with a method. Defaults come from the core's `REFERENCE` constants wherever one exists.
+//! own `PlantParams` and `BaseParams` (through havis-core's `serde` feature, `plant.rs`), and
+//! so are `[controller.skyhook]` (`SkyhookConfig`) and `[controller.fxlms]` (`FxlmsConfig`,
+//! its plant-given voltage limit skipped): one declaration, one range check, in the core.
+//! The other sections that mirror a `havis-core` type (`ConverterScale`, `Gains`, the other
+//! controllers' configurations) convert to it with a method. Defaults come from the core's
+//! `REFERENCE` or `DEFAULT` constants.
 
 use core::fmt;
 use havis_core::controller::registry::ModeSettings;
@@ -13,9 +16,9 @@ use havis_core::conditioning::ConditionerConfig;
 use havis_core::controller::ff_estimator::EstimatorConfig;
 use havis_core::controller::fxlms::FxlmsConfig;
 use havis_core::controller::gains::Gains;
+pub use havis_core::controller::hybrid::Adaptation;
 use havis_core::controller::hybrid::HybridConfig;
-pub use havis_core::controller::residual::Adaptation;
-use havis_core::controller::residual::ResidualConfig;
+use havis_core::controller::hybrid_paper::HybridPaperConfig;
 use havis_core::controller::skyhook::SkyhookConfig;
 pub use havis_core::controller::Mode;
 use havis_core::io::ConverterScale;
@@ -39,7 +42,7 @@ pub struct Scenario {
     pub design: super::Design,
     /// `[sensors]`.
     pub sensors: Sensors,
-    /// `[controller]` (`.gains`, `.conditioning`, `.network`).
+    /// `[controller]` (`.gains`, `.conditioning`, and one section per mode with settings).
     pub controller: Controller,
     /// `[logging]`.
     pub logging: Logging,
@@ -281,14 +284,17 @@ pub struct Controller {
     pub gains: GainsSection,
     /// `[controller.conditioning]`.
     pub conditioning: Conditioning,
-    /// `[controller.network]`.
-    pub network: Network,
-    /// `[controller.skyhook]`: the gains of the `skyhook` mode.
-    pub skyhook: SkyhookSection,
-    /// `[controller.fxlms]`: the adaptive FIR of the `fxlms` mode.
-    pub fxlms: FxlmsSection,
-    /// `[controller.residual]`: the adaptive part of the default `hybrid` mode.
-    pub residual: ResidualSection,
+    /// `[controller.hybrid_paper]`: the network of the paper's hybrid (`hybrid-paper`).
+    pub hybrid_paper: HybridPaperSection,
+    /// `[controller.skyhook]`: the gains of the `skyhook` mode, `V = -(Kv x1' + Ka x1'')`: the
+    /// core's own configuration (keys `Kv`, `Ka`).
+    pub skyhook: SkyhookConfig,
+    /// `[controller.fxlms]`: the adaptive FIR of the `fxlms` mode (its mass feedback is the
+    /// linear gains' `Kp`, `Kv`, `Ka`, `Kj`): the core's own configuration, read through
+    /// havis-core's `serde` feature; its `voltage_limit_v` is not a key (the plant's is used).
+    pub fxlms: FxlmsConfig,
+    /// `[controller.hybrid]`: the adaptive part of the default `hybrid` mode.
+    pub hybrid: HybridSection,
 }
 
 impl Controller {
@@ -297,10 +303,10 @@ impl Controller {
     /// validates ([`ModeSettings::check`]) and builds from.
     pub fn settings(&self, seed: u64, voltage_limit_v: f64) -> ModeSettings {
         ModeSettings {
-            hybrid: self.network.config(seed, voltage_limit_v),
-            residual: self.residual.config(voltage_limit_v),
-            skyhook: self.skyhook.config(),
-            fxlms: self.fxlms.config(voltage_limit_v),
+            hybrid_paper: self.hybrid_paper.config(seed, voltage_limit_v),
+            hybrid: self.hybrid.config(voltage_limit_v),
+            skyhook: self.skyhook,
+            fxlms: FxlmsConfig { voltage_limit_v: voltage_limit_v as f32, ..self.fxlms },
         }
     }
 }
@@ -391,12 +397,13 @@ impl Conditioning {
     }
 }
 
-/// `[controller.network]`: online learning of the neural controller. The fields mirror
-/// `havis_core::controller::hybrid::HybridConfig` (defaults from `HybridConfig::DEFAULT`); its seed,
-/// voltage limit and input scales come from elsewhere (see [`Network::config`]).
+/// `[controller.hybrid_paper]`: online learning of the paper's hybrid's network. The fields
+/// mirror `havis_core::controller::hybrid_paper::HybridPaperConfig` (defaults from its
+/// `DEFAULT`); its seed, voltage limit and input scales come from elsewhere (see
+/// [`HybridPaperSection::config`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct Network {
+pub struct HybridPaperSection {
     /// NLMS step: fraction of V_L taken over per sample for a repeated pattern, (0, 1].
     pub learning_rate: f64,
     /// Bound on every network weight, (0, 1000].
@@ -440,14 +447,15 @@ impl LinearLaw {
 }
 
 /// The decimal value of an `f32` as `f64` (0.02f32 -> 0.02, not 0.019999999552965164), so
-/// defaults from the core's `f32` fields equal what the TOML file writes.
-fn decimal(x: f32) -> f64 {
+/// defaults from the core's `f32` fields equal what the TOML file writes, and a message shows
+/// a core field's value as the file wrote it.
+pub(super) fn decimal(x: f32) -> f64 {
     x.to_string().parse().unwrap_or(f64::from(x))
 }
 
-impl Default for Network {
+impl Default for HybridPaperSection {
     fn default() -> Self {
-        let h = HybridConfig::DEFAULT;
+        let h = HybridPaperConfig::DEFAULT;
         Self {
             learning_rate: decimal(h.learning_rate),
             weight_max: decimal(h.weight_max),
@@ -460,126 +468,32 @@ impl Default for Network {
     }
 }
 
-impl Network {
-    /// The core's hybrid configuration. The network seed is `seed ^ HybridConfig::DEFAULT.seed`
-    /// (so it differs from the noise seed), the voltage limit is the plant's, the input scales
-    /// are the core's reference ones.
-    pub fn config(&self, seed: u64, voltage_limit_v: f64) -> HybridConfig {
-        HybridConfig {
+impl HybridPaperSection {
+    /// The core's configuration of the paper's hybrid. The network seed is
+    /// `seed ^ HybridPaperConfig::DEFAULT.seed` (so it differs from the noise seed), the
+    /// voltage limit is the plant's, the input scales are the core's reference ones.
+    pub fn config(&self, seed: u64, voltage_limit_v: f64) -> HybridPaperConfig {
+        HybridPaperConfig {
             learning_rate: self.learning_rate as f32,
             weight_max: self.weight_max as f32,
             hybrid_start_s: self.hybrid_start_s as f32,
             hold_off_s: self.hold_off_s as f32,
-            seed: seed ^ HybridConfig::DEFAULT.seed,
+            seed: seed ^ HybridPaperConfig::DEFAULT.seed,
             voltage_limit_v: voltage_limit_v as f32,
             learn_biases: self.learn_biases,
             weight_leak_per_s: self.weight_leak_per_s as f32,
-            ..HybridConfig::DEFAULT
+            ..HybridPaperConfig::DEFAULT
         }
     }
 }
 
-/// `[controller.skyhook]`: mass absolute-velocity feedback, `V = -(Kv x1' + Ka x1'')`.
-/// Defaults from `havis_core::controller::skyhook::SkyhookConfig::DEFAULT`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct SkyhookSection {
-    /// Mass velocity gain, V s/m.
-    #[serde(rename = "Kv")]
-    pub kv: f64,
-    /// Mass acceleration gain, V s^2/m.
-    #[serde(rename = "Ka")]
-    pub ka: f64,
-}
-
-impl Default for SkyhookSection {
-    fn default() -> Self {
-        let d = SkyhookConfig::DEFAULT;
-        Self { kv: d.kv, ka: d.ka }
-    }
-}
-
-impl SkyhookSection {
-    /// The core's configuration.
-    pub fn config(&self) -> SkyhookConfig {
-        SkyhookConfig { kv: self.kv, ka: self.ka }
-    }
-}
-
-/// `[controller.fxlms]`: the adaptive FIR on the base acceleration (filtered-x LMS) of the
-/// `fxlms` mode; its mass feedback is the linear gains' `Kp`, `Kv`, `Ka`, `Kj`. The fields
-/// mirror `havis_core::controller::fxlms::FxlmsConfig` (defaults from its `DEFAULT`); the
-/// voltage limit is the plant's.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct FxlmsSection {
-    /// FIR length, samples, [1, 128].
-    pub taps: usize,
-    /// Normalised LMS step, (0, 1].
-    pub step_size: f64,
-    /// Bound on every weight, V/(m/s^2), (0, 1e4].
-    pub weight_max: f64,
-    /// Time at which the FIR is switched on, s.
-    pub start_s: f64,
-    /// Mass-feedback-only time after a fault, s.
-    pub hold_off_s: f64,
-    /// Leaky LMS: fraction of every weight lost per second, [0, 10] 1/s.
-    pub weight_leak_per_s: f64,
-    /// Reference level below which the normalised step is scaled down, m/s^2, [1e-9, 1].
-    pub reference_floor_mps2: f64,
-    /// Time constant of the divergence detector, s, [0.01, 60].
-    pub divergence_s: f64,
-    /// Divergences after which the FIR stays off, [1, 1000].
-    pub max_divergences: u32,
-    /// Below this frequency the normalised step is scaled down (the secondary path's group
-    /// delay grows), Hz, [0, 0.45 rate_hz].
-    pub step_corner_hz: f64,
-}
-
-impl Default for FxlmsSection {
-    fn default() -> Self {
-        let d = FxlmsConfig::DEFAULT;
-        Self {
-            taps: d.taps,
-            step_size: decimal(d.step_size),
-            weight_max: decimal(d.weight_max),
-            start_s: decimal(d.start_s),
-            hold_off_s: decimal(d.hold_off_s),
-            weight_leak_per_s: decimal(d.weight_leak_per_s),
-            reference_floor_mps2: decimal(d.reference_floor_mps2),
-            divergence_s: decimal(d.divergence_s),
-            max_divergences: d.max_divergences,
-            step_corner_hz: decimal(d.step_corner_hz),
-        }
-    }
-}
-
-impl FxlmsSection {
-    /// The core's configuration with the plant's voltage limit.
-    pub fn config(&self, voltage_limit_v: f64) -> FxlmsConfig {
-        FxlmsConfig {
-            taps: self.taps,
-            step_size: self.step_size as f32,
-            weight_max: self.weight_max as f32,
-            start_s: self.start_s as f32,
-            hold_off_s: self.hold_off_s as f32,
-            voltage_limit_v: voltage_limit_v as f32,
-            weight_leak_per_s: self.weight_leak_per_s as f32,
-            reference_floor_mps2: self.reference_floor_mps2 as f32,
-            divergence_s: self.divergence_s as f32,
-            max_divergences: self.max_divergences,
-            step_corner_hz: self.step_corner_hz as f32,
-        }
-    }
-}
-
-/// `[controller.residual]`: the adaptive residual of the default `hybrid` mode, whose fixed
+/// `[controller.hybrid]`: the adaptive residual of the default `hybrid` mode, whose fixed
 /// law is the `feedforward` mode's (mass gains of `[controller.gains]`, base gains from the
-/// nominal `[plant]`). The fields mirror `havis_core::controller::residual::ResidualConfig`
+/// nominal `[plant]`). The fields mirror `havis_core::controller::hybrid::HybridConfig`
 /// (defaults from its `DEFAULT`); the voltage limit is the plant's.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
-pub struct ResidualSection {
+pub struct HybridSection {
     /// How the law adapts: `"indirect"` (the base gains estimated online, the law re-designed
     /// from them), `"filtered-x"` (four NLMS weights, the earlier learner) or `"off"`.
     pub adaptation: Adaptation,
@@ -617,9 +531,9 @@ pub struct ResidualSection {
     pub error_corner_hz: f64,
 }
 
-impl Default for ResidualSection {
+impl Default for HybridSection {
     fn default() -> Self {
-        let d = ResidualConfig::DEFAULT;
+        let d = HybridConfig::DEFAULT;
         let e = d.estimator;
         Self {
             adaptation: d.adaptation,
@@ -643,10 +557,10 @@ impl Default for ResidualSection {
     }
 }
 
-impl ResidualSection {
+impl HybridSection {
     /// The core's configuration with the plant's voltage limit.
-    pub fn config(&self, voltage_limit_v: f64) -> ResidualConfig {
-        ResidualConfig {
+    pub fn config(&self, voltage_limit_v: f64) -> HybridConfig {
+        HybridConfig {
             adaptation: self.adaptation,
             estimator: EstimatorConfig {
                 band_low_hz: self.estimator_band_low_hz as f32,
