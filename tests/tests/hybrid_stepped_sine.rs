@@ -9,15 +9,14 @@
 //!   0.78x, at 50 Hz on the nominal plant) and its fixed law at most the feedforward on the
 //!   nominal plant (where the fixed law is the model's: at most 0.25x);
 //! - on the drifted plant, where there is something to learn, the hybrid at most 1.1x its
-//!   fixed law at every frequency (measured: at most 0.40x);
-//! - the band medians (1-3 / 3-10 / 10-30 Hz) of the hybrid at most 1.1x its fixed law's and at
-//!   most 2x the oracle's on both plants (measured on seed 1: 1.02 / 1.00 / 0.82 nominal,
-//!   1.02 / 1.08 / 1.00 of the oracle drifted).
+//!   fixed law at every frequency (measured: at most 0.43x, at 0.5 Hz);
+//! - the band medians (1-3 / 3-10 / 10-30 / 30-50 Hz) of the hybrid at most 1.1x its fixed
+//!   law's and at most 2x the oracle's on both plants (measured over the three seeds: at most
+//!   1.09x the fixed law, nominal, 0.61-0.66x at 30-50 Hz; at most 1.27x the oracle, drifted).
 //!
-//! Printed, not asserted (a known short case): above about 32 Hz the estimate of the two base
-//! gains a tone cannot separate (`Kab`, `Kpb`) runs to its bound, and the hybrid is 1.5-4x its
-//! fixed law on the nominal plant and up to 3.4x the oracle on the drifted one there (still
-//! under the feedforward).
+//! Printed, not asserted: the single worst point, where one frequency's noise decides (on
+//! the nominal plant up to 1.83x the fixed law at 27 Hz, seed 7; on the drifted plant up to
+//! 9.3x the oracle at 8.5 Hz, where the oracle is at its noise floor).
 
 use std::sync::atomic::AtomicBool;
 
@@ -27,8 +26,8 @@ use havis_sim::output::SweepResult;
 use havis_sim::setup::Setup;
 use havis_sim::sweep::{run_sweep, SweepOptions};
 
-/// Bands whose medians are asserted: the ratio bands of the sweep below 30 Hz.
-const ASSERTED_BANDS: usize = 3;
+/// Bands whose medians are asserted: every ratio band of the sweep.
+const ASSERTED_BANDS: usize = 4;
 
 fn sweep(seed: u64) -> SweepResult {
     let mut s = Scenario::reference();
