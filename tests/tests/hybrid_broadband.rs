@@ -188,3 +188,31 @@ fn on_the_drifted_plant_the_estimated_base_gains_approach_the_drifted_feedforwar
         assert_eq!(lp.controller.faults(), 0);
     }
 }
+
+#[test]
+fn on_the_rig_the_estimate_stays_at_the_model_where_the_model_is_the_rig() {
+    // The 2-DOF rig as plant and as design model, ideal sensors (no noise, 24-bit converters),
+    // a flat 1-80 Hz floor: the payload's equation the estimator regresses holds exactly, so
+    // its three gains stay at the model's. What can move them is a term the regression gets
+    // wrong: on the rig the actuator's reaction puts the held voltage's images into the
+    // base acceleration too (`ff_estimator::loop_alias_correction`); with the 1-DOF images'
+    // correction the velocity gain came out 0.86 % low here, against 3e-4 on the 1-DOF
+    // plant. Bound: 2e-3 (measured: at most 5e-4).
+    let mut s = Scenario::reference();
+    s.plant.model = havis_sim::config::PlantModel::Rig;
+    s.excitation = Excitation::Random { band_hz: [1.0, 80.0], rms_mps2: 0.01 };
+    s.evaluate.sensors = SensorPreset::Scenario;
+    s.sensors.noise_rms_mps2 = 0.0;
+    s.sensors.adc_bits = 24;
+    s.sensors.adc_full_scale_mps2 = 1.0;
+    s.sensors.dac_bits = 24;
+    let setup = Setup::new(&s).unwrap();
+    let source = build(&s, setup.node_rate_hz(), None).unwrap();
+    let mut lp = setup.driven_loop(Mode::Hybrid, PlantVariant::Nominal, source, setup.evaluation_sensors()).unwrap();
+    lp.run(setup.samples(60.0), |_| {});
+    let havis_sim::setup::AnyController::Hybrid(h) = &lp.controller else { panic!("not the default hybrid") };
+    let d = *h.estimator().deviation();
+    println!("rig, ideal sensors, flat floor: deviations [Kab, Kvb, Kpb] {d:?}");
+    assert!(d.iter().all(|x| x.abs() < 2e-3), "{d:?}");
+    assert_eq!(h.faults(), 0);
+}

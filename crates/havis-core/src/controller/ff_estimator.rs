@@ -139,10 +139,32 @@ const _: () = assert!(SOLVE_STAGES < BLOCK);
 /// 0.0128 /s: at 1 Hz the integral is 2e-3 of the voltage in quadrature, enough to bias the
 /// velocity gain by about 1 % if it were left out.
 pub fn alias_correction(p: &crate::params::PlantParams, fs_hz: f64) -> [f64; 3] {
+    reaction_alias_correction(p, 0.0, fs_hz)
+}
+
+/// [`alias_correction`] on a loop model: on the 2-DOF rig the actuator's reaction moves the
+/// base as well. At the images' frequencies both masses are inertia-bound, so the images of
+/// the sampled base acceleration are `-M / Mb` times the payload's, and those of the relative
+/// displacement `y` `(1 + M / Mb)` times the payload's: the spring's and the damper's terms
+/// of the correction (`C0`, `K`) carry that factor, the payload's own (`R M`) does not:
+/// `[c0, cd, ci] = T^2 / 12 [(1 + rho)(R C0 + L K) / (L M), R / L + (1 + rho) C0 / M,
+/// (1 + rho) R K / (L M)]`, `rho = M / Mb` (1.8 on the reference rig: left at the 1-DOF
+/// values, the velocity gain came out 0.86 % low on the rig with ideal sensors, against
+/// 0.03 % on the 1-DOF plant).
+pub fn loop_alias_correction(model: &crate::analysis::digital::LoopPlant, fs_hz: f64) -> [f64; 3] {
+    use crate::analysis::digital::LoopPlant;
+    match model {
+        LoopPlant::OneDof(p) => alias_correction(p, fs_hz),
+        LoopPlant::Rig(p, b) => reaction_alias_correction(p, p.mass_kg / b.mass_kg, fs_hz),
+    }
+}
+
+fn reaction_alias_correction(p: &crate::params::PlantParams, rho: f64, fs_hz: f64) -> [f64; 3] {
     let t2 = 1.0 / (12.0 * fs_hz * fs_hz);
     let (l, r, m) = (p.inductance_h, p.resistance_ohm, p.mass_kg);
     let (k, c0) = (p.stiffness_n_per_m(), p.damping_n_s_per_m);
-    [t2 * (r * c0 + l * k) / (l * m), t2 * (r / l + c0 / m), t2 * r * k / (l * m)]
+    let y = 1.0 + rho;
+    [t2 * y * (r * c0 + l * k) / (l * m), t2 * (r / l + y * c0 / m), t2 * y * r * k / (l * m)]
 }
 
 /// Configuration of the estimator.

@@ -414,7 +414,7 @@ impl HybridController {
             cfg.estimator.validate(fs)?,
             [model_gains.kab, model_gains.kvb, model_gains.kpb],
             [l * model.mass_kg / ke, r * model.mass_kg / ke],
-            crate::controller::ff_estimator::alias_correction(model, fs),
+            crate::controller::ff_estimator::loop_alias_correction(loop_model, fs),
         )?;
         Ok(Self {
             estimator,
