@@ -12,8 +12,6 @@
 //!   180 degree phase error) it diverges and the guard catches it: faults counted, the
 //!   mass feedback alone afterwards, the coil not saturated.
 
-use std::sync::atomic::AtomicBool;
-
 use havis_core::analysis::abs;
 use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
 use havis_core::analysis::lockin::LockIn;
@@ -24,9 +22,8 @@ use havis_core::controller::Controller;
 use havis_core::plant::Plant;
 use havis_core::sim::{ClosedLoop, SilRig};
 use havis_sim::config::{Mode, PlantVariant, Scenario, SweepForm};
-use havis_sim::mcap_log::LogWriter;
 use havis_sim::setup::Setup;
-use havis_sim::sweep::{run_sweep, run_verdict, SweepOptions};
+use havis_sim::sweep::run_verdict;
 
 fn noise_free(modes: Vec<Mode>) -> Scenario {
     let mut s = Scenario::reference();
@@ -56,16 +53,7 @@ fn feedforward_sweep_matches_the_digital_loop_of_its_gains() {
         (setup.controllers.linear_gains.kp, setup.controllers.linear_gains.kv, setup.controllers.linear_gains.ka, 0.0)
     );
 
-    let cancel = AtomicBool::new(false);
-    let mut progress = |_: usize, _: usize| {};
-    let o = run_sweep(
-        &setup,
-        SweepOptions { cancel: &cancel, progress: &mut progress },
-        None::<&mut LogWriter<std::fs::File>>,
-    )
-    .unwrap();
-    assert!(o.completed);
-    let r = o.result;
+    let r = havis_tests::complete_sweep(&setup);
     for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
         // The drifted plant with the nominal model's gains: the controller does not re-derive.
         let d =

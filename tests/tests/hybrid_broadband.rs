@@ -21,10 +21,8 @@ use havis_core::plant::driven::DrivenPlant;
 use havis_core::sim::{ClosedLoop, SilRig};
 use havis_sim::config::{Excitation, PlantVariant, Scenario, SensorPreset};
 use havis_sim::evaluate::{evaluate, EvalCurve, EvalOptions};
-use havis_sim::mcap_log::LogWriter;
 use havis_sim::setup::Setup;
 use havis_sim::source::{build, AnySource};
-use havis_sim::sweep::{run_sweep, SweepOptions};
 
 type Loop = ClosedLoop<DrivenPlant<AnySource<'static>>, HybridController>;
 
@@ -87,18 +85,10 @@ fn the_stepped_sine_maximum_is_no_worse_than_the_papers_hybrid() {
     s.sweep.modes = vec![Mode::HybridPaper, Mode::Hybrid];
     s.sweep.oracle = false; // the maxima of two curves: the oracle's runs would only cost
     let setup = Setup::new(&s).unwrap();
-    let cancel = AtomicBool::new(false);
-    let mut progress = |_: usize, _: usize| {};
-    let o = run_sweep(
-        &setup,
-        SweepOptions { cancel: &cancel, progress: &mut progress },
-        None::<&mut LogWriter<std::fs::File>>,
-    )
-    .unwrap();
-    assert!(o.completed);
+    let r = havis_tests::complete_sweep(&setup);
     for plant in ["nominal", "drifted"] {
         let max = |m: &str| {
-            let c = o.result.curve(m, plant).unwrap();
+            let c = r.curve(m, plant).unwrap();
             c.transmissibility.iter().copied().fold(0.0f64, f64::max)
         };
         let (paper, hybrid) = (max("hybrid-paper"), max("hybrid"));

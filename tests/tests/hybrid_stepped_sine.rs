@@ -18,13 +18,9 @@
 //! the nominal plant up to 1.83x the fixed law at 27 Hz, seed 7; on the drifted plant up to
 //! 9.3x the oracle at 8.5 Hz, where the oracle is at its noise floor).
 
-use std::sync::atomic::AtomicBool;
-
 use havis_sim::config::{Mode, Scenario};
-use havis_sim::mcap_log::LogWriter;
 use havis_sim::output::SweepResult;
 use havis_sim::setup::Setup;
-use havis_sim::sweep::{run_sweep, SweepOptions};
 
 /// Bands whose medians are asserted: every ratio band of the sweep.
 const ASSERTED_BANDS: usize = 4;
@@ -34,16 +30,7 @@ fn sweep(seed: u64) -> SweepResult {
     s.seed = seed;
     s.sweep.modes = vec![Mode::Feedforward, Mode::Hybrid, Mode::HybridFixed];
     let setup = Setup::new(&s).unwrap();
-    let cancel = AtomicBool::new(false);
-    let mut progress = |_: usize, _: usize| {};
-    let o = run_sweep(
-        &setup,
-        SweepOptions { cancel: &cancel, progress: &mut progress },
-        None::<&mut LogWriter<std::fs::File>>,
-    )
-    .unwrap();
-    assert!(o.completed);
-    o.result
+    havis_tests::complete_sweep(&setup)
 }
 
 #[test]

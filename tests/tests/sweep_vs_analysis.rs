@@ -11,31 +11,18 @@
 //! 1.2e-3). The sweep locks in on the sampled accelerations, so the closed form is the digital
 //! loop's for those (`DigitalLoop::acceleration_transmissibility`).
 
-use std::sync::atomic::AtomicBool;
-
 use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
 use havis_core::controller::gains::Gains;
 use havis_sim::config::{Mode, PlantVariant, Scenario, SweepForm};
-use havis_sim::mcap_log::LogWriter;
 use havis_sim::output::SweepResult;
 use havis_sim::setup::Setup;
-use havis_sim::sweep::{run_sweep, SweepOptions};
 
 /// Absolute bound at the tuned notch (see the module doc).
 const NOTCH_FLOOR: f64 = 5e-4;
 
 fn sweep(s: &Scenario) -> SweepResult {
     let setup = Setup::new(s).unwrap();
-    let cancel = AtomicBool::new(false);
-    let mut progress = |_: usize, _: usize| {};
-    let o = run_sweep(
-        &setup,
-        SweepOptions { cancel: &cancel, progress: &mut progress },
-        None::<&mut LogWriter<std::fs::File>>,
-    )
-    .unwrap();
-    assert!(o.completed && o.points_done == o.points_total);
-    o.result
+    havis_tests::complete_sweep(&setup)
 }
 
 fn scenario(modes: Vec<Mode>, form: SweepForm) -> Scenario {

@@ -85,13 +85,12 @@ pub const SPLIT_HZ: [f64; 2] = [4.0, 16.0];
 /// what the sensors' noise alone gives them. Where a floor leaves a band to the noise (a tone
 /// at 40 Hz leaves the two bands below 16 Hz with the noise of the integrated regressors,
 /// strongest at the band's low corner), the noise regressed on itself would draw every
-/// coefficient that the signal does not fix toward zero, a relative deviation of -1 (the
-/// errors-in-variables bias): on the reference sweep `Kab` and `Kpb` ran to their bound
-/// together above 32 Hz (the direction a tone near 42 Hz, where `Kab w^2 = Kpb`, does not
-/// see), the hybrid 1.5-4x its fixed law. With the expected noise products removed from the
-/// right-hand side and the bands under this ratio left out, the nominal plant's sweep stays
-/// within 1.07x of the fixed law (band medians) and 0.62x at 30-50 Hz; 10 left 1.8x at 30 Hz
-/// (the noise's own scatter in a band near the limit), 30 did not.
+/// coefficient that the signal does not fix toward zero, a relative deviation of -1 (errors in
+/// variables). Removing the noise's expected products takes the bias out of the mean; what
+/// stays is their scatter over the memory, a few percent of the noise's power, which a band
+/// near the limit passes on to the directions it leaves unexcited: the ratio keeps that under
+/// the signal's own information by more than an order of magnitude (the sweeps that chose it
+/// are in CHANGELOG.md).
 pub const MIN_BAND_SNR: f32 = 30.0;
 
 /// Periods of the impulse response over which [`FeedforwardEstimator::set_sensor_noise`]
@@ -148,9 +147,7 @@ pub fn alias_correction(p: &crate::params::PlantParams, fs_hz: f64) -> [f64; 3] 
 /// displacement `y` `(1 + M / Mb)` times the payload's: the spring's and the damper's terms
 /// of the correction (`C0`, `K`) carry that factor, the payload's own (`R M`) does not:
 /// `[c0, cd, ci] = T^2 / 12 [(1 + rho)(R C0 + L K) / (L M), R / L + (1 + rho) C0 / M,
-/// (1 + rho) R K / (L M)]`, `rho = M / Mb` (1.8 on the reference rig: left at the 1-DOF
-/// values, the velocity gain came out 0.86 % low on the rig with ideal sensors, against
-/// 0.03 % on the 1-DOF plant).
+/// (1 + rho) R K / (L M)]`, `rho = M / Mb` (1.8 on the reference rig).
 pub fn loop_alias_correction(model: &crate::analysis::digital::LoopPlant, fs_hz: f64) -> [f64; 3] {
     use crate::analysis::digital::LoopPlant;
     match model {
@@ -340,6 +337,15 @@ impl Normal {
         }
     }
 
+    /// One period's band signals `[band][signal]` (the residual last) into per-band sums.
+    #[inline]
+    fn push_bands(sums: &mut [Normal; BANDS], bands: &[[f32; PARAMETERS + 1]; BANDS]) {
+        for (acc, b) in sums.iter_mut().zip(bands) {
+            let phi: &[f32; PARAMETERS] = b[..PARAMETERS].try_into().unwrap_or(&[0.0; PARAMETERS]);
+            acc.push(phi, b[PARAMETERS]);
+        }
+    }
+
     /// `self <- self + scale other`.
     fn add_scaled(&mut self, other: &Normal, scale: f32) {
         for i in 0..PARAMETERS {
@@ -520,6 +526,9 @@ impl FeedforwardEstimator {
     /// are computed anew (a few thousand periods of the filters, at construction).
     pub fn set_sensor_noise(&mut self, noise_rms_mps2: f32) {
         let rms = if noise_rms_mps2.is_finite() { noise_rms_mps2.clamp(0.0, 1.0e4) } else { 0.0 };
+        if (rms * rms).to_bits() == self.params.noise_var.to_bits() {
+            return; // the products `new` computed (the reference sensors are the default)
+        }
         self.params.noise_var = rms * rms;
         self.noise = self.noise_normals(self.params.noise_var, self.params.noise_var, self.params.noise_response);
     }
@@ -639,11 +648,7 @@ impl FeedforwardEstimator {
     /// starts its solve.
     #[inline]
     fn accumulate(&mut self, bands: &[[f32; PARAMETERS + 1]; BANDS]) {
-        for (acc, b) in self.block.iter_mut().zip(bands) {
-            let (phi_b, e_b) = b.split_at(PARAMETERS);
-            let phi_b: &[f32; PARAMETERS] = phi_b.try_into().unwrap_or(&[0.0; PARAMETERS]);
-            acc.push(phi_b, e_b[0]);
-        }
+        Normal::push_bands(&mut self.block, bands);
         self.in_block += 1;
         self.in_window += 1;
         if self.in_block >= BLOCK || self.in_window >= self.params.window_samples {
@@ -677,12 +682,7 @@ impl FeedforwardEstimator {
                 let x = if k == 0 { 1.0 } else { 0.0 };
                 let (a0, a1) = if base { (x, 0.0) } else { (0.0, x) };
                 let Some((phi, e)) = c.regressors(a0, a1, 0.0) else { break };
-                let bands = c.split_bands(&phi, e);
-                for (acc, b) in sums.iter_mut().zip(&bands) {
-                    let (phi_b, e_b) = b.split_at(PARAMETERS);
-                    let phi_b: &[f32; PARAMETERS] = phi_b.try_into().unwrap_or(&[0.0; PARAMETERS]);
-                    acc.push(phi_b, e_b[0]);
-                }
+                Normal::push_bands(&mut sums, &c.split_bands(&phi, e));
             }
             for (t, s) in n.iter_mut().zip(&sums) {
                 t.add_scaled(s, var);
