@@ -9,15 +9,21 @@
 //! digest scenario builds its controllers from too). [`Setup::plant`] and
 //! [`Setup::controller`] then build a fresh plant and controller for any (mode, plant
 //! variant, excitation); sweeps, traces, the CLI and the Python bindings all go through here.
+//!
+//! The plant model is mapped here once: [`loop_plant`] for the closed-form analysis,
+//! [`Setup::plant_on`] and [`Setup::driven_plant_on`] for the simulated plant (a variant's or
+//! a drawn one's parameters), and every closed loop is assembled by one function (the rig,
+//! then the controller, told the noise of the sensors it runs with: [`for_sensors`]).
 
 use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
+use havis_core::analysis::AnalysisError;
 use havis_core::base_motion::AccelSource;
 use havis_core::controller::feedforward::ModelFeedforward;
 pub use havis_core::controller::registry::AnyController;
 use havis_core::controller::registry::ControllerDesign;
 use havis_core::excitation::{Excitation, START_PHASE_RAD};
 use havis_core::plant::driven::DrivenPlant;
-use havis_core::plant::{linear::LinearPlant, nonlinear::NonlinearPlant, rig::RigPlant, AnyPlant};
+use havis_core::plant::{linear::LinearPlant, nonlinear::NonlinearPlant, rig::RigPlant, AnyPlant, Plant as CorePlant};
 use havis_core::sim::{ClosedLoop, SensorConfig, SilRig};
 
 use crate::config::{
@@ -27,9 +33,10 @@ use crate::tuning::{tune, TunedGains};
 use crate::Error;
 use havis_core::params::PlantParams;
 
-/// The plant for the closed-form analysis of the digital loop: the rig when the scenario
-/// simulates the rig, else the 1-DOF model (the nonlinear plant's linearisation).
-fn loop_plant(scenario: &Scenario, p: havis_core::params::PlantParams) -> LoopPlant {
+/// The plant for the closed-form analysis of the digital loop with parameters `p`: the rig
+/// when the scenario simulates the rig, else the 1-DOF model (the nonlinear plant's
+/// linearisation).
+pub fn loop_plant(scenario: &Scenario, p: PlantParams) -> LoopPlant {
     match scenario.plant.model {
         PlantModel::Rig => LoopPlant::Rig(p, scenario.plant.base),
         _ => LoopPlant::OneDof(p),
@@ -176,15 +183,19 @@ impl Setup {
 
     /// A fresh plant of the configured model for a variant.
     pub fn plant(&self, variant: PlantVariant, e: Excitation) -> Result<AnyPlant, Error> {
-        let p = self.scenario.plant.params_for(variant);
+        self.plant_on(&self.scenario.plant.params_for(variant), e)
+    }
+
+    /// [`Setup::plant`] with the parameters `p` (a drawn plant of `[uncertainty]`).
+    pub fn plant_on(&self, p: &PlantParams, e: Excitation) -> Result<AnyPlant, Error> {
         let fs = self.fs_hz;
         let plant = match self.scenario.plant.model {
-            PlantModel::Linear => AnyPlant::Linear(LinearPlant::new(&p, fs, e).map_err(Error::param("plant."))?),
+            PlantModel::Linear => AnyPlant::Linear(LinearPlant::new(p, fs, e).map_err(Error::param("plant."))?),
             PlantModel::Nonlinear => {
-                AnyPlant::Nonlinear(NonlinearPlant::new(&p, fs, e).map_err(Error::param("plant."))?)
+                AnyPlant::Nonlinear(NonlinearPlant::new(p, fs, e).map_err(Error::param("plant."))?)
             }
             PlantModel::Rig => {
-                AnyPlant::Rig(RigPlant::new(&p, &self.scenario.plant.base, fs, e).map_err(Error::param("plant."))?)
+                AnyPlant::Rig(RigPlant::new(p, &self.scenario.plant.base, fs, e).map_err(Error::param("plant."))?)
             }
         };
         Ok(plant)
@@ -198,9 +209,22 @@ impl Setup {
 
     /// A fresh closed loop.
     pub fn closed_loop(&self, mode: Mode, variant: PlantVariant, e: Excitation) -> Result<AnyLoop, Error> {
-        let rig = SilRig::new(self.plant(variant, e)?, self.sensors).map_err(Error::param("sensors."))?;
-        let c = self.controller_on(mode, &self.scenario.plant.params_for(variant))?;
-        Ok(ClosedLoop::new(rig, for_sensors(c, &self.sensors)))
+        let p = self.scenario.plant.params_for(variant);
+        assemble(self.plant_on(&p, e)?, self.sensors, || self.controller_on(mode, &p))
+    }
+
+    /// A fresh closed loop on a plant of parameters `p` (a drawn plant) seen through
+    /// `sensors`, its controller for `mode` the one `design` builds (this setup, or the
+    /// [`Setup::design_for`] of `p`, resolved once for every point of a run).
+    pub fn closed_loop_on(
+        &self,
+        design: &Setup,
+        mode: Mode,
+        p: &PlantParams,
+        sensors: SensorConfig,
+        e: Excitation,
+    ) -> Result<AnyLoop, Error> {
+        assemble(self.plant_on(p, e)?, sensors, || design.controller(mode))
     }
 
     /// A fresh plant of the configured model driven by a base-acceleration `source` built for
@@ -251,8 +275,15 @@ impl Setup {
         source: S,
         sensors: SensorConfig,
     ) -> Result<ClosedLoop<DrivenPlant<S>, AnyController>, Error> {
-        let rig = SilRig::new(self.driven_plant_on(truth, source)?, sensors).map_err(Error::param("sensors."))?;
-        Ok(ClosedLoop::new(rig, for_sensors(self.controller_on(mode, truth)?, &sensors)))
+        assemble(self.driven_plant_on(truth, source)?, sensors, || self.controller_on(mode, truth))
+    }
+
+    /// The digital loop of `mode`'s fixed law ([`ControllerDesign::fixed_law`]) of the
+    /// controllers `design` designed (this setup, or a [`Setup::design_for`]), through their
+    /// conditioning, on the plant `p` of this scenario's model ([`loop_plant`]).
+    pub fn fixed_law_loop(&self, design: &Setup, mode: Mode, p: PlantParams) -> Result<DigitalLoop, AnalysisError> {
+        let c = &design.controllers;
+        DigitalLoop::new(&loop_plant(&self.scenario, p), &c.coeffs, &c.fixed_law(mode))
     }
 
     /// A line for every (controller, plant variant) whose linear loop is unstable at the
@@ -264,10 +295,10 @@ impl Setup {
     pub fn instability_warnings(&self) -> Vec<String> {
         let mut out = Vec::new();
         for variant in [PlantVariant::Nominal, PlantVariant::Drifted] {
-            let model = loop_plant(&self.scenario, self.scenario.plant.params_for(variant));
+            let p = self.scenario.plant.params_for(variant);
             for mode in Mode::ALL {
                 let Some(name) = ControllerDesign::fixed_law_name(mode) else { continue };
-                match DigitalLoop::new(&model, &self.controllers.coeffs, &self.controllers.fixed_law(mode)) {
+                match self.fixed_law_loop(self, mode, p) {
                     Ok(l) => {
                         let st = l.stability();
                         if !st.stable {
@@ -289,6 +320,18 @@ impl Setup {
     pub fn samples(&self, seconds: f64) -> u64 {
         (seconds * self.fs_hz).round() as u64
     }
+}
+
+/// `plant` seen through `sensors`, closed by `controller` told their noise ([`for_sensors`]):
+/// every closed loop of a scenario. The controller is built after the rig, so a plant's or
+/// the sensors' error comes first.
+fn assemble<P: CorePlant>(
+    plant: P,
+    sensors: SensorConfig,
+    controller: impl FnOnce() -> Result<AnyController, Error>,
+) -> Result<ClosedLoop<P, AnyController>, Error> {
+    let rig = SilRig::new(plant, sensors).map_err(Error::param("sensors."))?;
+    Ok(ClosedLoop::new(rig, for_sensors(controller()?, &sensors)))
 }
 
 /// `c` told the noise of the sensors it runs with

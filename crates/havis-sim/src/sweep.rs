@@ -41,14 +41,13 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 
 use havis_core::analysis::abs;
-use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
 use havis_core::analysis::lockin::LockIn;
 use havis_core::analysis::Stability;
 use havis_core::plant::Plant;
 use havis_core::sim::Sample;
 use rayon::prelude::*;
 
-use crate::config::{DesignModel, Mode, PlantModel, PlantVariant, SweepForm};
+use crate::config::{DesignModel, Mode, PlantVariant, SweepForm};
 use crate::evaluate::band_medians;
 use crate::lockin::window_len;
 use crate::mcap_log::{sim_time_ns, ControllerSample, ExcitationSample, LogWriter, PlantSample, SweepPoint};
@@ -131,23 +130,16 @@ impl Collector {
     }
 }
 
-/// The digital-loop verdict of a run: the mode's fixed law
-/// ([`ControllerDesign::fixed_law`](havis_core::controller::registry::ControllerDesign::fixed_law)) on the plant variant, the rig when the
-/// scenario simulates the rig and the 1-DOF model otherwise (the rule of
-/// `Setup::instability_warnings`), through the conditioning the controller runs with.
-/// The gains are those of the controller that runs there: designed on the `[design]` model
-/// ([`Setup::design_for`] the variant's plant).
+/// The digital-loop verdict of a run: the mode's fixed law on the plant variant
+/// ([`Setup::fixed_law_loop`]: the rig when the scenario simulates the rig and the 1-DOF model
+/// otherwise, through the conditioning the controller runs with). The gains are those of the
+/// controller that runs there: designed on the `[design]` model ([`Setup::design_for`] the
+/// variant's plant).
 pub fn run_verdict(setup: &Setup, mode: Mode, variant: PlantVariant) -> Result<Stability, Error> {
     let p = setup.scenario.plant.params_for(variant);
-    let plant = match setup.scenario.plant.model {
-        PlantModel::Rig => LoopPlant::Rig(p, setup.scenario.plant.base),
-        _ => LoopPlant::OneDof(p),
-    };
     let design = setup.design_for(&p)?;
-    let what = || format!("stability of the {} loop on the {} plant", mode.as_str(), variant.as_str());
-    let l = DigitalLoop::new(&plant, &design.controllers.coeffs, &design.controllers.fixed_law(mode))
-        .map_err(|e| Error::analysis(what())(e))?;
-    l.verdict().map_err(|e| Error::analysis(what())(e))
+    let what = format!("stability of the {} loop on the {} plant", mode.as_str(), variant.as_str());
+    setup.fixed_law_loop(&design, mode, p).and_then(|l| l.verdict()).map_err(Error::analysis(what))
 }
 
 /// One run of a sweep: a (mode, plant) curve, or the oracle on a plant.

@@ -15,17 +15,13 @@ use std::ops::Range;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 
-use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
-use havis_core::excitation::Excitation;
-use havis_core::params::PlantParams;
-use havis_core::plant::{linear::LinearPlant, nonlinear::NonlinearPlant, rig::RigPlant, AnyPlant};
-use havis_core::sim::{ClosedLoop, Sample, SensorConfig, SilRig};
+use havis_core::sim::{Sample, SensorConfig};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::draw::{draw, Draw};
-use crate::config::{DesignModel, Mode, PlantModel, Scenario, SweepForm};
-use crate::setup::{AnyLoop, Setup};
+use crate::config::{DesignModel, Mode, Scenario, SweepForm};
+use crate::setup::Setup;
 use crate::Error;
 
 /// What happened to one mode on one plant.
@@ -112,39 +108,6 @@ pub fn oracle_setup(setup: &Setup) -> Result<Setup, Error> {
     setup.with_design(DesignModel::Truth)
 }
 
-/// The loop-analysis plant: the rig when the scenario simulates the rig, else the 1-DOF model.
-fn loop_plant(scenario: &Scenario, p: PlantParams) -> LoopPlant {
-    match scenario.plant.model {
-        PlantModel::Rig => LoopPlant::Rig(p, scenario.plant.base),
-        _ => LoopPlant::OneDof(p),
-    }
-}
-
-/// A fresh plant of the configured model with parameters `p`.
-fn plant(setup: &Setup, p: &PlantParams, e: Excitation) -> Result<AnyPlant, Error> {
-    let fs = setup.fs_hz;
-    let s = &setup.scenario;
-    Ok(match s.plant.model {
-        PlantModel::Linear => AnyPlant::Linear(LinearPlant::new(p, fs, e).map_err(Error::param("plant."))?),
-        PlantModel::Nonlinear => AnyPlant::Nonlinear(NonlinearPlant::new(p, fs, e).map_err(Error::param("plant."))?),
-        PlantModel::Rig => AnyPlant::Rig(RigPlant::new(p, &s.plant.base, fs, e).map_err(Error::param("plant."))?),
-    })
-}
-
-/// A fresh closed loop on the drawn plant of the controller designed on the `[design]` model
-/// (`design`, [`Setup::design_for`] of the drawn plant).
-fn closed_loop(
-    setup: &Setup,
-    design: &Setup,
-    mode: Mode,
-    p: &PlantParams,
-    sensors: SensorConfig,
-    e: Excitation,
-) -> Result<AnyLoop, Error> {
-    let rig = SilRig::new(plant(setup, p, e)?, sensors).map_err(Error::param("sensors."))?;
-    Ok(ClosedLoop::new(rig, crate::setup::for_sensors(design.controller(mode)?, &sensors)))
-}
-
 /// One mode on one drawn plant. `Err` only for what no plant could change (a controller
 /// that cannot be built, a window that cannot be found): the run stops.
 pub fn run_mode(setup: &Setup, draw: &Draw, mode: Mode) -> Result<ModeRun, Error> {
@@ -176,9 +139,7 @@ pub fn run_mode_until(setup: &Setup, draw: &Draw, mode: Mode, cancel: &AtomicBoo
         Ok(d) => d,
         Err(e) => return Ok(Some(refused(run, crate::error::chain(&e)))),
     };
-    match DigitalLoop::new(&loop_plant(scn, p), &design.controllers.coeffs, &design.controllers.fixed_law(mode))
-        .and_then(|l| l.verdict())
-    {
+    match setup.fixed_law_loop(&design, mode, p).and_then(|l| l.verdict()) {
         Ok(st) => {
             run.spectral_radius = 1.0 + st.margin;
             if !st.stable {
@@ -196,7 +157,7 @@ pub fn run_mode_until(setup: &Setup, draw: &Draw, mode: Mode, cancel: &AtomicBoo
     let sensors = SensorConfig { noise_rms_mps2: noise, ..setup.sensors };
     let freqs = &scn.uncertainty.freq_hz;
     let mut faults = 0u32;
-    let built = |f: f64| closed_loop(setup, &design, mode, &p, sensors, setup.excitation(f));
+    let built = |f: f64| setup.closed_loop_on(&design, mode, &p, sensors, setup.excitation(f));
     match scn.sweep.form {
         SweepForm::Continuous => {
             let mut cl = match built(freqs[0]) {
