@@ -47,7 +47,7 @@ use havis_core::plant::Plant;
 use havis_core::sim::Sample;
 use rayon::prelude::*;
 
-use crate::config::{DesignModel, Mode, PlantVariant, SweepForm};
+use crate::config::{DesignModel, Mode, PlantVariant, Scenario, SweepForm};
 use crate::evaluate::band_medians;
 use crate::lockin::window_len;
 use crate::mcap_log::{sim_time_ns, ControllerSample, ExcitationSample, LogWriter, PlantSample, SweepPoint};
@@ -163,11 +163,26 @@ pub fn sweep_runs(setup: &Setup) -> Vec<SweepRun> {
         .iter()
         .flat_map(|&mode| sw.plants.iter().map(move |&plant| SweepRun { mode, plant, oracle: false }))
         .collect();
-    let own = setup.scenario.design.model == DesignModel::Truth && sw.modes.contains(&Mode::HybridFixed);
-    if sw.oracle && !own {
+    if oracle_runs(&setup.scenario) {
         runs.extend(sw.plants.iter().map(|&plant| SweepRun { mode: Mode::HybridFixed, plant, oracle: true }));
     }
     runs
+}
+
+/// Whether the oracle runs as a run of its own (on every plant of the sweep, on every drawn
+/// plant of `havis robustness`): with `[sweep] oracle`, unless the design model already is the
+/// truth and `hybrid-fixed` is among the modes (that mode's run is then the oracle,
+/// [`own_oracle_mode`]).
+pub fn oracle_runs(scenario: &Scenario) -> bool {
+    scenario.sweep.oracle && own_oracle_mode(scenario).is_none()
+}
+
+/// The index in `[sweep] modes` of the mode whose run is the oracle (`[sweep] oracle`, the
+/// design model the truth, `hybrid-fixed` swept), if any.
+pub fn own_oracle_mode(scenario: &Scenario) -> Option<usize> {
+    (scenario.sweep.oracle && scenario.design.model == DesignModel::Truth)
+        .then(|| scenario.sweep.modes.iter().position(|&m| m == Mode::HybridFixed))
+        .flatten()
 }
 
 /// Points a sweep runs: [`sweep_runs`] x frequencies (the oracle's included: the progress

@@ -49,14 +49,14 @@ mod run;
 mod wire;
 mod write;
 
+pub use crate::sweep::oracle_runs;
 pub use draw::{draw, param_seed, Draw, MAX_REDRAWS, N_PARAMS};
 pub use report::{
     aggregate, aggregate_until, percentile, Excluded, ModeReport, OracleRatio, OracleReport, ParamSpread, PlantRecord,
     Quantiles, RobustnessReport, WorstPlant, WorstRatio, PERCENTILES,
 };
 pub use run::{
-    oracle_runs, oracle_setup, run_mode, run_mode_until, run_plant, run_plants, ModeRun, PlantRun, RunOptions,
-    RunOutcome, Status,
+    oracle_setup, run_mode, run_mode_until, run_plant, run_plants, ModeRun, PlantRun, RunOptions, RunOutcome, Status,
 };
 pub use wire::{decode_runs, encode_runs, fingerprint, scenario_toml};
 

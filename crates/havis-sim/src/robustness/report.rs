@@ -14,9 +14,10 @@ use havis_core::params::PlantParams;
 use serde::{Deserialize, Serialize};
 
 use super::draw::Draw;
-use super::run::{oracle_runs, oracle_setup, own_oracle_mode, run_mode_until, ModeRun, PlantRun, Status};
+use super::run::{oracle_setup, run_mode_until, ModeRun, PlantRun, Status};
 use crate::config::{nominal_param, DesignModel, Mode, Scenario};
 use crate::setup::Setup;
+use crate::sweep::{oracle_runs, own_oracle_mode};
 use crate::Error;
 
 /// The percentiles of the bands.
@@ -271,6 +272,25 @@ fn band_max(t: &[f64], band: &[usize]) -> (f64, usize) {
     band.iter().fold((f64::NEG_INFINITY, 0), |best, &i| if t[i] > best.0 { (t[i], i) } else { best })
 }
 
+/// The [`PERCENTILES`] bands at each of `nf` frequencies over `rows` (one per plant, `nf`
+/// values each); `None` without a row.
+fn bands(rows: &[&[f64]], nf: usize) -> [Option<Vec<f64>>; 3] {
+    if rows.is_empty() {
+        return [None, None, None];
+    }
+    let columns: Vec<Vec<f64>> = (0..nf).map(|i| sorted(rows.iter().map(|r| r[i]).collect())).collect();
+    PERCENTILES.map(|p| Some(columns.iter().map(|c| percentile(c, p)).collect::<Vec<f64>>()))
+}
+
+/// The largest of per-plant `(max, at)` pairs ([`band_max`]) as `(plant, max, at)`, the
+/// lowest plant on ties; `None` without a plant.
+fn worst_of(maxima: &[(f64, usize)]) -> Option<(usize, f64, usize)> {
+    maxima.iter().enumerate().fold(None, |best, (k, &(t, i))| match best {
+        Some((_, b, _)) if b >= t => best,
+        _ => Some((k, t, i)),
+    })
+}
+
 /// Aggregate per-plant results of plants `indices` (any order, each at most once) into the
 /// report. Runs the nominal plant itself (the curve drawn on top of the bands).
 pub fn aggregate(setup: &Setup, runs: &[PlantRun], indices: Range<u64>) -> Result<RobustnessReport, Error> {
@@ -347,22 +367,13 @@ pub fn aggregate_until(
             .copied()
             .filter(|r| r.modes[m].status == Status::Ok && r.modes[m].transmissibility.len() == nf)
             .collect();
-        let bands = if counted.is_empty() {
-            [None, None, None]
-        } else {
-            let columns: Vec<Vec<f64>> =
-                (0..nf).map(|i| sorted(counted.iter().map(|r| r.modes[m].transmissibility[i]).collect())).collect();
-            PERCENTILES.map(|p| Some(columns.iter().map(|c| percentile(c, p)).collect::<Vec<f64>>()))
-        };
+        let rows: Vec<&[f64]> = counted.iter().map(|r| r.modes[m].transmissibility.as_slice()).collect();
+        let [p5, p50, p95] = bands(&rows, nf);
         let maxima: Vec<(f64, usize)> = counted.iter().map(|r| band_max(&r.modes[m].transmissibility, &band)).collect();
         let max_t: Vec<f64> = maxima.iter().map(|x| x.0).collect();
         let quantiles = quantiles_of(&max_t);
         let passed = max_t.iter().filter(|&&t| t <= u.spec_max_t).count() as u64;
-        let worst = maxima.iter().enumerate().fold(None::<(usize, f64, usize)>, |best, (k, &(t, i))| match best {
-            Some((_, b, _)) if b >= t => best,
-            _ => Some((k, t, i)),
-        });
-        let worst = worst.map(|(k, t, i)| WorstPlant {
+        let worst = worst_of(&maxima).map(|(k, t, i)| WorstPlant {
             index: counted[k].index,
             max_t: t,
             at_hz: u.freq_hz[i],
@@ -383,7 +394,6 @@ pub fn aggregate_until(
                 }
             })
             .collect();
-        let [p5, p50, p95] = bands;
         let oracle_ratio = oracle_nominal.as_ref().map(|on| {
             let per_plant: Vec<(u64, Vec<f64>, &PlantRun)> = counted
                 .iter()
@@ -394,18 +404,9 @@ pub fn aggregate_until(
             let all: Vec<usize> = (0..nf).collect();
             let maxima: Vec<(f64, usize)> = per_plant.iter().map(|(_, q, _)| band_max(q, &all)).collect();
             let max_ratio: Vec<f64> = maxima.iter().map(|x| x.0).collect();
-            let worst = maxima.iter().enumerate().fold(None::<(usize, f64, usize)>, |best, (k, &(t, i))| match best {
-                Some((_, b, _)) if b >= t => best,
-                _ => Some((k, t, i)),
-            });
-            let bands = if per_plant.is_empty() {
-                [None, None, None]
-            } else {
-                let columns: Vec<Vec<f64>> =
-                    (0..nf).map(|i| sorted(per_plant.iter().map(|p| p.1[i]).collect())).collect();
-                PERCENTILES.map(|p| Some(columns.iter().map(|c| percentile(c, p)).collect::<Vec<f64>>()))
-            };
-            let [p5, p50, p95] = bands;
+            let worst = worst_of(&maxima);
+            let rows: Vec<&[f64]> = per_plant.iter().map(|p| p.1.as_slice()).collect();
+            let [p5, p50, p95] = bands(&rows, nf);
             OracleRatio {
                 index: per_plant.iter().map(|p| p.0).collect(),
                 quantiles: quantiles_of(&max_ratio),

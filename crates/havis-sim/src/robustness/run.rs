@@ -20,8 +20,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::draw::{draw, Draw};
-use crate::config::{DesignModel, Mode, Scenario, SweepForm};
+use crate::config::{DesignModel, Mode, SweepForm};
 use crate::setup::Setup;
+use crate::sweep::oracle_runs;
 use crate::Error;
 
 /// What happened to one mode on one plant.
@@ -82,25 +83,6 @@ pub struct PlantRun {
     /// The oracle on this plant: `hybrid-fixed` designed on the drawn plant itself
     /// ([`oracle_runs`]); `None` when it does not run.
     pub oracle: Option<ModeRun>,
-}
-
-/// Whether the oracle runs as a run of its own on every plant: with `[sweep] oracle`, unless
-/// the design model already is the truth and `hybrid-fixed` is among the modes (that mode's
-/// run is then the oracle).
-pub fn oracle_runs(scenario: &Scenario) -> bool {
-    scenario.sweep.oracle && !own_oracle(scenario)
-}
-
-/// The index of the mode whose run is the oracle (`[sweep] oracle`, the design model the
-/// truth, `hybrid-fixed` swept), if any.
-pub(super) fn own_oracle_mode(scenario: &Scenario) -> Option<usize> {
-    (scenario.sweep.oracle && scenario.design.model == DesignModel::Truth)
-        .then(|| scenario.sweep.modes.iter().position(|&m| m == Mode::HybridFixed))
-        .flatten()
-}
-
-fn own_oracle(scenario: &Scenario) -> bool {
-    own_oracle_mode(scenario).is_some()
 }
 
 /// The setup the oracle runs with: the scenario designed on the simulated plant.
