@@ -165,7 +165,13 @@ fn reaction_alias_correction(p: &crate::params::PlantParams, rho: f64, fs_hz: f6
 }
 
 /// Configuration of the estimator.
+///
+/// With the `serde` feature this is the scenario's `[controller.hybrid.estimator]` table: the
+/// field names are the keys, a missing key takes its [`EstimatorConfig::DEFAULT`] value, an
+/// unknown key is refused; `noise_rms_mps2` is not a key (it is the sensors'). Ranges are
+/// checked by [`EstimatorConfig::validate`], which names a field `estimator.FIELD`.
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 pub struct EstimatorConfig {
     /// High-pass corner of the estimation band (three sections), Hz, `[0.05, 20]`.
     pub band_low_hz: f32,
@@ -183,7 +189,8 @@ pub struct EstimatorConfig {
     /// Each accelerometer's white noise per sample, quantisation included, rms, m/s^2,
     /// `[0, 1e4]`: its expected products are removed from the sums and a band it dominates is
     /// left out ([`MIN_BAND_SNR`]). Set from the sensors the loop runs with
-    /// ([`FeedforwardEstimator::set_sensor_noise`]).
+    /// ([`FeedforwardEstimator::set_sensor_noise`]; in a scenario: the sensors', not a key).
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub noise_rms_mps2: f32,
 }
 
@@ -217,9 +224,9 @@ impl EstimatorConfig {
     /// Validate against the sampling rate; the first bad field is named with its range.
     pub fn validate(&self, fs_hz: f64) -> Result<EstimatorParams, ParamError> {
         in_range("fs_hz", fs_hz, 1.0, 1.0e6, "finite and in [1, 1e6] Hz")?;
-        let lo = in_range("estimator_band_low_hz", self.band_low_hz as f64, 0.05, 20.0, "finite and in [0.05, 20] Hz")?;
+        let lo = in_range("estimator.band_low_hz", self.band_low_hz as f64, 0.05, 20.0, "finite and in [0.05, 20] Hz")?;
         let hi = in_range(
-            "estimator_band_high_hz",
+            "estimator.band_high_hz",
             self.band_high_hz as f64,
             1.0,
             0.1 * fs_hz,
@@ -227,31 +234,31 @@ impl EstimatorConfig {
         )?;
         if hi <= 2.0 * lo {
             return Err(ParamError {
-                field: "estimator_band_high_hz",
+                field: "estimator.band_high_hz",
                 value: hi,
-                allowed: "above twice estimator_band_low_hz",
+                allowed: "above twice estimator.band_low_hz",
             });
         }
-        in_range("estimator_memory_s", self.memory_s as f64, 0.1, 3600.0, "finite and in [0.1, 3600] s")?;
-        let window = in_range("estimator_window_s", self.window_s as f64, 0.01, 10.0, "finite and in [0.01, 10] s")?;
+        in_range("estimator.memory_s", self.memory_s as f64, 0.1, 3600.0, "finite and in [0.1, 3600] s")?;
+        let window = in_range("estimator.window_s", self.window_s as f64, 0.01, 10.0, "finite and in [0.01, 10] s")?;
         let window_samples = libm::round(window * fs_hz) as u32;
         if window_samples < BLOCK {
             return Err(ParamError {
-                field: "estimator_window_s",
+                field: "estimator.window_s",
                 value: window,
                 allowed: "at least 64 samples (one block) at the sampling rate",
             });
         }
-        in_range("estimator_regularisation", self.regularisation as f64, 0.0, 1.0, "finite and in [0, 1]")?;
+        in_range("estimator.regularisation", self.regularisation as f64, 0.0, 1.0, "finite and in [0, 1]")?;
         in_range(
-            "estimator_max_deviation",
+            "estimator.max_deviation",
             self.max_deviation as f64,
             f64::MIN_POSITIVE,
             10.0,
             "finite and in (0, 10]",
         )?;
         let noise = in_range(
-            "estimator_noise_rms_mps2",
+            "estimator.noise_rms_mps2",
             self.noise_rms_mps2 as f64,
             0.0,
             1.0e4,
@@ -773,13 +780,13 @@ mod tests {
     fn config_errors_name_the_field() {
         let d = EstimatorConfig::DEFAULT;
         let cases: [(EstimatorConfig, &str); 7] = [
-            (EstimatorConfig { band_low_hz: 0.0, ..d }, "estimator_band_low_hz"),
-            (EstimatorConfig { band_high_hz: 500.0, ..d }, "estimator_band_high_hz"),
-            (EstimatorConfig { band_high_hz: 0.9, band_low_hz: 0.5, ..d }, "estimator_band_high_hz"),
-            (EstimatorConfig { memory_s: f32::NAN, ..d }, "estimator_memory_s"),
-            (EstimatorConfig { window_s: 0.01, ..d }, "estimator_window_s"),
-            (EstimatorConfig { max_deviation: 0.0, ..d }, "estimator_max_deviation"),
-            (EstimatorConfig { noise_rms_mps2: f32::NAN, ..d }, "estimator_noise_rms_mps2"),
+            (EstimatorConfig { band_low_hz: 0.0, ..d }, "estimator.band_low_hz"),
+            (EstimatorConfig { band_high_hz: 500.0, ..d }, "estimator.band_high_hz"),
+            (EstimatorConfig { band_high_hz: 0.9, band_low_hz: 0.5, ..d }, "estimator.band_high_hz"),
+            (EstimatorConfig { memory_s: f32::NAN, ..d }, "estimator.memory_s"),
+            (EstimatorConfig { window_s: 0.01, ..d }, "estimator.window_s"),
+            (EstimatorConfig { max_deviation: 0.0, ..d }, "estimator.max_deviation"),
+            (EstimatorConfig { noise_rms_mps2: f32::NAN, ..d }, "estimator.noise_rms_mps2"),
         ];
         for (cfg, field) in cases {
             assert_eq!(cfg.validate(2000.0).unwrap_err().field, field, "{cfg:?}");

@@ -129,7 +129,14 @@ impl Adaptation {
 
 /// Configuration of the adaptive part and its timing (the fixed law has its mass gains and
 /// the plant model; the conditioning its coefficients).
+///
+/// With the `serde` feature this is the scenario's `[controller.hybrid]` table, the
+/// estimator's fields its `[controller.hybrid.estimator]` table ([`EstimatorConfig`]): the
+/// field names are the keys, a missing key takes its [`HybridConfig::DEFAULT`] value, an
+/// unknown key is refused; `voltage_limit_v` is not a key (it is the plant's). Ranges are
+/// checked by [`HybridConfig::validate`].
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 pub struct HybridConfig {
     /// How the law adapts (the fields below `estimator` are the filtered-x learner's).
     pub adaptation: Adaptation,
@@ -145,7 +152,9 @@ pub struct HybridConfig {
     pub start_s: f32,
     /// Fixed-law-only time after a fault, s, `[0, 60]`.
     pub hold_off_s: f32,
-    /// Coil voltage limit, V, `(0, 1000]`.
+    /// Coil voltage limit, V, `(0, 1000]` (in a scenario: the plant's, not a key of the
+    /// section).
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub voltage_limit_v: f32,
     /// Leaky learning: fraction of every weight lost per second, `[0, 10]` 1/s.
     pub weight_leak_per_s: f32,
@@ -199,8 +208,9 @@ impl HybridConfig {
         error_corner_hz: 5.0,
     };
 
-    /// Validate against the sampling rate; times to samples. The first bad field is named
-    /// with its allowed range.
+    /// Validate against the sampling rate, the estimator's fields too
+    /// ([`EstimatorConfig::validate`], named `estimator.FIELD`); times to samples. The first
+    /// bad field is named with its allowed range.
     pub fn validate(&self, fs_hz: f64) -> Result<HybridParams, ParamError> {
         in_range("fs_hz", fs_hz, 1.0, 1.0e6, "finite and in [1, 1e6] Hz")?;
         in_range("step_size", self.step_size as f64, f64::MIN_POSITIVE, 0.1, "finite and in (0, 0.1]")?;
@@ -218,6 +228,7 @@ impl HybridConfig {
             0.45 * fs_hz,
             "finite and in [0, 0.45 fs] Hz",
         )?;
+        self.estimator.validate(fs_hz)?;
         Ok(HybridParams {
             adaptation: self.adaptation,
             estimator: self.estimator,

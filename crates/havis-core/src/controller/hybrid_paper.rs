@@ -53,7 +53,15 @@ const SCALE_FIELDS: [&str; SIGNALS] = [
 
 /// Configuration of the neural part and of the mode timing (the linear law and the
 /// conditioning have their own: [`Gains`], [`ConditionerCoeffs`]).
+///
+/// With the `serde` feature this is the scenario's `[controller.hybrid_paper]` table: the
+/// field names are the keys, a missing key takes its [`HybridPaperConfig::DEFAULT`] value, an
+/// unknown key is refused. Not keys: `seed` (the scenario's), `voltage_limit_v` (the
+/// plant's), `input_scales` and `update_blocks` (`DEFAULT`'s: the inputs' normalisation and
+/// the M4F's per-sample budget are set with them). Ranges are checked by
+/// [`HybridPaperConfig::validate`].
 #[derive(Clone, Copy, Debug, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(default, deny_unknown_fields))]
 pub struct HybridPaperConfig {
     /// NLMS step `lr`, the fraction of `V_L` the network takes over per sample for the
     /// current input pattern (dimensionless, `(0, 1]`; see [`crate::nn::mlp`]).
@@ -65,14 +73,17 @@ pub struct HybridPaperConfig {
     /// Linear-only time after a fault, s, `[0, 60]`.
     pub hold_off_s: f32,
     /// Seed of the network initialisation (also used after a fault).
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub seed: u64,
     /// Coil voltage limit for `V` and for `V_N`, V, `(0, 1000]`.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub voltage_limit_v: f32,
     /// Train the network biases (default `false`: an odd network, no DC output; see
     /// [`Mlp::with_bias_learning`]).
     pub learn_biases: bool,
     /// Reference amplitude per signal (SI units, conditioner order) that normalises the
     /// network inputs to about 1; each in `[1e-12, 1e12]`.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub input_scales: [f32; SIGNALS],
     /// Leaky learning: fraction of every weight lost per second, `[0, 10]` 1/s (0: none).
     /// See [`Mlp::leak_next_unit`].
@@ -84,6 +95,7 @@ pub struct HybridPaperConfig {
     /// `update_blocks * learning_rate` of the error in the worst case (one block carrying
     /// the whole gradient), kept within the NLMS range of a full step (`<= 1`), so a large
     /// learning rate steps every weight.
+    #[cfg_attr(feature = "serde", serde(skip))]
     pub update_blocks: usize,
 }
 
