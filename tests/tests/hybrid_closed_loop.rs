@@ -85,7 +85,7 @@ fn a_sudden_change_of_frequency_brings_v_l_back_until_relearned() {
 #[test]
 fn robust_start_with_a_huge_learning_rate_and_ten_times_the_excitation() {
     let mut s = Scenario::reference();
-    s.controller.hybrid_paper.learning_rate = 1.0; // the largest allowed (NLMS limit is 2)
+    s.controller.hybrid_paper.config.learning_rate = 1.0; // the largest allowed (NLMS limit is 2)
     s.sweep.max_amplitude_m *= 10.0;
     s.sweep.max_accel_mps2 *= 10.0;
     let setup = Setup::new(&s).unwrap();

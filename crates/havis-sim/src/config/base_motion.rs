@@ -92,7 +92,7 @@ impl Scenario {
         distinct("evaluate.modes", &e.modes, Mode::as_str, &Mode::ALL.map(|m| m.as_str()))?;
         distinct("evaluate.plants", &e.plants, PlantVariant::as_str, &PlantVariant::ALL.map(|p| p.as_str()))?;
         if e.modes.iter().any(|m| m.adapts()) {
-            let start = self.controller.hybrid_paper.hybrid_start_s;
+            let start = super::types::decimal(self.controller.hybrid_paper.config.hybrid_start_s);
             check(
                 start <= e.settle_s,
                 "evaluate.settle_s",

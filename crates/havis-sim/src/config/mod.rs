@@ -16,6 +16,7 @@ mod base_motion;
 mod design;
 mod error;
 mod locate;
+mod own_keys;
 mod plant;
 mod types;
 mod uncertainty;
@@ -84,10 +85,31 @@ impl Scenario {
 pub const RENAMED_SECTIONS: [(&str, &str); 2] =
     [("controller.network", "controller.hybrid_paper"), ("controller.residual", "controller.hybrid")];
 
-/// The first old section name `text` uses ([`RENAMED_SECTIONS`]), as an error at that key.
+/// Keys that moved into a table of their own, named as the core's field: `(old, new)`. The
+/// estimator's are `[controller.hybrid.estimator]`, the core's `EstimatorConfig`.
+pub const MOVED_KEYS: [(&str, &str); 6] = [
+    ("controller.hybrid.estimator_band_low_hz", "controller.hybrid.estimator.band_low_hz"),
+    ("controller.hybrid.estimator_band_high_hz", "controller.hybrid.estimator.band_high_hz"),
+    ("controller.hybrid.estimator_memory_s", "controller.hybrid.estimator.memory_s"),
+    ("controller.hybrid.estimator_window_s", "controller.hybrid.estimator.window_s"),
+    ("controller.hybrid.estimator_regularisation", "controller.hybrid.estimator.regularisation"),
+    ("controller.hybrid.estimator_max_deviation", "controller.hybrid.estimator.max_deviation"),
+];
+
+/// The first old section name ([`RENAMED_SECTIONS`]) or moved key ([`MOVED_KEYS`]) `text`
+/// uses, as an error at that key naming the new one.
 fn renamed_section(text: &str) -> Option<ConfigError> {
-    RENAMED_SECTIONS.iter().find(|(old, _)| span_of_key(text, old).is_some()).map(|(old, new)| {
+    let section = RENAMED_SECTIONS.iter().find(|(old, _)| span_of_key(text, old).is_some()).map(|(old, new)| {
         ConfigError::at(*old, format!("[{old}] is now [{new}] (sections are named after their mode): rename it"))
+    });
+    section.or_else(|| {
+        MOVED_KEYS.iter().find(|(old, _)| span_of_key(text, old).is_some()).map(|(old, new)| {
+            let (table, key) = new.rsplit_once('.').unwrap_or(("", new));
+            ConfigError::at(
+                *old,
+                format!("is now {new} (`{key}` in [{table}], the estimator's own table): move it there"),
+            )
+        })
     })
 }
 

@@ -19,8 +19,12 @@ fn default_toml_is_the_default() {
     assert_eq!(parsed.controller.gains.spec(), GainsSpec::TuneAt(10.0));
     assert_eq!(parsed.sensors.config(1), havis_core::sim::SensorConfig::REFERENCE);
     assert_eq!(parsed.controller.conditioning.config(2000.0), havis_core::conditioning::ConditionerConfig::REFERENCE);
-    let h = parsed.controller.hybrid_paper.config(0, 20.0);
-    assert_eq!(h, havis_core::controller::hybrid_paper::HybridPaperConfig::DEFAULT);
+    // Every mode's settings are its core config's DEFAULT (seed 0: the network's seed is the
+    // default's, the voltage limit the reference plant's 20 V).
+    let m = parsed.controller.settings(0, 20.0);
+    assert_eq!(m.hybrid_paper, havis_core::controller::hybrid_paper::HybridPaperConfig::DEFAULT);
+    assert_eq!(m.hybrid, havis_core::controller::hybrid::HybridConfig::DEFAULT);
+    assert_eq!(parsed.controller.hybrid_paper.linear_law, LinearLaw::Mass);
 }
 
 #[test]
@@ -143,7 +147,7 @@ fn sections_are_named_after_their_modes_and_old_names_are_refused_with_the_new()
     let s =
         Scenario::from_toml("[controller.hybrid]\nstart_s = 2.0\n[controller.hybrid_paper]\nhold_off_s = 0.25\n", None)
             .unwrap();
-    assert_eq!((s.controller.hybrid.start_s, s.controller.hybrid_paper.hold_off_s), (2.0, 0.25));
+    assert_eq!((s.controller.hybrid.start_s, s.controller.hybrid_paper.config.hold_off_s), (2.0, 0.25));
     let m = s.controller.settings(s.seed, 20.0);
     assert_eq!((m.hybrid.start_s, m.hybrid_paper.hold_off_s), (2.0, 0.25));
     // ...and their range errors are located in them.
@@ -232,7 +236,8 @@ fn plant_table_reads_the_core_type_in_any_key_order() {
     // An unknown key after `model`: its own line, and the list offers `model` and `base` too.
     let e = err("[plant]\nmodel = \"rig\"\nmass_kg = 70.0\nvolume = 1e-4\n");
     assert_eq!((e.key.as_deref(), e.line), (Some("plant.volume"), Some(4)), "{e}");
-    assert!(e.message.contains("`volume_m3`") && e.message.contains("`model` or `base`"), "{e}");
+    assert!(e.message.contains("`voltage_limit_v`, `model` or `base`"), "{e}");
+    assert!(!e.message.contains('\n'), "one line: {e}");
     // A wrong type inside the core type keeps the value's span.
     let e = err("[plant]\nmodel = \"linear\"\n\ninductance_h = \"6 mH\"\n");
     assert_eq!((e.key.as_deref(), e.line), (Some("plant.inductance_h"), Some(4)), "{e}");
@@ -250,4 +255,135 @@ fn plant_table_reads_the_core_type_in_any_key_order() {
     assert_eq!(keys[13], "voltage_limit_v");
     assert_eq!(keys[14], "");
     assert!(plant.contains("\n[plant.base]\nmass_kg = 40.0\n"), "{plant}");
+}
+
+/// `[controller.hybrid]` (with `[controller.hybrid.estimator]`) and
+/// `[controller.hybrid_paper]` are the core's `HybridConfig`, `EstimatorConfig` and
+/// `HybridPaperConfig` (`linear_law` the paper section's own key): defaults, keys, refusals,
+/// ranges and the written form.
+#[test]
+fn hybrid_sections_are_the_core_configs() {
+    use havis_core::controller::ff_estimator::EstimatorConfig;
+    use havis_core::controller::hybrid::HybridConfig;
+    use havis_core::controller::hybrid_paper::HybridPaperConfig;
+    // The defaults are the core's DEFAULT bit for bit (Debug shows every f32 exactly, -0 too),
+    // from the code and from the embedded default file.
+    for c in [Scenario::default().controller, Scenario::reference().controller] {
+        assert_eq!(format!("{:?}", c.hybrid), format!("{:?}", HybridConfig::DEFAULT));
+        assert_eq!(format!("{:?}", c.hybrid.estimator), format!("{:?}", EstimatorConfig::DEFAULT));
+        assert_eq!(format!("{:?}", c.hybrid_paper.config), format!("{:?}", HybridPaperConfig::DEFAULT));
+        assert_eq!(c.hybrid_paper.linear_law, LinearLaw::Mass);
+    }
+    // Keys read into the core configs, the estimator's from its own table; the rest default.
+    let text = "[controller.hybrid]\nstep_size = 0.001\nadaptation = \"filtered-x\"\n\
+                [controller.hybrid.estimator]\nband_low_hz = 2.0\nmemory_s = 10.0\n\
+                [controller.hybrid_paper]\nlinear_law = \"all\"\nlearning_rate = 0.05\n";
+    let s = Scenario::from_toml(text, None).unwrap();
+    let (h, e, p) = (s.controller.hybrid, s.controller.hybrid.estimator, &s.controller.hybrid_paper);
+    assert_eq!((h.step_size, h.adaptation, h.start_s), (0.001, Adaptation::FilteredX, HybridConfig::DEFAULT.start_s));
+    assert_eq!((e.band_low_hz, e.memory_s, e.window_s), (2.0, 10.0, EstimatorConfig::DEFAULT.window_s));
+    assert_eq!((p.linear_law, p.config.learning_rate), (LinearLaw::All, 0.05));
+    assert_eq!(p.config.weight_max, HybridPaperConfig::DEFAULT.weight_max);
+    // What the scenario gives elsewhere: the plant's limit, the seed (the default network's
+    // for seed 0), the reference input scales; the sensors' noise is set where a loop is built.
+    let m = s.controller.settings(0, 12.0);
+    assert_eq!((m.hybrid.voltage_limit_v, m.hybrid_paper.voltage_limit_v), (12.0, 12.0));
+    assert_eq!(m.hybrid_paper.seed, HybridPaperConfig::DEFAULT.seed);
+    assert_eq!(m.hybrid_paper.input_scales, HybridPaperConfig::DEFAULT.input_scales);
+    assert_eq!(m.hybrid.estimator.noise_rms_mps2, EstimatorConfig::DEFAULT.noise_rms_mps2);
+
+    // An unknown key in each section, and the fields given elsewhere, refused at their line.
+    for (text, key, line) in [
+        ("[controller.hybrid]\nstart_s = 1.0\nstep = 0.1\n", "controller.hybrid.step", 3),
+        ("[controller.hybrid]\nvoltage_limit_v = 5.0\n", "controller.hybrid.voltage_limit_v", 2),
+        ("[controller.hybrid.estimator]\nband_lo_hz = 2.0\n", "controller.hybrid.estimator.band_lo_hz", 2),
+        ("[controller.hybrid.estimator]\nnoise_rms_mps2 = 1e-3\n", "controller.hybrid.estimator.noise_rms_mps2", 2),
+        ("[controller.hybrid_paper]\nlinear_law = \"all\"\nlearning = 0.1\n", "controller.hybrid_paper.learning", 3),
+        ("[controller.hybrid_paper]\nseed = 3\n", "controller.hybrid_paper.seed", 2),
+        ("[controller.hybrid_paper]\nvoltage_limit_v = 5.0\n", "controller.hybrid_paper.voltage_limit_v", 2),
+        ("[controller.hybrid_paper]\nupdate_blocks = 4\n", "controller.hybrid_paper.update_blocks", 2),
+    ] {
+        let e = err(text);
+        assert_eq!((e.key.as_deref(), e.line), (Some(key), Some(line)), "{e}");
+        assert!(e.message.contains("unknown field"), "{e}");
+    }
+    // The paper section's list offers its own key after the core's.
+    let e = err("[controller.hybrid_paper]\nlearning = 0.1\n");
+    assert!(e.message.contains("`learning_rate`") && e.message.contains("`weight_leak_per_s` or `linear_law`"), "{e}");
+    assert!(!e.message.contains('\n'), "one line: {e}");
+    // A wrong value of either kind of key keeps its line.
+    let e = err("[controller.hybrid_paper]\nweight_max = 1.0\nlinear_law = \"some\"\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("controller.hybrid_paper.linear_law"), Some(3)), "{e}");
+    let e = err("[controller.hybrid_paper]\nlinear_law = \"all\"\nlearning_rate = \"fast\"\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("controller.hybrid_paper.learning_rate"), Some(3)), "{e}");
+
+    // The old flat keys of the estimator, as a key of the table or dotted, refused with the new.
+    for (old, new) in MOVED_KEYS {
+        let leaf = old.rsplit('.').next().unwrap();
+        for (text, line) in [
+            (format!("[controller.hybrid]\nstart_s = 1.0\n{leaf} = 1.0\n"), 3),
+            (format!("[controller]\nhybrid.{leaf} = 1.0\n"), 2),
+        ] {
+            let e = err(&text);
+            assert_eq!((e.key.as_deref(), e.line), (Some(old), Some(line)), "{e}");
+            assert!(e.message.contains(&format!("is now {new}")), "{e}");
+        }
+    }
+
+    // A value out of its range: the key at its line, and the core's range.
+    for (text, key, message) in [
+        (
+            "[controller.hybrid.estimator]\nband_low_hz = 30.0\n",
+            "estimator.band_low_hz",
+            "= 30: must be finite and in [0.05, 20] Hz",
+        ),
+        (
+            "[controller.hybrid.estimator]\nband_high_hz = 2.0\n",
+            "estimator.band_high_hz",
+            "= 2: must be above twice estimator.band_low_hz",
+        ),
+        (
+            "[controller.hybrid.estimator]\nmax_deviation = 0.0\n",
+            "estimator.max_deviation",
+            "= 0: must be finite and in (0, 10]",
+        ),
+        ("[controller.hybrid]\npower_time_s = 100.0\n", "power_time_s", "= 100: must be finite and in [0.001, 60] s"),
+        ("[controller.hybrid]\nmax_divergences = 0\n", "max_divergences", "= 0: must be in [1, 1000]"),
+    ] {
+        let e = err(text);
+        let key = format!("controller.hybrid.{key}");
+        assert_eq!((e.key.as_deref(), e.line), (Some(key.as_str()), Some(2)), "{e}");
+        assert!(e.message.contains(message), "{e}");
+    }
+    let e = err("[controller.hybrid_paper]\nweight_leak_per_s = 11.0\n");
+    assert_eq!((e.key.as_deref(), e.line), (Some("controller.hybrid_paper.weight_leak_per_s"), Some(2)), "{e}");
+    assert!(e.message.contains("= 11: must be finite and in [0, 10] 1/s"), "{e}");
+    // The settling checks show a start as the file wrote it (not the f32's 1.100000023841858).
+    for (section, key) in [("hybrid", "start_s"), ("hybrid_paper", "hybrid_start_s")] {
+        let e = err(&format!("[sweep]\nsettle_s = 1.0\n[controller.{section}]\n{key} = 1.1\n"));
+        assert_eq!((e.key, e.line), (Some(format!("controller.{section}.{key}")), Some(4)));
+        assert!(e.message.contains("= 1.1:"), "{}", e.message);
+    }
+
+    // Written and read back equal; the f32 fields written as the file gives them.
+    let text = toml::to_string(&s).unwrap();
+    let table = |name: &str| {
+        let start = text.find(&format!("\n[{name}]\n")).unwrap();
+        text[start + 1..].split("\n\n").next().unwrap().to_owned()
+    };
+    assert_eq!(
+        table("controller.hybrid.estimator"),
+        "[controller.hybrid.estimator]\nband_low_hz = 2.0\nband_high_hz = 35.0\nmemory_s = 10.0\nwindow_s = 0.128\n\
+         regularisation = 0.0001\nmax_deviation = 0.9"
+    );
+    assert!(!table("controller.hybrid").contains("voltage_limit_v"), "{text}");
+    assert_eq!(
+        table("controller.hybrid_paper"),
+        "[controller.hybrid_paper]\nlearning_rate = 0.05\nweight_max = 32.0\nhybrid_start_s = 1.0\nhold_off_s = 0.5\n\
+         learn_biases = false\nweight_leak_per_s = 0.5\nlinear_law = \"all\""
+    );
+    assert_eq!(Scenario::from_toml(&text, None).unwrap(), s);
+    let text = toml::to_string(&Scenario::default()).unwrap();
+    assert!(text.contains("\nwindow_s = 0.128\n") && text.contains("\nstep_size = 0.0005\n"), "{text}");
+    assert_eq!(Scenario::from_toml(&text, None).unwrap(), Scenario::default());
 }

@@ -3,17 +3,18 @@
 //! # Design
 //! Field names are the TOML keys and carry their units. The plant's tables are the core's
 //! own `PlantParams` and `BaseParams` (through havis-core's `serde` feature, `plant.rs`), and
-//! so are `[controller.skyhook]` (`SkyhookConfig`) and `[controller.fxlms]` (`FxlmsConfig`,
-//! its plant-given voltage limit skipped): one declaration, one range check, in the core.
-//! The other sections that mirror a `havis-core` type (`ConverterScale`, `Gains`, the other
-//! controllers' configurations) convert to it with a method. Defaults come from the core's
-//! `REFERENCE` or `DEFAULT` constants.
+//! so is every mode's section: `[controller.skyhook]` (`SkyhookConfig`), `[controller.fxlms]`
+//! (`FxlmsConfig`), `[controller.hybrid]` (`HybridConfig`, its `[controller.hybrid.estimator]`
+//! the `EstimatorConfig`) and `[controller.hybrid_paper]` (`HybridPaperConfig` and the sim's
+//! `linear_law`, `own_keys.rs`), what the scenario gives elsewhere (the plant's voltage limit,
+//! the seed, the sensors' noise) skipped: one declaration, one range check, in the core. The
+//! other sections that mirror a `havis-core` type (`ConverterScale`, `Gains`) convert to it
+//! with a method. Defaults come from the core's `REFERENCE` or `DEFAULT` constants.
 
 use core::fmt;
 use havis_core::controller::registry::ModeSettings;
 
 use havis_core::conditioning::ConditionerConfig;
-use havis_core::controller::ff_estimator::EstimatorConfig;
 use havis_core::controller::fxlms::FxlmsConfig;
 use havis_core::controller::gains::Gains;
 pub use havis_core::controller::hybrid::Adaptation;
@@ -23,8 +24,10 @@ use havis_core::controller::skyhook::SkyhookConfig;
 pub use havis_core::controller::Mode;
 use havis_core::io::ConverterScale;
 use havis_core::sim::SensorConfig;
-use serde::de::{self, Visitor};
+use serde::de::{self, MapAccess, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+use super::own_keys::{self, OwnKeys};
 
 /// A whole scenario file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -284,7 +287,8 @@ pub struct Controller {
     pub gains: GainsSection,
     /// `[controller.conditioning]`.
     pub conditioning: Conditioning,
-    /// `[controller.hybrid_paper]`: the network of the paper's hybrid (`hybrid-paper`).
+    /// `[controller.hybrid_paper]`: the network of the paper's hybrid (`hybrid-paper`), the
+    /// core's configuration and the linear law.
     pub hybrid_paper: HybridPaperSection,
     /// `[controller.skyhook]`: the gains of the `skyhook` mode, `V = -(Kv x1' + Ka x1'')`: the
     /// core's own configuration (keys `Kv`, `Ka`).
@@ -293,20 +297,30 @@ pub struct Controller {
     /// linear gains' `Kp`, `Kv`, `Ka`, `Kj`): the core's own configuration, read through
     /// havis-core's `serde` feature; its `voltage_limit_v` is not a key (the plant's is used).
     pub fxlms: FxlmsConfig,
-    /// `[controller.hybrid]`: the adaptive part of the default `hybrid` mode.
-    pub hybrid: HybridSection,
+    /// `[controller.hybrid]`: the adaptive part of the default `hybrid` mode, whose fixed law
+    /// is the `feedforward` mode's (mass gains of `[controller.gains]`, base gains from the
+    /// `[design]` model), and `[controller.hybrid.estimator]`: the core's own configuration;
+    /// its `voltage_limit_v` and the estimator's `noise_rms_mps2` are not keys (the plant's
+    /// limit is used, the sensors' noise is set where a loop is built, `setup::for_sensors`).
+    pub hybrid: HybridConfig,
 }
 
 impl Controller {
     /// Every mode's settings from its section, at the plant's coil voltage limit (the
-    /// network's seed is the scenario's): the core's [`ModeSettings`], which the registry
-    /// validates ([`ModeSettings::check`]) and builds from.
+    /// network's seed is `seed ^ HybridPaperConfig::DEFAULT.seed`, so that it differs from the
+    /// noise seed): the core's [`ModeSettings`], which the registry validates
+    /// ([`ModeSettings::check`]) and builds from.
     pub fn settings(&self, seed: u64, voltage_limit_v: f64) -> ModeSettings {
+        let voltage_limit_v = voltage_limit_v as f32;
         ModeSettings {
-            hybrid_paper: self.hybrid_paper.config(seed, voltage_limit_v),
-            hybrid: self.hybrid.config(voltage_limit_v),
+            hybrid_paper: HybridPaperConfig {
+                seed: seed ^ HybridPaperConfig::DEFAULT.seed,
+                voltage_limit_v,
+                ..self.hybrid_paper.config
+            },
+            hybrid: HybridConfig { voltage_limit_v, ..self.hybrid },
             skyhook: self.skyhook,
-            fxlms: FxlmsConfig { voltage_limit_v: voltage_limit_v as f32, ..self.fxlms },
+            fxlms: FxlmsConfig { voltage_limit_v, ..self.fxlms },
         }
     }
 }
@@ -397,28 +411,35 @@ impl Conditioning {
     }
 }
 
-/// `[controller.hybrid_paper]`: online learning of the paper's hybrid's network. The fields
-/// mirror `havis_core::controller::hybrid_paper::HybridPaperConfig` (defaults from its
-/// `DEFAULT`); its seed, voltage limit and input scales come from elsewhere (see
-/// [`HybridPaperSection::config`]).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+/// `[controller.hybrid_paper]`: online learning of the paper's hybrid's network: the core's
+/// `HybridPaperConfig` (its seed, voltage limit, input scales and update blocks are not keys,
+/// see [`Controller::settings`]) and the hybrid's `linear_law`, a key of the same table
+/// (`own_keys.rs`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct HybridPaperSection {
-    /// NLMS step: fraction of V_L taken over per sample for a repeated pattern, (0, 1].
-    pub learning_rate: f64,
-    /// Bound on every network weight, (0, 1000].
-    pub weight_max: f64,
-    /// Time at which the hybrid takes over from the linear controller alone, s.
-    pub hybrid_start_s: f64,
-    /// Linear-only time after a network fault, s.
-    pub hold_off_s: f64,
-    /// Train the network biases too.
-    pub learn_biases: bool,
-    /// Leaky learning: fraction of every weight lost per second, [0, 10] 1/s.
-    pub weight_leak_per_s: f64,
+    /// The core's configuration: every key of the table but `linear_law`.
+    #[serde(flatten)]
+    pub config: HybridPaperConfig,
     /// Which terms of eq. (23) form the hybrid's linear law, i.e. the error signal the
     /// network learns from: `mass` (Kp, Kv, Ka, Kj; the base gains set to 0) or `all`.
     pub linear_law: LinearLaw,
+}
+
+impl<'de> Deserialize<'de> for HybridPaperSection {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = HybridPaperSection;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("the [controller.hybrid_paper] table")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<HybridPaperSection, A::Error> {
+                let (config, linear_law) = own_keys::read(map)?;
+                Ok(HybridPaperSection { config, linear_law })
+            }
+        }
+        d.deserialize_map(V)
+    }
 }
 
 /// The terms of eq. (23) kept in the hybrid controller's linear law.
@@ -427,10 +448,11 @@ pub struct HybridPaperSection {
 /// `Cm A1 + Cb A0`, i.e. leaves `|X1/X0| = |Cb/Cm|` (0.10-0.23 over the sweep with the gains
 /// tuned at 10 Hz, see `DigitalLoop::learned_limit`); with the mass terms only it nulls the
 /// mass motion itself and the network learns the base feedforward. `mass` is the default.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum LinearLaw {
     /// Kp, Kv, Ka, Kj as configured; Kpb = Kvb = Kab = 0.
+    #[default]
     Mass,
     /// All seven gains as configured.
     All,
@@ -446,145 +468,20 @@ impl LinearLaw {
     }
 }
 
+/// `linear_law`, the own key of `[controller.hybrid_paper]`.
+impl<'de> OwnKeys<'de> for LinearLaw {
+    const KEYS: &'static [&'static str] = &["linear_law"];
+
+    fn read<A: MapAccess<'de>>(&mut self, _: usize, map: &mut A) -> Result<(), A::Error> {
+        *self = map.next_value()?;
+        Ok(())
+    }
+}
+
 /// The decimal value of an `f32` as `f64` (0.02f32 -> 0.02, not 0.019999999552965164), so
-/// defaults from the core's `f32` fields equal what the TOML file writes, and a message shows
-/// a core field's value as the file wrote it.
+/// that a message shows a core field's value as the file wrote it.
 pub(super) fn decimal(x: f32) -> f64 {
     x.to_string().parse().unwrap_or(f64::from(x))
-}
-
-impl Default for HybridPaperSection {
-    fn default() -> Self {
-        let h = HybridPaperConfig::DEFAULT;
-        Self {
-            learning_rate: decimal(h.learning_rate),
-            weight_max: decimal(h.weight_max),
-            hybrid_start_s: decimal(h.hybrid_start_s),
-            hold_off_s: decimal(h.hold_off_s),
-            learn_biases: h.learn_biases,
-            weight_leak_per_s: decimal(h.weight_leak_per_s),
-            linear_law: LinearLaw::Mass,
-        }
-    }
-}
-
-impl HybridPaperSection {
-    /// The core's configuration of the paper's hybrid. The network seed is
-    /// `seed ^ HybridPaperConfig::DEFAULT.seed` (so it differs from the noise seed), the
-    /// voltage limit is the plant's, the input scales are the core's reference ones.
-    pub fn config(&self, seed: u64, voltage_limit_v: f64) -> HybridPaperConfig {
-        HybridPaperConfig {
-            learning_rate: self.learning_rate as f32,
-            weight_max: self.weight_max as f32,
-            hybrid_start_s: self.hybrid_start_s as f32,
-            hold_off_s: self.hold_off_s as f32,
-            seed: seed ^ HybridPaperConfig::DEFAULT.seed,
-            voltage_limit_v: voltage_limit_v as f32,
-            learn_biases: self.learn_biases,
-            weight_leak_per_s: self.weight_leak_per_s as f32,
-            ..HybridPaperConfig::DEFAULT
-        }
-    }
-}
-
-/// `[controller.hybrid]`: the adaptive residual of the default `hybrid` mode, whose fixed
-/// law is the `feedforward` mode's (mass gains of `[controller.gains]`, base gains from the
-/// nominal `[plant]`). The fields mirror `havis_core::controller::hybrid::HybridConfig`
-/// (defaults from its `DEFAULT`); the voltage limit is the plant's.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct HybridSection {
-    /// How the law adapts: `"indirect"` (the base gains estimated online, the law re-designed
-    /// from them), `"filtered-x"` (four NLMS weights, the earlier learner) or `"off"`.
-    pub adaptation: Adaptation,
-    /// The indirect estimator's band, Hz: high-pass corner, [0.05, 20].
-    pub estimator_band_low_hz: f64,
-    /// The indirect estimator's band, Hz: low-pass corner, [1, 0.1 fs].
-    pub estimator_band_high_hz: f64,
-    /// The indirect estimator's memory (forgetting time constant), s, [0.1, 3600].
-    pub estimator_memory_s: f64,
-    /// The indirect estimator's solve period, s, [0.01, 10].
-    pub estimator_window_s: f64,
-    /// The indirect estimator's Tikhonov weight (relative), [0, 1].
-    pub estimator_regularisation: f64,
-    /// Bound on the estimated relative change of each base gain, (0, 10].
-    pub estimator_max_deviation: f64,
-    /// Normalised step per reference, (0, 0.1].
-    pub step_size: f64,
-    /// Time constant of the reference power estimates, s, [0.001, 60].
-    pub power_time_s: f64,
-    /// Bound on every weight, volts per reference amplitude, (0, 1000].
-    pub weight_max_v: f64,
-    /// Time at which the adaptive part is switched on, s.
-    pub start_s: f64,
-    /// Fixed-law-only time after a fault, s.
-    pub hold_off_s: f64,
-    /// Leaky learning: fraction of every weight lost per second, [0, 10] 1/s.
-    pub weight_leak_per_s: f64,
-    /// Base acceleration below which the step is scaled down, m/s^2, [1e-9, 1].
-    pub reference_floor_mps2: f64,
-    /// Time constant of the divergence guard, s, [0.01, 60].
-    pub divergence_s: f64,
-    /// Divergences after which the adaptive part stays off, [1, 1000].
-    pub max_divergences: u32,
-    /// Corner of the error's weighting (velocity below, acceleration above), Hz.
-    pub error_corner_hz: f64,
-}
-
-impl Default for HybridSection {
-    fn default() -> Self {
-        let d = HybridConfig::DEFAULT;
-        let e = d.estimator;
-        Self {
-            adaptation: d.adaptation,
-            estimator_band_low_hz: decimal(e.band_low_hz),
-            estimator_band_high_hz: decimal(e.band_high_hz),
-            estimator_memory_s: decimal(e.memory_s),
-            estimator_window_s: decimal(e.window_s),
-            estimator_regularisation: decimal(e.regularisation),
-            estimator_max_deviation: decimal(e.max_deviation),
-            step_size: decimal(d.step_size),
-            power_time_s: decimal(d.power_time_s),
-            weight_max_v: decimal(d.weight_max_v),
-            start_s: decimal(d.start_s),
-            hold_off_s: decimal(d.hold_off_s),
-            weight_leak_per_s: decimal(d.weight_leak_per_s),
-            reference_floor_mps2: decimal(d.reference_floor_mps2),
-            divergence_s: decimal(d.divergence_s),
-            max_divergences: d.max_divergences,
-            error_corner_hz: decimal(d.error_corner_hz),
-        }
-    }
-}
-
-impl HybridSection {
-    /// The core's configuration with the plant's voltage limit.
-    pub fn config(&self, voltage_limit_v: f64) -> HybridConfig {
-        HybridConfig {
-            adaptation: self.adaptation,
-            estimator: EstimatorConfig {
-                band_low_hz: self.estimator_band_low_hz as f32,
-                band_high_hz: self.estimator_band_high_hz as f32,
-                memory_s: self.estimator_memory_s as f32,
-                window_s: self.estimator_window_s as f32,
-                regularisation: self.estimator_regularisation as f32,
-                max_deviation: self.estimator_max_deviation as f32,
-                // The sensors' noise is set where a loop is assembled (`setup::for_sensors`).
-                noise_rms_mps2: EstimatorConfig::DEFAULT.noise_rms_mps2,
-            },
-            step_size: self.step_size as f32,
-            power_time_s: self.power_time_s as f32,
-            weight_max_v: self.weight_max_v as f32,
-            start_s: self.start_s as f32,
-            hold_off_s: self.hold_off_s as f32,
-            voltage_limit_v: voltage_limit_v as f32,
-            weight_leak_per_s: self.weight_leak_per_s as f32,
-            reference_floor_mps2: self.reference_floor_mps2 as f32,
-            divergence_s: self.divergence_s as f32,
-            max_divergences: self.max_divergences,
-            error_corner_hz: self.error_corner_hz as f32,
-        }
-    }
 }
 
 /// `[logging]`.

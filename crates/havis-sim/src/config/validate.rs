@@ -284,7 +284,11 @@ impl Scenario {
         // already inside its [100, 100000] Hz.
         c.config(fs).validate().map_err(|e| ConfigError::param("controller.conditioning.", e))?;
         let nw = &self.controller.hybrid_paper;
-        self.starts_in_the_settling("controller.hybrid_paper.hybrid_start_s", nw.hybrid_start_s, "learning")?;
+        self.starts_in_the_settling(
+            "controller.hybrid_paper.hybrid_start_s",
+            decimal(nw.config.hybrid_start_s),
+            "learning",
+        )?;
         let sk = &self.controller.skyhook;
         for (name, v) in [("Kv", sk.kv), ("Ka", sk.ka)] {
             check(v.is_finite(), &format!("controller.skyhook.{name}"), v, "finite")?;
@@ -299,7 +303,7 @@ impl Scenario {
         )?;
         self.starts_in_the_settling("controller.fxlms.start_s", decimal(fx.start_s), "adaptation")?;
         let rs = &self.controller.hybrid;
-        self.starts_in_the_settling("controller.hybrid.start_s", rs.start_s, "adaptation")?;
+        self.starts_in_the_settling("controller.hybrid.start_s", decimal(rs.start_s), "adaptation")?;
         // Every mode's settings with the core's own check (the constructor's, nothing built):
         // the voltage limit is the plant's key, every other field its section's.
         let settings = self.controller.settings(self.seed, self.plant.params.voltage_limit_v);
@@ -318,7 +322,7 @@ impl Scenario {
         // estimators start (the network's start is checked with the section).
         for (mode, key, start) in [
             (Mode::Fxlms, "controller.fxlms.start_s", decimal(self.controller.fxlms.start_s)),
-            (Mode::Hybrid, "controller.hybrid.start_s", self.controller.hybrid.start_s),
+            (Mode::Hybrid, "controller.hybrid.start_s", decimal(self.controller.hybrid.start_s)),
         ] {
             if self.evaluate.modes.contains(&mode) {
                 check(
