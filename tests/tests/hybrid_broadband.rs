@@ -206,3 +206,60 @@ fn on_the_rig_the_estimate_stays_at_the_model_where_the_model_is_the_rig() {
     assert!(d.iter().all(|x| x.abs() < 2e-3), "{d:?}");
     assert_eq!(h.faults(), 0);
 }
+
+#[test]
+fn on_the_drifted_rig_under_falling_floors_the_per_regressor_loading_estimates_the_drifted_gains() {
+    // The drifted 2-DOF rig, the reference sensors (their noise and quantisation), floors
+    // drawn here: slope floors whose acceleration PSD falls (f^-0.5 .. f^-2, with and without
+    // machinery tones), at the family's levels. Such a floor puts its power at the lowest
+    // frequencies, where `Kab`'s regressor (the relative acceleration, ~1e-2 of the
+    // voltage) is smallest against the others: the uniform loading (the default) pins it
+    // toward the model, `[controller.hybrid.estimator] loading = "per-regressor"` does not.
+    // Compared with the closed form of the drifted plant after 150 s (five memories).
+    // Bounds: per-regressor, 0.05 on each relative deviation, a sixth of Kab's drift
+    // (measured: Kab within 0.027 at the quietest floor, 2.6e-3 m/s^2, within 4.1e-3 at the
+    // others; Kvb and Kpb within 2.3e-4); uniform, Kab more than 0.1 off on at least one
+    // floor (measured: 0.21-0.25 on every one), the pinning the option exists for.
+    use havis_core::controller::ff_estimator::Loading;
+    use havis_sim::family::floors::{draw, synthesise, FloorClass};
+    use havis_sim::record::RecordView;
+    use havis_sim::source::RecordInput;
+    let mut s = Scenario::reference();
+    s.plant.model = havis_sim::config::PlantModel::Rig;
+    let nominal = ModelFeedforward::for_plant(&s.plant.params_for(PlantVariant::Nominal)).unwrap();
+    let truth = s.plant.params_for(PlantVariant::Drifted);
+    let drifted = ModelFeedforward::for_plant(&truth).unwrap();
+    let want = [drifted.kab / nominal.kab - 1.0, drifted.kvb / nominal.kvb - 1.0, drifted.kpb / nominal.kpb - 1.0];
+    let seed = 0x5eed_0022;
+    let floors: Vec<_> = [FloorClass::Slope, FloorClass::Tones]
+        .into_iter()
+        .flat_map(|class| (0..8).map(move |i| draw(class, i, 8, seed, [1e-3, 0.3])))
+        .filter(|f| f.slope.is_some_and(|x| x < -0.5))
+        .take(4)
+        .collect();
+    assert_eq!(floors.len(), 4, "the draw gives four falling floors");
+    let mut uniform_worst = 0.0f64;
+    for loading in [Loading::PerRegressor, Loading::Uniform] {
+        s.controller.hybrid.estimator.loading = loading;
+        let setup = Setup::new(&s).unwrap();
+        for spec in &floors {
+            let samples = synthesise(spec, setup.fs_hz, 151.0);
+            let view = RecordView { accel_mps2: &samples, rate_hz: setup.fs_hz };
+            let source = build(&s, setup.node_rate_hz(), Some(RecordInput::Samples(view))).unwrap();
+            let mut lp = setup.driven_loop_on(Mode::Hybrid, &truth, source, setup.evaluation_sensors()).unwrap();
+            lp.run(setup.samples(150.0), |_| {});
+            let havis_sim::setup::AnyController::Hybrid(h) = &lp.controller else { panic!("not the default hybrid") };
+            let d = *h.estimator().deviation();
+            println!("{loading:?}, {}: deviations [Kab, Kvb, Kpb] {d:?}, closed form {want:?}", spec.description);
+            assert_eq!(h.faults(), 0);
+            if loading == Loading::Uniform {
+                uniform_worst = uniform_worst.max((d[0] as f64 - want[0]).abs());
+                continue;
+            }
+            for (j, (g, w)) in d.iter().zip(&want).enumerate() {
+                assert!((*g as f64 - w).abs() < 0.05, "{}: gain {j}: {d:?} against {want:?}", spec.description);
+            }
+        }
+    }
+    assert!(uniform_worst > 0.1, "the uniform loading's worst Kab error {uniform_worst}");
+}

@@ -42,10 +42,16 @@
 //!   folded into the window's), the windows into exponentially forgotten totals
 //!   (`memory_s`); after every window the bands' totals are added, each divided by its
 //!   trace (so a floor whose power falls as f^-2 does not leave the upper bands to the lowest
-//!   one's errors), and `(R + rho I) delta = p` is solved by `LDL^T`,
-//!   `rho = regularisation * trace(R) / 6` (a direction the floor does not excite, such as the
-//!   third under a pure tone, stays at the model's value). The estimate is bounded by
-//!   `max_deviation`.
+//!   one's errors), and `(R + Lambda) delta = p` is solved by `LDL^T`. The Tikhonov loading
+//!   `Lambda` ([`Loading`]) is `regularisation * trace(R) / 6` on every regressor (uniform,
+//!   the default: a direction the floor does not excite, such as the third under a pure
+//!   tone, stays at the model's value), or set per band and regressor by who gives that
+//!   regressor its power (per-regressor: the uniform share where the sensors' noise does,
+//!   [`LOADING_FLOOR`] of it where the floor does, so that a small-scale regressor the floor
+//!   drives is not pinned: `Kab`'s, about 1e-2 of the voltage, was held at a quarter of its
+//!   deviation on a drifted rig under a falling floor by the uniform loading; a window whose
+//!   solution puts a gain beyond `max_deviation` takes the uniform solve instead). The
+//!   estimate is bounded by `max_deviation`.
 //! - **The sensors' noise**: the accelerometers' white noise is in the regressors and, through
 //!   the model's terms, in the residual; regressed on itself it would draw every coefficient
 //!   the floor leaves unexcited toward a deviation of -1 (errors in variables: under a tone
@@ -55,8 +61,9 @@
 //!   has them, times the periods it holds, removed from its right-hand side, and a band whose
 //!   trace is under [`MIN_BAND_SNR`] times its noise's is left out.
 //! - **The solve in stages**: that work is spread over the [`SOLVE_STAGES`] periods after the
-//!   window's last one, one band's fold a period, then the solve, while the next window
-//!   sums its first block (the window's sums are next written a block later). A period
+//!   window's last one, one band's fold a period, then the solve (per-regressor: and the
+//!   choice), while the next window sums its first block (the window's sums are next
+//!   written a block later). A period
 //!   carries at most one stage, so the worst period costs little more than a block's end.
 //!
 //! Cost: about 40 first-order sections and 60 multiply-accumulates a period, a block's fold
@@ -93,6 +100,26 @@ pub const SPLIT_HZ: [f64; 2] = [4.0, 16.0];
 /// are in CHANGELOG.md).
 pub const MIN_BAND_SNR: f32 = 30.0;
 
+/// Under [`Loading::PerRegressor`]: the share of the Tikhonov loading
+/// (`regularisation * trace_b / 6` per regressor and band) that a regressor keeps where the floor, not the sensors' noise, gives it its power; where the
+/// noise gives it all of it, it has the whole loading (in between, `LOADING_FLOOR` plus the
+/// noise's share). At the default `regularisation = 1e-4` a regressor the floor drives is
+/// loaded with 1.7e-8 of its band's trace: under the smallest regressor's power on the
+/// reference rig (`Kab`'s, about 1e-4 of the voltage's power at 1e-2 of its amplitude) by
+/// more than three orders, so that it no longer biases that gain toward the model (the
+/// uniform loading holds the drifted rig's `Kab` at -0.05..-0.09 against its -0.30 under
+/// falling floors; with 1e-2 and 1e-1 here, -0.27..-0.30 and -0.23 at the quietest of them).
+/// What such a light loading cannot do is hold a direction the floor leaves unexcited:
+/// under a pure tone near the base law's in-phase zero (`Kpb = Kab w^2`, 27-43 Hz on the
+/// reference plant) with ideal sensors the common scaling of `Kab` and `Kpb` is fixed by
+/// nothing but the sums' rounding and ran to the bound (the law at the tone 23 % off); there
+/// the solution with a gain beyond `max_deviation` is replaced by the uniform loading's
+/// solve. Within the bound it wanders: under the stepped sine (one tone at a time, the
+/// reference sensors) the nominal plant's 1-3 Hz band is 1.2x its fixed law (1.09x uniform),
+/// with 1e-2 here as with 1e-3: what the tone leaves unexcited is not a small-scale
+/// regressor, so no floor between the two loadings serves both.
+pub const LOADING_FLOOR: f32 = 1.0e-3;
+
 /// Periods of the impulse response over which [`FeedforwardEstimator::set_sensor_noise`]
 /// sums the noise products, per `1 / (2 pi band_low_hz)` (the slowest time constant: the
 /// high-pass and leaky-integrator sections at the band's low corner, five in cascade for the
@@ -110,13 +137,25 @@ pub const BLOCK: u32 = 64;
 
 /// Periods over which a finished window's solve is spread, counted from the period after the
 /// window's last sample: one per band (its window folded into its total, the total divided by
-/// its trace into the combined equations), then the `LDL^T` solve. All of it is about 2 000
-/// instructions on the M4F (QEMU bench), twice the default hybrid's mean period of about
-/// 1 000: in one period it would take that period over the 2 500 budget; one stage a period
-/// adds at most one band's fold or the solve to a period's cost. The estimate moves
-/// `SOLVE_STAGES` periods (2 ms at 2 kHz) after the window's end, nothing against a 30 s
-/// memory.
-pub const SOLVE_STAGES: u32 = BANDS as u32 + 1;
+/// its trace into the combined equations), then the `LDL^T` solve with the per-regressor
+/// loading, then the choice: that solution, or (a gain beyond `max_deviation`) a second solve
+/// with the uniform loading on top. All of it is about 2 000 instructions on the M4F (QEMU
+/// bench), twice the default hybrid's mean period of about 1 000: in one period it would take
+/// that period over the 2 500 budget; one stage a period adds at most one band's fold or one
+/// solve to a period's cost. The estimate moves `SOLVE_STAGES` periods (2.5 ms at 2 kHz)
+/// after the window's end, nothing against a 30 s memory.
+pub const SOLVE_STAGES: u32 = BANDS as u32 + 2;
+
+impl Loading {
+    /// Periods of the solve under this loading: [`SOLVE_STAGES`], or one fewer under
+    /// [`Loading::Uniform`], which has no choice to make (its estimate moves a period earlier).
+    pub const fn solve_stages(self) -> u32 {
+        match self {
+            Loading::Uniform => SOLVE_STAGES - 1,
+            Loading::PerRegressor => SOLVE_STAGES,
+        }
+    }
+}
 
 // The stages read a finished window's sums while the next window accumulates its first
 // block: the next fold into those sums comes `min(BLOCK, window_samples) >= BLOCK` periods
@@ -164,6 +203,25 @@ fn reaction_alias_correction(p: &crate::params::PlantParams, rho: f64, fs_hz: f6
     [t2 * y * (r * c0 + l * k) / (l * m), t2 * (r / l + y * c0 / m), t2 * y * r * k / (l * m)]
 }
 
+/// How the least squares is loaded (Tikhonov) toward the model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "kebab-case"))]
+pub enum Loading {
+    /// `regularisation * trace / 6` on every regressor alike (the default). It holds every
+    /// direction a floor leaves unexcited at the model (a pure tone, the stepped sine), and
+    /// pins the regressor with the smallest scale, `Kab`'s, toward the model under floors
+    /// whose power falls with frequency (the drifted rig: `Kab` -0.09 against its -0.30).
+    #[default]
+    Uniform,
+    /// Per band and regressor by who gives the regressor its power: the uniform loading where
+    /// the sensors' noise does, [`LOADING_FLOOR`] of it where the floor does; a window whose
+    /// solution puts a gain beyond `max_deviation` takes the uniform loading's solve instead.
+    /// Under broadband floors the gains of a drifted plant come out free of the pinning; under
+    /// a single tone at a time (the stepped sine) the unexcited directions wander within the
+    /// bound (the nominal plant's 1-3 Hz band 1.2x its fixed law, against 1.09x uniform).
+    PerRegressor,
+}
+
 /// Configuration of the estimator.
 ///
 /// With the `serde` feature this is the scenario's `[controller.hybrid.estimator]` table: the
@@ -182,8 +240,11 @@ pub struct EstimatorConfig {
     pub memory_s: f32,
     /// Period of the solve, s, `[0.01, 10]` (at least one block).
     pub window_s: f32,
-    /// Tikhonov weight relative to the mean eigenvalue of `R`, `[0, 1]`.
+    /// Tikhonov weight relative to the mean eigenvalue of `R`, `[0, 1]` (how it is spread:
+    /// `loading`).
     pub regularisation: f32,
+    /// How the loading is spread over the regressors: [`Loading`].
+    pub loading: Loading,
     /// Bound on every relative deviation, `(0, 10]`.
     pub max_deviation: f32,
     /// Each accelerometer's white noise per sample, quantisation included, rms, m/s^2,
@@ -206,7 +267,7 @@ impl EstimatorConfig {
     ///   the memory, the smaller the estimate's own noise against the nominal plant's 1e-4
     ///   mid-band residual.
     /// - `window_s = 0.128`: 256 samples at 2 kHz, four blocks.
-    /// - `regularisation = 1e-4`, `max_deviation = 0.9`.
+    /// - `regularisation = 1e-4`, `loading = Uniform`, `max_deviation = 0.9`.
     /// - `noise_rms_mps2`: the reference sensors' (`SensorConfig::REFERENCE`): 1 mm/s^2 of
     ///   white noise and the 16-bit ADC's quantisation over +/- 20 m/s^2
     ///   (`LSB^2 / 12 = 3.1e-8`), `sqrt(1e-6 + 3.1e-8)`, as
@@ -217,6 +278,7 @@ impl EstimatorConfig {
         memory_s: 30.0,
         window_s: 0.128,
         regularisation: 1.0e-4,
+        loading: Loading::Uniform,
         max_deviation: 0.9,
         noise_rms_mps2: 1.015_403_4e-3,
     };
@@ -284,6 +346,7 @@ impl EstimatorConfig {
             window_samples,
             forget: libm::exp(-window / self.memory_s as f64) as f32,
             regularisation: self.regularisation,
+            loading: self.loading,
             max_deviation: self.max_deviation,
         })
     }
@@ -316,6 +379,7 @@ pub struct EstimatorParams {
     /// Periods of the noise's impulse response.
     noise_response: u32,
     regularisation: f32,
+    loading: Loading,
     max_deviation: f32,
 }
 
@@ -372,8 +436,10 @@ impl Normal {
         }
     }
 
-    /// `(R + rho I)^-1 p` by `LDL^T`, `rho = regularisation trace / n`; `None` if a pivot is
-    /// not positive (nothing excited) or the result is not finite.
+    /// `(R + rho I)^-1 p` by `LDL^T`, `rho = (regularisation / n + 1e-12) trace` (the
+    /// per-regressor loading is in `R` already, [`FeedforwardEstimator::band_equations`]: at
+    /// `regularisation = 0` the `1e-12` only keeps a pivot of an unexcited direction off
+    /// zero); `None` if a pivot is not positive (nothing excited) or the result is not finite.
     fn solve(&self, regularisation: f32) -> Option<[f32; PARAMETERS]> {
         const N: usize = PARAMETERS;
         let trace: f32 = (0..N).map(|i| self.r[i][i]).sum();
@@ -491,6 +557,9 @@ pub struct FeedforwardEstimator {
     count: f32,
     windows: u32,
     deviation: [f32; GAINS],
+    /// The window's solution with the per-regressor loading alone, if every gain is within
+    /// `max_deviation` (stage `BANDS + 1` to `BANDS + 2`).
+    light: Option<[f32; PARAMETERS]>,
 }
 
 impl FeedforwardEstimator {
@@ -523,6 +592,7 @@ impl FeedforwardEstimator {
             count: 0.0,
             windows: 0,
             deviation: [0.0; GAINS],
+            light: None,
         };
         e.noise = e.noise_normals(params.noise_var, params.noise_var, params.noise_response);
         Ok(e)
@@ -700,9 +770,11 @@ impl FeedforwardEstimator {
 
     /// One stage of the finished window's solve, if one is pending: stage `b + 1` folds band
     /// `b`'s window into its forgotten total and adds that total, divided by its trace, to the
-    /// combined equations; stage `BANDS + 1` solves them and bounds the estimate. One stage a
-    /// period, so that no period carries more than one band's fold or the solve (see
-    /// [`SOLVE_STAGES`]).
+    /// combined equations; stage `BANDS + 1` solves them with their per-regressor loading;
+    /// stage `BANDS + 2` takes that solution if every gain is within `max_deviation`, and
+    /// otherwise solves again with the uniform loading on top ([`LOADING_FLOOR`]), and
+    /// bounds the estimate. One stage a period, so that no period carries more than one
+    /// band's fold or one solve (see [`SOLVE_STAGES`]).
     #[inline]
     fn advance_solve(&mut self) {
         let stage = self.stage as usize;
@@ -723,10 +795,15 @@ impl FeedforwardEstimator {
             self.stage += 1;
             return;
         }
+        let m = self.params.max_deviation;
+        if stage == BANDS + 1 && self.params.loading == Loading::PerRegressor {
+            self.light = self.combined.solve(0.0).filter(|d| d[..GAINS].iter().all(|x| x.abs() <= m));
+            self.stage += 1;
+            return;
+        }
         self.stage = 0;
         self.windows = self.windows.saturating_add(1);
-        if let Some(d) = self.combined.solve(self.params.regularisation) {
-            let m = self.params.max_deviation;
+        if let Some(d) = self.light.take().or_else(|| self.combined.solve(self.params.regularisation)) {
             self.deviation = core::array::from_fn(|j| d[j].clamp(-m, m));
         }
     }
@@ -734,8 +811,11 @@ impl FeedforwardEstimator {
     /// Band `b`'s forgotten total as it enters the combined equations, with its weight (one
     /// over its trace): the sensors' expected noise products removed from the right-hand
     /// side (what the noise adds to `R` stays, so that a direction the floor excites little
-    /// is drawn to the model rather than away from it); `None` for a band without power or
-    /// under [`MIN_BAND_SNR`] times its noise's.
+    /// is drawn to the model rather than away from it), and the Tikhonov loading added to the
+    /// diagonal, regressor by regressor: `regularisation trace / PARAMETERS` times
+    /// [`LOADING_FLOOR`] plus the noise's share of that regressor's power (1 where the power
+    /// is not positive or not finite). `None` for a band without power or under
+    /// [`MIN_BAND_SNR`] times its noise's.
     fn band_equations(&self, b: usize) -> Option<(Normal, f32)> {
         let (t, nz) = (&self.total[b], &self.noise[b]);
         let trace: f32 = (0..PARAMETERS).map(|i| t.r[i][i]).sum();
@@ -743,9 +823,16 @@ impl FeedforwardEstimator {
         if !(trace > 0.0 && trace.is_finite() && trace >= MIN_BAND_SNR * noise) {
             return None;
         }
+        let loading = self.params.regularisation * trace * (1.0 / PARAMETERS as f32);
+        let per_regressor = self.params.loading == Loading::PerRegressor;
         let mut c = *t;
         for i in 0..PARAMETERS {
             c.p[i] -= self.count * nz.p[i];
+            if per_regressor {
+                let share = self.count * nz.r[i][i] / t.r[i][i];
+                let share = if share.is_finite() { share.clamp(0.0, 1.0) } else { 1.0 };
+                c.r[i][i] += loading * (LOADING_FLOOR + share);
+            }
         }
         Some((c, 1.0 / trace))
     }
@@ -807,17 +894,29 @@ mod tests {
             }
         }
         let m = c.params.max_deviation;
-        combined.solve(c.params.regularisation).map_or(c.deviation, |d| core::array::from_fn(|j| d[j].clamp(-m, m)))
+        let light = (c.params.loading == Loading::PerRegressor)
+            .then(|| combined.solve(0.0).filter(|d| d[..GAINS].iter().all(|x| x.abs() <= m)))
+            .flatten();
+        light
+            .or_else(|| combined.solve(c.params.regularisation))
+            .map_or(c.deviation, |d| core::array::from_fn(|j| d[j].clamp(-m, m)))
     }
 
     #[test]
     fn a_windows_solve_spread_over_its_stages_gives_the_at_once_estimate() {
+        for loading in [Loading::Uniform, Loading::PerRegressor] {
+            solve_in_stages(loading);
+        }
+    }
+
+    fn solve_in_stages(loading: Loading) {
         // The reference plant's model: its base gains and payload terms, seeded white
         // accelerations and a command partly made of them (so the regression has something to
         // fit) and partly independent (so the estimate moves off zero).
         let p = crate::params::PlantParams::REFERENCE;
         let fs = 2000.0;
-        let params = EstimatorConfig::DEFAULT.validate(fs).unwrap();
+        let params = EstimatorConfig { loading, ..EstimatorConfig::DEFAULT }.validate(fs).unwrap();
+        let stages = loading.solve_stages();
         let (l, r, ke, m) = (p.inductance_h, p.resistance_ohm, p.force_constant_n_per_a, p.mass_kg);
         let mut e = FeedforwardEstimator::new(
             params,
@@ -844,18 +943,18 @@ mod tests {
         let want = solve_at_once(&e);
         assert!(want.iter().all(|d| d.is_finite()) && want != [0.0; GAINS], "a real estimate: {want:?}");
         // The next periods sum the next window while the stages read this one's sums.
-        for stage in 1..SOLVE_STAGES {
+        for stage in 1..stages {
             period(&mut e);
-            assert_eq!((e.windows(), *e.deviation()), (0, [0.0; GAINS]), "stage {stage} of {SOLVE_STAGES}: not solved");
+            assert_eq!((e.windows(), *e.deviation()), (0, [0.0; GAINS]), "stage {stage} of {stages}: not solved");
         }
         period(&mut e);
-        assert_eq!(e.windows(), 1, "solved {SOLVE_STAGES} periods after the window's end");
+        assert_eq!(e.windows(), 1, "solved {stages} periods after the window's end");
         // The same operations in the same order: equal to the bit.
         assert_eq!(e.deviation().map(f32::to_bits), want.map(f32::to_bits));
         // Over many windows, every window ends `window` periods after the previous one and is
-        // solved `SOLVE_STAGES` periods later, and the next window's sums have not moved the
+        // solved `stages` periods later, and the next window's sums have not moved the
         // pending one's. `t`: periods since the first window's end.
-        let (mut t, mut last_end) = (SOLVE_STAGES, 0);
+        let (mut t, mut last_end) = (stages, 0);
         while e.windows() < 17 {
             period(&mut e);
             t += 1;
@@ -863,12 +962,12 @@ mod tests {
                 assert_eq!(t - last_end, window, "period {t}: a window every {window} periods");
                 last_end = t;
                 let (n, want) = (e.windows(), solve_at_once(&e));
-                for _ in 0..SOLVE_STAGES {
+                for _ in 0..stages {
                     assert_eq!(e.windows(), n, "period {t}: solved early");
                     period(&mut e);
                     t += 1;
                 }
-                assert_eq!(e.windows(), n + 1, "period {t}: solved {SOLVE_STAGES} periods after the end");
+                assert_eq!(e.windows(), n + 1, "period {t}: solved {stages} periods after the end");
                 assert_eq!(e.deviation().map(f32::to_bits), want.map(f32::to_bits), "window {n}");
             }
         }
@@ -914,13 +1013,17 @@ mod tests {
         for (g, w) in got.iter().zip(&x) {
             assert!((g - w).abs() < 1e-5, "{got:?} vs {x:?}");
         }
-        assert_eq!(Normal::default().solve(1e-4), None, "nothing excited: no estimate");
+        assert_eq!(Normal::default().solve(0.0), None, "nothing excited: no estimate");
     }
 
     fn reference_estimator(fs: f64) -> FeedforwardEstimator {
+        reference_estimator_with(fs, Loading::Uniform)
+    }
+
+    fn reference_estimator_with(fs: f64, loading: Loading) -> FeedforwardEstimator {
         let p = crate::params::PlantParams::REFERENCE;
         let (l, r, ke, m) = (p.inductance_h, p.resistance_ohm, p.force_constant_n_per_a, p.mass_kg);
-        let params = EstimatorConfig::DEFAULT.validate(fs).unwrap();
+        let params = EstimatorConfig { loading, ..EstimatorConfig::DEFAULT }.validate(fs).unwrap();
         FeedforwardEstimator::new(params, [0.150, 95.53, 10_284.0], [l * m / ke, r * m / ke], alias_correction(&p, fs))
             .unwrap()
     }
@@ -980,13 +1083,40 @@ mod tests {
         }
     }
 
+    #[test]
+    fn under_a_tone_with_ideal_sensors_the_law_at_the_tone_holds() {
+        // Under the per-regressor loading (the uniform one is run too, its bounds the same):
+        // no noise at all: every regressor the tone drives has its power from the floor, so it
+        // keeps only `LOADING_FLOOR` of the loading, and the direction of the gains one tone
+        // leaves unexcited has no power of its own. Near the base law's in-phase zero
+        // (`Kpb = Kab w^2`, 27-43 Hz here) the common scaling of `Kab` and `Kpb` is then fixed
+        // by the sums' rounding alone and ran to the bound, moving the law at the tone by
+        // 23 % (27 Hz); the uniform loading's solve, taken when a gain is beyond the bound,
+        // holds it. Bounds: the law within 5e-3 at the tone (the noisy test's; measured
+        // 4.9e-4..3.9e-3) and no gain at half its bound (measured at most 0.19, that common
+        // scaling at 43 Hz). The sums start at 10 s: a tone switched on at rest has a
+        // velocity step `a / w` the synthetic voltage does not, and the start transient it
+        // leaves in the band below 4 Hz, alone there with ideal sensors, weighs as much as
+        // the tone's own band.
+        let m = EstimatorConfig::DEFAULT.max_deviation;
+        for (loading, f) in
+            [Loading::Uniform, Loading::PerRegressor].into_iter().flat_map(|l| [3.0, 12.0, 27.0, 43.0].map(|f| (l, f)))
+        {
+            let d = tone_with_noise(loading, f, 0.0, 0.0, 40.0, 10.0);
+            let change = law_change(f, &d);
+            std::println!("{loading:?}, {f} Hz: deviations {d:?}, the law moved {change:.2e}");
+            assert!(change < 5.0e-3, "{loading:?}, {f} Hz: the law moved {change:.2e} ({d:?})");
+            assert!(d.iter().all(|x| x.abs() < 0.5 * m), "{loading:?}, {f} Hz: deviations {d:?}");
+        }
+    }
+
     /// Deviations after `seconds` of a pure base tone at `f_hz` (amplitude 0.5 m/s^2, the
     /// payload still) with white noise of `noise` rms on both accelerometers and the
     /// voltage the model's plant needs, as commanded 1.5 periods ahead of its effect; the
     /// estimator told `told` as the sensors' noise.
-    fn tone_with_noise(f_hz: f64, noise: f64, told: f32, seconds: f64) -> [f32; GAINS] {
+    fn tone_with_noise(loading: Loading, f_hz: f64, noise: f64, told: f32, seconds: f64, start_s: f64) -> [f32; GAINS] {
         let fs = 2000.0;
-        let mut e = reference_estimator(fs);
+        let mut e = reference_estimator_with(fs, loading);
         e.set_sensor_noise(told);
         let [kab, kvb, kpb] = e.model.map(|g| g as f64);
         let (w, a) = (2.0 * core::f64::consts::PI * f_hz, 0.5);
@@ -1000,7 +1130,7 @@ mod tests {
             };
             let a0 = a * libm::sin(w * t) + noise * rng.normal();
             let a1 = noise * rng.normal();
-            assert!(e.step(a0 as f32, a1 as f32, v(t + 1.5 / fs) as f32, t > 1.0));
+            assert!(e.step(a0 as f32, a1 as f32, v(t + 1.5 / fs) as f32, t > start_s));
         }
         *e.deviation()
     }
@@ -1026,14 +1156,17 @@ mod tests {
         // lacks the hold's own `(w T)^2 / 24` = 7.6e-4); told none, the noise regressed on
         // itself draws the gains toward zero, to their bound (measured 2.4e-2..0.7). Tones
         // at 12, 27 and 43 Hz (one in each band), the reference sensors' noise and ten times it.
-        for f in [12.0, 27.0, 43.0] {
+        // Both loadings.
+        for (loading, f) in
+            [Loading::Uniform, Loading::PerRegressor].into_iter().flat_map(|l| [12.0, 27.0, 43.0].map(|f| (l, f)))
+        {
             for noise in [1.0e-3, 1.0e-2] {
-                let told = law_change(f, &tone_with_noise(f, noise, noise as f32, 40.0));
-                let blind = law_change(f, &tone_with_noise(f, noise, 0.0, 40.0));
-                assert!(told < 5.0e-3, "{f} Hz, noise {noise}: told the noise, the law moved {told:.2e}");
+                let told = law_change(f, &tone_with_noise(loading, f, noise, noise as f32, 40.0, 1.0));
+                let blind = law_change(f, &tone_with_noise(loading, f, noise, 0.0, 40.0, 1.0));
+                assert!(told < 5.0e-3, "{loading:?}, {f} Hz, noise {noise}: told the noise, the law moved {told:.2e}");
                 assert!(
                     blind > 1.0e-2 && blind > 4.0 * told,
-                    "{f} Hz, noise {noise}: not told, {blind:.2e} against {told:.2e}"
+                    "{loading:?}, {f} Hz, noise {noise}: not told, {blind:.2e} against {told:.2e}"
                 );
             }
         }
