@@ -164,6 +164,7 @@ class EvalCurve(TypedDict):
     coil_rms_v: float
     faults: int
     saturated_fraction: float
+    unresolved: str | None
     band_median_h1: npt.NDArray[np.float64]
     oracle_ratio: npt.NDArray[np.float64]
     fixed_ratio: npt.NDArray[np.float64]

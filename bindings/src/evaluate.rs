@@ -40,7 +40,9 @@ use crate::simulate::record_view;
 /// "coherence", "payload_band_velocity_mps", "floor_band_velocity_mps" (arrays), "max_h1",
 /// "max_h1_hz", "payload_rms_velocity_mps", "floor_rms_velocity_mps", "payload_class",
 /// "floor_class" (str or None), "coil_rms_v", "faults", "saturated_fraction" (of the
-/// measured samples at the coil's limit), "band_median_h1", "oracle_ratio", "fixed_ratio"
+/// measured samples at the coil's limit), "unresolved" (None, or why the curve measures
+/// nothing: an accelerometer's record within a few ADC codes; its |H1| and payload figures
+/// are then NaN / None), "band_median_h1", "oracle_ratio", "fixed_ratio"
 /// (arrays over the bands 1-3 / 3-10 / 10-30 / 30-50 Hz: the median |H1|, and its ratio to
 /// the oracle, `hybrid-fixed` designed on the simulated plant, and to the fixed law,
 /// `hybrid-fixed`; empty where that reference did not run), "averages", "samples".
@@ -122,6 +124,7 @@ fn to_dict(py: Python<'_>, ev: Evaluation) -> PyResult<Bound<'_, PyDict>> {
         e.set_item("coil_rms_v", c.coil_rms_v)?;
         e.set_item("faults", c.faults)?;
         e.set_item("saturated_fraction", c.saturated_fraction)?;
+        e.set_item("unresolved", c.unresolved)?;
         e.set_item("band_median_h1", PyArray1::from_vec(py, c.band_median_h1))?;
         e.set_item("oracle_ratio", PyArray1::from_vec(py, c.oracle_ratio))?;
         e.set_item("fixed_ratio", PyArray1::from_vec(py, c.fixed_ratio))?;

@@ -249,5 +249,10 @@ fn print_table(out: &mut impl Write, ev: &Evaluation) -> std::io::Result<()> {
         "sensor noise floor: <= {:.4} um/s rms per 1/3-octave band (1-80 Hz); payload velocities are rms over 1-80 Hz",
         um(floor)
     )?;
+    for c in ev.curves.iter().chain(&ev.oracle) {
+        if let Some(why) = &c.unresolved {
+            writeln!(out, "!!! WARNING: {}/{} measures nothing: {why}", c.mode, c.plant.as_str())?;
+        }
+    }
     Ok(())
 }

@@ -185,6 +185,8 @@ fn null_at(v: &serde_json::Value, at: &str) -> Option<String> {
     match v {
         serde_json::Value::Null => Some(at.to_owned()),
         serde_json::Value::Array(a) => a.iter().enumerate().find_map(|(i, x)| null_at(x, &format!("{at}[{i}]"))),
+        // A curve that says why it measures nothing (`unresolved`) has no numbers to hold.
+        serde_json::Value::Object(o) if o.get("unresolved").is_some_and(|u| u.is_string()) => None,
         serde_json::Value::Object(o) => o
             .iter()
             .filter(|(k, _)| {
@@ -201,8 +203,9 @@ fn null_at(v: &serde_json::Value, at: &str) -> Option<String> {
 /// commands that read the key's table (sweep always; evaluate for `[sensors]`, `[evaluate]`,
 /// `[excitation]`; robustness for `[uncertainty]`), and require: both accept or both refuse;
 /// a refusal is exit 2 with the key (or, for a distribution's bound, its sibling; for a plant
-/// no gain tuning can hold, `controller.gains.tune_at_hz`) named; an accepted run's JSON
-/// holds no null where a number belongs (the 1e300 ADC crashed evaluate, 1e30 gave NaN).
+/// no gain tuning can hold, the plant key or `controller.gains.tune_at_hz`) named; an
+/// accepted run's JSON holds no null where a number belongs (the 1e300 ADC crashed evaluate,
+/// 1e30 gave NaN), except in a curve that says why it measures nothing (`unresolved`).
 #[test]
 fn config_check_agrees_with_the_commands_on_extremes_of_every_numeric_key() {
     let d = tmp("extremes");

@@ -81,3 +81,47 @@ fn multisine_h1_at_its_tones_matches_the_stepped_sine_lockin() {
         assert!(r.abs() < 0.01, "{f} Hz: {r}");
     }
 }
+
+#[test]
+fn a_record_below_the_adcs_resolution_is_reported_not_measured() {
+    // The evaluation measures with the scenario's sensors; under a full scale too coarse for
+    // the motion the payload's record is a constant code, which gave |H1| = 0 and the best VC
+    // class. Full scales drawn here (log-uniform, 300..1e4 m/s^2 at 16 bits) under a VC floor
+    // (a few mm/s^2): the payload of a good isolator stays within a few codes, the
+    // uncontrolled payload (its resonance amplifying the floor) does not at the finest.
+    // Asserted: a curve is unresolved exactly when a record spans fewer than MIN_CODE_SPAN
+    // codes (the two computed independently: the message's span against the threshold),
+    // its |H1| and that sensor's figures are NaN / None, and at least one curve of the draws
+    // is unresolved.
+    let mut rng = havis_core::rng::SplitMix64::new(25);
+    let mut unresolved = 0;
+    for _ in 0..3 {
+        let full_scale = 300.0 * (1.0e4f64 / 300.0).powf(rng.uniform());
+        let mut s = scenario(Excitation::Vc { class: "VC-A".into() }, 15.0);
+        s.evaluate.modes = vec![Mode::Uncontrolled, Mode::Feedforward];
+        s.evaluate.sensors = SensorPreset::Scenario;
+        s.sensors.adc_full_scale_mps2 = full_scale;
+        let setup = Setup::new(&s).unwrap();
+        let (p, stop) = (AtomicU64::new(0), AtomicBool::new(false));
+        let ev = evaluate(&setup, None, &EvalOptions { progress: &p, stop: &stop, log: None }).unwrap();
+        for c in &ev.curves {
+            let Some(why) = &c.unresolved else {
+                assert!(c.max_h1.is_finite() && c.payload_class.is_some(), "{full_scale}: {:?}", c.mode);
+                continue;
+            };
+            unresolved += 1;
+            println!("full scale {full_scale:.0} m/s^2, {}: {why}", c.mode);
+            let span: i64 = why.split(" spans ").nth(1).and_then(|t| t.split(' ').next()).unwrap().parse().unwrap();
+            assert!(span < havis_sim::evaluate::MIN_CODE_SPAN as i64, "{why}");
+            assert!(why.contains("sensors.adc_full_scale_mps2"), "{why}");
+            let (class, rms) = if why.starts_with("the base") {
+                (c.floor_class, c.floor_rms_velocity_mps)
+            } else {
+                (c.payload_class, c.payload_rms_velocity_mps)
+            };
+            assert!(c.max_h1.is_nan() && class.is_none() && rms.is_nan(), "{c:?}");
+            assert!(c.band_median_h1.iter().all(|x| x.is_nan()), "{c:?}");
+        }
+    }
+    assert!(unresolved > 0, "no draw below the resolution");
+}

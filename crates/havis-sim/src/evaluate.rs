@@ -74,6 +74,12 @@ pub struct EvalCurve {
     pub saturated_fraction: f64,
     /// Median |H1| in each of [`RATIO_BANDS_HZ`].
     pub band_median_h1: Vec<f64>,
+    /// Why the curve measures nothing, where it does not: an accelerometer whose record spans
+    /// fewer than [`MIN_CODE_SPAN`] ADC codes (a full scale too coarse for the motion). Its
+    /// |H1| figures and that sensor's velocity and class (the payload's or the floor's) are
+    /// then NaN / `None`. Absent from the JSON where the curve measured.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unresolved: Option<String>,
     /// `band_median_h1` over the oracle's on the same plant (`hybrid-fixed` designed on the
     /// simulated plant), per band; empty when no oracle ran.
     pub oracle_ratio: Vec<f64>,
@@ -88,6 +94,13 @@ pub struct EvalCurve {
 
 /// The bands of the per-band medians and ratios, Hz.
 pub const RATIO_BANDS_HZ: [[f64; 2]; 4] = [[1.0, 3.0], [3.0, 10.0], [10.0, 30.0], [30.0, 50.0]];
+
+/// Fewest ADC codes an accelerometer's measured record must span to be a measurement: a
+/// record within 4 codes has an rms of at most 2 LSB, which the quantisation's own error
+/// (`LSB / sqrt(12)`, 0.29 LSB) matches within a factor of 7, and a constant record (the
+/// payload of a good isolator under a 1 000 m/s^2 full scale) gave |H1| = 0 and the payload
+/// the best VC class.
+pub const MIN_CODE_SPAN: i32 = 4;
 
 /// Median |H1| of a curve in each of [`RATIO_BANDS_HZ`] (NaN for a band without bins).
 pub fn band_medians(freq_hz: &[f64], h1_abs: &[f64]) -> Vec<f64> {
@@ -308,6 +321,8 @@ pub fn run_curve_on(
     let mut fine = Welch::new(band_segment_len(setup, measure), setup.fs_hz)
         .map_err(|source| Error::Welch { context: "1/3 octaves".into(), source })?;
     let (mut v2, mut faults, mut done) = (0.0, 0u32, 0u64);
+    // The measured codes' [min, max] per accelerometer (base, payload).
+    let mut codes = [[i32::MAX, i32::MIN]; 2];
     let mut at_limit = 0u64;
     let limit = setup.scenario.plant.params().voltage_limit_v;
     let slot_s = run as f64 * (settle + measure) as f64 / setup.fs_hz;
@@ -329,6 +344,9 @@ pub fn run_curve_on(
         }
         faults = s.control.faults;
         if k >= settle {
+            for (c, a) in codes.iter_mut().zip(&s.adc) {
+                *c = [c[0].min(a.0), c[1].max(a.0)];
+            }
             let a0 = sensors.accel_mps2(s.adc[0]) as f64;
             let a1 = sensors.accel_mps2(s.adc[1]) as f64;
             welch.push(a0, a1);
@@ -348,6 +366,9 @@ pub fn run_curve_on(
     let (w, wf) = (welch.result().map_err(what)?, fine.result().map_err(what)?);
     let mut curve = curve_from(setup, mode, plant, w, wf, v2, faults, done)?;
     curve.saturated_fraction = if done > 0 { at_limit as f64 / done as f64 } else { 0.0 };
+    if done > 0 {
+        mark_unresolved(&mut curve, codes, sensors.accel.units_per_lsb());
+    }
     if let Some(log) = opts.log {
         log.samples(&mut batch);
         let point = EvalPoint {
@@ -402,6 +423,7 @@ fn curve_from(
         faults,
         saturated_fraction: 0.0,
         band_median_h1: band_medians(&freq_hz, &h1_abs),
+        unresolved: None,
         oracle_ratio: Vec::new(),
         fixed_ratio: Vec::new(),
         averages: w.averages,
@@ -410,6 +432,40 @@ fn curve_from(
         h1_abs,
         coherence,
     })
+}
+
+/// Where an accelerometer's record spans fewer than [`MIN_CODE_SPAN`] codes: the curve's
+/// |H1| figures and that sensor's velocity and class are not measured (NaN / `None`), and
+/// `unresolved` says which sensor, its span and what to change.
+fn mark_unresolved(curve: &mut EvalCurve, codes: [[i32; 2]; 2], lsb_mps2: f64) {
+    let span = |c: [i32; 2]| (c[1] as i64 - c[0] as i64).max(0);
+    let Some((name, c)) =
+        [("base", codes[0]), ("payload", codes[1])].into_iter().find(|(_, c)| span(*c) < MIN_CODE_SPAN as i64)
+    else {
+        return;
+    };
+    let who = if name == "base" { "floor" } else { "payload" };
+    curve.unresolved = Some(format!(
+        "the {name} accelerometer's record spans {} ADC codes (LSB {} m/s^2), fewer than {MIN_CODE_SPAN}: \
+         below its resolution, so no |H1| and no {who} velocity or class; lower \
+         sensors.adc_full_scale_mps2 or raise sensors.adc_bits (or evaluate with sensors = \"seismic\")",
+        span(c),
+        havis_core::params::Compact(format!("{lsb_mps2:.3e}").parse().unwrap_or(lsb_mps2))
+    ));
+    let nan = |v: &mut Vec<f64>| v.iter_mut().for_each(|x| *x = f64::NAN);
+    curve.max_h1 = f64::NAN;
+    curve.max_h1_hz = f64::NAN;
+    nan(&mut curve.h1_abs);
+    nan(&mut curve.band_median_h1);
+    if name == "base" {
+        nan(&mut curve.floor_band_velocity_mps);
+        curve.floor_rms_velocity_mps = f64::NAN;
+        curve.floor_class = None;
+    } else {
+        nan(&mut curve.payload_band_velocity_mps);
+        curve.payload_rms_velocity_mps = f64::NAN;
+        curve.payload_class = None;
+    }
 }
 
 /// The sensors' floor as rms velocity per band: white noise of the configured rms over the

@@ -88,7 +88,7 @@ impl Setup {
             GainsSpec::TuneAt(f) => {
                 // Tuned on the controller's model: the nominal plant, of the configured kind.
                 let t = tune(&loop_plant(scenario, nominal), &cond, f, nominal.voltage_limit_v)
-                    .map_err(|e| e.context("controller.gains.tune_at_hz"))?;
+                    .map_err(|e| crate::tuning::blame(&nominal, f, e))?;
                 (t.gains, Some(t))
             }
         };

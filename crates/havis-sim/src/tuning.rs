@@ -31,6 +31,7 @@ use havis_core::analysis::digital::{DigitalLoop, LoopPlant};
 use havis_core::conditioning::ConditionerConfig;
 use havis_core::controller::gains::Gains;
 use havis_core::excitation::Excitation;
+use havis_core::params::PlantParams;
 use havis_core::Complex;
 use serde::Serialize;
 
@@ -162,11 +163,101 @@ pub fn tune(plant: &LoopPlant, cfg: &ConditionerConfig, target_hz: f64, limit_v:
     Err(Error::invalid(
         "target_hz",
         format!(
-            "no gain set tuned at {} Hz meets the margins: {}",
+            "no gain set tuned at {} Hz meets the margins ({})",
             havis_core::params::Compact(target_hz),
-            reasons.join("; ")
+            summarise(&reasons)
         ),
     ))
+}
+
+/// The candidates' reasons, counted by kind, with the first of each kind: twelve reasons in
+/// full were a paragraph in which the cause was lost.
+fn summarise(reasons: &[String]) -> String {
+    let margin = reasons.iter().filter(|r| r.ends_with("gain margin")).count();
+    let voltage: Vec<&String> = reasons.iter().filter(|r| r.contains(": command ")).collect();
+    let other: Vec<&String> =
+        reasons.iter().filter(|r| !r.ends_with("gain margin") && !r.contains(": command ")).collect();
+    let mut parts = vec![format!("{} candidates", reasons.len())];
+    if margin > 0 {
+        parts.push(format!("{margin} without a {GAIN_MARGIN}x gain margin"));
+    }
+    if let Some(first) = voltage.first() {
+        parts.push(format!("{} with the command over its limit, the first {first}", voltage.len()));
+    }
+    if let Some(first) = other.first() {
+        parts.push(format!("{} otherwise, the first {first}", other.len()));
+    }
+    parts.join("; ")
+}
+
+/// A derived value to four significant figures (the keys' own values are shown as written).
+fn sig4(x: f64) -> havis_core::params::Compact {
+    havis_core::params::Compact(format!("{x:.3e}").parse().unwrap_or(x))
+}
+
+/// Ratio beyond which a plant key counts as far from the reference plant's (either way).
+pub const FAR_FROM_REFERENCE: f64 = 10.0;
+
+/// The error of a failed tuning, blamed on the plant where the plant is the cause: when some
+/// `[plant]` keys are more than [`FAR_FROM_REFERENCE`] from the reference plant's, the error
+/// names the farthest (`plant.KEY`) and lists them with the plant's natural frequency and
+/// damping ratio beside the reference's; otherwise `controller.gains.tune_at_hz`. Either way
+/// the message says how to run without tuning (gains by name).
+pub fn blame(plant: &PlantParams, target_hz: f64, e: Error) -> Error {
+    let r = PlantParams::REFERENCE;
+    let keys: [(&str, f64, f64); 13] = [
+        ("mass_kg", plant.mass_kg, r.mass_kg),
+        ("spring_area_m2", plant.spring_area_m2, r.spring_area_m2),
+        ("spring_count", plant.spring_count, r.spring_count),
+        ("pressure_pa", plant.pressure_pa, r.pressure_pa),
+        ("heat_ratio", plant.heat_ratio, r.heat_ratio),
+        ("bellows_stiffness_n_per_m", plant.bellows_stiffness_n_per_m, r.bellows_stiffness_n_per_m),
+        ("actuator_stiffness_n_per_m", plant.actuator_stiffness_n_per_m, r.actuator_stiffness_n_per_m),
+        ("volume_m3", plant.volume_m3, r.volume_m3),
+        ("damping_n_s_per_m", plant.damping_n_s_per_m, r.damping_n_s_per_m),
+        ("force_constant_n_per_a", plant.force_constant_n_per_a, r.force_constant_n_per_a),
+        ("resistance_ohm", plant.resistance_ohm, r.resistance_ohm),
+        ("inductance_h", plant.inductance_h, r.inductance_h),
+        ("voltage_limit_v", plant.voltage_limit_v, r.voltage_limit_v),
+    ];
+    // How far, as a factor >= 1 (a sign change or a zero counts as infinitely far).
+    let far = |v: f64, re: f64| {
+        let q = v / re;
+        if q > 0.0 {
+            q.max(1.0 / q)
+        } else {
+            f64::INFINITY
+        }
+    };
+    let mut suspects: Vec<(&str, f64, f64, f64)> =
+        keys.iter().map(|&(k, v, re)| (k, v, re, far(v, re))).filter(|s| s.3 > FAR_FROM_REFERENCE).collect();
+    suspects.sort_by(|a, b| b.3.total_cmp(&a.3));
+    let cause = e.to_string();
+    let cause = cause.strip_prefix("target_hz: ").unwrap_or(&cause);
+    let gains = "give the gains by name in [controller.gains] to run without tuning";
+    let Some(first) = suspects.first() else {
+        let key = "controller.gains.tune_at_hz";
+        return Error::invalid(key, format!("{key}: {cause}; choose another frequency or {gains}"));
+    };
+    use havis_core::params::Compact;
+    let list: Vec<String> =
+        suspects.iter().map(|s| format!("{} = {} (the reference's {})", s.0, Compact(s.1), Compact(s.2))).collect();
+    let key = format!("plant.{}", first.0);
+    Error::invalid(
+        key.clone(),
+        format!(
+            "{key}: the gains cannot be tuned at {} Hz for this plant: natural frequency {} Hz, damping ratio {} \
+             (the reference plant's {} Hz, {}); far from the reference plant (beyond {}x): {}; {cause}; \
+             check [plant], or {gains}",
+            Compact(target_hz),
+            sig4(plant.natural_frequency_hz()),
+            sig4(plant.damping_ratio()),
+            sig4(r.natural_frequency_hz()),
+            sig4(r.damping_ratio()),
+            FAR_FROM_REFERENCE,
+            list.join(", ")
+        ),
+    )
 }
 
 #[cfg(test)]
@@ -189,6 +280,79 @@ mod tests {
             let l = DigitalLoop::new(&plant, &cfg.coefficients().unwrap(), &t.gains).unwrap();
             assert!(l.transmissibility(8.0) > 1e-3 && l.transmissibility(12.0) > 1e-3);
         }
+    }
+
+    #[test]
+    fn a_plant_that_cannot_be_tuned_is_blamed_on_its_far_keys() {
+        // Plants drawn here: one key of the reference scaled by a factor drawn in 30..3000
+        // either way. Where the tuning fails (the class: a plant so stiff, soft or weak that no
+        // candidate is stable with margin or within the voltage), the error names that key,
+        // not tune_at_hz, and says the plant's natural frequency and how to run untuned.
+        // Where it does not fail, nothing to blame. At least a quarter of the draws fail.
+        use crate::config::Scenario;
+        let keys = [
+            "mass_kg",
+            "spring_area_m2",
+            "pressure_pa",
+            "bellows_stiffness_n_per_m",
+            "volume_m3",
+            "damping_n_s_per_m",
+            "resistance_ohm",
+            "force_constant_n_per_a",
+        ];
+        let mut rng = havis_core::rng::SplitMix64::new(25);
+        let (mut failed, n) = (0, 24);
+        for i in 0..n {
+            let key = keys[i % keys.len()];
+            let factor = 30.0 * 100f64.powf(rng.uniform());
+            let factor = if rng.uniform() < 0.5 { factor } else { 1.0 / factor };
+            let mut s = Scenario::reference();
+            let p = &mut s.plant.params;
+            let v = match key {
+                "mass_kg" => &mut p.mass_kg,
+                "spring_area_m2" => &mut p.spring_area_m2,
+                "pressure_pa" => &mut p.pressure_pa,
+                "bellows_stiffness_n_per_m" => &mut p.bellows_stiffness_n_per_m,
+                "volume_m3" => &mut p.volume_m3,
+                "damping_n_s_per_m" => &mut p.damping_n_s_per_m,
+                "resistance_ohm" => &mut p.resistance_ohm,
+                _ => &mut p.force_constant_n_per_a,
+            };
+            *v *= factor;
+            if s.validate().is_err() {
+                continue;
+            }
+            let Err(e) = crate::setup::Setup::new(&s) else { continue };
+            let text = crate::error::chain(&e);
+            if !text.contains("cannot be tuned") && !text.contains("meets the margins") {
+                continue;
+            }
+            failed += 1;
+            println!("{key} x {factor:.3e}: {text}");
+            let want = format!("plant.{key}");
+            assert_eq!(e.key().as_deref(), Some(want.as_str()), "{key} x {factor:.3e}: {text}");
+            assert!(text.starts_with(&want) && text.contains("natural frequency"), "{text}");
+            assert!(text.contains("[controller.gains]"), "{text}");
+        }
+        println!("{failed} of {n} draws failed to tune");
+        assert!(failed >= n / 4, "{failed} of {n} draws failed to tune");
+    }
+
+    #[test]
+    fn a_target_the_reference_plant_cannot_be_tuned_at_is_blamed_on_tune_at_hz() {
+        let plant = PlantParams::REFERENCE;
+        let cfg = ConditionerConfig::REFERENCE;
+        // The first target on a log grid the reference plant cannot be tuned at.
+        let f = (0..60)
+            .map(|i| 0.3 * 1.1f64.powi(i))
+            .find(|&f| tune(&LoopPlant::OneDof(plant), &cfg, f, plant.voltage_limit_v).is_err())
+            .expect("some target fails on the reference plant");
+        let e = blame(&plant, f, tune(&LoopPlant::OneDof(plant), &cfg, f, plant.voltage_limit_v).unwrap_err());
+        assert_eq!(e.key().as_deref(), Some("controller.gains.tune_at_hz"), "{e}");
+        let text = e.to_string();
+        assert!(text.contains("candidates") && text.contains("[controller.gains]"), "{f} Hz: {text}");
+        println!("{f} Hz: {text}");
+        assert!(text.len() < 400, "a summary, not every candidate: {text}");
     }
 
     #[test]
