@@ -6,7 +6,8 @@
 #   sweep       `havis sweep --no-log`: max |T| per curve, and over 3-50 Hz        (~10 s)
 #   evaluate    `havis evaluate --no-log`: VC-A floor, H1 per band, payload class  (~15-80 s)
 #   family      `havis family`: 10 drawn floors x nominal, drifted (~20 s), then the same on
-#               the rig and nonlinear models (~2 min), every ratio to the oracle
+#               the rig and nonlinear models (~2 min), every ratio to the oracle, and the
+#               rig with the estimator's per-regressor loading (~10 s)
 #   digest      `havis digest`                                                     (~1 s)
 #   firmware    `havis-qemu-bench` in QEMU: instructions per step, RAM per mode     (~1-3 min
 #               with its build; only when qemu-system-arm is installed)
@@ -77,6 +78,11 @@ if [ "$FAMILY" = 1 ]; then
         "$BIN" config --print-default | sed "0,/^model = \"linear\"/s//model = \"$model\"/" >"$WORK/$model.toml"
         "$BIN" family --config "$WORK/$model.toml" --out "$WORK/family-$model" >"$WORK/family-$model.txt"
     done
+    # The estimator's per-regressor loading on the rig, the hybrid alone (its references run too).
+    sed 's/^loading = "uniform"/loading = "per-regressor"/' "$WORK/rig.toml" >"$WORK/rig-per-regressor.toml"
+    grep -q '^loading = "per-regressor"' "$WORK/rig-per-regressor.toml"
+    "$BIN" family --config "$WORK/rig-per-regressor.toml" --modes hybrid --out "$WORK/family-rig-per-regressor" \
+        >"$WORK/family-rig-per-regressor.txt"
 fi
 if [ "$DIGEST" = 1 ]; then
     "$BIN" digest >"$WORK/digest.txt"

@@ -152,12 +152,14 @@ def family_section(work):
         )
     out += ["", "The default hybrid's criteria:", ""] + [f"- {c}" for c in d["criteria"]]
     out += ["", f"Wall time: {wall_line((work / 'family.txt').read_text())}.", ""]
-    for model in ("rig", "nonlinear"):
+    loading = ' with `[controller.hybrid.estimator] loading = "per-regressor"` (the hybrid alone)'
+    for model, label in (("rig", "rig"), ("nonlinear", "nonlinear"), ("rig-per-regressor", "rig")):
         q = work / f"family-{model}" / "family.json"
         if not q.exists():
             continue
         m = json.loads(q.read_text())
-        out += [f"The same family on the `{model}` plant model (all floors):", ""]
+        how = loading if model.endswith("per-regressor") else ""
+        out += [f"The same family on the `{label}` plant model{how} (all floors):", ""]
         out += [
             "| plant | mode | cases inside | bands | x oracle | x fixed law | x feedforward |",
             "|---|---|---|---|---|---|---|",
