@@ -207,6 +207,9 @@ pub enum LogError {
     Json(serde_json::Error),
     /// A message arrived on a channel never declared.
     UnknownChannel(u16),
+    /// A write after an earlier one failed: that first failure's text (the `mcap` writer's
+    /// own error for such a write names no cause).
+    AfterFailure(String),
 }
 
 impl fmt::Display for LogError {
@@ -219,6 +222,7 @@ impl fmt::Display for LogError {
             Self::Mcap(e) => write!(f, "MCAP: {e}"),
             Self::Json(e) => write!(f, "MCAP message JSON: {e}"),
             Self::UnknownChannel(c) => write!(f, "MCAP message on undeclared channel {c}"),
+            Self::AfterFailure(first) => f.write_str(first),
         }
     }
 }

@@ -49,6 +49,11 @@ pub struct LogWriter<W: Write + Seek> {
     channels: [u16; 4],
     sequence: u32,
     decimation: Decimation,
+    /// The first error's text: the `mcap` writer refuses every write after a failed one with
+    /// "attempted another write after a write method failed", which hid the cause (a full
+    /// disk: `No space left on device`) behind whichever later call reported; every call after
+    /// the first failure returns the first's text instead ([`LogError::AfterFailure`]).
+    failed: Option<String>,
 }
 
 impl LogWriter<BufWriter<File>> {
@@ -83,7 +88,19 @@ impl<W: Write + Seek> LogWriter<W> {
             let schema_id = mcap.add_schema(name, "jsonschema", schema.as_bytes())?;
             *slot = mcap.add_channel(schema_id, topic, "json", &BTreeMap::new())?;
         }
-        Ok(Self { mcap, channels, sequence: 0, decimation })
+        Ok(Self { mcap, channels, sequence: 0, decimation, failed: None })
+    }
+
+    /// `r`, or the first failure's error once one happened (see `failed`).
+    fn guard<T>(&mut self, r: Result<T, LogError>) -> Result<T, LogError> {
+        match (r, &self.failed) {
+            (Ok(v), _) => Ok(v),
+            (Err(_), Some(first)) => Err(LogError::AfterFailure(first.clone())),
+            (Err(e), None) => {
+                self.failed = Some(e.to_string());
+                Err(e)
+            }
+        }
     }
 
     /// The decimation applied by [`LogWriter::sample`].
@@ -94,8 +111,11 @@ impl<W: Write + Seek> LogWriter<W> {
     /// Add a topic beyond the four standard ones, with its JSON Schema (same encodings);
     /// returns the channel to give [`LogWriter::write_json`].
     pub fn add_json_channel(&mut self, topic: &str, schema_name: &str, schema: &str) -> Result<u16, LogError> {
-        let schema_id = self.mcap.add_schema(schema_name, "jsonschema", schema.as_bytes())?;
-        Ok(self.mcap.add_channel(schema_id, topic, "json", &BTreeMap::new())?)
+        let r = (|| {
+            let schema_id = self.mcap.add_schema(schema_name, "jsonschema", schema.as_bytes())?;
+            Ok(self.mcap.add_channel(schema_id, topic, "json", &BTreeMap::new())?)
+        })();
+        self.guard(r)
     }
 
     /// Write one message on a channel from [`LogWriter::add_json_channel`].
@@ -111,8 +131,8 @@ impl<W: Write + Seek> LogWriter<W> {
         let data = serde_json::to_vec(msg)?;
         self.sequence = self.sequence.wrapping_add(1);
         let header = MessageHeader { channel_id, sequence: self.sequence, log_time: t_ns, publish_time: t_ns };
-        self.mcap.write_to_known_channel(&header, &data)?;
-        Ok(())
+        let r = self.mcap.write_to_known_channel(&header, &data).map_err(LogError::from);
+        self.guard(r)
     }
 
     /// Write one `/plant` message (no decimation).
@@ -156,14 +176,14 @@ impl<W: Write + Seek> LogWriter<W> {
 
     /// Close the current chunk and flush: everything written so far survives a crash.
     pub fn flush(&mut self) -> Result<(), LogError> {
-        self.mcap.flush()?;
-        Ok(())
+        let r = self.mcap.flush().map_err(LogError::from);
+        self.guard(r)
     }
 
     /// Write a metadata record `name` (keys and values as text).
     pub fn write_metadata(&mut self, name: &str, metadata: BTreeMap<String, String>) -> Result<(), LogError> {
-        self.mcap.write_metadata(&Metadata { name: name.to_owned(), metadata })?;
-        Ok(())
+        let r = self.mcap.write_metadata(&Metadata { name: name.to_owned(), metadata }).map_err(LogError::from);
+        self.guard(r)
     }
 
     /// Write how the run ended (the metadata record [`RUN_METADATA`]), then the summary and
@@ -175,9 +195,13 @@ impl<W: Write + Seek> LogWriter<W> {
 
     /// Write the summary and footer; returns the underlying writer.
     pub fn finish(mut self) -> Result<W, LogError> {
-        self.mcap.finish()?;
+        let r = self.mcap.finish().map_err(LogError::from);
+        self.guard(r)?;
         let mut w = self.mcap.into_inner();
-        w.flush()?;
-        Ok(w)
+        match (w.flush(), self.failed) {
+            (Ok(()), _) => Ok(w),
+            (Err(_), Some(first)) => Err(LogError::AfterFailure(first)),
+            (Err(e), None) => Err(e.into()),
+        }
     }
 }
