@@ -450,7 +450,7 @@ fn mark_unresolved(curve: &mut EvalCurve, codes: [[i32; 2]; 2], lsb_mps2: f64) {
          below its resolution, so no |H1| and no {who} velocity or class; lower \
          sensors.adc_full_scale_mps2 or raise sensors.adc_bits (or evaluate with sensors = \"seismic\")",
         span(c),
-        havis_core::params::Compact(format!("{lsb_mps2:.3e}").parse().unwrap_or(lsb_mps2))
+        crate::config::num4(lsb_mps2)
     ));
     let nan = |v: &mut Vec<f64>| v.iter_mut().for_each(|x| *x = f64::NAN);
     curve.max_h1 = f64::NAN;

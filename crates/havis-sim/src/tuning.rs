@@ -190,11 +190,6 @@ fn summarise(reasons: &[String]) -> String {
     parts.join("; ")
 }
 
-/// A derived value to four significant figures (the keys' own values are shown as written).
-fn sig4(x: f64) -> havis_core::params::Compact {
-    havis_core::params::Compact(format!("{x:.3e}").parse().unwrap_or(x))
-}
-
 /// Ratio beyond which a plant key counts as far from the reference plant's (either way).
 pub const FAR_FROM_REFERENCE: f64 = 10.0;
 
@@ -205,21 +200,6 @@ pub const FAR_FROM_REFERENCE: f64 = 10.0;
 /// the message says how to run without tuning (gains by name).
 pub fn blame(plant: &PlantParams, target_hz: f64, e: Error) -> Error {
     let r = PlantParams::REFERENCE;
-    let keys: [(&str, f64, f64); 13] = [
-        ("mass_kg", plant.mass_kg, r.mass_kg),
-        ("spring_area_m2", plant.spring_area_m2, r.spring_area_m2),
-        ("spring_count", plant.spring_count, r.spring_count),
-        ("pressure_pa", plant.pressure_pa, r.pressure_pa),
-        ("heat_ratio", plant.heat_ratio, r.heat_ratio),
-        ("bellows_stiffness_n_per_m", plant.bellows_stiffness_n_per_m, r.bellows_stiffness_n_per_m),
-        ("actuator_stiffness_n_per_m", plant.actuator_stiffness_n_per_m, r.actuator_stiffness_n_per_m),
-        ("volume_m3", plant.volume_m3, r.volume_m3),
-        ("damping_n_s_per_m", plant.damping_n_s_per_m, r.damping_n_s_per_m),
-        ("force_constant_n_per_a", plant.force_constant_n_per_a, r.force_constant_n_per_a),
-        ("resistance_ohm", plant.resistance_ohm, r.resistance_ohm),
-        ("inductance_h", plant.inductance_h, r.inductance_h),
-        ("voltage_limit_v", plant.voltage_limit_v, r.voltage_limit_v),
-    ];
     // How far, as a factor >= 1 (a sign change or a zero counts as infinitely far).
     let far = |v: f64, re: f64| {
         let q = v / re;
@@ -229,8 +209,11 @@ pub fn blame(plant: &PlantParams, target_hz: f64, e: Error) -> Error {
             f64::INFINITY
         }
     };
-    let mut suspects: Vec<(&str, f64, f64, f64)> =
-        keys.iter().map(|&(k, v, re)| (k, v, re, far(v, re))).filter(|s| s.3 > FAR_FROM_REFERENCE).collect();
+    let mut suspects: Vec<(String, f64, f64, f64)> = crate::config::plant_keys(plant)
+        .into_iter()
+        .map(|(k, v, re)| (k, v, re, far(v, re)))
+        .filter(|s| s.3 > FAR_FROM_REFERENCE)
+        .collect();
     suspects.sort_by(|a, b| b.3.total_cmp(&a.3));
     let cause = e.to_string();
     let cause = cause.strip_prefix("target_hz: ").unwrap_or(&cause);
@@ -239,6 +222,7 @@ pub fn blame(plant: &PlantParams, target_hz: f64, e: Error) -> Error {
         let key = "controller.gains.tune_at_hz";
         return Error::invalid(key, format!("{key}: {cause}; choose another frequency or {gains}"));
     };
+    use crate::config::num4;
     use havis_core::params::Compact;
     let list: Vec<String> =
         suspects.iter().map(|s| format!("{} = {} (the reference's {})", s.0, Compact(s.1), Compact(s.2))).collect();
@@ -250,10 +234,10 @@ pub fn blame(plant: &PlantParams, target_hz: f64, e: Error) -> Error {
              (the reference plant's {} Hz, {}); far from the reference plant (beyond {}x): {}; {cause}; \
              check [plant], or {gains}",
             Compact(target_hz),
-            sig4(plant.natural_frequency_hz()),
-            sig4(plant.damping_ratio()),
-            sig4(r.natural_frequency_hz()),
-            sig4(r.damping_ratio()),
+            num4(plant.natural_frequency_hz()),
+            num4(plant.damping_ratio()),
+            num4(r.natural_frequency_hz()),
+            num4(r.damping_ratio()),
             FAR_FROM_REFERENCE,
             list.join(", ")
         ),

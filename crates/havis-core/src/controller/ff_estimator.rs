@@ -48,8 +48,8 @@
 //!   tone, stays at the model's value), or set per band and regressor by who gives that
 //!   regressor its power (per-regressor: the uniform share where the sensors' noise does,
 //!   [`LOADING_FLOOR`] of it where the floor does, so that a small-scale regressor the floor
-//!   drives is not pinned: `Kab`'s, about 1e-2 of the voltage, was held at a quarter of its
-//!   deviation on a drifted rig under a falling floor by the uniform loading; a window whose
+//!   drives is not pinned: `Kab`'s, about 1e-2 of the voltage, which the uniform loading
+//!   holds near the model on a drifted rig under a falling floor; a window whose
 //!   solution puts a gain beyond `max_deviation` takes the uniform solve instead). The
 //!   estimate is bounded by `max_deviation`.
 //! - **The sensors' noise**: the accelerometers' white noise is in the regressors and, through
@@ -101,23 +101,20 @@ pub const SPLIT_HZ: [f64; 2] = [4.0, 16.0];
 pub const MIN_BAND_SNR: f32 = 30.0;
 
 /// Under [`Loading::PerRegressor`]: the share of the Tikhonov loading
-/// (`regularisation * trace_b / 6` per regressor and band) that a regressor keeps where the floor, not the sensors' noise, gives it its power; where the
-/// noise gives it all of it, it has the whole loading (in between, `LOADING_FLOOR` plus the
-/// noise's share). At the default `regularisation = 1e-4` a regressor the floor drives is
-/// loaded with 1.7e-8 of its band's trace: under the smallest regressor's power on the
-/// reference rig (`Kab`'s, about 1e-4 of the voltage's power at 1e-2 of its amplitude) by
-/// more than three orders, so that it no longer biases that gain toward the model (the
-/// uniform loading holds the drifted rig's `Kab` at -0.05..-0.09 against its -0.30 under
-/// falling floors; with 1e-2 and 1e-1 here, -0.27..-0.30 and -0.23 at the quietest of them).
-/// What such a light loading cannot do is hold a direction the floor leaves unexcited:
-/// under a pure tone near the base law's in-phase zero (`Kpb = Kab w^2`, 27-43 Hz on the
-/// reference plant) with ideal sensors the common scaling of `Kab` and `Kpb` is fixed by
-/// nothing but the sums' rounding and ran to the bound (the law at the tone 23 % off); there
-/// the solution with a gain beyond `max_deviation` is replaced by the uniform loading's
-/// solve. Within the bound it wanders: under the stepped sine (one tone at a time, the
-/// reference sensors) the nominal plant's 1-3 Hz band is 1.2x its fixed law (1.09x uniform),
-/// with 1e-2 here as with 1e-3: what the tone leaves unexcited is not a small-scale
-/// regressor, so no floor between the two loadings serves both.
+/// (`regularisation * trace_b / 6` per regressor and band) that a regressor keeps where the
+/// floor, not the sensors' noise, gives it its power; where the noise gives it all of it, it
+/// has the whole loading (in between, `LOADING_FLOOR` plus the noise's share). At the default
+/// `regularisation = 1e-4` a regressor the floor drives is loaded with 1.7e-8 of its band's
+/// trace: under the smallest regressor's power on the reference rig (`Kab`'s, about 1e-4 of
+/// the voltage's power at 1e-2 of its amplitude) by more than three orders, so that it no
+/// longer biases that gain toward the model. What such a light loading cannot do is hold a
+/// direction the floor leaves unexcited: under a pure tone near the base law's in-phase zero
+/// (`Kpb = Kab w^2`, 27-43 Hz on the reference plant) with ideal sensors the common scaling of
+/// `Kab` and `Kpb` is fixed by nothing but the sums' rounding and runs to the bound; there the
+/// solution with a gain beyond `max_deviation` is replaced by the uniform loading's solve.
+/// Within the bound it wanders (one tone at a time, the stepped sine): what a tone leaves
+/// unexcited is not a small-scale regressor, so no floor serves both (the values tried are
+/// in CHANGELOG.md).
 pub const LOADING_FLOOR: f32 = 1.0e-3;
 
 /// Periods of the impulse response over which [`FeedforwardEstimator::set_sensor_noise`]
@@ -210,7 +207,7 @@ pub enum Loading {
     /// `regularisation * trace / 6` on every regressor alike (the default). It holds every
     /// direction a floor leaves unexcited at the model (a pure tone, the stepped sine), and
     /// pins the regressor with the smallest scale, `Kab`'s, toward the model under floors
-    /// whose power falls with frequency (the drifted rig: `Kab` -0.09 against its -0.30).
+    /// whose power falls with frequency (a drifted plant's `Kab` stays near the model's).
     #[default]
     Uniform,
     /// Per band and regressor by who gives the regressor its power: the uniform loading where
@@ -218,7 +215,7 @@ pub enum Loading {
     /// solution puts a gain beyond `max_deviation` takes the uniform loading's solve instead.
     /// Under broadband floors the gains of a drifted plant come out free of the pinning; under
     /// a single tone at a time (the stepped sine) the unexcited directions wander within the
-    /// bound (the nominal plant's 1-3 Hz band 1.2x its fixed law, against 1.09x uniform).
+    /// bound, and the hybrid falls behind its fixed law where that law is already right.
     PerRegressor,
 }
 

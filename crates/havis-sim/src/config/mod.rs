@@ -21,7 +21,7 @@ mod plant;
 mod types;
 mod uncertainty;
 mod validate;
-pub use validate::num;
+pub use validate::{num, num4, plant_keys};
 
 pub use base_motion::{vc_level_mps, Evaluate, Excitation, SensorPreset, Tone, VC_CLASSES};
 pub use design::{read_model_file, Design, DesignModel};

@@ -62,6 +62,23 @@ pub fn num(v: f64) -> String {
     havis_core::params::Compact(v).to_string()
 }
 
+/// `v` to four significant figures, compactly: a derived value (a natural frequency, an LSB),
+/// where the keys' own values are shown as written ([`num`]).
+pub fn num4(v: f64) -> String {
+    num(format!("{v:.3e}").parse().unwrap_or(v))
+}
+
+/// Every numeric `[plant]` key with its value in `p` and in the reference plant, by the
+/// names the file uses (`PlantParams`' serde form, so a field added there is here too).
+pub fn plant_keys(p: &havis_core::params::PlantParams) -> Vec<(String, f64, f64)> {
+    let (Ok(serde_json::Value::Object(got)), Ok(serde_json::Value::Object(reference))) =
+        (serde_json::to_value(p), serde_json::to_value(havis_core::params::PlantParams::REFERENCE))
+    else {
+        return Vec::new();
+    };
+    reference.iter().filter_map(|(key, r)| Some((key.clone(), got.get(key)?.as_f64()?, r.as_f64()?))).collect()
+}
+
 /// A value as a message shows it: numbers compactly ([`num`]: `1e300`, not 301 digits).
 pub(super) trait Shown {
     /// The text.
@@ -109,13 +126,7 @@ fn check(ok: bool, key: &str, value: f64, allowed: &str) -> Result<(), ConfigErr
 
 /// Each numeric `[plant]` key within [`PLANT_FACTOR`] of its reference value (same sign).
 fn plant_in_reach(p: &havis_core::params::PlantParams) -> Result<(), ConfigError> {
-    let (Ok(serde_json::Value::Object(got)), Ok(serde_json::Value::Object(reference))) =
-        (serde_json::to_value(p), serde_json::to_value(havis_core::params::PlantParams::REFERENCE))
-    else {
-        return Ok(());
-    };
-    for (key, r) in &reference {
-        let (Some(r), Some(v)) = (r.as_f64(), got.get(key).and_then(serde_json::Value::as_f64)) else { continue };
+    for (key, v, r) in plant_keys(p) {
         if r == 0.0 {
             continue;
         }

@@ -93,14 +93,7 @@ impl<W: Write + Seek> LogWriter<W> {
 
     /// `r`, or the first failure's error once one happened (see `failed`).
     fn guard<T>(&mut self, r: Result<T, LogError>) -> Result<T, LogError> {
-        match (r, &self.failed) {
-            (Ok(v), _) => Ok(v),
-            (Err(_), Some(first)) => Err(LogError::AfterFailure(first.clone())),
-            (Err(e), None) => {
-                self.failed = Some(e.to_string());
-                Err(e)
-            }
-        }
+        first_failure(&mut self.failed, r)
     }
 
     /// The decimation applied by [`LogWriter::sample`].
@@ -198,10 +191,19 @@ impl<W: Write + Seek> LogWriter<W> {
         let r = self.mcap.finish().map_err(LogError::from);
         self.guard(r)?;
         let mut w = self.mcap.into_inner();
-        match (w.flush(), self.failed) {
-            (Ok(()), _) => Ok(w),
-            (Err(_), Some(first)) => Err(LogError::AfterFailure(first)),
-            (Err(e), None) => Err(e.into()),
+        first_failure(&mut self.failed, w.flush().map_err(LogError::from))?;
+        Ok(w)
+    }
+}
+
+/// `r`, or, once `failed` holds a first failure's text, that text; the first error is kept.
+fn first_failure<T>(failed: &mut Option<String>, r: Result<T, LogError>) -> Result<T, LogError> {
+    match (r, &failed) {
+        (Ok(v), _) => Ok(v),
+        (Err(_), Some(first)) => Err(LogError::AfterFailure(first.clone())),
+        (Err(e), None) => {
+            *failed = Some(e.to_string());
+            Err(e)
         }
     }
 }
