@@ -121,7 +121,24 @@ impl<const N: usize> ExoPlant<N> {
     /// Wrap a discretised model (states laid out as in the type's doc).
     pub(crate) fn from_model(exo: crate::lti::ExoDiscrete<N>, voltage_limit_v: f64) -> Self {
         const { assert!(N >= 5, "states [x1, x1', i_a, x0, x0'] come first") };
-        Self { exo, voltage_limit_v, offset_m: 0.0 }
+        let mut p = Self { exo, voltage_limit_v, offset_m: 0.0 };
+        p.start_with_the_exosystem();
+        p
+    }
+
+    /// At t = 0 the exosystem starts where its phase puts it (the sweep's: an upper turning
+    /// point, displaced by the amplitude); the bodies above it start there too, with its
+    /// velocity, so that no spring or damper sees a displacement or velocity that no
+    /// accelerometer saw arrive. Started at 0 under a base displaced by `A`, the payload felt
+    /// a spring force `K A` that the measured motion cannot explain: the default hybrid's
+    /// estimator took the first seconds' transient for a change of the plant, and under a
+    /// slow tone, whose own equations are weak, it kept that estimate for a minute.
+    fn start_with_the_exosystem(&mut self) {
+        let z = self.exo.state();
+        let (x, v) = (z[N - 2], z[N - 1]);
+        let (displacements, velocities): (&[usize], &[usize]) = if N > 5 { (&[0, 3], &[1, 4]) } else { (&[0], &[1]) };
+        self.exo.shift_displacements(displacements, x);
+        self.exo.shift_displacements(velocities, v);
     }
 }
 
@@ -173,7 +190,8 @@ impl<const N: usize> Plant for ExoPlant<N> {
 
     fn reset(&mut self) {
         self.offset_m = 0.0;
-        self.exo.reset()
+        self.exo.reset();
+        self.start_with_the_exosystem();
     }
 }
 
@@ -281,6 +299,54 @@ mod tests {
             plant.step(0.0);
             let next = plant.outputs();
             assert!((next.x0 - after.x0).abs() <= 2.0 * step + 1e-12, "{after:?} {next:?}");
+        }
+    }
+
+    /// The sweep starts its sine at an upper turning point of the base (phase `pi / 2`:
+    /// displaced by the amplitude, at rest); any other phase starts it moving. Every model
+    /// starts the bodies above the base with it, displaced and moving as it is, so that
+    /// what the accelerometers see explains the relative motion from the first sample: the
+    /// relative displacement from the double integral (trapezoid) of the sampled relative
+    /// acceleration stays on the true one within the integration's own error (of order
+    /// `T^2 |y''|`, 1e-8 m here), after construction and after a reset. Started at rest
+    /// under the displaced base, it was off by the amplitude, 1e-3 m, from the first sample.
+    #[test]
+    fn the_bodies_start_with_the_base() {
+        let fs = 2000.0;
+        let t = 1.0 / fs;
+        let p = PlantParams::REFERENCE;
+        for phase in [core::f64::consts::FRAC_PI_2, 0.0, 1.0] {
+            let e = Excitation { amplitude_m: 1.0e-3, freq_hz: 0.5, phase_rad: phase };
+            let plants = [
+                AnyPlant::Linear(linear::LinearPlant::new(&p, fs, e).unwrap()),
+                AnyPlant::Nonlinear(nonlinear::NonlinearPlant::new(&p, fs, e).unwrap()),
+                AnyPlant::Rig(rig::RigPlant::new(&p, &BaseParams::REFERENCE, fs, e).unwrap()),
+            ];
+            for mut plant in plants {
+                for run in 0..2 {
+                    if run == 1 {
+                        for _ in 0..777 {
+                            plant.step(3.0);
+                        }
+                        plant.reset();
+                    }
+                    let o = plant.outputs();
+                    assert!((o.x1 - o.x0).abs() < 1e-15 && (o.x1_dot - o.x0_dot).abs() < 1e-15, "{phase}: {o:?}");
+                    let (mut v, mut y, mut worst) = (0.0f64, 0.0f64, 0.0f64);
+                    let mut r_prev = o.x1_ddot - o.x0_ddot;
+                    for _ in 0..2000 {
+                        plant.step(0.0);
+                        let o = plant.outputs();
+                        let r = o.x1_ddot - o.x0_ddot;
+                        let v_next = v + 0.5 * t * (r_prev + r);
+                        y += 0.5 * t * (v + v_next);
+                        v = v_next;
+                        r_prev = r;
+                        worst = worst.max((y - (o.x1 - o.x0)).abs());
+                    }
+                    assert!(worst < 1e-7, "phase {phase}, run {run}: the measured motion misses {worst:e} m");
+                }
+            }
         }
     }
 }

@@ -40,7 +40,17 @@ impl NonlinearPlant {
     pub fn new(p: &PlantParams, fs_hz: f64, excitation: Excitation) -> Result<Self, ParamError> {
         let fs = validate_fs(fs_hz)?;
         p.validate()?;
-        Ok(Self { p: *p, period_s: 1.0 / fs, excitation, x: [0.0; 3], offset_m: 0.0, steps: 0 })
+        let mut plant = Self { p: *p, period_s: 1.0 / fs, excitation, x: [0.0; 3], offset_m: 0.0, steps: 0 };
+        plant.start_with_the_base();
+        Ok(plant)
+    }
+
+    /// The mass starts where the base's sine puts the base at t = 0, with its velocity (see
+    /// [`crate::plant::ExoPlant`]'s start): no spring or damper sees a displacement that no
+    /// accelerometer saw arrive.
+    fn start_with_the_base(&mut self) {
+        let [x0, x0d, _] = self.excitation.at(0.0);
+        self.x = [x0, x0d, 0.0];
     }
 
     /// The plant's parameters.
@@ -136,8 +146,8 @@ impl Plant for NonlinearPlant {
     }
 
     fn reset(&mut self) {
-        self.x = [0.0; 3];
         self.offset_m = 0.0;
         self.steps = 0;
+        self.start_with_the_base();
     }
 }
