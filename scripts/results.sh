@@ -78,11 +78,12 @@ if [ "$FAMILY" = 1 ]; then
         "$BIN" config --print-default | sed "0,/^model = \"linear\"/s//model = \"$model\"/" >"$WORK/$model.toml"
         "$BIN" family --config "$WORK/$model.toml" --out "$WORK/family-$model" >"$WORK/family-$model.txt"
     done
-    # The estimator's per-regressor loading on the rig, the hybrid alone (its references run too).
-    sed 's/^loading = "uniform"/loading = "per-regressor"/' "$WORK/rig.toml" >"$WORK/rig-per-regressor.toml"
-    grep -q '^loading = "per-regressor"' "$WORK/rig-per-regressor.toml"
-    "$BIN" family --config "$WORK/rig-per-regressor.toml" --modes hybrid --out "$WORK/family-rig-per-regressor" \
-        >"$WORK/family-rig-per-regressor.txt"
+    # The ablation: the estimator's uniform loading on the rig, the hybrid alone (its references
+    # run too).
+    sed 's/^loading = "per-regressor"/loading = "uniform"/' "$WORK/rig.toml" >"$WORK/rig-uniform.toml"
+    grep -q '^loading = "uniform"' "$WORK/rig-uniform.toml"
+    "$BIN" family --config "$WORK/rig-uniform.toml" --modes hybrid --out "$WORK/family-rig-uniform" \
+        >"$WORK/family-rig-uniform.txt"
 fi
 if [ "$DIGEST" = 1 ]; then
     "$BIN" digest >"$WORK/digest.txt"

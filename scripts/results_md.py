@@ -152,13 +152,13 @@ def family_section(work):
         )
     out += ["", "The default hybrid's criteria:", ""] + [f"- {c}" for c in d["criteria"]]
     out += ["", f"Wall time: {wall_line((work / 'family.txt').read_text())}.", ""]
-    loading = ' with `[controller.hybrid.estimator] loading = "per-regressor"` (the hybrid alone)'
-    for model, label in (("rig", "rig"), ("nonlinear", "nonlinear"), ("rig-per-regressor", "rig")):
+    loading = ' with `[controller.hybrid.estimator] loading = "uniform"` (the ablation: the hybrid alone)'
+    for model, label in (("rig", "rig"), ("nonlinear", "nonlinear"), ("rig-uniform", "rig")):
         q = work / f"family-{model}" / "family.json"
         if not q.exists():
             continue
         m = json.loads(q.read_text())
-        how = loading if model.endswith("per-regressor") else ""
+        how = loading if model.endswith("uniform") else ""
         out += [f"The same family on the `{label}` plant model{how} (all floors):", ""]
         out += [
             "| plant | mode | cases inside | bands | x oracle | x fixed law | x feedforward |",

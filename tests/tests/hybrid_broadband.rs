@@ -118,7 +118,7 @@ fn hybrid_loop(plant: &havis_core::params::PlantParams) -> (Loop, f64) {
     )
     .unwrap();
     // The estimator is told the sensors it runs with (as `setup::for_sensors` does).
-    c.set_sensor_noise(sensors.accel_noise_rms_mps2() as f32);
+    c.set_sensors(&sensors);
     (ClosedLoop::new(rig, c), fs)
 }
 
@@ -168,10 +168,12 @@ fn on_the_drifted_plant_the_estimated_base_gains_approach_the_drifted_feedforwar
         let got = lp.controller.base_gains();
         let rel: Vec<f64> = got.iter().zip(&want).map(|(g, w)| (*g as f64 - w) / w).collect();
         println!("{variant:?}: estimated [Kab, Kvb, Kpb] {got:?}, closed form {want:?}, relative error {rel:?}");
-        // Measured (the payload's two terms estimated apart): Kpb within 2e-5, Kvb within
-        // 5e-4, Kab within 8e-4 on both plants under this flat floor (with one payload term at
-        // the model's L / R: Kvb 6e-3 and Kab 0.12 on the drifted plant). Bounds at about 4x
-        // the measured (a run's scatter); the fixed law's error is the drift itself (15-30 %).
+        // Measured (the payload's two terms estimated apart, the command on the DAC's grid):
+        // Kpb within 3e-5, Kvb within 1.1e-4, Kab within 2.1e-4 on both plants under this flat
+        // floor (with one payload term at the model's L / R: Kvb 6e-3 and Kab 0.12 on the
+        // drifted plant; with the command off the grid, Kab 7e-3 on the nominal one). Bounds
+        // as set when the uniform loading measured 2e-5 / 5e-4 / 8e-4; the fixed law's error
+        // is the drift itself (15-30 %).
         assert!(rel[2].abs() < 1e-4, "{variant:?} Kpb {rel:?}");
         assert!(rel[1].abs() < 2e-3, "{variant:?} Kvb {rel:?}");
         assert!(rel[0].abs() < 4e-3, "{variant:?} Kab {rel:?}");
@@ -180,31 +182,52 @@ fn on_the_drifted_plant_the_estimated_base_gains_approach_the_drifted_feedforwar
 }
 
 #[test]
-fn on_the_rig_the_estimate_stays_at_the_model_where_the_model_is_the_rig() {
-    // The 2-DOF rig as plant and as design model, ideal sensors (no noise, 24-bit converters),
-    // a flat 1-80 Hz floor: the payload's equation the estimator regresses holds exactly, so
-    // its three gains stay at the model's. What can move them is a term the regression gets
-    // wrong: on the rig the actuator's reaction puts the held voltage's images into the
-    // base acceleration too (`ff_estimator::loop_alias_correction`); with the 1-DOF images'
-    // correction the velocity gain came out 0.86 % low here, against 3e-4 on the 1-DOF
-    // plant. Bound: 2e-3 (measured: at most 5e-4).
-    let mut s = Scenario::reference();
-    s.plant.model = havis_sim::config::PlantModel::Rig;
-    s.excitation = Excitation::Random { band_hz: [1.0, 80.0], rms_mps2: 0.01 };
-    s.evaluate.sensors = SensorPreset::Scenario;
-    s.sensors.noise_rms_mps2 = 0.0;
-    s.sensors.adc_bits = 24;
-    s.sensors.adc_full_scale_mps2 = 1.0;
-    s.sensors.dac_bits = 24;
-    let setup = Setup::new(&s).unwrap();
-    let source = build(&s, setup.node_rate_hz(), None).unwrap();
-    let mut lp = setup.driven_loop(Mode::Hybrid, PlantVariant::Nominal, source, setup.evaluation_sensors()).unwrap();
-    lp.run(setup.samples(60.0), |_| {});
-    let havis_sim::setup::AnyController::Hybrid(h) = &lp.controller else { panic!("not the default hybrid") };
-    let d = *h.estimator().deviation();
-    println!("rig, ideal sensors, flat floor: deviations [Kab, Kvb, Kpb] {d:?}");
-    assert!(d.iter().all(|x| x.abs() < 2e-3), "{d:?}");
-    assert_eq!(h.faults(), 0);
+fn on_a_plant_that_is_its_model_the_estimate_stays_at_the_model() {
+    // The plant as its own design model (the 1-DOF and the 2-DOF rig), ideal sensors (no
+    // noise, 24-bit converters), a flat 1-80 Hz floor and a falling one with a machinery tone
+    // near the band's top drawn here: the payload's equation the estimator regresses holds,
+    // so its three gains stay at the model's. What can move them is a term the regression
+    // gets wrong: on the rig the actuator's reaction puts the held voltage's images into the
+    // base acceleration too (`ff_estimator::loop_alias_correction`; with the 1-DOF images'
+    // correction the velocity gain came out 0.86 % low on the rig), and to second order in
+    // `w T` the images' `-(T^2 / 12) v''` and the bilinear integrators' warping (left out,
+    // they put 1.7e-3 on `Kab` here). The falling floor is synthesised at the plant's node
+    // rate: a record at the loop's rate is interpolated linearly between its samples, a base
+    // motion with the hold's `(w T)^2 / 12` (2e-3 at 48 Hz) that a smooth floor does not have,
+    // and on the 1-DOF plant that alone put 1.1e-3 on `Kab`. Bound: 5e-4 (measured: at most
+    // 1.3e-4).
+    use havis_sim::family::floors::{draw, synthesise, FloorClass};
+    use havis_sim::record::RecordView;
+    use havis_sim::source::RecordInput;
+    let falling = (0..16)
+        .map(|i| draw(FloorClass::Tones, i, 16, 0x5eed_0023, [3e-3, 3e-2]))
+        .find(|f| f.slope.is_some_and(|x| x < -0.5))
+        .expect("the draw gives a falling floor with tones");
+    for model in [havis_sim::config::PlantModel::Linear, havis_sim::config::PlantModel::Rig] {
+        let mut s = Scenario::reference();
+        s.plant.model = model;
+        s.excitation = Excitation::Random { band_hz: [1.0, 80.0], rms_mps2: 0.01 };
+        s.evaluate.sensors = SensorPreset::Scenario;
+        s.sensors.noise_rms_mps2 = 0.0;
+        s.sensors.adc_bits = 24;
+        s.sensors.adc_full_scale_mps2 = 1.0;
+        s.sensors.dac_bits = 24;
+        let setup = Setup::new(&s).unwrap();
+        let samples = synthesise(&falling, setup.node_rate_hz(), 61.0);
+        for (floor, record) in [("flat 1-80 Hz", None), (falling.description.as_str(), Some(&samples))] {
+            let input =
+                record.map(|r| RecordInput::Samples(RecordView { accel_mps2: r, rate_hz: setup.node_rate_hz() }));
+            let source = build(&s, setup.node_rate_hz(), input).unwrap();
+            let mut lp =
+                setup.driven_loop(Mode::Hybrid, PlantVariant::Nominal, source, setup.evaluation_sensors()).unwrap();
+            lp.run(setup.samples(60.0), |_| {});
+            let havis_sim::setup::AnyController::Hybrid(h) = &lp.controller else { panic!("not the default hybrid") };
+            let d = *h.estimator().deviation();
+            println!("{model:?}, ideal sensors, {floor}: deviations [Kab, Kvb, Kpb] {d:?}");
+            assert!(d.iter().all(|x| x.abs() < 5e-4), "{model:?}, {floor}: {d:?}");
+            assert_eq!(h.faults(), 0);
+        }
+    }
 }
 
 #[test]
@@ -213,13 +236,13 @@ fn on_the_drifted_rig_under_falling_floors_the_per_regressor_loading_estimates_t
     // drawn here: slope floors whose acceleration PSD falls (f^-0.5 .. f^-2, with and without
     // machinery tones), at the family's levels. Such a floor puts its power at the lowest
     // frequencies, where `Kab`'s regressor (the relative acceleration, ~1e-2 of the
-    // voltage) is smallest against the others: the uniform loading (the default) pins it
-    // toward the model, `[controller.hybrid.estimator] loading = "per-regressor"` does not.
+    // voltage) is smallest against the others: `[controller.hybrid.estimator] loading =
+    // "uniform"` pins it toward the model, the per-regressor loading (the default) does not.
     // Compared with the closed form of the drifted plant after 150 s (five memories).
     // Bounds: per-regressor, 0.05 on each relative deviation, a sixth of Kab's drift
-    // (measured: Kab within 0.027 at the quietest floor, 2.6e-3 m/s^2, within 4.1e-3 at the
-    // others; Kvb and Kpb within 2.3e-4); uniform, Kab more than 0.1 off on at least one
-    // floor (measured: 0.21-0.25 on every one), the pinning the option exists for.
+    // (measured: Kab within 0.021 at the quietest floor, 2.6e-3 m/s^2, within 2.8e-3 at the
+    // others; Kvb and Kpb within 2.1e-4); uniform, Kab more than 0.1 off on at least one
+    // floor (measured: 0.21-0.25 on every one), the pinning the default avoids.
     use havis_core::controller::ff_estimator::Loading;
     use havis_sim::family::floors::{draw, synthesise, FloorClass};
     use havis_sim::record::RecordView;

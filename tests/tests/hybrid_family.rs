@@ -23,12 +23,13 @@
 //! feedforward bounds are 1.1 x 1.08.
 //!
 //! Where the reference is under the sensors' noise but the hybrid is not (the family's report
-//! counts those bands), the hybrid's estimation noise shows: it is printed, not asserted.
-//! Measured over four seeds: on the linear model up to 1.28x its fixed law (30-50 Hz, VC-D)
-//! and 1.68x the oracle; on the rig, at 3-10 Hz, 1.9-2.6x its fixed law on the nominal plant
-//! and 2.9-5.4x the oracle on the drifted one, on 3 of 4 seeds: a known short case (the
-//! rig's base mode at 3 Hz; not yet explained), at levels the seismic sensors do not resolve
-//! for the reference.
+//! counts those bands), the hybrid's estimation noise would show: such a band over the
+//! fixed-law bound is printed, not asserted. Measured over four seeds (asserted bands): the
+//! hybrid at most 1.024x its fixed law and 1.11x the oracle on the linear model, 1.006x and
+//! 1.07x on the rig, 1.024x and 1.011x on the nonlinear model; no unresolved band over the
+//! bound. Under the uniform loading, before the estimator's fixes of issue 22's last round
+//! (CHANGELOG.md), the unresolved bands reached 1.28x the fixed law on the linear model and, on the rig at
+//! 3-10 Hz, 1.9-2.6x (nominal) and 2.9-5.4x the oracle (drifted) on 3 of 4 seeds.
 
 use std::sync::atomic::{AtomicBool, AtomicU64};
 

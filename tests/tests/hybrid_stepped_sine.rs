@@ -6,17 +6,21 @@
 //!
 //! Asserted (every seed, both plants):
 //! - at every frequency, the hybrid at most 1.1x the plain feedforward (measured: at most
-//!   0.78x, at 50 Hz on the nominal plant) and its fixed law at most the feedforward on the
+//!   0.27x, at 0.5 Hz on the nominal plant) and its fixed law at most the feedforward on the
 //!   nominal plant (where the fixed law is the model's: at most 0.25x);
 //! - on the drifted plant, where there is something to learn, the hybrid at most 1.1x its
-//!   fixed law at every frequency (measured: at most 0.43x, at 0.5 Hz);
+//!   fixed law at every frequency (measured: at most 0.36x, at 0.5 Hz);
 //! - the band medians (1-3 / 3-10 / 10-30 / 30-50 Hz) of the hybrid at most 1.1x its fixed
 //!   law's and at most 2x the oracle's on both plants (measured over the three seeds: at most
-//!   1.09x the fixed law, nominal, 0.61-0.66x at 30-50 Hz; at most 1.27x the oracle, drifted).
+//!   1.03x the fixed law, nominal; at most 1.43x the oracle, drifted, 30-50 Hz). With the
+//!   per-regressor loading this band held 1.21-1.44x at 1-3 Hz until the regression stopped
+//!   seeing three things it took for a change of the plant (the closed loop's noise, the
+//!   DAC's steps, a start no accelerometer saw: CHANGELOG.md).
 //!
 //! Printed, not asserted: the single worst point, where one frequency's noise decides (on
-//! the nominal plant up to 1.83x the fixed law at 27 Hz, seed 7; on the drifted plant up to
-//! 9.3x the oracle at 8.5 Hz, where the oracle is at its noise floor).
+//! the nominal plant up to 1.28x the fixed law at 8.5 Hz, seed 7, where the fixed law sits in
+//! a notch; on the drifted plant up to 2.6x the oracle at 8.5 Hz, where the oracle is at its
+//! noise floor).
 
 use havis_sim::config::{Mode, Scenario};
 use havis_sim::output::SweepResult;
@@ -40,7 +44,7 @@ fn hybrid_under_the_stepped_sine_against_its_references() {
         for plant in ["nominal", "drifted"] {
             let t = |mode: &str| r.curve(mode, plant).unwrap().transmissibility.clone();
             let (h, ff, fixed) = (t("hybrid"), t("feedforward"), t("hybrid-fixed"));
-            let mut worst_fixed = (0.0f64, 0.0);
+            let (mut worst_fixed, mut worst_ff) = ((0.0f64, 0.0), (0.0f64, 0.0));
             for (i, &f) in r.freq_hz.iter().enumerate() {
                 assert!(
                     h[i] <= 1.1 * ff[i],
@@ -66,6 +70,9 @@ fn hybrid_under_the_stepped_sine_against_its_references() {
                 if h[i] / fixed[i] > worst_fixed.0 {
                     worst_fixed = (h[i] / fixed[i], f);
                 }
+                if h[i] / ff[i] > worst_ff.0 {
+                    worst_ff = (h[i] / ff[i], f);
+                }
             }
             let c = r.curve("hybrid", plant).unwrap();
             let (fx, or) = (c.fixed_summary.clone().unwrap(), c.oracle_summary.clone().unwrap());
@@ -74,8 +81,9 @@ fn hybrid_under_the_stepped_sine_against_its_references() {
                 assert!(or.band_ratio[b] <= 2.0, "seed {seed}, {plant}: band {b} of the oracle {or:?}");
             }
             println!(
-                "seed {seed}, {plant}: x fixed law bands {:.2?}, worst {:.2} at {} Hz; x oracle bands {:.2?}, worst {:.2} at {} Hz",
-                fx.band_ratio, worst_fixed.0, worst_fixed.1, or.band_ratio, or.max, or.max_hz
+                "seed {seed}, {plant}: x feedforward worst {:.2} at {} Hz; x fixed law bands {:.2?}, worst {:.2} at {} Hz; \
+                 x oracle bands {:.2?}, worst {:.2} at {} Hz",
+                worst_ff.0, worst_ff.1, fx.band_ratio, worst_fixed.0, worst_fixed.1, or.band_ratio, or.max, or.max_hz
             );
         }
     }

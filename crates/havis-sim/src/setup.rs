@@ -334,11 +334,11 @@ fn assemble<P: CorePlant>(
     Ok(ClosedLoop::new(rig, for_sensors(controller()?, &sensors)))
 }
 
-/// `c` told the noise of the sensors it runs with
-/// ([`AnyController::set_sensor_noise`], [`SensorConfig::accel_noise_rms_mps2`]): every
-/// loop of a scenario is assembled through here, so the default hybrid's estimator removes
-/// the noise of the sensors it sees (the scenario's, an evaluation's, a drawn plant's).
+/// `c` told the sensors it runs with ([`AnyController::set_sensors`]): every loop of a
+/// scenario is assembled through here, so the default hybrid's estimator removes the noise of
+/// the sensors it sees (the scenario's, an evaluation's, a drawn plant's) and regresses the
+/// voltage their DAC puts out.
 pub fn for_sensors(mut c: AnyController, sensors: &SensorConfig) -> AnyController {
-    c.set_sensor_noise(sensors.accel_noise_rms_mps2() as f32);
+    c.set_sensors(sensors);
     c
 }

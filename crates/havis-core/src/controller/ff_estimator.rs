@@ -18,14 +18,19 @@
 //!   command of [`COMMAND_DELAY_SAMPLES`](crate::controller::hybrid::COMMAND_DELAY_SAMPLES)
 //!   before, held: its band-limited value at the sample instant is the commands' linear-phase
 //!   interpolation at `k - 1.5` with the hold's `sinc` (`(13 (u1 + u2) - (u0 + u3)) / 24`,
-//!   exact to fourth order in `w T`). The accelerations are the raw samples.
+//!   exact to fourth order in `w T`), each command as the DAC puts it out (on its grid,
+//!   [`FeedforwardEstimator::set_dac`]: the quantisation error drives the payload, and
+//!   regressed on the command it reads as a change of `Kab`). The accelerations are the raw
+//!   samples.
 //! - **Filters**: every signal passes the same band `F = HP^3 LP^2` (first-order bilinear
 //!   sections, high-pass at `band_low_hz`, low-pass at `band_high_hz`); the velocity and the
 //!   displacement of `r` are `F / s` and `F / s^2` with the integrations taken inside the band
 //!   (`HP / s` is a leaky integrator), so an offset of either accelerometer never reaches a
 //!   regressor (`F / s^2` still has one zero at DC), and the equation holds between the
-//!   filtered signals as between the raw ones (the bilinear map warps `s` by `(w T)^2 / 12`:
-//!   2e-4 at 20 Hz; the band's top keeps it small).
+//!   filtered signals as between the raw ones, but for the bilinear map's warping of `s` by
+//!   `(w T)^2 / 12` in each integration (2e-3 at 50 Hz, a bias of `Kvb` and `Kpb` under a
+//!   strong tone near the band's top), which is removed to first order: `-(T^2 / 12) F r'`
+//!   from the velocity, `-(T^2 / 6) F r` from the displacement.
 //! - **The held voltage's images**: sampled back, the hold's spectrum above Nyquist adds, to
 //!   first order, a gain, a lead and an integral of the voltage to its effect
 //!   ([`alias_correction`]); the gain and the lead are applied with the model's values, the
@@ -43,10 +48,10 @@
 //!   (`memory_s`); after every window the bands' totals are added, each divided by its
 //!   trace (so a floor whose power falls as f^-2 does not leave the upper bands to the lowest
 //!   one's errors), and `(R + Lambda) delta = p` is solved by `LDL^T`. The Tikhonov loading
-//!   `Lambda` ([`Loading`]) is `regularisation * trace(R) / 6` on every regressor (uniform,
-//!   the default: a direction the floor does not excite, such as the third under a pure
-//!   tone, stays at the model's value), or set per band and regressor by who gives that
-//!   regressor its power (per-regressor: the uniform share where the sensors' noise does,
+//!   `Lambda` ([`Loading`]) is `regularisation * trace(R) / 6` on every regressor (uniform: a
+//!   direction the floor does not excite stays at the model's value), or set per band and
+//!   regressor by who gives that regressor its power (per-regressor, the default: the
+//!   uniform share where the sensors' noise does,
 //!   [`LOADING_FLOOR`] of it where the floor does, so that a small-scale regressor the floor
 //!   drives is not pinned: `Kab`'s, about 1e-2 of the voltage, which the uniform loading
 //!   holds near the model on a drifted rig under a falling floor; a window whose
@@ -55,18 +60,22 @@
 //! - **The sensors' noise**: the accelerometers' white noise is in the regressors and, through
 //!   the model's terms, in the residual; regressed on itself it would draw every coefficient
 //!   the floor leaves unexcited toward a deviation of -1 (errors in variables: under a tone
-//!   above 30 Hz, `Kab` and `Kpb` together). Its expected products per period and band are
-//!   the sums over the filters' impulse response (computed at construction from the noise
-//!   per sample, [`FeedforwardEstimator::set_sensor_noise`]); at the solve each band's total
-//!   has them, times the periods it holds, removed from its right-hand side, and a band whose
-//!   trace is under [`MIN_BAND_SNR`] times its noise's is left out.
+//!   above 30 Hz, `Kab` and `Kpb` together). Its expected products per period, band and unit
+//!   variance are the sums over the impulse response of the loop that carries it: the
+//!   estimator's filters alone at construction, the fixed law's closed loop around the model
+//!   once the controller gives it ([`FeedforwardEstimator::set_noise_response`]: the command
+//!   passes the noise on and moves the payload, and below the suspension's frequency the
+//!   products of that motion are as large as the noise's own); at the solve each band's total
+//!   has them, times the periods it holds and the noise's variance per sample
+//!   ([`FeedforwardEstimator::set_sensor_noise`]), removed from its right-hand side, and a
+//!   band whose trace is under [`MIN_BAND_SNR`] times its noise's is left out.
 //! - **The solve in stages**: that work is spread over the [`SOLVE_STAGES`] periods after the
 //!   window's last one, one band's fold a period, then the solve (per-regressor: and the
 //!   choice), while the next window sums its first block (the window's sums are next
 //!   written a block later). A period
 //!   carries at most one stage, so the worst period costs little more than a block's end.
 //!
-//! Cost: about 40 first-order sections and 60 multiply-accumulates a period, a block's fold
+//! Cost: about 45 first-order sections and 60 multiply-accumulates a period, a block's fold
 //! into the window's sums every 64 periods, one stage of the solve in the four periods after
 //! every window (the QEMU bench prints the mean and the worst step); no allocation, no panic;
 //! a non-finite value restarts the estimate (the caller counts the fault). Units: volts for
@@ -112,9 +121,10 @@ pub const MIN_BAND_SNR: f32 = 30.0;
 /// (`Kpb = Kab w^2`, 27-43 Hz on the reference plant) with ideal sensors the common scaling of
 /// `Kab` and `Kpb` is fixed by nothing but the sums' rounding and runs to the bound; there the
 /// solution with a gain beyond `max_deviation` is replaced by the uniform loading's solve.
-/// Within the bound it wanders (one tone at a time, the stepped sine): what a tone leaves
-/// unexcited is not a small-scale regressor, so no floor serves both (the values tried are
-/// in CHANGELOG.md).
+/// Within the bound a light loading passes on whatever systematic error the regression has
+/// to the directions a tone leaves unexcited: the closed loop's noise, the integrators'
+/// warping and an unseen start are removed for that reason (module doc; the values tried
+/// are in CHANGELOG.md).
 pub const LOADING_FLOOR: f32 = 1.0e-3;
 
 /// Periods of the impulse response over which [`FeedforwardEstimator::set_sensor_noise`]
@@ -204,18 +214,20 @@ fn reaction_alias_correction(p: &crate::params::PlantParams, rho: f64, fs_hz: f6
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize), serde(rename_all = "kebab-case"))]
 pub enum Loading {
-    /// `regularisation * trace / 6` on every regressor alike (the default). It holds every
-    /// direction a floor leaves unexcited at the model (a pure tone, the stepped sine), and
-    /// pins the regressor with the smallest scale, `Kab`'s, toward the model under floors
-    /// whose power falls with frequency (a drifted plant's `Kab` stays near the model's).
-    #[default]
+    /// `regularisation * trace / 6` on every regressor alike. It holds every direction a
+    /// floor leaves unexcited at the model, and pins the regressor with the smallest scale,
+    /// `Kab`'s, toward the model under floors whose power falls with frequency (a drifted
+    /// plant's `Kab` stays near the model's: on the drifted rig the hybrid ends up to 9x
+    /// the oracle at 3-10 Hz).
     Uniform,
-    /// Per band and regressor by who gives the regressor its power: the uniform loading where
-    /// the sensors' noise does, [`LOADING_FLOOR`] of it where the floor does; a window whose
-    /// solution puts a gain beyond `max_deviation` takes the uniform loading's solve instead.
-    /// Under broadband floors the gains of a drifted plant come out free of the pinning; under
-    /// a single tone at a time (the stepped sine) the unexcited directions wander within the
-    /// bound, and the hybrid falls behind its fixed law where that law is already right.
+    /// Per band and regressor by who gives the regressor its power (the default): the
+    /// uniform loading where the sensors' noise does, [`LOADING_FLOOR`] of it where the floor
+    /// does; a window whose solution puts a gain beyond `max_deviation` takes the uniform
+    /// loading's solve instead. Under broadband floors the gains of a drifted plant come out
+    /// free of the pinning; under a single tone at a time (the stepped sine) what the tone
+    /// leaves unexcited is held by the sensors' noise in the regressors and by the
+    /// estimate's own history.
+    #[default]
     PerRegressor,
 }
 
@@ -264,7 +276,7 @@ impl EstimatorConfig {
     ///   the memory, the smaller the estimate's own noise against the nominal plant's 1e-4
     ///   mid-band residual.
     /// - `window_s = 0.128`: 256 samples at 2 kHz, four blocks.
-    /// - `regularisation = 1e-4`, `loading = Uniform`, `max_deviation = 0.9`.
+    /// - `regularisation = 1e-4`, `loading = PerRegressor`, `max_deviation = 0.9`.
     /// - `noise_rms_mps2`: the reference sensors' (`SensorConfig::REFERENCE`): 1 mm/s^2 of
     ///   white noise and the 16-bit ADC's quantisation over +/- 20 m/s^2
     ///   (`LSB^2 / 12 = 3.1e-8`), `sqrt(1e-6 + 3.1e-8)`, as
@@ -275,7 +287,7 @@ impl EstimatorConfig {
         memory_s: 30.0,
         window_s: 0.128,
         regularisation: 1.0e-4,
-        loading: Loading::Uniform,
+        loading: Loading::PerRegressor,
         max_deviation: 0.9,
         noise_rms_mps2: 1.015_403_4e-3,
     };
@@ -340,6 +352,7 @@ impl EstimatorConfig {
             },
             split_high: Section::high_pass(two_pi * SPLIT_HZ[1], t),
             w_high: (two_pi * hi) as f32,
+            images_s2: (t * t / 12.0) as f32,
             window_samples,
             forget: libm::exp(-window / self.memory_s as f64) as f32,
             regularisation: self.regularisation,
@@ -369,6 +382,9 @@ pub struct EstimatorParams {
     split_low: Section,
     split_high: Section,
     w_high: f32,
+    /// `T^2 / 12`, s^2: the second-order terms of the images and the bilinear integrations
+    /// ([`FeedforwardEstimator::step`]'s regressors).
+    images_s2: f32,
     window_samples: u32,
     forget: f32,
     /// `noise_rms_mps2^2`.
@@ -517,11 +533,49 @@ struct States {
     v_derivative_high: [f32; 3],
     base_low: [f32; 2],
     base: Motion,
+    /// The relative motion's second derivative (`s^2` times the two low-pass sections, as
+    /// two derivative sections, then the three high-pass ones): the acceleration regressor's
+    /// second-order correction.
+    base_derivative: [f32; 2],
+    base_second_high: [f32; 3],
     mass_low: [f32; 2],
     mass_high: [f32; 3],
 
     mass_derivative: f32,
     jerk_high: [f32; 3],
+}
+
+/// The coil voltages a DAC can put out: the command as the coil gets it is its nearest code
+/// (halves away from zero, clamped to the codes), times the volts per code. The quantisation
+/// error is the coil's input that the command does not show: in the closed loop the payload
+/// answers it and the regressors carry that answer, so that regressed on the command it
+/// biased `Kab` by 7e-3 on the nominal plant under a quiet floor with the reference 16-bit
+/// DAC (its 0.6 mV steps), and by 1e-4 with a 24-bit one.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct DacGrid {
+    codes_per_volt: f32,
+    volts_per_code: f32,
+    min_code: f32,
+    max_code: f32,
+}
+
+impl DacGrid {
+    /// The grid of `sensors`' DAC behind its amplifier.
+    fn of(sensors: &crate::sim::SensorConfig) -> Self {
+        let volts_per_code = sensors.dac.units_per_lsb() * sensors.amplifier_gain;
+        Self {
+            codes_per_volt: (1.0 / volts_per_code) as f32,
+            volts_per_code: volts_per_code as f32,
+            min_code: sensors.dac.min_code() as f32,
+            max_code: sensors.dac.max_code() as f32,
+        }
+    }
+
+    #[inline]
+    fn applied(&self, command_v: f32) -> f32 {
+        let code = libm::roundf(command_v * self.codes_per_volt).clamp(self.min_code, self.max_code);
+        code * self.volts_per_code
+    }
 }
 
 /// The estimator: filters, sums, and the latest estimate.
@@ -534,6 +588,8 @@ pub struct FeedforwardEstimator {
     payload: [f32; 2],
     /// [`alias_correction`] of the model.
     alias: [f32; 3],
+    /// The DAC's grid the command is put out on ([`FeedforwardEstimator::set_dac`]).
+    dac: DacGrid,
     states: States,
     /// The band split of every regressor and the residual: states of the low-pass and the
     /// high-pass section of each of the `PARAMETERS + 1` signals.
@@ -548,7 +604,8 @@ pub struct FeedforwardEstimator {
     stage: u8,
     /// The bands' totals, each divided by its trace, summed as the stages fold them.
     combined: Normal,
-    /// The sensors' noise products per period and band ([`FeedforwardEstimator::set_sensor_noise`]).
+    /// The sensors' noise products per period, band and unit variance (`new`, then
+    /// [`FeedforwardEstimator::set_noise_response`]).
     noise: [Normal; BANDS],
     /// Periods summed in the totals, forgotten as they are.
     count: f32,
@@ -576,6 +633,7 @@ impl FeedforwardEstimator {
             model: model.map(|g| g as f32),
             payload: payload.map(|g| g as f32),
             alias: alias.map(|g| g as f32),
+            dac: DacGrid::of(&crate::sim::SensorConfig::REFERENCE),
             states: States::default(),
             split: [[0.0; 4]; PARAMETERS + 1],
             block: [Normal::default(); BANDS],
@@ -591,20 +649,62 @@ impl FeedforwardEstimator {
             deviation: [0.0; GAINS],
             light: None,
         };
-        e.noise = e.noise_normals(params.noise_var, params.noise_var, params.noise_response);
+        e.noise = e.open_loop_noise();
         Ok(e)
     }
 
+    /// The noise products per unit variance with the command independent of the noise (an
+    /// impulse on either sensor, no command): the estimator alone.
+    fn open_loop_noise(&self) -> [Normal; BANDS] {
+        self.noise_normals(self.params.noise_response, |sensor, k| {
+            let x = if k == 0 { 1.0 } else { 0.0 };
+            if sensor == 0 {
+                (x, 0.0, 0.0)
+            } else {
+                (0.0, x, 0.0)
+            }
+        })
+    }
+
+    /// Periods of the noise's impulse response that [`FeedforwardEstimator::set_noise_response`]
+    /// asks for, per sensor.
+    pub fn noise_response_periods(&self) -> u32 {
+        self.params.noise_response
+    }
+
+    /// The noise products from the loop's response to the sensors' noise: `response(sensor,
+    /// k)` gives, `k` periods after a unit impulse on sensor `sensor` (0 the base's, 1 the
+    /// payload's) at rest, the two measured accelerations (the impulse plus the motion the
+    /// loop's own command gave the plant), m/s^2, and the command computed from them, V, for
+    /// `k` in `0..noise_response_periods()`, sensor 0 first. In a closed loop the command
+    /// carries the noise and moves the payload, so that the measured motion is correlated
+    /// with the noise beyond the noise itself; products from the estimator alone
+    /// (`new`'s) miss that, and below the suspension's frequency, where the payload follows
+    /// the force the law puts out for the noise, the miss is the size of the products.
+    pub fn set_noise_response(&mut self, periods: u32, response: impl FnMut(usize, u32) -> (f32, f32, f32)) {
+        let n = self.noise_normals(periods.min(NOISE_RESPONSE_MAX), response);
+        let finite = n.iter().all(|b| b.r.iter().flatten().chain(&b.p).all(|x| x.is_finite()));
+        if finite {
+            self.noise = n;
+        }
+    }
+
     /// The sensors' white noise per sample, rms, m/s^2 (`SensorConfig::accel_noise_rms_mps2`
-    /// of the sensors the loop runs with), in place of the configured one: the noise products
-    /// are computed anew (a few thousand periods of the filters, at construction).
+    /// of the sensors the loop runs with), in place of the configured one: it scales the noise
+    /// products per unit variance.
     pub fn set_sensor_noise(&mut self, noise_rms_mps2: f32) {
         let rms = if noise_rms_mps2.is_finite() { noise_rms_mps2.clamp(0.0, 1.0e4) } else { 0.0 };
-        if (rms * rms).to_bits() == self.params.noise_var.to_bits() {
-            return; // the products `new` computed (the reference sensors are the default)
-        }
         self.params.noise_var = rms * rms;
-        self.noise = self.noise_normals(self.params.noise_var, self.params.noise_var, self.params.noise_response);
+    }
+
+    /// The DAC (and amplifier) of `sensors` as the one the commands go out through, in place
+    /// of the reference sensors': the estimator regresses the voltage the coil gets, the
+    /// command on the DAC's grid. A sensor set that does not validate leaves it as it was.
+    pub fn set_dac(&mut self, sensors: &crate::sim::SensorConfig) {
+        let g = DacGrid::of(sensors);
+        if g.codes_per_volt.is_finite() && g.volts_per_code.is_finite() && g.volts_per_code > 0.0 {
+            self.dac = g;
+        }
     }
 
     /// The relative deviations of `[Kab, Kvb, Kpb]` from the model's (0 until the first
@@ -631,7 +731,8 @@ impl FeedforwardEstimator {
     pub fn step(&mut self, acc_base_mps2: f32, acc_mass_mps2: f32, command_v: f32, accumulate: bool) -> bool {
         // A finished window's solve goes on whether or not this period is summed.
         self.advance_solve();
-        let Some((phi, e)) = self.regressors(acc_base_mps2, acc_mass_mps2, command_v) else {
+        let applied = self.dac.applied(command_v);
+        let Some((phi, e)) = self.regressors(acc_base_mps2, acc_mass_mps2, applied) else {
             self.reset();
             return false;
         };
@@ -685,7 +786,20 @@ impl FeedforwardEstimator {
         // The relative motion `r = a1 - a0`: the regressors `K_j F_j r`; the payload's own
         // terms `m1 j1 + m2 a1` from the model, the jerk from the first low-pass split into
         // its derivative part.
-        let b = s.base.step(p, low2(&mut s.base_low, acc_mass_mps2 - acc_base_mps2));
+        let r = acc_mass_mps2 - acc_base_mps2;
+        let b = s.base.step(p, low2(&mut s.base_low, r));
+        // Second order in `w T`, two effects meet: the held voltage's images add
+        // `-(T^2 / 12) v''` to the voltage's effect (the `s^2` term of `alias_correction`), so
+        // the regressors the voltage answers are `phi + (T^2 / 12) phi''`; and the bilinear
+        // map's integrator is `1 / s_d`, `s_d = s (1 + (w T)^2 / 12)`, so the integrated
+        // regressors come out `(1 + (w T)^2 / 12)^-k` of the true velocity and displacement.
+        // For the velocity the two cancel; the displacement keeps `(T^2 / 12) r` too much,
+        // and the acceleration lacks `(T^2 / 12) r''`. Left in, they biased `Kab` by about
+        // `Kpb T^2 / (12 Kab)` = 1.4e-3 each under a broadband floor, and the base law under a
+        // strong tone near the band's top. Corrected, `(w T)^4` is left.
+        let d1 = wl * p.low_pass_derivative.step(&mut s.base_derivative[0], r);
+        let d2 = high3(&mut s.base_second_high, wl * p.low_pass_derivative.step(&mut s.base_derivative[1], d1));
+        let b = [b[0] + p.images_s2 * d2, b[1], b[2] - p.images_s2 * b[0]];
         let phi = [self.model[0] * b[0], self.model[1] * b[1], self.model[2] * b[2]];
         let m_in = wl * p.low_pass.step(&mut s.mass_low[0], acc_mass_mps2);
         let m_lp = wl * p.low_pass.step(&mut s.mass_low[1], m_in);
@@ -739,27 +853,26 @@ impl FeedforwardEstimator {
         }
     }
 
-    /// The expected sums of one period's products of the sensors' white noise, per band:
-    /// `R` the regressors' (`E[phi phi^T]`), `p` the regressors' with the residual's
-    /// (`E[phi e]`), for accelerometer noise variances `var_base`, `var_mass` ((m/s^2)^2 per
-    /// sample). Each is the sum over the impulse response of the estimator's own filters
-    /// (the noise is white and the two sensors independent): one impulse on each sensor,
-    /// run through a copy at rest for `samples` periods.
-    fn noise_normals(&self, var_base: f32, var_mass: f32, samples: u32) -> [Normal; BANDS] {
+    /// The expected sums of one period's products of the sensors' white noise of unit
+    /// variance on both sensors, per band: `R` the regressors' (`E[phi phi^T]`), `p` the
+    /// regressors' with the residual's (`E[phi e]`). Each is the sum over an impulse response
+    /// (the noise is white and the two sensors independent): `response(sensor, k)` gives the
+    /// two accelerations and the command `k` periods after a unit impulse on `sensor`, run
+    /// through a copy of the filters at rest for the noise's response time.
+    fn noise_normals(&self, periods: u32, mut response: impl FnMut(usize, u32) -> (f32, f32, f32)) -> [Normal; BANDS] {
         let mut n = [Normal::default(); BANDS];
-        for (var, base) in [(var_base, true), (var_mass, false)] {
+        for sensor in 0..2 {
             let mut c = *self;
             c.states = States::default();
             c.split = [[0.0; 4]; PARAMETERS + 1];
             let mut sums = [Normal::default(); BANDS];
-            for k in 0..samples {
-                let x = if k == 0 { 1.0 } else { 0.0 };
-                let (a0, a1) = if base { (x, 0.0) } else { (0.0, x) };
-                let Some((phi, e)) = c.regressors(a0, a1, 0.0) else { break };
+            for k in 0..periods {
+                let (a0, a1, v) = response(sensor, k);
+                let Some((phi, e)) = c.regressors(a0, a1, v) else { break };
                 Normal::push_bands(&mut sums, &c.split_bands(&phi, e));
             }
             for (t, s) in n.iter_mut().zip(&sums) {
-                t.add_scaled(s, var);
+                t.add_scaled(s, 1.0);
             }
         }
         n
@@ -816,7 +929,8 @@ impl FeedforwardEstimator {
     fn band_equations(&self, b: usize) -> Option<(Normal, f32)> {
         let (t, nz) = (&self.total[b], &self.noise[b]);
         let trace: f32 = (0..PARAMETERS).map(|i| t.r[i][i]).sum();
-        let noise: f32 = self.count * (0..PARAMETERS).map(|i| nz.r[i][i]).sum::<f32>();
+        let scale = self.count * self.params.noise_var;
+        let noise: f32 = scale * (0..PARAMETERS).map(|i| nz.r[i][i]).sum::<f32>();
         if !(trace > 0.0 && trace.is_finite() && trace >= MIN_BAND_SNR * noise) {
             return None;
         }
@@ -824,9 +938,9 @@ impl FeedforwardEstimator {
         let per_regressor = self.params.loading == Loading::PerRegressor;
         let mut c = *t;
         for i in 0..PARAMETERS {
-            c.p[i] -= self.count * nz.p[i];
+            c.p[i] -= scale * nz.p[i];
             if per_regressor {
-                let share = self.count * nz.r[i][i] / t.r[i][i];
+                let share = scale * nz.r[i][i] / t.r[i][i];
                 let share = if share.is_finite() { share.clamp(0.0, 1.0) } else { 1.0 };
                 c.r[i][i] += loading * (LOADING_FLOOR + share);
             }
@@ -1165,6 +1279,83 @@ mod tests {
                     blind > 1.0e-2 && blind > 4.0 * told,
                     "{loading:?}, {f} Hz, noise {noise}: not told, {blind:.2e} against {told:.2e}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn the_closed_loops_noise_products_are_those_of_the_loop_run_with_noise() {
+        // Two independent computations of `E[phi phi^T]` and `E[phi e]` per band and unit
+        // variance in the default hybrid's closed loop around the reference plant (its fixed
+        // law, the base still): the impulse responses `HybridController::new` hands the
+        // estimator ([`FeedforwardEstimator::set_noise_response`]), and the mean products
+        // over 2^22 periods of that loop run with seeded noise on both sensors. Bounds as
+        // the open-loop test's (6 %, four times a mean product's scatter). And the loop
+        // matters: in the band below 4 Hz the estimator-alone products of the velocity and
+        // displacement regressors with the residual are off by more than the bound (measured
+        // printed), the miss that made the hybrid take the noise for a change of the plant
+        // under slow tones.
+        use crate::analysis::digital::LoopPlant;
+        use crate::conditioning::ConditionerConfig;
+        use crate::controller::gains::Gains;
+        use crate::controller::hybrid::{HybridConfig, HybridController};
+        use crate::controller::Controller;
+        use crate::plant::Plant;
+        let p = crate::params::PlantParams::REFERENCE;
+        let coeffs = ConditionerConfig::REFERENCE.coefficients().unwrap();
+        let cfg = HybridConfig { adaptation: crate::controller::hybrid::Adaptation::Off, ..HybridConfig::DEFAULT };
+        let mass = Gains { kv: 1000.0, ka: 10.0, ..Gains::ZERO };
+        let mut law = HybridController::new(&cfg, coeffs, &mass, &p, &LoopPlant::OneDof(p)).unwrap();
+        let want = law.estimator().noise;
+        let mut alone = *law.estimator();
+        alone.noise = alone.open_loop_noise();
+        let mut run = *law.estimator();
+        run.states = States::default();
+        let fs = coeffs.fs_hz;
+        let mut plant = crate::plant::linear::LinearPlant::new(&p, fs, crate::excitation::Excitation::NONE).unwrap();
+        let mut rng = crate::rng::SplitMix64::new(11);
+        // Small enough for the law's response to stay linear (far from the rails).
+        let sigma = 1.0e-3f64;
+        // Per band: the regressors' squares, their products with the residual, its square.
+        let (mut rr, mut pe, mut ee) = ([[0.0f64; PARAMETERS]; BANDS], [[0.0f64; PARAMETERS]; BANDS], [0.0f64; BANDS]);
+        let (skip, n) = (20_000u32, 1u32 << 22);
+        let mut held = 0.0;
+        for k in 0..skip + n {
+            let o = plant.outputs();
+            let m0 = (o.x0_ddot + sigma * rng.normal()) as f32;
+            let m1 = (o.x1_ddot + sigma * rng.normal()) as f32;
+            let v = law.compute(m0, m1).v;
+            plant.step(held);
+            held = v as f64;
+            let (phi, r) = run.regressors(m0, m1, v).unwrap();
+            let bands = run.split_bands(&phi, r);
+            if k >= skip {
+                for (((x, rr), pe), ee) in bands.iter().zip(&mut rr).zip(&mut pe).zip(&mut ee) {
+                    let e = x[PARAMETERS] as f64;
+                    for ((xi, r), p) in x.iter().zip(rr.iter_mut()).zip(pe.iter_mut()) {
+                        *r += (*xi as f64).powi(2);
+                        *p += *xi as f64 * e;
+                    }
+                    *ee += e * e;
+                }
+            }
+        }
+        let unit = sigma * sigma * n as f64;
+        for b in 0..BANDS {
+            for i in 0..PARAMETERS {
+                let (got, w) = (rr[b][i] / unit, want[b].r[i][i] as f64);
+                assert!((got / w - 1.0).abs() < 0.06, "band {b}, R[{i}][{i}]: {got:e} run, {w:e} impulse response");
+                let scale = libm::sqrt(w * ee[b] / unit);
+                let (got, w) = (pe[b][i] / unit, want[b].p[i] as f64);
+                let miss = (alone.noise[b].p[i] as f64 - w).abs() / scale;
+                std::println!(
+                    "band {b}, p[{i}]: run {got:.3e}, closed loop {w:.3e}, alone {:.3e} ({miss:.2} of the scale)",
+                    alone.noise[b].p[i]
+                );
+                assert!((got - w).abs() < 0.06 * scale, "band {b}, p[{i}]: {got:e} run, {w:e} impulse response");
+                if b == 0 && (i == 1 || i == 2) {
+                    assert!(miss > 0.06, "band 0, p[{i}]: the estimator alone is as good ({miss:.3})");
+                }
             }
         }
     }

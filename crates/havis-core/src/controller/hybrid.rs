@@ -90,6 +90,21 @@ pub const RESIDUAL_SCALES: [f32; REFERENCES] = [1.0e-3, 22.4e-3, 0.5, 157.0];
 /// zero-order hold.
 pub const COMMAND_DELAY_SAMPLES: f64 = 1.5;
 
+/// Amplitude of the impulse whose closed-loop response gives the estimator its noise
+/// products, m/s^2: small enough that the law's response stays far inside the coil's rails
+/// (the reference law puts out about 0.15 V per m/s^2 at once and integrates it), large
+/// enough that the `f32` signals keep their relative precision.
+pub const NOISE_IMPULSE_MPS2: f32 = 1.0e-2;
+
+/// Time constants of the conditioner's integrators (`1 / (2 pi integrator_corner_hz)`, 3.2 s
+/// at 0.05 Hz) by which the closed loop's noise response runs past the estimator's own: the
+/// law's command keeps the slow modes of those integrators, and the images' regressor (an
+/// integral of the command) sums their products. With the estimator's response alone (2.1 s)
+/// its noise power came out 19 % short of a run with noise; one time constant more brings
+/// every product within the noise test's 6 %, two leave a margin (the estimator's
+/// `NOISE_RESPONSE_MAX` bounds the whole).
+pub const NOISE_TAIL_TIME_CONSTANTS: f64 = 2.0;
+
 /// Corner of the error weighting, Hz: the gradient is that of the mass acceleration
 /// high-passed twice at this corner (both the error and the filtered references pass the same
 /// two sections), so that what the conditioner's 0.05 Hz integrators do below the band (their
@@ -427,7 +442,7 @@ impl HybridController {
             [l * model.mass_kg / ke, r * model.mass_kg / ke],
             crate::controller::ff_estimator::loop_alias_correction(loop_model, fs),
         )?;
-        Ok(Self {
+        let mut h = Self {
             estimator,
             model_gains: [model_gains.kab as f32, model_gains.kvb as f32, model_gains.kpb as f32],
             gain_changes: [0.0; GAINS],
@@ -456,7 +471,49 @@ impl HybridController {
             weights: [0.0; REFERENCES],
             divergences: 0,
             pending_error: None,
-        })
+        };
+        h.closed_loop_noise(loop_model)?;
+        Ok(h)
+    }
+
+    /// The estimator's noise products from this controller's fixed law around the loop
+    /// model (`FeedforwardEstimator::set_noise_response`): an impulse of
+    /// [`NOISE_IMPULSE_MPS2`] on either sensor of the model's plant at rest, the fixed law
+    /// (adaptation off) closing the loop, the response scaled back to a unit impulse.
+    fn closed_loop_noise(&mut self, loop_model: &LoopPlant) -> Result<(), ParamError> {
+        use crate::excitation::Excitation;
+        use crate::plant::{linear::LinearPlant, rig::RigPlant};
+        let fs = self.coeffs.fs_hz;
+        match loop_model {
+            LoopPlant::OneDof(p) => self.noise_through(LinearPlant::new(p, fs, Excitation::NONE)?),
+            LoopPlant::Rig(p, b) => self.noise_through(RigPlant::new(p, b, fs, Excitation::NONE)?),
+        }
+        Ok(())
+    }
+
+    fn noise_through<P: crate::plant::Plant + Clone>(&mut self, plant: P) {
+        let mut fresh = self.clone();
+        fresh.params.adaptation = Adaptation::Off;
+        let rest = plant;
+        let (mut law, mut plant, mut held) = (fresh.clone(), rest.clone(), 0.0f64);
+        let a = NOISE_IMPULSE_MPS2;
+        let tail = NOISE_TAIL_TIME_CONSTANTS * self.coeffs.fs_hz / self.coeffs.integrator_corner_rad_s();
+        let periods = self.estimator.noise_response_periods().saturating_add(libm::ceil(tail) as u32);
+        self.estimator.set_noise_response(periods, |sensor, k| {
+            if k == 0 {
+                law = fresh.clone();
+                plant = rest.clone();
+                held = 0.0;
+            }
+            let o = plant.outputs();
+            let impulse = if k == 0 { a } else { 0.0 };
+            let m0 = o.x0_ddot as f32 + if sensor == 0 { impulse } else { 0.0 };
+            let m1 = o.x1_ddot as f32 + if sensor == 1 { impulse } else { 0.0 };
+            let v = law.compute(m0, m1).v;
+            plant.step(held);
+            held = v as f64;
+            (m0 / a, m1 / a, v / a)
+        });
     }
 
     /// The fixed law's seven gains (mass feedback + the model's feedforward).
@@ -496,10 +553,13 @@ impl HybridController {
         self.front.faults()
     }
 
-    /// The sensors' white noise per sample, rms, m/s^2, for the estimator
-    /// ([`FeedforwardEstimator::set_sensor_noise`]): the sensors this controller runs with.
-    pub fn set_sensor_noise(&mut self, noise_rms_mps2: f32) {
-        self.estimator.set_sensor_noise(noise_rms_mps2);
+    /// The sensors this controller runs with, for the estimator: their white noise per
+    /// sample (`SensorConfig::accel_noise_rms_mps2`,
+    /// [`FeedforwardEstimator::set_sensor_noise`]) and the DAC the commands go out through
+    /// ([`FeedforwardEstimator::set_dac`]). Until told, the reference sensors'.
+    pub fn set_sensors(&mut self, sensors: &crate::sim::SensorConfig) {
+        self.estimator.set_sensor_noise(sensors.accel_noise_rms_mps2() as f32);
+        self.estimator.set_dac(sensors);
     }
 
     /// Divergence faults since construction or reset.

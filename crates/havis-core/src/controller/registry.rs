@@ -271,13 +271,13 @@ any_controller! {
 }
 
 impl AnyController {
-    /// Tell the controller the sensors' white noise per sample, rms, m/s^2
-    /// ([`SensorConfig::accel_noise_rms_mps2`](crate::sim::SensorConfig::accel_noise_rms_mps2)
-    /// of the sensors it runs with): the default hybrid's estimator removes its expected
-    /// products; the other modes do not use it.
-    pub fn set_sensor_noise(&mut self, noise_rms_mps2: f32) {
+    /// Tell the controller the sensors it runs with: the default hybrid's estimator removes
+    /// the expected products of their noise
+    /// ([`SensorConfig::accel_noise_rms_mps2`](crate::sim::SensorConfig::accel_noise_rms_mps2))
+    /// and regresses the voltage their DAC puts out; the other modes do not use them.
+    pub fn set_sensors(&mut self, sensors: &crate::sim::SensorConfig) {
         if let AnyController::Hybrid(h) = self {
-            h.set_sensor_noise(noise_rms_mps2);
+            h.set_sensors(sensors);
         }
     }
 }

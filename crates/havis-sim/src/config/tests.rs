@@ -374,7 +374,7 @@ fn hybrid_sections_are_the_core_configs() {
     assert_eq!(
         table("controller.hybrid.estimator"),
         "[controller.hybrid.estimator]\nband_low_hz = 2.0\nband_high_hz = 35.0\nmemory_s = 10.0\nwindow_s = 0.128\n\
-         regularisation = 0.0001\nloading = \"uniform\"\nmax_deviation = 0.9"
+         regularisation = 0.0001\nloading = \"per-regressor\"\nmax_deviation = 0.9"
     );
     assert!(!table("controller.hybrid").contains("voltage_limit_v"), "{text}");
     assert_eq!(
@@ -391,9 +391,9 @@ fn hybrid_sections_are_the_core_configs() {
 #[test]
 fn the_estimators_loading_is_a_named_choice() {
     use havis_core::controller::ff_estimator::Loading;
-    let s = Scenario::from_toml("[controller.hybrid.estimator]\nloading = \"per-regressor\"\n", None).unwrap();
-    assert_eq!(s.controller.hybrid.estimator.loading, Loading::PerRegressor);
-    assert_eq!(Scenario::reference().controller.hybrid.estimator.loading, Loading::Uniform);
+    let s = Scenario::from_toml("[controller.hybrid.estimator]\nloading = \"uniform\"\n", None).unwrap();
+    assert_eq!(s.controller.hybrid.estimator.loading, Loading::Uniform);
+    assert_eq!(Scenario::reference().controller.hybrid.estimator.loading, Loading::PerRegressor);
     let e = err("[controller.hybrid.estimator]\nloading = \"ridge\"\n");
     assert_eq!(e.line, Some(2), "{e}");
     assert!(e.message.contains("uniform") && e.message.contains("per-regressor"), "{e}");
