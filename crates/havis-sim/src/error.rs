@@ -81,8 +81,10 @@ pub enum Error {
         #[source]
         source: LockInError,
     },
-    /// Writing an MCAP log failed.
-    #[error("MCAP log{}", path.as_ref().map(|p| format!(" {}", p.display())).unwrap_or_default())]
+    /// Writing an MCAP log failed: shown as the file (or `writing the log` where it is not
+    /// known here), the writer's reason after it, which names the log itself (`MCAP log
+    /// I/O: ...`).
+    #[error("{}", path.as_ref().map(|p| p.display().to_string()).unwrap_or_else(|| "writing the log".into()))]
     Log {
         /// The log file, where known.
         path: Option<PathBuf>,
@@ -175,6 +177,15 @@ pub fn chain(e: &(dyn std::error::Error + 'static)) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_log_error_names_the_log_once() {
+        let io = || LogError::Io(std::io::Error::new(std::io::ErrorKind::StorageFull, "No space left on device"));
+        let e = Error::Log { path: Some(PathBuf::from("out/evaluate.mcap")), source: io() };
+        assert_eq!(chain(&e), "out/evaluate.mcap: MCAP log I/O: No space left on device");
+        let e = Error::Log { path: None, source: io() };
+        assert_eq!(chain(&e), "writing the log: MCAP log I/O: No space left on device");
+    }
 
     #[test]
     fn chain_shows_context_then_cause_once() {
