@@ -228,6 +228,13 @@ class IdentifyFit(TypedDict):
     evaluations: int
     termination: str
     determines: str
+    e: float
+    counter_emf: IdentifyCounterEmf | None
+
+class IdentifyCounterEmf(TypedDict):
+    delta_chi2: float
+    shown: bool
+    without_chi2: float
 
 class IdentifyRoot(TypedDict):
     frequency_hz: float
@@ -295,6 +302,7 @@ def identify(
     rational_order: int | None = None,
     plant: Plant | None = None,
     out_dir: str | os.PathLike[str] | None = None,
+    counter_emf: bool = False,
 ) -> Identification: ...
 
 def read_identify_record(

@@ -41,13 +41,16 @@ fn array(name: &str, a: &PyReadonlyArray1<'_, f64>) -> PyResult<Vec<f64>> {
 ///     1-DOF model, 2 more per mode, at most 8); None: the smallest that explains every octave.
 ///   plant: havis.Plant template for what a record does not determine (geometry, limit).
 ///   out_dir: also write identify.{toml,json,png} there.
+///   counter_emf: fit the coil's counter-EMF too ("fit" gets "counter_emf": delta_chi2,
+///     shown, without_chi2, and a counter_emf_damping_n_s_per_m row); one known suffices
+///     (none with coil_a).
 ///
 /// Returns the identify.json content as a dict ("fit" with "params": rows of name, value,
 /// std, ci95, source; "bands"; "rational": per path the order, coefficients, poles and
 /// chi2/dof per octave; "frfs"; "warnings"; "plant") plus "toml": the [plant] text.
 /// Raises ValueError naming the column or band of a bad record.
 #[pyfunction]
-#[pyo3(signature = (fs_hz, coil_v, base_accel_mps2, payload_accel_mps2, coil_a=None, excitation_v=None, known=None, band_hz=None, voltage="command", base_input=true, segment_len=None, rational_order=None, plant=None, out_dir=None))]
+#[pyo3(signature = (fs_hz, coil_v, base_accel_mps2, payload_accel_mps2, coil_a=None, excitation_v=None, known=None, band_hz=None, voltage="command", base_input=true, segment_len=None, rational_order=None, plant=None, out_dir=None, counter_emf=false))]
 #[allow(clippy::too_many_arguments)]
 pub fn identify<'py>(
     py: Python<'py>,
@@ -65,6 +68,7 @@ pub fn identify<'py>(
     rational_order: Option<usize>,
     plant: Option<Plant>,
     out_dir: Option<PathBuf>,
+    counter_emf: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let ch = Channels {
         rate_hz: fs_hz,
@@ -79,7 +83,8 @@ pub fn identify<'py>(
     let timing = VoltageTiming::from_name(voltage).ok_or_else(|| {
         PyValueError::new_err(format!("voltage = '{voltage}': expected 'command', 'held' or 'sampled'"))
     })?;
-    let mut opts = IdentifyOptions { segment_len, timing, base_input, known, rational_order, ..Default::default() };
+    let mut opts =
+        IdentifyOptions { segment_len, timing, base_input, known, rational_order, counter_emf, ..Default::default() };
     if let Some(b) = band_hz {
         opts.band_hz = b;
     }

@@ -83,6 +83,11 @@ pub struct Args {
     /// smallest order that explains every octave.
     #[arg(long, value_name = "N", conflicts_with_all = ["plan", "no_fit"])]
     rational_order: Option<usize>,
+    /// Fit the coil's counter-EMF (`L i' + R i = v - KE y'`) too, and say whether the record
+    /// shows it; it fixes one of the two scales, so one known parameter suffices (none with
+    /// the coil current).
+    #[arg(long, conflicts_with_all = ["plan", "no_fit"])]
+    counter_emf: bool,
     /// Welch segment length (the multisine's period), samples; default from the band.
     #[arg(long, value_name = "N", conflicts_with_all = ["plan", "no_fit"])]
     segment: Option<usize>,
@@ -171,6 +176,7 @@ pub fn run_cmd(a: Args) -> anyhow::Result<ExitCode> {
         base_input: !a.coil_only,
         known,
         rational_order: a.rational_order,
+        counter_emf: a.counter_emf,
         ..Default::default()
     };
     let mut out = std::io::stdout().lock();
@@ -325,6 +331,15 @@ fn print_identification(out: &mut impl Write, id: &Identification) -> anyhow::Re
     writeln!(out, "{:<24} {:>13} {:>27}  source", "parameter", "value", "95 % interval")?;
     for p in &id.fit.params {
         writeln!(out, "{:<24} {:>13.6e} [{:>12.6e}, {:>12.6e}]  {}", p.name, p.value, p.ci95.0, p.ci95.1, p.source)?;
+    }
+    if let Some(c) = &id.fit.counter_emf {
+        writeln!(
+            out,
+            "counter-EMF: the record shows it (delta chi2 {:.2} against the fit without it, 95 % point {:.2}); \
+             the [plant] damping is C0 plus its KE^2/R",
+            c.delta_chi2,
+            havis_sim::identify::fit::COUNTER_EMF_CHI2
+        )?;
     }
     writeln!(
         out,

@@ -27,7 +27,8 @@ def paths(f):
     return g_v, g_b
 
 
-def record(seed):
+def record(seed, transfer=paths):
+    """One record: `transfer(f)` gives the coil and base paths (default the paper's)."""
     rng = np.random.default_rng(seed)
     n = N * PERIODS
     # Schroeder multisine on every third bin of the period from 2 to 150 Hz, 4 V peak.
@@ -43,7 +44,7 @@ def record(seed):
     band = (f >= 1.0) & (f <= 200.0)
     bspec[band] = 0.02 * n / 2 * np.exp(2j * np.pi * rng.random(band.sum()))
     b = np.fft.irfft(bspec, n)
-    g_v, g_b = paths(f)
+    g_v, g_b = transfer(f)
     y = np.fft.irfft(g_v * np.fft.rfft(v) + g_b * bspec, n)
     noise = 1e-3
     return v, b + noise * rng.standard_normal(n), y + noise * rng.standard_normal(n)
@@ -151,3 +152,46 @@ def test_record_files_are_read_by_the_clis_reader(tmp_path, havis_cli):
     assert a.keys() == c.keys()
     for k in c:
         np.testing.assert_array_equal(a[k], c[k])
+
+
+def test_a_counter_emf_in_a_record_from_the_equations_is_found_through_the_base_path():
+    """The same record with the coil's counter-EMF (L i' + R i = v - KE y': every path's
+    denominator gains KE^2 s, the base path's numerator no longer cancels L s + R), voltage
+    and accelerations only, the mass known: with counter_emf=True the record shows it (the
+    likelihood-ratio statistic above 3.84), and KE, R, L, K, C0 and KE^2/R hold the truth in
+    their 95 % intervals; the [plant] damping is C0 + KE^2/R (the linear model has no
+    counter-EMF). Without the option two knowns are needed and C0 comes out near C0 + KE^2/R,
+    with a worse fit."""
+
+    def emf_paths(f):
+        s = 2j * np.pi * f
+        d = (L * s + R) * (M * s**2 + C0 * s + K) + KE**2 * s
+        return KE * s**2 / d, ((L * s + R) * (C0 * s + K) + KE**2 * s) / d
+
+    v, b, y = record(13, emf_paths)
+    kw = {"band_hz": (2.0, 150.0), "voltage": "sampled"}
+    r = havis.identify(FS, v, b, y, known={"mass_kg": M}, counter_emf=True, **kw)
+    c = r["fit"]["counter_emf"]
+    print(f"delta chi2 {c['delta_chi2']:.1f}")
+    assert c["shown"], c
+    rows = {p["name"]: p for p in r["fit"]["params"]}
+    cd = KE**2 / R
+    truth = {
+        "force_constant_n_per_a": KE,
+        "resistance_ohm": R,
+        "inductance_h": L,
+        "stiffness_n_per_m": K,
+        "damping_n_s_per_m": C0,
+        "counter_emf_damping_n_s_per_m": cd,
+    }
+    for name, value in truth.items():
+        p = rows[name]
+        print(f"{name}: {p['value']:.6g} +/- {1.96 * p['std']:.3g} (truth {value:.6g})")
+        lo, hi = p["ci95"]
+        assert lo <= value <= hi, f"{name}: {value} outside [{lo}, {hi}]"
+    assert abs(r["plant"]["damping_n_s_per_m"] / (C0 + cd) - 1) < 0.02, r["plant"]
+    without = havis.identify(FS, v, b, y, known={"mass_kg": M, "resistance_ohm": R}, **kw)
+    c0 = {p["name"]: p for p in without["fit"]["params"]}["damping_n_s_per_m"]["value"]
+    print(f"without: C0 {c0:.1f} (C0 {C0} + KE^2/R {cd:.1f}), chi2/dof {without['fit']['residual_variance']:.2f}")
+    assert abs(c0 / (C0 + cd) - 1) < 0.1, c0
+    assert without["fit"]["residual_variance"] > r["fit"]["residual_variance"]

@@ -524,3 +524,119 @@ fn rig_misfit_is_explained_by_a_rational_fit_with_the_base_mode() {
     assert_poles(r, &truth, 0.0);
     assert!(id.warnings.iter().any(|w| w.contains("rational fit of 4 mechanical poles") && w.contains("explains")));
 }
+
+/// A record of the reference coil with its counter-EMF (`L i' + R i = v - KE x1'`, the base
+/// still: the coil path alone), which no havis plant model has: the states `[x1, x1', i]`
+/// discretised exactly here for the held voltage, the plan's multisine as the command
+/// (applied from the next sample, as havis records), white noise of `noise` m/s^2 on both
+/// accelerometers and of `noise` A on the coil current (a shunt's); `emf` scales the
+/// counter-EMF (0: the paper's model).
+fn coil_record_with_counter_emf(p: &PlantParams, emf: f64, duration_s: f64, noise: f64, seed: u64) -> Channels {
+    use havis_core::lti::expm_and_integral;
+    let s = Scenario::reference();
+    let setup = Setup::new(&s).unwrap();
+    let plan = plan(p, &setup.sensors, setup.fs_hz, &PlanOptions::default()).unwrap();
+    let (m, c0, k) = (p.mass_kg, p.damping_n_s_per_m, p.stiffness_n_per_m());
+    let (ke, r, l) = (p.force_constant_n_per_a, p.resistance_ohm, p.inductance_h);
+    #[rustfmt::skip]
+    let a = nalgebra::Matrix3::new(
+        0.0, 1.0, 0.0,
+        -k / m, -c0 / m, ke / m,
+        0.0, -emf * ke / l, -r / l,
+    );
+    let b = nalgebra::Vector3::new(0.0, 0.0, 1.0 / l);
+    let t = 1.0 / setup.fs_hz;
+    let (phi, psi) = expm_and_integral(&a, t);
+    let gamma = psi * b;
+    let mut rng = havis_core::rng::SplitMix64::new(seed);
+    let n = (duration_s * setup.fs_hz) as usize;
+    let warm = plan.segment_len;
+    let mut x = nalgebra::Vector3::zeros();
+    let mut held = 0.0;
+    let mut ch = Channels {
+        rate_hz: setup.fs_hz,
+        coil_v: Vec::with_capacity(n),
+        base_accel_mps2: Vec::with_capacity(n),
+        payload_accel_mps2: Vec::with_capacity(n),
+        coil_a: Some(Vec::with_capacity(n)),
+        excitation_v: None,
+    };
+    for j in 0..warm + n {
+        let v = plan.table[j % plan.table.len()] as f64;
+        if j >= warm {
+            let acc = (-k * x[0] - c0 * x[1] + ke * x[2]) / m;
+            ch.coil_v.push(v);
+            ch.base_accel_mps2.push(noise * rng.normal());
+            ch.payload_accel_mps2.push(acc + noise * rng.normal());
+            if let Some(i) = ch.coil_a.as_mut() {
+                i.push(x[2] + noise * rng.normal());
+            }
+        }
+        x = phi * x + gamma * held;
+        held = v;
+    }
+    ch
+}
+
+#[test]
+fn a_counter_emf_is_fitted_and_told_from_the_damping() {
+    // The reference coil with its counter-EMF (KE^2 / R = 224 N s/m, a third of C0), the coil
+    // path and its current, three seeds of the sensors' noise: fitted with the counter-EMF
+    // and nothing known, the record shows it (delta chi2 above the 95 % point of one degree
+    // of freedom), and M, KE, R, L, K, C0 and KE^2 / R each hold the truth in their 95 %
+    // interval on at least two of the three seeds (each on all three with probability 0.86:
+    // two is the bound a fair interval misses with probability 7e-3). Without the option
+    // (the mass known), the paper's model carries the counter-EMF in its damping: C0 +
+    // KE^2 / R within 5 % (measured printed). On a record without a counter-EMF the option
+    // does not find one and refuses (it would fix no scale); the coil path without the
+    // current cannot tell it from C0 and is refused.
+    let p = Scenario::reference().plant.params();
+    let cd_true = p.force_constant_n_per_a.powi(2) / p.resistance_ohm;
+    let truth: Vec<(&str, f64)> =
+        truth(&p).into_iter().chain([(havis_sim::identify::fit::COUNTER_EMF_DAMPING, cd_true)]).collect();
+    let opts = IdentifyOptions { base_input: false, counter_emf: true, ..Default::default() };
+    let mut hits = vec![0usize; truth.len()];
+    for seed in 1..=3u64 {
+        let ch = coil_record_with_counter_emf(&p, 1.0, 45.1, 1e-3, seed);
+        let id = identify(&ch, "emf", &opts, &p).unwrap();
+        let c = id.fit.counter_emf.clone().unwrap();
+        println!("seed {seed}: delta chi2 {:.1}, shown {}", c.delta_chi2, c.shown);
+        for r in &id.fit.params {
+            println!("  {:<32} {:>12.5e} [{:.5e}, {:.5e}]", r.name, r.value, r.ci95.0, r.ci95.1);
+        }
+        assert!(c.shown, "seed {seed}: the counter-EMF not shown (delta chi2 {:.2})", c.delta_chi2);
+        for (h, (name, v)) in hits.iter_mut().zip(&truth) {
+            if id.fit.param(name).unwrap().contains(*v) {
+                *h += 1;
+            }
+        }
+        // The [plant] has no counter-EMF: its damping is C0 plus KE^2 / R.
+        let want = p.damping_n_s_per_m + cd_true;
+        assert!((id.plant.damping_n_s_per_m / want - 1.0).abs() < 0.05, "{} vs {want}", id.plant.damping_n_s_per_m);
+        if seed == 1 {
+            let mass = Known { mass_kg: Some(p.mass_kg), ..Known::default() };
+            let without = IdentifyOptions { counter_emf: false, known: mass, ..opts.clone() };
+            let plain = identify(&ch, "emf", &without, &p).unwrap();
+            let c0 = plain.fit.param("damping_n_s_per_m").unwrap().value;
+            println!(
+                "without the option: C0 {c0:.1} N s/m (C0 {:.1} + KE^2/R {cd_true:.1}), chi2/dof {:.2}",
+                p.damping_n_s_per_m, plain.fit.residual_variance
+            );
+            assert!((c0 / want - 1.0).abs() < 0.05, "{c0} vs {want}");
+        }
+    }
+    for (h, (name, _)) in hits.iter().zip(&truth) {
+        assert!(*h >= 2, "{name}: the truth in its interval on {h} of 3 seeds");
+    }
+    // No counter-EMF in the record: not shown, and then it fixes no scale: refused, naming the
+    // paper's model's fit and what it needs.
+    let plain_record = coil_record_with_counter_emf(&p, 0.0, 45.1, 1e-3, 4);
+    let e = identify(&plain_record, "no emf", &opts, &p).err().unwrap().to_string();
+    println!("no counter-EMF in the record: {e}");
+    assert!(e.contains("does not show a counter-EMF") && e.contains("without --counter-emf"), "{e}");
+    let mass = Known { mass_kg: Some(p.mass_kg), ..Known::default() };
+    let mut no_current = coil_record_with_counter_emf(&p, 1.0, 45.1, 1e-3, 5);
+    no_current.coil_a = None;
+    let e = identify(&no_current, "emf", &IdentifyOptions { known: mass, ..opts.clone() }, &p).err().unwrap();
+    assert!(e.to_string().contains("cannot tell a counter-EMF from the damping"), "{e}");
+}

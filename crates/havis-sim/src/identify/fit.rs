@@ -114,7 +114,27 @@ pub struct FitOptions {
     pub base_input: bool,
     /// Given parameters.
     pub known: Known,
+    /// Fit the coil's counter-EMF too (`e = KE^2 / (M R)`, [`super::model`]) and test whether
+    /// the record shows it.
+    pub counter_emf: bool,
 }
+
+/// Whether the record shows a counter-EMF (with [`FitOptions::counter_emf`]).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct CounterEmf {
+    /// `chi^2` of the fit without it less the fit with it, in units of the latter's residual
+    /// variance: a likelihood-ratio statistic with one degree of freedom.
+    pub delta_chi2: f64,
+    /// `delta_chi2` above [`COUNTER_EMF_CHI2`]: the record shows it (95 %; a fit that does not
+    /// is refused, since the counter-EMF then fixes no scale).
+    pub shown: bool,
+    /// The fit without it (the paper's model): its `C0` carries the counter-EMF's damping.
+    pub without_chi2: f64,
+}
+
+/// The 95 % point of a chi-square of one degree of freedom: a counter-EMF that lowers the
+/// fit's `chi^2` by more (in units of its residual variance) is in the record.
+pub const COUNTER_EMF_CHI2: f64 = 3.841_458_820_694_124;
 
 /// One row of the parameter table.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
@@ -188,6 +208,10 @@ pub struct FitResult {
     pub termination: String,
     /// What the record determines and what was given.
     pub determines: String,
+    /// `KE^2 / (M R)`, s^-1 (0 without the counter-EMF option).
+    pub e: f64,
+    /// The counter-EMF test (with the option).
+    pub counter_emf: Option<CounterEmf>,
 }
 
 impl FitResult {
@@ -199,7 +223,7 @@ impl FitResult {
     /// The fitted model.
     pub fn theta(&self) -> Theta {
         let r = self.param("resistance_ohm").map(|p| p.value);
-        Theta { k: self.k, c: self.c, alpha: self.alpha, tau: self.tau, r }
+        Theta { k: self.k, c: self.c, alpha: self.alpha, tau: self.tau, r, e: self.e }
     }
 }
 
@@ -251,12 +275,21 @@ struct Problem {
     /// The coil excitation is random (no lines): its path is smoothed by the kernel too.
     coil_kernel: bool,
     with_r: bool,
+    /// The counter-EMF's `ln e` is the last parameter.
+    with_e: bool,
     p: DVector<f64>,
 }
 
 impl Problem {
     fn theta(&self, p: &DVector<f64>) -> Theta {
-        Theta { k: p[0].exp(), c: p[1].exp(), alpha: p[2].exp(), tau: p[3].exp(), r: self.with_r.then(|| p[4].exp()) }
+        Theta {
+            k: p[0].exp(),
+            c: p[1].exp(),
+            alpha: p[2].exp(),
+            tau: p[3].exp(),
+            r: self.with_r.then(|| p[4].exp()),
+            e: if self.with_e { p[p.len() - 1].exp() } else { 0.0 },
+        }
     }
 
     /// The coil path as the estimator sees it (smoothed when the excitation is random).
@@ -435,7 +468,7 @@ pub fn fit(fr: &Frfs, opts: &FitOptions) -> Result<FitResult, IdentifyError> {
     let current =
         if with_r { PathData::collect(fr, coil_bins, |k| fr.current(k), &fr.current_var) } else { PathData::default() };
     let n_params = if with_r { 5 } else { 4 };
-    if coil.f.len() < 2 * n_params {
+    if coil.f.len() < 2 * (n_params + opts.counter_emf as usize) {
         return Err(IdentifyError::new(format!(
             "{} usable bins of the coil path in {}-{} Hz: too few to fit {n_params} parameters (is the coil excited there?)",
             coil.f.len(),
@@ -444,8 +477,16 @@ pub fn fit(fr: &Frfs, opts: &FitOptions) -> Result<FitResult, IdentifyError> {
         ))
         .in_band(band));
     }
+    if opts.counter_emf && !opts.base_input && !with_r {
+        // Its rational function has four ratios for five parameters: `e` and `c` enter it
+        // only through `c + k tau + e` and `1 + c tau`, whose common scale `alpha` absorbs.
+        return Err(IdentifyError::new(
+            "--counter-emf with the coil path alone and no coil current: that path cannot tell a counter-EMF from the \
+             damping C0 (both enter its one denominator); record the coil current (coil_a) or fit with the base as input",
+        ));
+    }
     // The physical mapping first: refuse an undetermined set of knowns before any work.
-    let mapping = Mapping::new(&opts.known, with_r)?;
+    let mapping = Mapping::new(&opts.known, with_r, opts.counter_emf)?;
     let mut pr = Problem {
         coil,
         base,
@@ -456,6 +497,7 @@ pub fn fit(fr: &Frfs, opts: &FitOptions) -> Result<FitResult, IdentifyError> {
         kernel: HannKernel::new(),
         coil_kernel: !periodic,
         with_r,
+        with_e: false,
         p: DVector::zeros(n_params),
     };
     let (c0, k0, _) = levy(&pr).ok_or_else(|| {
@@ -469,7 +511,7 @@ pub fn fit(fr: &Frfs, opts: &FitOptions) -> Result<FitResult, IdentifyError> {
     let mut best = (f64::INFINITY, DVector::zeros(n_params));
     for i in 0..=60 {
         let tau = 1e-4 * 10f64.powf(i as f64 / 20.0);
-        let t1 = Theta { k: k0, c: c0, alpha: 1.0, tau, r: with_r.then_some(1.0) };
+        let t1 = Theta { k: k0, c: c0, alpha: 1.0, tau, r: with_r.then_some(1.0), e: 0.0 };
         let acc = pr.coil_model(&t1, &pr.coil.f);
         let alpha = linear_scale(&pr.coil, &acc);
         if !(alpha.is_finite() && alpha > 0.0) {
@@ -493,14 +535,44 @@ pub fn fit(fr: &Frfs, opts: &FitOptions) -> Result<FitResult, IdentifyError> {
         return Err(IdentifyError::new("no starting values for the coil path (alpha, tau)").in_band(band));
     }
     pr.p = best.1;
-    let (pr, report) = LevenbergMarquardt::new().with_patience(200).minimize(pr);
-    if !report.termination.was_successful() {
-        return Err(IdentifyError::new(format!(
-            "the fit did not converge ({:?} after {} evaluations)",
-            report.termination, report.number_of_evaluations
-        ))
-        .in_band(band));
+    let (mut pr, mut report) = minimize(pr, band)?;
+    let mut counter_emf = None;
+    if opts.counter_emf {
+        // From the paper's model's solution, its damping split between `C0` and the
+        // counter-EMF at a few shares (the two are alike below `1 / tau`), the best start.
+        let without = pr.cost(&pr.p);
+        let base = pr.p.clone();
+        pr.with_e = true;
+        let mut best = (f64::INFINITY, base.clone().push(0.0));
+        for share in [0.05, 0.15, 0.3, 0.5, 0.7] {
+            let c = base[1].exp();
+            let mut p = base.clone().push((share * c).ln());
+            p[1] = ((1.0 - share) * c).ln();
+            let cost = pr.cost(&p);
+            if cost < best.0 {
+                best = (cost, p);
+            }
+        }
+        pr.p = best.1;
+        (pr, report) = minimize(pr, band)?;
+        let with = pr.cost(&pr.p);
+        let dof = pr.len().saturating_sub(pr.p.len()).max(1);
+        let delta = (without - with) / (with / dof as f64);
+        let shown = delta > COUNTER_EMF_CHI2;
+        counter_emf = Some(CounterEmf { delta_chi2: delta, shown, without_chi2: without });
+        if !shown {
+            // Not in the record: then it fixes no scale either, and the knowns given for it are
+            // one short of the paper's model's.
+            let paper = Mapping::new(&Known::default(), with_r, false).err().map(|e| e.message).unwrap_or_default();
+            return Err(IdentifyError::new(format!(
+                "the record does not show a counter-EMF (delta chi2 {delta:.2} < {COUNTER_EMF_CHI2:.2}, the 95 % point), \
+                 so it does not fix the scale it would: fit without --counter-emf ({})",
+                paper.split(": give").next().unwrap_or(&paper)
+            ))
+            .in_band(band));
+        }
     }
+    let n_params = pr.p.len();
     let p = pr.p.clone();
     let r = pr.residuals_at(&p);
     let chi2 = r.norm_squared();
@@ -510,8 +582,13 @@ pub fn fit(fr: &Frfs, opts: &FitOptions) -> Result<FitResult, IdentifyError> {
     let j = pr.jacobian_at(&p);
     let jtj = j.transpose() * &j;
     let cov = jtj.try_inverse().ok_or_else(|| {
-        IdentifyError::new("the fit's information matrix is singular: a parameter is not determined by the band")
-            .in_band(band)
+        IdentifyError::new(if pr.with_e {
+            "the fit's information matrix is singular: a parameter (the counter-EMF, if the record does not show it) \
+             is not determined by the band"
+        } else {
+            "the fit's information matrix is singular: a parameter is not determined by the band"
+        })
+        .in_band(band)
     })? * s2;
     let theta = pr.theta(&p);
     let params = mapping.rows(&p, &cov);
@@ -528,10 +605,32 @@ pub fn fit(fr: &Frfs, opts: &FitOptions) -> Result<FitResult, IdentifyError> {
         chi2,
         dof,
         residual_variance: s2,
-        evaluations: report.number_of_evaluations,
-        termination: format!("{:?}", report.termination),
+        evaluations: report.evaluations,
+        termination: report.termination,
         determines: mapping.determines,
+        e: theta.e,
+        counter_emf,
     })
+}
+
+/// How a solve ended: evaluations and the solver's termination.
+struct Solved {
+    evaluations: usize,
+    termination: String,
+}
+
+/// The Levenberg-Marquardt solve from `pr.p`; an error if it does not converge.
+fn minimize(pr: Problem, band: (f64, f64)) -> Result<(Problem, Solved), IdentifyError> {
+    let (pr, report) = LevenbergMarquardt::new().with_patience(200).minimize(pr);
+    if !report.termination.was_successful() {
+        return Err(IdentifyError::new(format!(
+            "the fit did not converge ({:?} after {} evaluations)",
+            report.termination, report.number_of_evaluations
+        ))
+        .in_band(band));
+    }
+    let solved = Solved { evaluations: report.number_of_evaluations, termination: format!("{:?}", report.termination) };
+    Ok((pr, solved))
 }
 
 /// The log-linear map from the fitted logarithms and the knowns to the six parameters.
@@ -543,15 +642,22 @@ struct Mapping {
     /// Columns of `u` given, with their values (reported exactly, not through `exp(ln v)`).
     given_cols: Vec<(usize, f64)>,
     n_fit: usize,
+    /// With the counter-EMF: its damping `KE^2 / R` is a seventh row.
+    with_e: bool,
     determines: String,
 }
+
+/// The row of the counter-EMF's damping `KE^2 / R`, N s/m (not a `[plant]` key: the linear
+/// model has no counter-EMF, and its `damping_n_s_per_m` carries this on top of `C0`).
+pub const COUNTER_EMF_DAMPING: &str = "counter_emf_damping_n_s_per_m";
 
 const NAMES6: [&str; 6] =
     ["mass_kg", "resistance_ohm", "force_constant_n_per_a", "inductance_h", "stiffness_n_per_m", "damping_n_s_per_m"];
 
 impl Mapping {
-    fn new(k: &Known, with_r: bool) -> Result<Self, IdentifyError> {
-        // Rows: ln k = K - M; ln c = C0 - M; ln alpha = KE - M - R; ln tau = L - R; [ln R = R].
+    fn new(k: &Known, with_r: bool, with_e: bool) -> Result<Self, IdentifyError> {
+        // Rows: ln k = K - M; ln c = C0 - M; ln alpha = KE - M - R; ln tau = L - R; [ln R = R];
+        // [ln e = 2 KE - M - R].
         let mut rows: Vec<[f64; 6]> = vec![
             [-1.0, 0.0, 0.0, 0.0, 1.0, 0.0],
             [-1.0, 0.0, 0.0, 0.0, 0.0, 1.0],
@@ -560,6 +666,9 @@ impl Mapping {
         ];
         if with_r {
             rows.push([0.0, 1.0, 0.0, 0.0, 0.0, 0.0]);
+        }
+        if with_e {
+            rows.push([-1.0, -1.0, 2.0, 0.0, 0.0, 0.0]);
         }
         let n_fit = rows.len();
         let mut known = Vec::new();
@@ -580,22 +689,37 @@ impl Mapping {
                 given_cols.push((col, v));
             }
         }
-        let what = if with_r {
-            "the record (with the coil current) determines K/M, C0/M, KE/M, R and L; \
-             the mass or the force constant must be given"
-        } else {
-            "the record (voltage and accelerations) determines K/M, C0/M, KE/(M R) and L/R; \
-             the mass (or the force constant) and one of resistance, force constant or inductance must be given"
+        let what = match (with_r, with_e) {
+            (true, false) => {
+                "the record (with the coil current) determines K/M, C0/M, KE/M, R and L; \
+                 the mass or the force constant must be given"
+            }
+            (false, false) => {
+                "the record (voltage and accelerations) determines K/M, C0/M, KE/(M R) and L/R; \
+                 the mass (or the force constant) and one of resistance, force constant or inductance must be given"
+            }
+            (true, true) => {
+                "the record (with the coil current, fitted with the counter-EMF) determines every parameter; \
+                 none may be given"
+            }
+            (false, true) => {
+                "the record (voltage and accelerations, fitted with the counter-EMF) determines K/M, C0/M, KE, \
+                 M R and L/R; one of mass, resistance or inductance must be given"
+            }
         };
         let need = 6 - n_fit;
         if given.len() != need {
-            return Err(IdentifyError::new(format!(
-                "{what}: give {need} known parameter{} with --known (e.g. {}), got {} ({})",
-                if need == 1 { "" } else { "s" },
-                if with_r { "mass_kg=72" } else { "mass_kg=72,resistance_ohm=3" },
-                given.len(),
-                if given.is_empty() { "none".to_string() } else { given.join(", ") }
-            )));
+            let got = if given.is_empty() { "none".to_string() } else { given.join(", ") };
+            return Err(IdentifyError::new(if need == 0 {
+                format!("{what}: drop --known, got {} ({got})", given.len())
+            } else {
+                format!(
+                    "{what}: give {need} known parameter{} with --known (e.g. {}), got {} ({got})",
+                    if need == 1 { "" } else { "s" },
+                    if need == 2 { "mass_kg=72,resistance_ohm=3" } else { "mass_kg=72" },
+                    given.len(),
+                )
+            }));
         }
         let a = SMatrix::<f64, 6, 6>::from_fn(|i, j| rows[i][j]);
         let inv = a.try_inverse().filter(|m| m.iter().all(|v| v.is_finite())).ok_or_else(|| {
@@ -606,7 +730,7 @@ impl Mapping {
             ))
         })?;
         let determines = format!("{what}; given: {}", if given.is_empty() { "none".into() } else { given.join(", ") });
-        Ok(Self { inv, known, given_cols, n_fit, determines })
+        Ok(Self { inv, known, given_cols, n_fit, with_e, determines })
     }
 
     fn rows(&self, p: &DVector<f64>, cov: &DMatrix<f64>) -> Vec<ParamRow> {
@@ -618,17 +742,20 @@ impl Mapping {
             rhs[*row] = *v;
         }
         let u = self.inv * rhs;
-        (0..6)
+        let variance = |g: &dyn Fn(usize) -> f64| {
+            let mut var = 0.0;
+            for a in 0..self.n_fit {
+                for b in 0..self.n_fit {
+                    var += g(a) * cov[(a, b)] * g(b);
+                }
+            }
+            var.max(0.0)
+        };
+        let mut rows: Vec<ParamRow> = (0..6)
             .map(|i| {
                 let given = self.given_cols.iter().find(|(c, _)| *c == i).map(|(_, v)| *v);
                 let value = given.unwrap_or_else(|| u[i].exp());
-                let mut var = 0.0;
-                for a in 0..self.n_fit {
-                    for b in 0..self.n_fit {
-                        var += self.inv[(i, a)] * cov[(a, b)] * self.inv[(i, b)];
-                    }
-                }
-                let std = value * var.max(0.0).sqrt();
+                let std = value * variance(&|a| self.inv[(i, a)]).sqrt();
                 let is_known = given.is_some();
                 ParamRow {
                     name: NAMES6[i],
@@ -638,7 +765,20 @@ impl Mapping {
                     source: if is_known { "known" } else { "fit" },
                 }
             })
-            .collect()
+            .collect();
+        if self.with_e {
+            // ln (KE^2 / R) = 2 u_KE - u_R.
+            let value = (2.0 * u[2] - u[1]).exp();
+            let std = value * variance(&|a| 2.0 * self.inv[(2, a)] - self.inv[(1, a)]).sqrt();
+            rows.push(ParamRow {
+                name: COUNTER_EMF_DAMPING,
+                value,
+                std,
+                ci95: (value - Z95 * std, value + Z95 * std),
+                source: "fit",
+            });
+        }
+        rows
     }
 }
 
@@ -731,15 +871,27 @@ mod tests {
         assert!(Known::parse("mass=72").unwrap_err().to_string().contains("unknown parameter `mass`"));
         assert!(Known::parse("mass_kg=-1").unwrap_err().to_string().contains("> 0"));
         // Without current two knowns are needed, and R with L fix the same scale.
-        let e = Mapping::new(&Known::parse("mass_kg=72").unwrap(), false).err().unwrap().to_string();
+        let e = Mapping::new(&Known::parse("mass_kg=72").unwrap(), false, false).err().unwrap().to_string();
         assert!(e.contains("give 2 known parameters"), "{e}");
-        let e = Mapping::new(&Known::parse("resistance_ohm=3,inductance_h=0.006").unwrap(), false)
+        let e = Mapping::new(&Known::parse("resistance_ohm=3,inductance_h=0.006").unwrap(), false, false)
             .err()
             .unwrap()
             .to_string();
         assert!(e.contains("fix the same scale"), "{e}");
-        assert!(Mapping::new(&Known::parse("mass_kg=72").unwrap(), true).is_ok());
-        assert!(Mapping::new(&Known::parse("force_constant_n_per_a=25,inductance_h=0.006").unwrap(), false).is_ok());
+        assert!(Mapping::new(&Known::parse("mass_kg=72").unwrap(), true, false).is_ok());
+        assert!(
+            Mapping::new(&Known::parse("force_constant_n_per_a=25,inductance_h=0.006").unwrap(), false, false).is_ok()
+        );
+        // The counter-EMF fixes one scale: one known without the current, none with it; KE
+        // alone is what the counter-EMF already fixes.
+        for known in ["mass_kg=72", "resistance_ohm=3", "inductance_h=0.006"] {
+            assert!(Mapping::new(&Known::parse(known).unwrap(), false, true).is_ok(), "{known}");
+        }
+        let e = Mapping::new(&Known::parse("force_constant_n_per_a=25").unwrap(), false, true).err().unwrap();
+        assert!(e.to_string().contains("fix the same scale"), "{e}");
+        assert!(Mapping::new(&Known::default(), true, true).is_ok());
+        let e = Mapping::new(&Known::parse("mass_kg=72").unwrap(), true, true).err().unwrap().to_string();
+        assert!(e.contains("none may be given: drop --known, got 1 (mass_kg)"), "{e}");
     }
 
     #[test]

@@ -123,6 +123,9 @@ pub struct IdentifyOptions {
     /// Mechanical poles of the rational fit (2 for the 1-DOF model, 2 more per mode, up to
     /// [`rational::MAX_ORDER`]); `None`: the smallest order that explains every octave.
     pub rational_order: Option<usize>,
+    /// Fit the coil's counter-EMF too and say whether the record shows it
+    /// ([`fit::FitOptions::counter_emf`]).
+    pub counter_emf: bool,
 }
 
 impl Default for IdentifyOptions {
@@ -135,6 +138,7 @@ impl Default for IdentifyOptions {
             known: Known::default(),
             full_scale: FullScale::REFERENCE,
             rational_order: None,
+            counter_emf: false,
         }
     }
 }
@@ -214,6 +218,13 @@ impl Identification {
             self.fit.determines
         );
         head.push_str("# Stiffness K is carried by volume_m3 (the spring geometry of the template kept).\n");
+        if let Some(c) = &self.fit.counter_emf {
+            head.push_str(&format!(
+                "# Fitted with the counter-EMF (delta chi2 {:.2} against the paper's model); damping_n_s_per_m is C0 \
+                 plus its damping KE^2/R (the linear model has none).\n",
+                c.delta_chi2
+            ));
+        }
         for p in &self.fit.params {
             head.push_str(&format!(
                 "#   {:<24} {:>12.6e}  95 % [{:.6e}, {:.6e}]  ({})\n",
@@ -233,7 +244,9 @@ fn plant_from(template: &PlantParams, fit: &FitResult) -> Result<PlantParams, Id
     let v = |n: &str| fit.param(n).map(|p| p.value).unwrap_or(f64::NAN);
     let mut p = *template;
     p.mass_kg = v("mass_kg");
-    p.damping_n_s_per_m = v("damping_n_s_per_m");
+    // The linear model has no counter-EMF: below `1 / tau` it is a damping `KE^2 / R`, which
+    // the `[plant]` carries on top of `C0` (as the fit without it does).
+    p.damping_n_s_per_m = v("damping_n_s_per_m") + fit.param(fit::COUNTER_EMF_DAMPING).map_or(0.0, |r| r.value);
     p.force_constant_n_per_a = v("force_constant_n_per_a");
     p.resistance_ohm = v("resistance_ohm");
     p.inductance_h = v("inductance_h");
@@ -310,7 +323,13 @@ pub fn identify(
     }
     let fit = fit::fit(
         &frfs,
-        &fit::FitOptions { band_hz: (lo, hi), timing: opts.timing, base_input: opts.base_input, known: opts.known },
+        &fit::FitOptions {
+            band_hz: (lo, hi),
+            timing: opts.timing,
+            base_input: opts.base_input,
+            known: opts.known,
+            counter_emf: opts.counter_emf,
+        },
     )
     .map_err(tag)?;
     for b in fit.bands.iter().filter(|b| b.misfit) {

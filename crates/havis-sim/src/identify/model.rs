@@ -13,6 +13,15 @@
 //! adjusts ([`Theta`]); the physical parameters follow from them and the known ones
 //! ([`super::fit`]).
 //!
+//! **Counter-EMF** (an option of the fit): a real coil moving in its field puts `KE y'` back
+//! into its own circuit, `L i' + R i = v - KE y'`, so that
+//! `[(L s + R)(M s^2 + C0 s + K) + KE^2 s] x1 = [(L s + R)(C0 s + K) + KE^2 s] x0 + KE v`:
+//! with `e = KE^2 / (M R)` every path's denominator is `(1 + tau s)(s^2 + c s + k) + e s`, the
+//! base path's numerator `(1 + tau s)(c s + k) + e s` and the current's `(s^2 + c s + k) / R`.
+//! Below `1 / tau` (80 Hz here) the term is a damping `KE^2 / R` (224 N s/m on the reference
+//! coil, a third of `C0`); above, it falls away, which is what tells it from `C0`. `e = 0` is
+//! the paper's model.
+//!
 //! **Sampling.** How the recorded voltage relates to the coil ([`VoltageTiming`]):
 //! `command` is what havis records (the command computed at `t_k`, latched by the DAC and
 //! applied from `t_k+1` over one period, docs/conventions.md and `havis_core::sim`), `held`
@@ -86,6 +95,15 @@ pub struct Theta {
     pub tau: f64,
     /// `R`, ohm (only with the coil current recorded).
     pub r: Option<f64>,
+    /// `KE^2 / (M R)`, s^-1: the counter-EMF's damping per mass (0: none, the paper's model).
+    pub e: f64,
+}
+
+impl Theta {
+    /// The denominator `(1 + tau s)(s^2 + c s + k) + e s` at `s`.
+    fn denominator(&self, s: Complex<f64>) -> Complex<f64> {
+        (s * self.tau + 1.0) * (s * s + s * self.c + self.k) + s * self.e
+    }
 }
 
 /// The window kernel `|W(nu)|^2` of the periodic Hann window, sampled on a fine grid of
@@ -123,10 +141,14 @@ impl Default for HannKernel {
     }
 }
 
-/// Continuous base path `(c s + k) / (s^2 + c s + k)` at `f_hz`.
+/// Continuous base path `(c s + k) / (s^2 + c s + k)` at `f_hz` (with a counter-EMF,
+/// `((1 + tau s)(c s + k) + e s) / ((1 + tau s)(s^2 + c s + k) + e s)`).
 pub fn base_continuous(t: &Theta, f_hz: f64) -> Complex<f64> {
     let s = Complex::new(0.0, 2.0 * PI * f_hz);
-    (s * t.c + t.k) / (s * s + s * t.c + t.k)
+    if t.e == 0.0 {
+        return (s * t.c + t.k) / (s * s + s * t.c + t.k);
+    }
+    ((s * t.tau + 1.0) * (s * t.c + t.k) + s * t.e) / t.denominator(s)
 }
 
 /// Base path as the Welch estimate sees it: [`base_continuous`] smoothed by `kernel` at
@@ -150,18 +172,20 @@ pub fn coil_paths(
     let r_inv = t.r.map(|r| 1.0 / r).unwrap_or(0.0);
     let continuous = |f: f64| {
         let s = Complex::new(0.0, 2.0 * PI * f);
-        let e = Complex::new(1.0, 0.0) / (s * t.tau + 1.0);
-        (e * s * s * t.alpha / (s * s + s * t.c + t.k), e * r_inv)
+        let d = t.denominator(s);
+        (s * s * t.alpha / d, (s * s + s * t.c + t.k) * r_inv / d)
     };
     if timing == VoltageTiming::Sampled {
         return f_hz.iter().map(|&f| continuous(f)).unzip();
     }
-    // States [x1, x1', j = R i]: x1'' = -k x1 - c x1' + alpha j, tau j' = v - j.
+    // States [x1, x1', j = R i]: x1'' = -k x1 - c x1' + alpha j, tau j' = v - j - KE x1'
+    // (the counter-EMF, `KE = e / alpha`; 0 without).
+    let ke = if t.e > 0.0 { t.e / t.alpha } else { 0.0 };
     #[rustfmt::skip]
     let a = SMatrix::<f64, 3, 3>::new(
         0.0, 1.0, 0.0,
         -t.k, -t.c, t.alpha,
-        0.0, 0.0, -1.0 / t.tau,
+        0.0, -ke / t.tau, -1.0 / t.tau,
     );
     let b = SVector::<f64, 3>::new(0.0, 0.0, 1.0 / t.tau);
     let period = 1.0 / fs_hz;
@@ -204,7 +228,7 @@ pub fn coil_path_smoothed(
 mod tests {
     use super::*;
 
-    const T: Theta = Theta { k: 1233.0, c: 8.99, alpha: 0.12, tau: 0.002, r: Some(3.0) };
+    const T: Theta = Theta { k: 1233.0, c: 8.99, alpha: 0.12, tau: 0.002, r: Some(3.0), e: 0.0 };
 
     /// The hold equivalent approaches the continuous response times `e^{-j w T d}` at low
     /// frequency (d = 0.5 held, 1.5 command), and the kernel is normalised and symmetric.
@@ -232,5 +256,38 @@ mod tests {
         assert!((m2 - 1.0 / 3.0).abs() < 0.01, "{m2}");
         let b = base_path(&T, &[3.0], 0.1, Some(&k));
         assert!((b[0] / base_continuous(&T, 3.0) - 1.0).norm() < 0.01);
+    }
+
+    /// The counter-EMF's three paths against the equations of motion solved at `s = j w` as a
+    /// linear system (an independent route: `[M s^2 + C0 s + K, -KE; KE s, L s + R] [x1; i] =
+    /// [0; v]` for the coil, `x0` on the right for the base), and the hold equivalent against
+    /// the continuous response as in the test above.
+    #[test]
+    fn counter_emf_paths_are_the_equations_of_motion() {
+        let (m, r, ke, l) = (72.0, 3.0, 25.9, 0.006);
+        let (k, c0) = (1233.0 * m, 8.99 * m);
+        let t = Theta { k: k / m, c: c0 / m, alpha: ke / (m * r), tau: l / r, r: Some(r), e: ke * ke / (m * r) };
+        for f in [1.0, 2.6, 9.0, 40.0, 150.0] {
+            let s = Complex::new(0.0, 2.0 * PI * f);
+            let a = nalgebra::Matrix2::new(s * s * m + s * c0 + k, Complex::new(-ke, 0.0), s * ke, s * l + r);
+            let inv = a.try_inverse().unwrap();
+            // Coil: v = 1, x0 = 0. Base: x0 = 1, v = 0, forces (C0 s + K) x0 and -KE s x0.
+            let (x1_v, i_v) = (inv[(0, 1)], inv[(1, 1)]);
+            let x1_b = inv[(0, 0)] * (s * c0 + k) + inv[(0, 1)] * (s * ke);
+            let (acc, cur) = coil_paths(&t, &[f], 1e9, VoltageTiming::Sampled);
+            assert!((acc[0] / (x1_v * s * s) - 1.0).norm() < 1e-12, "{f} Hz coil");
+            assert!((cur[0] / i_v - 1.0).norm() < 1e-12, "{f} Hz current");
+            assert!((base_continuous(&t, f) / x1_b - 1.0).norm() < 1e-12, "{f} Hz base");
+        }
+        let fs = 2000.0;
+        for timing in [VoltageTiming::Held, VoltageTiming::Command] {
+            let (d, i) = coil_paths(&t, &[2.0, 20.0], fs, timing);
+            let (c, ic) = coil_paths(&t, &[2.0, 20.0], fs, VoltageTiming::Sampled);
+            for (j, f) in [2.0, 20.0].into_iter().enumerate() {
+                let shift = Complex::from_polar(1.0, -2.0 * PI * f / fs * timing.delay_samples());
+                assert!((d[j] / (c[j] * shift) - 1.0).norm() < 1e-2, "{timing:?} {f} Hz");
+                assert!((i[j] / (ic[j] * shift) - 1.0).norm() < 1e-2);
+            }
+        }
     }
 }

@@ -111,6 +111,7 @@ pub fn theta_of(p: &PlantParams) -> Theta {
         alpha: p.force_constant_n_per_a / (m * p.resistance_ohm),
         tau: p.inductance_h / p.resistance_ohm,
         r: Some(p.resistance_ohm),
+        e: 0.0,
     }
 }
 

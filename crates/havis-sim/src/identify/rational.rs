@@ -610,7 +610,7 @@ mod tests {
     /// [`super::super::model::coil_paths`] for the 1-DOF coil path, to rounding.
     #[test]
     fn hold_equivalent_matches_the_state_space_one() {
-        let t = Theta { k: 1233.0, c: 8.99, alpha: 0.12, tau: 0.002, r: None };
+        let t = Theta { k: 1233.0, c: 8.99, alpha: 0.12, tau: 0.002, r: None, e: 0.0 };
         let f: Vec<f64> = (1..200).map(|i| i as f64 * 1.7).collect();
         let fs = 2000.0;
         // alpha s^2 / ((1 + tau s)(s^2 + c s + k)) in x = s / w0, monic denominator.
