@@ -52,6 +52,64 @@ pub enum LoopPlant {
     Rig(PlantParams, BaseParams),
 }
 
+/// A loop plant's continuous state space, padded to [`LOOP_STATES`]: `x' = a x + b_v v +
+/// b_e [e, e']`, its first `states` states used (the 1-DOF model's `[x1, x1', i]`, the rig's
+/// `[x1, x1', i, xb, xb']`; the excitation `e` is the base's motion, or the rig's exciter).
+#[derive(Clone, Copy, Debug)]
+pub struct LoopStateSpace {
+    /// State matrix.
+    pub a: SMatrix<f64, NP, NP>,
+    /// Voltage input.
+    pub b_v: SVector<f64, NP>,
+    /// Excitation input `[e, e']`.
+    pub b_e: SMatrix<f64, NP, 2>,
+    /// States in use.
+    pub states: usize,
+}
+
+/// The padded size of [`LoopStateSpace`] (the rig's five states).
+pub const LOOP_STATES: usize = NP;
+
+impl LoopPlant {
+    /// The plant's parameters (the payload's; the rig's base has its own).
+    pub fn params(&self) -> &PlantParams {
+        match self {
+            LoopPlant::OneDof(p) | LoopPlant::Rig(p, _) => p,
+        }
+    }
+
+    /// The continuous state space: the one assembly the digital loop's analysis and the
+    /// adaptive laws' secondary path share.
+    pub fn state_space(&self) -> Result<LoopStateSpace, crate::params::ParamError> {
+        let mut ss = LoopStateSpace { a: SMatrix::zeros(), b_v: SVector::zeros(), b_e: SMatrix::zeros(), states: 3 };
+        match self {
+            LoopPlant::OneDof(p) => {
+                let m = LinearModel::new(p)?;
+                ss.a.fixed_view_mut::<3, 3>(0, 0).copy_from(&m.a);
+                ss.b_v.fixed_rows_mut::<3>(0).copy_from(&m.b_v);
+                ss.b_e.fixed_view_mut::<3, 2>(0, 0).copy_from(&m.b_base);
+            }
+            LoopPlant::Rig(p, b) => {
+                (ss.a, ss.b_v, ss.b_e) = rig_matrices(p, b)?;
+                ss.states = 5;
+            }
+        }
+        Ok(ss)
+    }
+
+    /// The plant simulated at `fs_hz` at rest, without excitation (the exactly discretised
+    /// model of the same parameters: [`crate::plant::linear::LinearPlant`] or
+    /// [`crate::plant::rig::RigPlant`]).
+    pub fn at_rest(&self, fs_hz: f64) -> Result<crate::plant::AnyPlant, crate::params::ParamError> {
+        use crate::excitation::Excitation;
+        use crate::plant::{linear::LinearPlant, rig::RigPlant, AnyPlant};
+        Ok(match self {
+            LoopPlant::OneDof(p) => AnyPlant::Linear(LinearPlant::new(p, fs_hz, Excitation::NONE)?),
+            LoopPlant::Rig(p, b) => AnyPlant::Rig(RigPlant::new(p, b, fs_hz, Excitation::NONE)?),
+        })
+    }
+}
+
 /// A linear output `c . x + d . [e, e', e'']`.
 #[derive(Clone, Copy, Debug)]
 struct Output {
@@ -80,38 +138,23 @@ impl DigitalLoop {
     /// Build for a plant, conditioning coefficients (their `fs_hz` is the sampling rate) and
     /// gains (within their range on the plant, [`Gains::check_range`]).
     pub fn new(plant: &LoopPlant, coeffs: &ConditionerCoeffs, gains: &Gains) -> Result<Self, AnalysisError> {
-        let p = match plant {
-            LoopPlant::OneDof(p) | LoopPlant::Rig(p, _) => p,
-        };
+        let p = plant.params();
         p.validate()?;
         gains.check_range(p)?;
         if !(coeffs.fs_hz.is_finite() && coeffs.fs_hz > 0.0) {
             return Err(AnalysisError::NonFinite { what: "sampling rate of the conditioning coefficients" });
         }
-        let mut a = SMatrix::<f64, NP, NP>::zeros();
-        let mut bv = SVector::<f64, NP>::zeros();
-        let mut be = SMatrix::<f64, NP, 2>::zeros();
+        let LoopStateSpace { a, b_v: bv, b_e: be, states: n_states } = plant.state_space()?;
         let e = |i: usize| {
             let mut v = SVector::<f64, NP>::zeros();
             v[i] = 1.0;
             v
         };
-        let (n_states, x0, a0) = match plant {
-            LoopPlant::OneDof(p) => {
-                let m = LinearModel::new(p)?;
-                a.fixed_view_mut::<3, 3>(0, 0).copy_from(&m.a);
-                bv.fixed_rows_mut::<3>(0).copy_from(&m.b_v);
-                be.fixed_view_mut::<3, 2>(0, 0).copy_from(&m.b_base);
-                let zero = SVector::zeros();
-                (3, Output { c: zero, d: [1.0, 0.0, 0.0] }, Output { c: zero, d: [0.0, 0.0, 1.0] })
-            }
-            LoopPlant::Rig(p, b) => {
-                let (a5, bv5, be5) = rig_matrices(p, b)?;
-                a = a5;
-                bv = bv5;
-                be = be5;
-                let a0 = Output { c: a.row(4).transpose(), d: [be[(4, 0)], be[(4, 1)], 0.0] };
-                (5, Output { c: e(3), d: [0.0; 3] }, a0)
+        let zero = SVector::zeros();
+        let (x0, a0) = match plant {
+            LoopPlant::OneDof(_) => (Output { c: zero, d: [1.0, 0.0, 0.0] }, Output { c: zero, d: [0.0, 0.0, 1.0] }),
+            LoopPlant::Rig(..) => {
+                (Output { c: e(3), d: [0.0; 3] }, Output { c: a.row(4).transpose(), d: [be[(4, 0)], be[(4, 1)], 0.0] })
             }
         };
         let x1 = Output { c: e(0), d: [0.0; 3] };

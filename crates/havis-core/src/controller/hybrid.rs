@@ -481,13 +481,8 @@ impl HybridController {
     /// [`NOISE_IMPULSE_MPS2`] on either sensor of the model's plant at rest, the fixed law
     /// (adaptation off) closing the loop, the response scaled back to a unit impulse.
     fn closed_loop_noise(&mut self, loop_model: &LoopPlant) -> Result<(), ParamError> {
-        use crate::excitation::Excitation;
-        use crate::plant::{linear::LinearPlant, rig::RigPlant};
-        let fs = self.coeffs.fs_hz;
-        match loop_model {
-            LoopPlant::OneDof(p) => self.noise_through(LinearPlant::new(p, fs, Excitation::NONE)?),
-            LoopPlant::Rig(p, b) => self.noise_through(RigPlant::new(p, b, fs, Excitation::NONE)?),
-        }
+        let plant = loop_model.at_rest(self.coeffs.fs_hz)?;
+        self.noise_through(plant);
         Ok(())
     }
 

@@ -13,19 +13,15 @@
 //! ([`crate::controller::fxlms`]) and the default hybrid ([`crate::controller::hybrid`]),
 //! which filter their references through it.
 
-use nalgebra::{SMatrix, SVector};
-
 use crate::analysis::digital::LoopPlant;
 use crate::conditioning::{Conditioner, ConditionerCoeffs};
 use crate::controller::gains::Gains;
 use crate::controller::linear::LinearController;
 use crate::lti::try_expm_and_integral;
 use crate::params::{in_range, ParamError};
-use crate::plant::linear::LinearModel;
-use crate::plant::rig::rig_matrices;
 
 /// Plant states of the replica (the rig's 5; the 1-DOF model uses 3).
-const NP: usize = 5;
+const NP: usize = crate::analysis::digital::LOOP_STATES;
 
 /// The secondary path `y -> e` of the controller's nominal model: plant (ZOH), the one-sample
 /// command delay and the controller's own mass feedback, as a replica run in `f32`.
@@ -53,22 +49,8 @@ impl SecondaryPath {
     pub fn new(plant: &LoopPlant, coeffs: ConditionerCoeffs, gains: &Gains) -> Result<Self, ParamError> {
         let mass = Gains { kpb: 0.0, kvb: 0.0, kab: 0.0, ..*gains };
         let law = LinearController::new(&mass)?;
-        let mut a = SMatrix::<f64, NP, NP>::zeros();
-        let mut b = SVector::<f64, NP>::zeros();
-        let n = match plant {
-            LoopPlant::OneDof(p) => {
-                let m = LinearModel::new(p)?;
-                a.fixed_view_mut::<3, 3>(0, 0).copy_from(&m.a);
-                b.fixed_rows_mut::<3>(0).copy_from(&m.b_v);
-                3
-            }
-            LoopPlant::Rig(p, base) => {
-                let (a5, b5, _) = rig_matrices(p, base)?;
-                a = a5;
-                b = b5;
-                5
-            }
-        };
+        let ss = plant.state_space()?;
+        let (a, b, n) = (ss.a, ss.b_v, ss.states);
         let t = 1.0 / in_range("fs_hz", coeffs.fs_hz, 1.0, 1.0e6, "finite and in [1, 1e6] Hz")?;
         let (phi, psi) = try_expm_and_integral(&a, t).map_err(|_| ParamError {
             field: "secondary_path",
