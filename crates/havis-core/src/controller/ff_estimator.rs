@@ -27,10 +27,12 @@
 //!   displacement of `r` are `F / s` and `F / s^2` with the integrations taken inside the band
 //!   (`HP / s` is a leaky integrator), so an offset of either accelerometer never reaches a
 //!   regressor (`F / s^2` still has one zero at DC), and the equation holds between the
-//!   filtered signals as between the raw ones, but for the bilinear map's warping of `s` by
-//!   `(w T)^2 / 12` in each integration (2e-3 at 50 Hz, a bias of `Kvb` and `Kpb` under a
-//!   strong tone near the band's top), which is removed to first order: `-(T^2 / 12) F r'`
-//!   from the velocity, `-(T^2 / 6) F r` from the displacement.
+//!   filtered signals as between the raw ones, but for two terms of second order in `w T`
+//!   (2e-3 at 50 Hz): the bilinear map's warping of `s` by `(w T)^2 / 12` in each integration,
+//!   and the held voltage's images' `-(T^2 / 12) v''` (below). For the velocity the two
+//!   cancel; the displacement regressor is corrected by `-(T^2 / 12) F r`, the acceleration
+//!   regressor by `+(T^2 / 12) F r''` (left in, they biased `Kab` by 1.7e-3 under a flat
+//!   floor).
 //! - **The held voltage's images**: sampled back, the hold's spectrum above Nyquist adds, to
 //!   first order, a gain, a lead and an integral of the voltage to its effect
 //!   ([`alias_correction`]); the gain and the lead are applied with the model's values, the
@@ -122,9 +124,9 @@ pub const MIN_BAND_SNR: f32 = 30.0;
 /// `Kab` and `Kpb` is fixed by nothing but the sums' rounding and runs to the bound; there the
 /// solution with a gain beyond `max_deviation` is replaced by the uniform loading's solve.
 /// Within the bound a light loading passes on whatever systematic error the regression has
-/// to the directions a tone leaves unexcited: the closed loop's noise, the integrators'
-/// warping and an unseen start are removed for that reason (module doc; the values tried
-/// are in CHANGELOG.md).
+/// to the directions a tone leaves unexcited: the closed loop's noise, the DAC's steps, the
+/// second-order terms and an unseen start are removed for that reason (module doc; the
+/// values tried are in CHANGELOG.md).
 pub const LOADING_FLOOR: f32 = 1.0e-3;
 
 /// Periods of the impulse response over which [`FeedforwardEstimator::set_sensor_noise`]
@@ -1303,13 +1305,15 @@ mod tests {
         use crate::plant::Plant;
         let p = crate::params::PlantParams::REFERENCE;
         let coeffs = ConditionerConfig::REFERENCE.coefficients().unwrap();
-        let cfg = HybridConfig { adaptation: crate::controller::hybrid::Adaptation::Off, ..HybridConfig::DEFAULT };
         let mass = Gains { kv: 1000.0, ka: 10.0, ..Gains::ZERO };
+        let hybrid = HybridController::new(&HybridConfig::DEFAULT, coeffs, &mass, &p, &LoopPlant::OneDof(p)).unwrap();
+        let want = hybrid.estimator().noise;
+        // The loop is run with the fixed law (the adaptation off, so that nothing moves it).
+        let cfg = HybridConfig { adaptation: crate::controller::hybrid::Adaptation::Off, ..HybridConfig::DEFAULT };
         let mut law = HybridController::new(&cfg, coeffs, &mass, &p, &LoopPlant::OneDof(p)).unwrap();
-        let want = law.estimator().noise;
-        let mut alone = *law.estimator();
+        let mut alone = *hybrid.estimator();
         alone.noise = alone.open_loop_noise();
-        let mut run = *law.estimator();
+        let mut run = *hybrid.estimator();
         run.states = States::default();
         let fs = coeffs.fs_hz;
         let mut plant = crate::plant::linear::LinearPlant::new(&p, fs, crate::excitation::Excitation::NONE).unwrap();

@@ -472,7 +472,11 @@ impl HybridController {
             divergences: 0,
             pending_error: None,
         };
-        h.closed_loop_noise(loop_model)?;
+        // Only the indirect adaptation's estimator uses them (`hybrid-fixed` is built too, once
+        // per run of a robustness population, and skips the two impulse responses).
+        if h.params.adaptation == Adaptation::Indirect {
+            h.closed_loop_noise(loop_model)?;
+        }
         Ok(h)
     }
 
