@@ -307,6 +307,23 @@ fn outputs_are_all_or_nothing_and_the_toml_is_a_scenario() {
     let k = back.plant.params().stiffness_n_per_m();
     assert!((k / id.fit.param("stiffness_n_per_m").unwrap().value - 1.0).abs() < 1e-9, "{k}");
     assert_eq!(back.plant.params().mass_kg, 72.0);
+    // The rational fits ride along as comments: every path's, its coefficients read back
+    // from the text to the seven figures written.
+    assert!(!id.rational.is_empty());
+    for r in &id.rational {
+        let at = text.find(&format!("# Rational fit, {} path: {} mechanical poles", r.path, r.order)).unwrap();
+        let num_line = text[at..].lines().find(|l| l.starts_with("#   num = [")).unwrap();
+        let got: Vec<f64> = num_line
+            .trim_start_matches("#   num = [")
+            .trim_end_matches(']')
+            .split(", ")
+            .map(|x| x.parse().unwrap())
+            .collect();
+        assert_eq!(got.len(), r.num.len(), "{num_line}");
+        for (g, w) in got.iter().zip(&r.num) {
+            assert!((g - w).abs() <= 1e-6 * w.abs(), "{} path: {g} written for {w}", r.path);
+        }
+    }
     // A bad record fails before writing: the earlier files are removed by `prepare` only
     // when a run writes, so check a fresh directory stays empty.
     ch.coil_v[3] = f64::INFINITY;

@@ -231,6 +231,28 @@ impl Identification {
                 p.name, p.value, p.ci95.0, p.ci95.1, p.source
             ));
         }
+        // The rational fits beside the physical one: comments (no command simulates a
+        // rational plant), in full in identify.json.
+        for r in &self.rational {
+            let roots = |v: &[rational::Root]| {
+                v.iter().map(|p| format!("{:.4} Hz ({:.4})", p.frequency_hz, p.damping)).collect::<Vec<_>>().join(", ")
+            };
+            let coefs = |v: &[f64]| v.iter().map(|c| format!("{c:.6e}")).collect::<Vec<_>>().join(", ");
+            head.push_str(&format!(
+                "# Rational fit, {} path: {} mechanical poles (degrees {}/{}), {}; in x = s / {:.6e} rad/s, \
+                 ascending powers:\n#   num = [{}]\n#   den = [{}]\n#   poles (damping): {}\n#   zeros (damping): {}\n",
+                r.path,
+                r.order,
+                r.num_degree,
+                r.den_degree,
+                if r.explained { "explains every octave" } else { "does not explain every octave" },
+                r.omega_scale_rad_s,
+                coefs(&r.num),
+                coefs(&r.den),
+                roots(&r.poles),
+                if r.zeros.is_empty() { "none".into() } else { roots(&r.zeros) }
+            ));
+        }
         let text = head + &body;
         // Every command reads [plant] through the scenario parser: check that it does.
         Scenario::from_toml(&text, Some("identify.toml"))
