@@ -485,15 +485,10 @@ impl HybridController {
     /// [`NOISE_IMPULSE_MPS2`] on either sensor of the model's plant at rest, the fixed law
     /// (adaptation off) closing the loop, the response scaled back to a unit impulse.
     fn closed_loop_noise(&mut self, loop_model: &LoopPlant) -> Result<(), ParamError> {
-        let plant = loop_model.at_rest(self.coeffs.fs_hz)?;
-        self.noise_through(plant);
-        Ok(())
-    }
-
-    fn noise_through<P: crate::plant::Plant + Clone>(&mut self, plant: P) {
+        use crate::plant::Plant;
+        let rest = loop_model.at_rest(self.coeffs.fs_hz)?;
         let mut fresh = self.clone();
         fresh.params.adaptation = Adaptation::Off;
-        let rest = plant;
         let (mut law, mut plant, mut held) = (fresh.clone(), rest.clone(), 0.0f64);
         let a = NOISE_IMPULSE_MPS2;
         let tail = NOISE_TAIL_TIME_CONSTANTS * self.coeffs.fs_hz / self.coeffs.integrator_corner_rad_s();
@@ -513,6 +508,7 @@ impl HybridController {
             held = v as f64;
             (m0 / a, m1 / a, v / a)
         });
+        Ok(())
     }
 
     /// The fixed law's seven gains (mass feedback + the model's feedforward).
